@@ -1,0 +1,3 @@
+register_node:
+  ros__parameters:
+    mode: sequence
