@@ -1,0 +1,80 @@
+"""Network configuration: the paper's values as defaults, plus a smaller profile that trains on 2 CPU cores."""
+from dataclasses import asdict, dataclass, field, fields
+
+
+@dataclass
+class BackboneConfig:
+    """KPConv backbone: stage s works on a grid of `first_voxel * 2**s` metres."""
+    first_voxel: float = 0.3
+    num_stages: int = 5
+    widths: tuple = (64, 128, 256, 512, 1024)
+    kernel_points: int = 15
+    conv_radius: float = 2.5      # neighbourhood radius, in voxels of the stage
+    kernel_extent: float = 1.2    # influence radius of one kernel point, in voxels
+    max_neighbors: int = 26
+    blocks_per_stage: int = 1     # plain residual blocks after each (strided) block
+
+    @property
+    def last_voxel(self) -> float:
+        return self.first_voxel * 2 ** (self.num_stages - 1)
+
+
+@dataclass
+class PTTConfig:
+    """The whole network. `m` (the last backbone voxel) sets the tree voxel V and the loss radii."""
+    backbone: BackboneConfig = field(default_factory=BackboneConfig)
+    d_model: int = 256
+    num_heads: int = 8
+    num_layers: int = 6           # encoder layers L_e
+    tree_layers: int = 3          # L_tau
+    top_s: int = 8                # S
+    tree_voxel_scale: float = 2.0  # V = tree_voxel_scale * m; the paper says V = m, but superpoints already lie
+    #                                on the m grid, so V = m would make the middle layer a copy of the densest
+    group_factor: int = 2         # each coarser tree layer uses a grid `group_factor` times larger (N <= 8)
+    attention: str = 'pta'        # 'pta' (Point Tree Attention) or 'standard' (the paper's PTT_ST ablation)
+    ffn_factor: int = 2
+    coord_scale: float = 10.0     # the decoder predicts coordinates in units of this many metres
+    max_points: int = 30000       # cap on input points after the first voxel grid
+    # loss
+    overlap_radius: float = 0.0   # r_o; 0 means 2 * first_voxel
+    lambda_corr: float = 1.0
+    lambda_feat: float = 0.1
+
+    @property
+    def m(self) -> float:
+        return self.backbone.last_voxel
+
+    @property
+    def r_o(self) -> float:
+        return self.overlap_radius or 2.0 * self.backbone.first_voxel
+
+    @classmethod
+    def paper_kitti(cls) -> 'PTTConfig':
+        return cls()
+
+    @classmethod
+    def cpu(cls) -> 'PTTConfig':
+        """Small profile: trains in hours on 2 CPU cores and runs a KITTI pair in a few hundred ms."""
+        return cls(backbone=BackboneConfig(first_voxel=0.6, num_stages=4, widths=(32, 64, 96, 128),
+                                           max_neighbors=20, blocks_per_stage=1),
+                   d_model=96, num_heads=4, num_layers=3, max_points=12000)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d['backbone']['widths'] = list(d['backbone']['widths'])
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> 'PTTConfig':
+        d = dict(d)
+        backbone = dict(d.pop('backbone', {}))
+        if 'widths' in backbone:
+            backbone['widths'] = tuple(backbone['widths'])
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f'unknown model config keys: {sorted(unknown)}')
+        return cls(backbone=BackboneConfig(**backbone), **d)
+
+
+PROFILES = {'paper_kitti': PTTConfig.paper_kitti, 'cpu': PTTConfig.cpu}

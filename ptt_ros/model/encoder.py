@@ -1,0 +1,109 @@
+"""Tree transformer encoder: positional encoding, feature pooling, L_e layers of self and cross PTA."""
+import math
+
+import torch
+from torch import nn
+
+from ptt_ros.model.attention import MultiHeadAttention, PointTreeAttention
+from ptt_ros.model.tree import Tree
+
+
+class SinusoidalPE(nn.Module):
+    """Sinusoidal encoding of 3D coordinates: (N, 3) metres -> (N, D); wavelengths from `min_wavelength` up to
+    `max_wavelength` metres, D/6 frequencies per axis (remaining dims zero)."""
+
+    def __init__(self, d_model, min_wavelength=1.0, max_wavelength=400.0):
+        super().__init__()
+        self.d = d_model
+        n = max(d_model // 6, 1)
+        wl = min_wavelength * (max_wavelength / min_wavelength) ** (torch.arange(n) / max(n - 1, 1))
+        self.register_buffer('freq', 2 * math.pi / wl, persistent=False)
+
+    def forward(self, xyz):
+        ang = xyz[:, :, None] * self.freq                          # (N, 3, n)
+        pe = torch.cat([ang.sin(), ang.cos()], dim=-1).flatten(1)  # (N, 6n)
+        return nn.functional.pad(pe, (0, self.d - pe.shape[1]))
+
+
+class FeaturePooling(nn.Module):
+    """Builds the feature tree: F_c = mean over children of MLP(concat(F_child, (C_child - C_parent) / voxel_c))."""
+
+    def __init__(self, d_model):
+        super().__init__()
+        self.mlp = nn.Sequential(nn.Linear(d_model + 3, d_model), nn.ReLU(), nn.Linear(d_model, d_model))
+
+    def forward(self, dense: torch.Tensor, tree: Tree) -> list:
+        """dense (N_dense, D) in tree order -> [F_0 (N_0, D), ..., F_{L-1} = dense]."""
+        feats = [dense]
+        for c in range(tree.num_layers - 2, -1, -1):
+            parent = tree.parent[c + 1]
+            rel = (tree.coords[c + 1] - tree.coords[c][parent]) / tree.voxel[c]
+            msg = self.mlp(torch.cat([feats[0], rel], dim=1))
+            n = len(tree.coords[c])
+            total = msg.new_zeros(n, msg.shape[1]).index_add_(0, parent, msg)
+            count = torch.bincount(parent, minlength=n).clamp(min=1).to(msg.dtype)
+            feats.insert(0, total / count[:, None])
+        return feats
+
+
+class FeedForward(nn.Module):
+    def __init__(self, d_model, factor):
+        super().__init__()
+        self.net = nn.Sequential(nn.Linear(d_model, factor * d_model), nn.ReLU(), nn.Linear(factor * d_model, d_model))
+
+    def forward(self, x):
+        return self.net(x)
+
+
+class AttentionSublayer(nn.Module):
+    """Pooling + attention + residual/LayerNorm + FFN. attention: 'pta', 'full' (tree, full per layer) or
+    'standard' (plain global attention on the dense features, the PTT_ST ablation)."""
+
+    def __init__(self, d_model, num_heads, top_s, ffn_factor, attention):
+        super().__init__()
+        self.attention = attention
+        if attention == 'standard':
+            self.mha = MultiHeadAttention(d_model, num_heads)
+        else:
+            self.pool = FeaturePooling(d_model)
+            self.pta = PointTreeAttention(d_model, num_heads, top_s, mode=attention)
+        self.norm1 = nn.LayerNorm(d_model)
+        self.ffn = FeedForward(d_model, ffn_factor)
+        self.norm2 = nn.LayerNorm(d_model)
+
+    def _finish(self, f, phi):
+        f = self.norm1(f + phi)
+        return self.norm2(f + self.ffn(f))
+
+    def forward(self, fx, fy, pe_x, pe_y, tree_x, tree_y, same):
+        """fx (N_X, D), fy (N_Y, D) dense features; pe_* their encodings. Returns updated (fx, fy)."""
+        ix, iy = fx + pe_x, fy + pe_y
+        if self.attention == 'standard':
+            phi_x = self.mha.full(ix, ix if same else iy)[0]
+            phi_y = self.mha.full(iy, iy if same else ix)[0]
+            return self._finish(fx, phi_x), self._finish(fy, phi_y)
+        tx, ty = self.pool(ix, tree_x), self.pool(iy, tree_y)
+        if same:
+            phi_x = self.pta(tree_x, tx, tree_x, tx, same=True)[0]
+            phi_y = self.pta(tree_y, ty, tree_y, ty, same=True)[0]
+        else:
+            phi_x, phi_y = self.pta(tree_x, tx, tree_y, ty)
+        return self._finish(fx, phi_x), self._finish(fy, phi_y)
+
+
+class TreeEncoder(nn.Module):
+    """L_e layers, each a self-PTA and a cross-PTA sub-layer. (N_X, D), (N_Y, D) -> conditioned features."""
+
+    def __init__(self, d_model, num_heads, num_layers, top_s, ffn_factor, attention):
+        super().__init__()
+        self.pe = SinusoidalPE(d_model)
+        make = lambda: AttentionSublayer(d_model, num_heads, top_s, ffn_factor, attention)  # noqa: E731
+        self.self_layers = nn.ModuleList(make() for _ in range(num_layers))
+        self.cross_layers = nn.ModuleList(make() for _ in range(num_layers))
+
+    def forward(self, fx, fy, tree_x: Tree, tree_y: Tree):
+        pe_x, pe_y = self.pe(tree_x.coords[-1]), self.pe(tree_y.coords[-1])
+        for self_layer, cross_layer in zip(self.self_layers, self.cross_layers):
+            fx, fy = self_layer(fx, fy, pe_x, pe_y, tree_x, tree_y, same=True)
+            fx, fy = cross_layer(fx, fy, pe_x, pe_y, tree_x, tree_y, same=False)
+        return fx, fy

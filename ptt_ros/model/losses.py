@@ -1,0 +1,37 @@
+"""The paper's losses: overlap BCE, L1 correspondence on overlapping points, InfoNCE feature loss."""
+import torch
+import torch.nn.functional as F
+
+from ptt_ros.model.procrustes import apply_transform
+
+
+def overlap_loss(logits, labels):
+    """logits (N,), soft labels (N,) in [0, 1] -> scalar BCE."""
+    return F.binary_cross_entropy_with_logits(logits, labels)
+
+
+def correspondence_loss(pred, xyz, T, labels):
+    """Mean L1 distance |T(xyz_i) - pred_i| over overlapping points (weighted by the label)."""
+    target = apply_transform(T, xyz)
+    err = (target - pred).abs().sum(-1)
+    return (labels * err).sum() / labels.sum().clamp(min=1e-6)
+
+
+def info_nce_loss(feat_x, feat_y, xyz_x, xyz_y, T, w_f, r_p, r_n):
+    """InfoNCE over points of X with a positive in Y (nearest within r_p) against all Y beyond r_n.
+
+    feat_x (Nx, D), feat_y (Ny, D); xyz_* in their own frames; T maps X into Y's frame; w_f (D, D).
+    """
+    with torch.no_grad():
+        dist = torch.cdist(apply_transform(T, xyz_x), xyz_y)      # (Nx, Ny)
+        nearest, pos_idx = dist.min(dim=1)
+        has_pos = nearest < r_p
+        negative = dist > r_n
+    if not has_pos.any():
+        return feat_x.sum() * 0
+    logits = (feat_x @ w_f) @ feat_y.t()                          # (Nx, Ny)
+    logits = logits[has_pos]
+    pos = logits.gather(1, pos_idx[has_pos, None]).squeeze(1)
+    neg = logits.masked_fill(~negative[has_pos], float('-inf'))
+    denom = torch.logsumexp(torch.cat([pos[:, None], neg], dim=1), dim=1)
+    return (denom - pos).mean()

@@ -1,0 +1,135 @@
+"""The Point Tree Transformer: KPConv backbone -> tree encoder -> decoder -> weighted Procrustes."""
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from pykdtree.kdtree import KDTree
+from torch import nn
+
+from ptt_ros.model import losses
+from ptt_ros.model.config import PTTConfig
+from ptt_ros.model.decoder import Decoder
+from ptt_ros.model.encoder import TreeEncoder
+from ptt_ros.model.kpconv import KPConvBackbone
+from ptt_ros.model.procrustes import apply_transform, weighted_procrustes
+from ptt_ros.model.pyramid import Pyramid, build_pyramid, grid_subsample
+from ptt_ros.model.tree import Tree, build_tree
+
+
+@dataclass
+class ScanInput:
+    """Everything computed outside autograd for one scan: the backbone pyramid, the tree over its superpoints,
+    and `dense_of_first` (N_0,): the tree's dense node holding each first-stage point."""
+    pyramid: Pyramid
+    tree: Tree
+    dense_of_first: torch.Tensor
+
+    @property
+    def xyz(self) -> torch.Tensor:
+        """Superpoints in tree order (M, 3)."""
+        return self.tree.coords[-1]
+
+    @property
+    def first_points(self) -> torch.Tensor:
+        """First-stage points (N_0, 3)."""
+        return self.pyramid.points[0]
+
+    def to(self, device) -> 'ScanInput':
+        return ScanInput(self.pyramid.to(device), self.tree.to(device), self.dense_of_first.to(device))
+
+
+class PointTreeTransformer(nn.Module):
+    def __init__(self, cfg: PTTConfig = None):
+        super().__init__()
+        self.cfg = cfg or PTTConfig()
+        c = self.cfg
+        if c.attention not in ('pta', 'full', 'standard'):
+            raise ValueError(f'unknown attention {c.attention!r} (pta, full, standard)')
+        self.backbone = KPConvBackbone(c.backbone, c.d_model)
+        self.encoder = TreeEncoder(c.d_model, c.num_heads, c.num_layers, c.top_s, c.ffn_factor, c.attention)
+        self.decoder = Decoder(c.d_model, c.coord_scale)
+        self.feat_proj = nn.Parameter(torch.eye(c.d_model))   # W_f of the InfoNCE loss
+
+    def parameter_count(self) -> int:
+        return sum(p.numel() for p in self.parameters())
+
+    # ---- outside autograd -------------------------------------------------------------------------------
+    def prepare(self, points: np.ndarray, seed: int = 0) -> ScanInput:
+        """points (N, >=3) float, finite -> ScanInput on the CPU (first voxel grid, cap, pyramid, tree)."""
+        c = self.cfg
+        xyz = np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float32)
+        first, _ = grid_subsample(xyz, c.backbone.first_voxel)
+        if len(first) > c.max_points:
+            keep = np.random.default_rng(seed).choice(len(first), c.max_points, replace=False)
+            first = first[np.sort(keep)]
+        if len(first) < 8:
+            raise ValueError(f'too few points after the {c.backbone.first_voxel} m voxel grid: {len(first)}')
+        pyr = build_pyramid(first, c.backbone)
+        tree = build_tree(pyr.points[-1].numpy(), c.tree_voxel_scale * c.m, c.tree_layers, c.group_factor,
+                          dense_voxel=c.m)
+        owner = torch.arange(len(first))
+        for cell in pyr.cell[1:]:
+            owner = cell[owner]
+        rank = torch.empty_like(tree.order)
+        rank[tree.order] = torch.arange(len(tree.order))
+        return ScanInput(pyr, tree, rank[owner])
+
+    # ---- network ---------------------------------------------------------------------------------------
+    def embed(self, scan: ScanInput) -> torch.Tensor:
+        """Backbone features of the superpoints in tree order: (M, D). Cache them per scan in odometry."""
+        return self.backbone(scan.pyramid)[scan.tree.order]
+
+    def forward(self, src: ScanInput, tgt: ScanInput, src_feats=None, tgt_feats=None) -> dict:
+        """Registers src to tgt. Returns a dict (M source superpoints, N target superpoints):
+        src_xyz (M, 3), tgt_xyz (N, 3); src_corr (M, 3): predicted correspondences in the target frame;
+        tgt_corr (N, 3): in the source frame; src_overlap, tgt_overlap: logits (M,), (N,); src_feats (M, D),
+        tgt_feats (N, D): conditioned features; transform (4, 4): T_target_source by weighted Procrustes."""
+        fx = self.embed(src) if src_feats is None else src_feats
+        fy = self.embed(tgt) if tgt_feats is None else tgt_feats
+        fx, fy = self.encoder(fx, fy, src.tree, tgt.tree)
+        corr_x, logit_x = self.decoder(fx)
+        corr_y, logit_y = self.decoder(fy)
+        out = dict(src_xyz=src.xyz, tgt_xyz=tgt.xyz, src_corr=corr_x, tgt_corr=corr_y,
+                   src_overlap=logit_x, tgt_overlap=logit_y, src_feats=fx, tgt_feats=fy)
+        out['transform'] = self.estimate_transform(out)
+        return out
+
+    @staticmethod
+    def estimate_transform(out: dict) -> torch.Tensor:
+        """Weighted Procrustes on both directions: (x~, y^) with o^x and (x^, y~) with o^y."""
+        src = torch.cat([out['src_xyz'], out['tgt_corr']])
+        dst = torch.cat([out['src_corr'], out['tgt_xyz']])
+        w = torch.cat([out['src_overlap'], out['tgt_overlap']]).sigmoid()
+        return weighted_procrustes(src, dst, w)
+
+    # ---- training --------------------------------------------------------------------------------------
+    def overlap_labels(self, src: ScanInput, tgt: ScanInput, T: torch.Tensor):
+        """Soft superpoint labels: the share of a superpoint's first-stage points within r_o of the other cloud."""
+        def labels(a: ScanInput, b: ScanInput, T_ab):
+            moved = apply_transform(T_ab, a.first_points).cpu().numpy()
+            dist, _ = KDTree(b.first_points.cpu().numpy()).query(moved, k=1)
+            hit = torch.from_numpy((dist < self.cfg.r_o).astype(np.float32)).to(a.xyz.device)
+            n = len(a.xyz)
+            total = hit.new_zeros(n).index_add_(0, a.dense_of_first, hit)
+            count = torch.bincount(a.dense_of_first, minlength=n).clamp(min=1)
+            return total / count
+        with torch.no_grad():
+            return labels(src, tgt, T), labels(tgt, src, torch.linalg.inv(T))
+
+    def loss(self, out: dict, src: ScanInput, tgt: ScanInput, T: torch.Tensor) -> dict:
+        """T (4, 4) ground truth T_target_source. Returns the three losses and their weighted sum 'loss'."""
+        c = self.cfg
+        T = T.to(out['src_xyz'])
+        lab_x, lab_y = self.overlap_labels(src, tgt, T)
+        T_inv = torch.linalg.inv(T)
+        l_o = losses.overlap_loss(out['src_overlap'], lab_x) + losses.overlap_loss(out['tgt_overlap'], lab_y)
+        l_c = (losses.correspondence_loss(out['src_corr'], out['src_xyz'], T, lab_x)
+               + losses.correspondence_loss(out['tgt_corr'], out['tgt_xyz'], T_inv, lab_y))
+        fx = nn.functional.normalize(out['src_feats'], dim=-1)
+        fy = nn.functional.normalize(out['tgt_feats'], dim=-1)
+        l_f = (losses.info_nce_loss(fx, fy, out['src_xyz'], out['tgt_xyz'], T, self.feat_proj, c.m, 2 * c.m)
+               + losses.info_nce_loss(fy, fx, out['tgt_xyz'], out['src_xyz'], T_inv, self.feat_proj.t(), c.m,
+                                      2 * c.m))
+        total = l_o + c.lambda_corr * l_c + c.lambda_feat * l_f
+        return dict(loss=total, overlap=l_o.detach(), corr=l_c.detach(), feat=l_f.detach(),
+                    overlap_ratio=(lab_x.mean() + lab_y.mean()).detach() / 2)

@@ -1,0 +1,108 @@
+"""Point pyramid for the KPConv backbone, computed outside the autograd graph (numpy + pykdtree).
+
+Rigid KPConv influence weights depend only on geometry, so they are computed here once per scan and stage and
+shared by every convolution of that stage: the network itself only gathers features and multiplies.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from pykdtree.kdtree import KDTree
+
+from ptt_ros.model.config import BackboneConfig
+
+
+def grid_subsample(points: np.ndarray, voxel: float):
+    """Barycentres of the occupied cells of a `voxel` grid.
+
+    points: (N, 3) float. Returns (centres (M, 3) float32, cell (N,) int64: the centre index of each input point).
+    """
+    cells = np.floor(points / voxel).astype(np.int64)
+    cells -= cells.min(axis=0)
+    dims = cells.max(axis=0) + 1
+    key = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
+    _, cell, counts = np.unique(key, return_inverse=True, return_counts=True)
+    sums = np.stack([np.bincount(cell, points[:, i], minlength=len(counts)) for i in range(3)], axis=1)
+    return (sums / counts[:, None]).astype(np.float32), cell
+
+
+def radius_neighbors(support: np.ndarray, queries: np.ndarray, radius: float, k: int) -> np.ndarray:
+    """Up to k nearest support points within radius of each query: (Q, k) int64, missing = len(support)."""
+    k = min(k, len(support))
+    _, idx = KDTree(support).query(queries, k=k, distance_upper_bound=radius)
+    idx = idx.reshape(len(queries), k).astype(np.int64)
+    idx[idx >= len(support)] = len(support)
+    return idx
+
+
+def kernel_points(count: int) -> np.ndarray:
+    """A fixed rigid kernel on the unit ball: the centre plus points spread on a sphere (Fibonacci lattice).
+
+    Returns (count, 3) float32 with radius 1 for all but the first point.
+    """
+    n = count - 1
+    i = np.arange(n) + 0.5
+    polar = np.arccos(1 - 2 * i / n)
+    azimuth = np.pi * (1 + 5 ** 0.5) * i
+    shell = np.stack([np.cos(azimuth) * np.sin(polar), np.sin(azimuth) * np.sin(polar), np.cos(polar)], axis=1)
+    return np.concatenate([np.zeros((1, 3)), shell]).astype(np.float32)
+
+
+def kernel_influence(support: np.ndarray, queries: np.ndarray, neighbors: np.ndarray, voxel: float,
+                     cfg: BackboneConfig) -> np.ndarray:
+    """Linear correlation of each neighbour with each kernel point, divided by the valid neighbour count.
+
+    Returns (Q, K, P) float32; padded neighbours get weight 0. Kernel shell radius: 0.5 * conv_radius voxels.
+    """
+    kp = kernel_points(cfg.kernel_points) * (0.5 * cfg.conv_radius * voxel)
+    padded = np.concatenate([support, np.full((1, 3), 1e6, np.float32)])
+    rel = padded[neighbors] - queries[:, None, :]                        # (Q, K, 3)
+    sq = (rel ** 2).sum(-1, keepdims=True) + (kp ** 2).sum(-1) - 2.0 * (rel @ kp.T)  # (Q, K, P)
+    dist = np.sqrt(np.maximum(sq, 0.0))
+    weight = np.maximum(1.0 - dist / (cfg.kernel_extent * voxel), 0.0)
+    valid = (neighbors < len(support)).sum(axis=1).clip(min=1)
+    return (weight / valid[:, None, None]).astype(np.float32)
+
+
+@dataclass
+class Pyramid:
+    """Per backbone stage s: points[s] (N_s, 3); conv_nbr[s] (N_s, K) into points[s] (pad N_s) with
+    conv_w[s] (N_s, K, P); for s >= 1, pool_nbr[s] (N_s, K) into points[s-1] (pad N_{s-1}) with pool_w[s];
+    cell[s] (N_{s-1},) the stage-s point that holds each stage-(s-1) point (cell[0] is None)."""
+    points: list
+    conv_nbr: list
+    conv_w: list
+    pool_nbr: list
+    pool_w: list
+    cell: list
+
+    def to(self, device) -> 'Pyramid':
+        move = lambda xs: [None if x is None else x.to(device) for x in xs]  # noqa: E731
+        return Pyramid(move(self.points), move(self.conv_nbr), move(self.conv_w), move(self.pool_nbr),
+                       move(self.pool_w), move(self.cell))
+
+
+def build_pyramid(points: np.ndarray, cfg: BackboneConfig) -> Pyramid:
+    """points: (N, 3) float, already on the first voxel grid. Returns a CPU Pyramid of torch tensors."""
+    pts = [np.ascontiguousarray(points, dtype=np.float32)]
+    cells = [None]
+    for s in range(1, cfg.num_stages):
+        centres, cell = grid_subsample(pts[-1], cfg.first_voxel * 2 ** s)
+        pts.append(centres)
+        cells.append(cell)
+    conv_nbr, conv_w, pool_nbr, pool_w = [], [], [], []
+    for s, p in enumerate(pts):
+        voxel = cfg.first_voxel * 2 ** s
+        nbr = radius_neighbors(p, p, cfg.conv_radius * voxel, cfg.max_neighbors)
+        conv_nbr.append(nbr)
+        conv_w.append(kernel_influence(p, p, nbr, voxel, cfg))
+        if s == 0:
+            pool_nbr.append(None)
+            pool_w.append(None)
+            continue
+        prev_voxel = voxel / 2
+        nbr = radius_neighbors(pts[s - 1], p, cfg.conv_radius * prev_voxel, cfg.max_neighbors)
+        pool_nbr.append(nbr)
+        pool_w.append(kernel_influence(pts[s - 1], p, nbr, prev_voxel, cfg))
+    as_t = lambda xs: [None if x is None else torch.from_numpy(x) for x in xs]  # noqa: E731
+    return Pyramid(as_t(pts), as_t(conv_nbr), as_t(conv_w), as_t(pool_nbr), as_t(pool_w), as_t(cells))
