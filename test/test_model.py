@@ -1,0 +1,199 @@
+"""The Point Tree Transformer: PTA vs full attention, tree invariants, Procrustes, the full network."""
+import numpy as np
+import pytest
+import torch
+
+from ptt_ros.errors import UserError
+from ptt_ros.model import PointTreeTransformer, PTTConfig
+from ptt_ros.model.attention import PointTreeAttention
+from ptt_ros.model.device import resolve_device
+from ptt_ros.model.procrustes import apply_transform, weighted_procrustes
+from ptt_ros.model.tree import build_tree
+
+
+def random_cloud(n, seed, extent=40.0):
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(-extent, extent, (n, 3)).astype(np.float32)
+    pts[:, 2] *= 0.1
+    return pts
+
+
+def random_rigid(seed):
+    rng = np.random.default_rng(seed)
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    w, x, y, z = q
+    R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                  [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                  [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = rng.uniform(-5, 5, 3)
+    return torch.tensor(T, dtype=torch.float64)
+
+
+# ---- tree -------------------------------------------------------------------------------------------------
+def test_tree_invariants():
+    pts = random_cloud(500, 0)
+    tree = build_tree(pts, voxel=6.0, layers=3, group_factor=2)
+    assert tree.num_layers == 3
+    assert torch.equal(tree.coords[-1], torch.from_numpy(pts)[tree.order])
+    assert sorted(tree.order.tolist()) == list(range(500))
+    for l in range(1, 3):
+        parent = tree.parent[l]
+        n_c = len(tree.coords[l - 1])
+        assert parent.shape == (len(tree.coords[l]),)           # exactly one parent each
+        assert int(parent.min()) >= 0 and int(parent.max()) < n_c
+        assert torch.unique(parent).numel() == n_c              # no childless coarse node
+        # coarse coordinates are the means of their children
+        for i in range(n_c):
+            kids = tree.coords[l][parent == i]
+            assert torch.allclose(tree.coords[l - 1][i], kids.mean(0), atol=1e-4)
+        # children and parent indices agree, both ways
+        children = tree.children[l - 1][:-1]
+        n_d = len(tree.coords[l])
+        for i in range(n_c):
+            kids = children[i][children[i] < n_d]
+            assert torch.equal(kids, torch.nonzero(parent == i).flatten())
+        assert (tree.children[l - 1][-1] == n_d).all()          # the padding row
+    assert len(tree.coords[0]) < len(tree.coords[1]) < len(tree.coords[2])
+
+
+# ---- attention --------------------------------------------------------------------------------------------
+@pytest.mark.parametrize('same', [True, False])
+def test_pta_equals_full_attention_when_s_covers_all_keys(same):
+    torch.manual_seed(0)
+    d = 32
+    tx = build_tree(random_cloud(300, 1), 8.0, 3)
+    ty = tx if same else build_tree(random_cloud(260, 2), 8.0, 3)
+    fx = [torch.randn(len(c), d, dtype=torch.float64) for c in tx.coords]
+    fy = fx if same else [torch.randn(len(c), d, dtype=torch.float64) for c in ty.coords]
+    s = max(len(c) for c in tx.coords + ty.coords)
+    pta = PointTreeAttention(d, 4, top_s=s, mode='pta').double()
+    full = PointTreeAttention(d, 4, top_s=s, mode='full').double()
+    full.load_state_dict(pta.state_dict())
+    px, py = pta(tx, fx, ty, fy, same=same)
+    qx, qy = full(tx, fx, ty, fy, same=same)
+    assert torch.allclose(px, qx, atol=1e-5)
+    assert torch.allclose(py, qy, atol=1e-5)
+    # with a small S the attention really is restricted, so the result differs
+    sparse = PointTreeAttention(d, 4, top_s=2, mode='pta').double()
+    sparse.load_state_dict(pta.state_dict())
+    assert not torch.allclose(sparse(tx, fx, ty, fy, same=same)[0], qx, atol=1e-3)
+
+
+def test_densest_pta_layer_is_plain_attention_of_guided_features():
+    """With S covering everything, the densest output equals MA(Psi_X, Psi_Y) computed by hand."""
+    torch.manual_seed(1)
+    d = 16
+    tx, ty = build_tree(random_cloud(120, 3), 8.0, 2), build_tree(random_cloud(100, 4), 8.0, 2)
+    fx = [torch.randn(len(c), d, dtype=torch.float64) for c in tx.coords]
+    fy = [torch.randn(len(c), d, dtype=torch.float64) for c in ty.coords]
+    pta = PointTreeAttention(d, 2, top_s=1000).double()
+    out_x, _ = pta(tx, fx, ty, fy)
+    mha = pta.mha
+    phi_x0 = mha.full(fx[0], fy[0])[0]
+    phi_y0 = mha.full(fy[0], fx[0])[0]
+    psi_x = fx[1] + phi_x0[tx.parent[1]]
+    psi_y = fy[1] + phi_y0[ty.parent[1]]
+    q = mha.split(mha.q(psi_x)).transpose(0, 1)
+    k = mha.split(mha.k(psi_y)).transpose(0, 1)
+    v = mha.split(mha.v(psi_y)).transpose(0, 1)
+    attn = torch.softmax(q @ k.transpose(1, 2) / np.sqrt(mha.dh), -1)
+    expected = mha.out((attn @ v).transpose(0, 1).flatten(1))
+    assert torch.allclose(out_x, expected, atol=1e-8)
+
+
+# ---- Procrustes -------------------------------------------------------------------------------------------
+def test_procrustes_recovers_transform_and_ignores_zero_weight_outliers():
+    for seed in range(5):
+        T = random_rigid(seed)
+        src = torch.tensor(random_cloud(200, seed + 10), dtype=torch.float64)
+        dst = apply_transform(T, src)
+        assert torch.allclose(weighted_procrustes(src, dst, torch.ones(200, dtype=torch.float64)), T, atol=1e-9)
+        w = torch.ones(200, dtype=torch.float64)
+        outliers = torch.from_numpy(np.random.default_rng(seed).choice(200, 60, replace=False))
+        dst_bad = dst.clone()
+        dst_bad[outliers] += torch.randn(60, 3, dtype=torch.float64) * 20
+        w[outliers] = 0
+        assert torch.allclose(weighted_procrustes(src, dst_bad, w), T, atol=1e-9)
+        # with the outliers weighted in, the estimate is off: the weights really matter
+        assert not torch.allclose(weighted_procrustes(src, dst_bad, torch.ones_like(w)), T, atol=1e-2)
+
+
+def test_procrustes_never_returns_a_reflection():
+    src = torch.tensor(random_cloud(100, 7), dtype=torch.float64)
+    mirrored = src * torch.tensor([1.0, 1.0, -1.0], dtype=torch.float64)
+    R = weighted_procrustes(src, mirrored, torch.ones(100, dtype=torch.float64))[:3, :3]
+    assert torch.det(R) == pytest.approx(1.0, abs=1e-9)
+    assert torch.allclose(R @ R.t(), torch.eye(3, dtype=torch.float64), atol=1e-9)
+
+
+# ---- the whole network ------------------------------------------------------------------------------------
+def scan_pair(n=20000, seed=0):
+    rng = np.random.default_rng(seed)
+    ground = np.c_[rng.uniform(-40, 40, (n // 2, 2)), rng.normal(-1.7, 0.03, n // 2)]
+    walls = np.c_[rng.uniform(-40, 40, n // 2), rng.choice([-8.0, 9.0], n // 2), rng.uniform(-1.7, 4, n // 2)]
+    walls[::3, [0, 1]] = walls[::3, [1, 0]]
+    src = np.r_[ground, walls].astype(np.float32)
+    yaw = 0.2
+    T = np.eye(4)
+    T[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+    T[:3, 3] = [1.5, -0.5, 0.0]
+    tgt = (src @ T[:3, :3].T + T[:3, 3]).astype(np.float32) + rng.normal(0, 0.02, src.shape).astype(np.float32)
+    return src, tgt, torch.tensor(T)
+
+
+def test_forward_backward_on_20k_point_scans():
+    torch.manual_seed(0)
+    model = PointTreeTransformer(PTTConfig.cpu())
+    assert model.parameter_count() > 100_000
+    src, tgt, T = scan_pair()
+    a, b = model.prepare(src), model.prepare(tgt)
+    out = model(a, b)
+    m, n = len(a.xyz), len(b.xyz)
+    assert out['src_corr'].shape == (m, 3) and out['tgt_corr'].shape == (n, 3)
+    assert out['src_overlap'].shape == (m,) and out['tgt_overlap'].shape == (n,)
+    assert out['src_feats'].shape == (m, model.cfg.d_model)
+    assert out['transform'].shape == (4, 4)
+    losses = model.loss(out, a, b, T)
+    assert torch.isfinite(losses['loss'])
+    assert 0.5 < float(losses['overlap_ratio']) <= 1.0
+    losses['loss'].backward()
+    grads = [p.grad for p in model.parameters() if p.requires_grad]
+    assert all(g is not None and torch.isfinite(g).all() for g in grads)
+    assert sum(float(g.abs().sum()) for g in grads) > 0
+
+
+def test_model_is_deterministic_for_a_seed():
+    src, tgt, _ = scan_pair(6000, seed=3)
+    outs = []
+    for _ in range(2):
+        torch.manual_seed(42)
+        model = PointTreeTransformer(PTTConfig.cpu())
+        with torch.no_grad():
+            outs.append(model(model.prepare(src), model.prepare(tgt)))
+    for key in ('src_corr', 'tgt_overlap', 'transform'):
+        assert torch.equal(outs[0][key], outs[1][key])
+
+
+def test_standard_attention_variant_runs():
+    cfg = PTTConfig.cpu()
+    cfg.attention = 'standard'
+    cfg.num_layers = 1
+    model = PointTreeTransformer(cfg)
+    src, tgt, _ = scan_pair(4000, seed=5)
+    with torch.no_grad():
+        out = model(model.prepare(src), model.prepare(tgt))
+    assert torch.isfinite(out['transform']).all()
+
+
+def test_cuda_request_fails_clearly_without_cuda():
+    if torch.cuda.is_available():
+        assert resolve_device('cuda').type == 'cuda'
+        return
+    with pytest.raises(UserError, match='CUDA is not available'):
+        resolve_device('cuda')
+    with pytest.raises(UserError, match='unknown device'):
+        resolve_device('tpu')
+    assert resolve_device('auto').type == 'cpu'
