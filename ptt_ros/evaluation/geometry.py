@@ -1,0 +1,64 @@
+"""Small SE(3) helpers for evaluation: rotation angles, relative motions, rigid alignment (Umeyama, no scale)."""
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+
+def rotation_angle(rotation):
+    """Angle (radians) of rotation matrices (..., 3, 3).
+
+    The matrices are first projected onto SO(3) (scipy), so that slightly non-orthonormal input (poses stored in
+    text with 6-7 digits) gives no bias at small angles, where arccos((trace - 1) / 2) is ill-conditioned.
+    """
+    rotation = np.asarray(rotation, dtype=np.float64)
+    angles = Rotation.from_matrix(rotation.reshape(-1, 3, 3)).magnitude()
+    return angles.reshape(rotation.shape[:-2]) if rotation.ndim > 2 else float(angles[0])
+
+
+def invert(transforms):
+    """Inverse of rigid transforms (..., 4, 4) without a general matrix inverse."""
+    transforms = np.asarray(transforms, dtype=np.float64)
+    out = np.zeros_like(transforms)
+    rot_t = np.swapaxes(transforms[..., :3, :3], -1, -2)
+    out[..., :3, :3] = rot_t
+    out[..., :3, 3] = -np.einsum('...ij,...j->...i', rot_t, transforms[..., :3, 3])
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def relative(poses, i, j):
+    """T_i_j = inv(pose_i) @ pose_j for index arrays i, j into poses (M, 4, 4): (K, 4, 4)."""
+    poses = np.asarray(poses, dtype=np.float64)
+    return invert(poses[i]) @ poses[j]
+
+
+def chain(relatives):
+    """Relative motions (K, 4, 4), T_{k-1}_k, -> poses (K + 1, 4, 4) in the first frame, starting at identity."""
+    poses = [np.eye(4)]
+    for step in np.asarray(relatives, dtype=np.float64).reshape(-1, 4, 4):
+        poses.append(poses[-1] @ step)
+    return np.stack(poses)
+
+
+def rebase(poses):
+    """Poses (M, 4, 4) expressed in the frame of the first one: inv(pose_0) @ pose_i."""
+    poses = np.asarray(poses, dtype=np.float64)
+    return invert(poses[:1]) @ poses
+
+
+def umeyama_alignment(source, target):
+    """The rigid (R, t), no scale, minimising sum |R @ source_k + t - target_k|^2 over points (K, 3) each.
+
+    Umeyama (1991) with the reflection correction; returns a (4, 4) transform target <- source.
+    """
+    source = np.asarray(source, dtype=np.float64)
+    target = np.asarray(target, dtype=np.float64)
+    mu_s, mu_t = source.mean(axis=0), target.mean(axis=0)
+    covariance = (target - mu_t).T @ (source - mu_s) / len(source)
+    u, _, vt = np.linalg.svd(covariance)
+    sign = np.eye(3)
+    if np.linalg.det(u) * np.linalg.det(vt) < 0:
+        sign[2, 2] = -1.0
+    out = np.eye(4)
+    out[:3, :3] = u @ sign @ vt
+    out[:3, 3] = mu_t - out[:3, :3] @ mu_s
+    return out
