@@ -1,0 +1,98 @@
+"""Ray casting a spinning LiDAR against a scene mesh (Open3D RaycastingScene, CPU).
+
+Per ray: first hit, range noise, random and material dropout (glass, foliage, mesh fences), pass-through returns,
+weak-return loss at grazing incidence and long range, intensity from reflectivity and incidence angle.
+"""
+import numpy as np
+import open3d as o3d
+
+from ptt_ros.data.sim.mesh import MATERIALS
+
+
+class LidarScanner:
+    """Scans a fixed scene: `scan(pose, rng)` -> (N, 4) float32 x, y, z, intensity in the sensor frame.
+
+    vertices (V, 3), triangles (T, 3), material (T,), reflectivity (T,) as from scene.build_scene.
+    """
+
+    def __init__(self, vertices, triangles, material, reflectivity, sensor, threads=2, beam_gain=None):
+        self.sensor = sensor
+        self.threads = threads
+        self.scene = o3d.t.geometry.RaycastingScene()
+        self.scene.add_triangles(o3d.core.Tensor(np.ascontiguousarray(vertices, dtype=np.float32)),
+                                 o3d.core.Tensor(np.ascontiguousarray(triangles, dtype=np.uint32)))
+        self.material = np.asarray(material)
+        self.reflectivity = np.asarray(reflectivity, dtype=np.float32)
+        self.drop = np.array([m.drop for m in MATERIALS], dtype=np.float32)
+        self.pass_prob = np.array([m.pass_prob for m in MATERIALS], dtype=np.float32)
+        self.pass_range = np.array([m.pass_range for m in MATERIALS], dtype=np.float32)
+        self.depth_sigma = np.array([m.depth_sigma for m in MATERIALS], dtype=np.float32)
+        elevation = np.radians(np.asarray(sensor.elevations_deg, dtype=np.float64))
+        self._cos_el, self._sin_el = np.cos(elevation)[:, None], np.sin(elevation)[:, None]
+        self.beam_gain = (np.ones(sensor.beams, np.float32) if beam_gain is None else
+                          np.asarray(beam_gain, np.float32))
+
+    def directions(self, azimuth_offset):
+        """(B, C, 3) float64 unit directions in the sensor frame (x forward, z up)."""
+        c = self.sensor.columns
+        # Velodynes spin clockwise seen from above: the firing at column k looks at azimuth -2 pi k / C.
+        azimuth = azimuth_offset - 2.0 * np.pi * np.arange(c) / c
+        out = np.empty((self.sensor.beams, c, 3))
+        out[..., 0] = self._cos_el * np.cos(azimuth)
+        out[..., 1] = self._cos_el * np.sin(azimuth)
+        out[..., 2] = self._sin_el
+        return out
+
+    def scan(self, pose, rng, next_pose=None):
+        """pose (4, 4) world <- sensor at the sweep start; next_pose: pose one sweep later for motion distortion
+        (points are then given in the sweep-start frame, as a raw driver would). -> (N, 4) float32."""
+        sensor = self.sensor
+        dirs = self.directions(rng.uniform(0.0, 2.0 * np.pi / sensor.columns))
+        rot, origin = pose[:3, :3], pose[:3, 3]
+        if next_pose is None:
+            world_dirs = dirs @ rot.T
+            origins = np.broadcast_to(origin, world_dirs.shape)
+        else:
+            rel = np.linalg.inv(pose) @ next_pose
+            frac = np.arange(sensor.columns) / sensor.columns
+            col_rot, col_t = _interpolate(rel, frac)                       # (C, 3, 3), (C, 3) in sweep-start frame
+            local_dirs = np.einsum('cij,bcj->bci', col_rot, dirs)
+            local_orig = np.broadcast_to(col_t, dirs.shape)
+            world_dirs = local_dirs @ rot.T
+            origins = local_orig @ rot.T + origin
+        rays = np.concatenate([origins, world_dirs], -1).reshape(-1, 6).astype(np.float32)
+        hit = self.scene.cast_rays(o3d.core.Tensor(rays), nthreads=self.threads)
+        rng_t = hit['t_hit'].numpy()
+        ok = np.isfinite(rng_t) & (rng_t >= sensor.min_range) & (rng_t <= sensor.max_range)
+        index = np.flatnonzero(ok)
+        r = rng_t[index].astype(np.float64)
+        prim = hit['primitive_ids'].numpy()[index]
+        normals = hit['primitive_normals'].numpy()[index]
+        ray_dirs = rays[index, 3:]
+        cos_inc = np.abs(np.einsum('ij,ij->i', normals, ray_dirs)).clip(0.0, 1.0)
+        mat = self.material[prim]
+        refl = self.reflectivity[prim]
+        n = len(index)
+        u = rng.random((4, n), dtype=np.float32)
+        signal = refl * (0.2 + 0.8 * cos_inc) * np.minimum(1.0, (40.0 / r) ** 2)
+        keep = (u[0] >= sensor.dropout + self.drop[mat]) & (signal >= 0.01) & (u[1] >= 0.5 * (cos_inc < 0.03))
+        passed = u[2] < self.pass_prob[mat]
+        r = r + passed * u[3] * self.pass_range[mat]
+        r = r + rng.standard_normal(n) * np.hypot(sensor.range_sigma, self.depth_sigma[mat])
+        beam = index // sensor.columns
+        intensity = refl * (0.25 + 0.75 * cos_inc) * self.beam_gain[beam] * (1.0 + 0.05 * rng.standard_normal(n))
+        intensity = np.round(np.clip(intensity, 0.0, 0.99), 2)
+        if next_pose is None:
+            xyz = dirs.reshape(-1, 3)[index] * r[:, None]
+        else:
+            xyz = local_orig.reshape(-1, 3)[index] + local_dirs.reshape(-1, 3)[index] * r[:, None]
+        out = np.concatenate([xyz, intensity[:, None]], 1)[keep]
+        return out.astype(np.float32)
+
+
+def _interpolate(rel, frac):
+    """Poses at fractions frac (C,) of the motion rel (4, 4): rotations (C, 3, 3) and translations (C, 3)."""
+    from scipy.spatial.transform import Rotation
+    rotvec = Rotation.from_matrix(rel[:3, :3]).as_rotvec()
+    rots = Rotation.from_rotvec(frac[:, None] * rotvec[None]).as_matrix()
+    return rots, frac[:, None] * rel[:3, 3][None]
