@@ -49,6 +49,7 @@ class Simulator:
         self.scanner = LidarScanner(*self.mesh, self.sensor, threads=threads,
                                     beam_gain=rngs[4].uniform(0.85, 1.15, self.sensor.beams))
         self.poses = np.linalg.inv(self.world_poses[0]) @ self.world_poses[:self.frames]
+        self.poses[0] = np.eye(4)
         self.times = np.arange(self.frames) / rate
 
     def _arc_length_reached(self):
