@@ -1,5 +1,5 @@
 """The Point Tree Transformer in pure PyTorch (no ROS, no file I/O)."""
 from ptt_ros.model.config import BackboneConfig, PROFILES, PTTConfig
-from ptt_ros.model.network import PointTreeTransformer, ScanInput
+from ptt_ros.model.network import PointTreeTransformer, ScanInput, prepare_scan
 
-__all__ = ['BackboneConfig', 'PROFILES', 'PTTConfig', 'PointTreeTransformer', 'ScanInput']
+__all__ = ["BackboneConfig", "PROFILES", "PTTConfig", "PointTreeTransformer", "ScanInput", "prepare_scan"]

@@ -38,6 +38,27 @@ class ScanInput:
         return ScanInput(self.pyramid.to(device), self.tree.to(device), self.dense_of_first.to(device))
 
 
+def prepare_scan(points: np.ndarray, cfg: PTTConfig, seed: int = 0) -> ScanInput:
+    """points (N, >=3) float, finite -> ScanInput on the CPU: first voxel grid, cap of cfg.max_points (a seeded
+    random subset), backbone pyramid, tree. Needs only the config, so data loaders run it in workers."""
+    xyz = np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float32)
+    first, _ = grid_subsample(xyz, cfg.backbone.first_voxel)
+    if len(first) > cfg.max_points:
+        keep = np.random.default_rng(seed).choice(len(first), cfg.max_points, replace=False)
+        first = first[np.sort(keep)]
+    if len(first) < 8:
+        raise ValueError(f'too few points after the {cfg.backbone.first_voxel} m voxel grid: {len(first)}')
+    pyr = build_pyramid(first, cfg.backbone)
+    tree = build_tree(pyr.points[-1].numpy(), cfg.tree_voxel_scale * cfg.m, cfg.tree_layers, cfg.group_factor,
+                      dense_voxel=cfg.m)
+    owner = torch.arange(len(first))
+    for cell in pyr.cell[1:]:
+        owner = cell[owner]
+    rank = torch.empty_like(tree.order)
+    rank[tree.order] = torch.arange(len(tree.order))
+    return ScanInput(pyr, tree, rank[owner])
+
+
 class PointTreeTransformer(nn.Module):
     def __init__(self, cfg: PTTConfig = None):
         super().__init__()
@@ -54,25 +75,8 @@ class PointTreeTransformer(nn.Module):
         return sum(p.numel() for p in self.parameters())
 
     # ---- outside autograd -------------------------------------------------------------------------------
-    def prepare(self, points: np.ndarray, seed: int = 0) -> ScanInput:
-        """points (N, >=3) float, finite -> ScanInput on the CPU (first voxel grid, cap, pyramid, tree)."""
-        c = self.cfg
-        xyz = np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float32)
-        first, _ = grid_subsample(xyz, c.backbone.first_voxel)
-        if len(first) > c.max_points:
-            keep = np.random.default_rng(seed).choice(len(first), c.max_points, replace=False)
-            first = first[np.sort(keep)]
-        if len(first) < 8:
-            raise ValueError(f'too few points after the {c.backbone.first_voxel} m voxel grid: {len(first)}')
-        pyr = build_pyramid(first, c.backbone)
-        tree = build_tree(pyr.points[-1].numpy(), c.tree_voxel_scale * c.m, c.tree_layers, c.group_factor,
-                          dense_voxel=c.m)
-        owner = torch.arange(len(first))
-        for cell in pyr.cell[1:]:
-            owner = cell[owner]
-        rank = torch.empty_like(tree.order)
-        rank[tree.order] = torch.arange(len(tree.order))
-        return ScanInput(pyr, tree, rank[owner])
+    def prepare(self, points: np.ndarray, seed: int = 0) -> 'ScanInput':
+        return prepare_scan(points, self.cfg, seed)
 
     # ---- network ---------------------------------------------------------------------------------------
     def embed(self, scan: ScanInput) -> torch.Tensor:

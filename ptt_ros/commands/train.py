@@ -1,0 +1,25 @@
+"""`ptt train --config config/train_<name>.yaml [--resume]`."""
+from ptt_ros.training.config import load_train_config
+
+
+def add_arguments(parser):
+    parser.add_argument('--config', required=True, help='training YAML, e.g. config/train_cpu.yaml')
+    parser.add_argument('--resume', action='store_true', help='continue from <out_dir>/checkpoint.pt')
+    parser.add_argument('--max-steps', type=int, default=None, help='stop after this many more steps')
+    parser.add_argument('--max-minutes', type=float, default=None, help='stop (with a checkpoint) after this long')
+    parser.add_argument('--device', default=None, help='override the config: cpu, cuda, auto')
+    parser.add_argument('--out-dir', default=None, help='override the config output folder')
+
+
+def run(args):
+    from ptt_ros.training.trainer import Trainer
+    cfg = load_train_config(args.config)
+    if args.device:
+        cfg.device = args.device
+    if args.out_dir:
+        cfg.out_dir = args.out_dir
+    trainer = Trainer(cfg, resume=args.resume)
+    step = trainer.run(max_steps=args.max_steps, max_minutes=args.max_minutes)
+    if trainer.rank == 0:
+        print(f'stopped at step {step}; checkpoint {trainer.checkpoint_path}')
+    return 0

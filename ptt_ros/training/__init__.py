@@ -1,0 +1,1 @@
+"""Training the Point Tree Transformer: configs, pair sampling with augmentation, the resumable loop."""

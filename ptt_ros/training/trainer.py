@@ -1,0 +1,200 @@
+"""The resumable training loop: AdamW with a halving schedule, wall-clock and signal checkpoints, CSV log,
+periodic validation, optional DDP (torchrun; gloo on CPU, NCCL on CUDA)."""
+import csv
+import os
+import random
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+
+from ptt_ros.evaluation.pairwise import pair_errors, summarize_pairs
+from ptt_ros.model import PointTreeTransformer, prepare_scan
+from ptt_ros.model.device import resolve_device
+from ptt_ros.training.config import TrainConfig
+from ptt_ros.training.data import TrainPairs, resolve_sources, validation_pairs
+from ptt_ros.weights import save_weights
+
+LOG_FIELDS = ['step', 'wall_s', 'lr', 'loss', 'overlap', 'corr', 'feat', 'overlap_ratio', 'steps_per_s']
+
+
+def _rng_state():
+    return dict(torch=torch.get_rng_state(), numpy=np.random.get_state()[1].tolist(),
+                numpy_pos=int(np.random.get_state()[2]), python=list(random.getstate()[1]))
+
+
+def _set_rng_state(state):
+    torch.set_rng_state(state['torch'])
+    np.random.set_state(('MT19937', np.array(state['numpy'], dtype=np.uint32), state['numpy_pos']))
+    random.setstate((3, tuple(state['python']), None))
+
+
+class Trainer:
+    def __init__(self, cfg: TrainConfig, resume: bool = False):
+        self.cfg = cfg
+        self.distributed = int(os.environ.get('WORLD_SIZE', '1')) > 1
+        self.rank, self.world = 0, 1
+        self.device = resolve_device(cfg.device)
+        if self.distributed:
+            backend = 'nccl' if self.device.type == 'cuda' else 'gloo'
+            dist.init_process_group(backend)
+            self.rank, self.world = dist.get_rank(), dist.get_world_size()
+            if self.device.type == 'cuda':
+                self.device = torch.device('cuda', int(os.environ.get('LOCAL_RANK', 0)))
+        torch.set_num_threads(cfg.threads)
+        torch.manual_seed(cfg.seed)
+        self.out = Path(cfg.out_dir)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.model_cfg = cfg.model_config()
+        self.model = PointTreeTransformer(self.model_cfg).to(self.device)
+        self.net = self.model
+        if self.distributed:
+            self.net = torch.nn.parallel.DistributedDataParallel(
+                self.model, device_ids=[self.device.index] if self.device.type == 'cuda' else None)
+        self.optimizer = torch.optim.AdamW(self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self.scheduler = torch.optim.lr_scheduler.StepLR(self.optimizer, step_size=cfg.halve_every, gamma=0.5)
+        self.step = 0
+        self.wall = 0.0
+        self.best = None
+        self.stop_requested = False
+        self.checkpoint_path = self.out / 'checkpoint.pt'
+        if resume and self.checkpoint_path.is_file():
+            self._load_checkpoint()
+        self.train_sequences = resolve_sources(cfg.data.train, cfg.data.cache_dir)
+        self.val_sequences = resolve_sources(cfg.data.val, cfg.data.cache_dir) if cfg.data.val else []
+
+    # ---- checkpoints -------------------------------------------------------------------------------------
+    def _save_checkpoint(self):
+        if self.rank != 0:
+            return
+        state = dict(model=self.model.state_dict(), optimizer=self.optimizer.state_dict(),
+                     scheduler=self.scheduler.state_dict(), step=self.step, wall=self.wall, rng=_rng_state(),
+                     best=self.best, model_config=self.model_cfg.to_dict())
+        tmp = self.checkpoint_path.with_suffix('.tmp')
+        torch.save(state, tmp)
+        os.replace(tmp, self.checkpoint_path)
+
+    def _load_checkpoint(self):
+        state = torch.load(self.checkpoint_path, map_location='cpu', weights_only=True)
+        self.model.load_state_dict(state['model'])
+        self.optimizer.load_state_dict(state['optimizer'])
+        self.scheduler.load_state_dict(state['scheduler'])
+        self.step, self.wall, self.best = state['step'], state['wall'], state.get('best')
+        _set_rng_state(state['rng'])
+
+    def _on_signal(self, signum, frame):
+        self.stop_requested = True
+
+    # ---- validation --------------------------------------------------------------------------------------
+    @torch.no_grad()
+    def validate(self) -> dict:
+        if not self.val_sequences:
+            return {}
+        self.model.eval()
+        pairs = validation_pairs(self.val_sequences, self.cfg.data)
+        est, gt, kinds = [], [], []
+        for src, tgt, T, is_global in pairs:
+            a = prepare_scan(src, self.model_cfg).to(self.device)
+            b = prepare_scan(tgt, self.model_cfg).to(self.device)
+            est.append(self.model(a, b)['transform'].double().cpu().numpy())
+            gt.append(T)
+            kinds.append(is_global)
+        self.model.train()
+        rre, rte, ok = pair_errors(np.array(est), np.array(gt))
+        kinds = np.array(kinds)
+        result = {}
+        for name, mask in (('odom', ~kinds), ('global', kinds)):
+            summary = summarize_pairs(rre[mask], rte[mask], ok[mask])
+            result.update({f'{name}_{k}': v for k, v in summary.items() if k in ('RR', 'RRE_deg', 'RTE_m')})
+            result[f'{name}_RTE_all_median'] = float(np.median(rte[mask])) if mask.any() else None
+        return result
+
+    # ---- loop --------------------------------------------------------------------------------------------
+    def run(self, max_steps=None, max_minutes=None):
+        cfg = self.cfg
+        end = min(cfg.steps, self.step + max_steps) if max_steps else cfg.steps
+        dataset = TrainPairs(self.train_sequences, cfg.data, self.model_cfg, seed=cfg.seed)
+        indices = range(self.step * self.world + self.rank, end * self.world, self.world)
+        loader = torch.utils.data.DataLoader(dataset, batch_size=None, sampler=indices, num_workers=cfg.workers,
+                                             persistent_workers=False, prefetch_factor=2 if cfg.workers else None)
+        old_handlers = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        log_path = self.out / 'log.csv'
+        new_log = not log_path.is_file()
+        log_file = open(log_path, 'a', newline='')
+        log = csv.DictWriter(log_file, fieldnames=LOG_FIELDS, extrasaction='ignore')
+        if new_log and self.rank == 0:
+            log.writeheader()
+        progress = None
+        if self.rank == 0:
+            from tqdm import tqdm
+            progress = tqdm(total=end, initial=self.step, desc=cfg.name, dynamic_ncols=True, mininterval=5)
+        last_ckpt = time.monotonic()
+        started = time.monotonic()
+        window = []
+        running = {}
+        self.model.train()
+        try:
+            for src, tgt, T, _ in loader:
+                t0 = time.monotonic()
+                src, tgt = src.to(self.device), tgt.to(self.device)
+                out = self.net(src, tgt)
+                losses = self.model.loss(out, src, tgt, T.to(self.device))
+                self.optimizer.zero_grad(set_to_none=True)
+                losses['loss'].backward()
+                torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.grad_clip)
+                self.optimizer.step()
+                self.scheduler.step()
+                self.step += 1
+                dt = time.monotonic() - t0
+                window.append(dt)
+                for k, v in losses.items():
+                    running[k] = running.get(k, 0.0) + float(v.detach())
+                if progress is not None:
+                    progress.update(1)
+                if self.rank == 0 and self.step % cfg.log_every == 0:
+                    n = len(window)
+                    row = {k: v / n for k, v in running.items()}
+                    elapsed = time.monotonic() - started
+                    row.update(step=self.step, wall_s=round(self.wall + elapsed, 1),
+                               lr=self.scheduler.get_last_lr()[0], steps_per_s=n / max(sum(window), 1e-9))
+                    log.writerow(row)
+                    log_file.flush()
+                    progress.set_postfix(loss=f"{row['loss']:.3f}", corr=f"{row['corr']:.2f}",
+                                         it_s=f"{row['steps_per_s']:.2f}")
+                    window, running = [], {}
+                if self.rank == 0 and cfg.val_every and self.step % cfg.val_every == 0:
+                    self._validate_and_export()
+                minutes = (time.monotonic() - started) / 60
+                due = time.monotonic() - last_ckpt > cfg.checkpoint_minutes * 60
+                if self.stop_requested or due or (max_minutes and minutes > max_minutes):
+                    self.wall += time.monotonic() - started
+                    started = time.monotonic()
+                    self._save_checkpoint()
+                    last_ckpt = time.monotonic()
+                    if self.stop_requested or (max_minutes and minutes > max_minutes):
+                        break
+        finally:
+            self.wall += time.monotonic() - started
+            self._save_checkpoint()
+            log_file.close()
+            if progress is not None:
+                progress.close()
+            for s, h in old_handlers.items():
+                signal.signal(s, h)
+            if self.distributed:
+                dist.destroy_process_group()
+        return self.step
+
+    def _validate_and_export(self):
+        metrics = self.validate()
+        line = ' '.join(f'{k}={v:.3f}' if isinstance(v, float) else f'{k}={v}' for k, v in metrics.items())
+        with open(self.out / 'val.log', 'a') as handle:
+            handle.write(f'step={self.step} wall_s={self.wall:.0f} {line}\n')
+        score = (metrics.get('odom_RR') or 0) + (metrics.get('global_RR') or 0)
+        save_weights(self.model, self.out / 'last.pt', extra=dict(step=self.step, validation=metrics))
+        if self.best is None or score >= self.best:
+            self.best = score
+            save_weights(self.model, self.out / 'best.pt', extra=dict(step=self.step, validation=metrics))
