@@ -1,0 +1,196 @@
+"""Registrar: the one entry point every tool uses.
+
+scan in -> preprocessing (finite points, range crop, voxel grid, cap) -> backbone (cached per scan) -> tree encoder
+-> decoder -> weighted Procrustes -> optional GICP refinement (small_gicp) -> quality gates -> RegistrationResult.
+"""
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import small_gicp
+import torch
+
+from ptt_ros.errors import UserError
+from ptt_ros.model import prepare_scan
+from ptt_ros.model.device import resolve_device
+from ptt_ros.model.procrustes import apply_transform
+from ptt_ros.model.pyramid import grid_subsample
+from ptt_ros.weights import load_weights
+
+REFINE_MODES = ('none', 'gicp')
+
+
+@dataclass
+class RegistrationResult:
+    """transform (4, 4) float64 T_target_source; success False when the quality gates reject the result.
+
+    overlap_source / overlap_target: overlap score (0..1) of each *preprocessed* point (`points_source`,
+    `points_target`: the cropped, voxelised clouds the network saw), from the superpoint that holds it.
+    confidence: 0..1 (mean overlap of the matched superpoints times their inlier share); inliers: number of
+    superpoint correspondences within `inlier_radius` of the estimate (or GICP inliers after refinement).
+    """
+    transform: np.ndarray
+    success: bool
+    confidence: float
+    inliers: int
+    overlap_source: np.ndarray = None
+    overlap_target: np.ndarray = None
+    points_source: np.ndarray = None
+    points_target: np.ndarray = None
+    network_transform: np.ndarray = None
+    refined: bool = False
+    fallback: bool = False
+    reason: str = ''
+    timings_ms: dict = field(default_factory=dict)
+
+
+@dataclass
+class PreparedScan:
+    """One scan after preprocessing and the backbone: reuse it when a scan is both source and target."""
+    points: np.ndarray            # (N, 3) float32 preprocessed points
+    scan: object                  # ScanInput on the registrar's device
+    feats: torch.Tensor           # (M, D) backbone features of the superpoints
+    timings_ms: dict
+    _gicp: tuple = None           # (small_gicp.PointCloud, small_gicp.KdTree), built on first use
+
+    def gicp_cloud(self, resolution, threads):
+        if self._gicp is None:
+            self._gicp = small_gicp.preprocess_points(self.points.astype(np.float64), resolution,
+                                                      num_threads=threads)
+        return self._gicp
+
+
+@dataclass
+class Preprocessing:
+    voxel_size: float = 0.3       # grid before the network (and the GICP resolution); 0 disables it
+    min_range: float = 0.0
+    max_range: float = 100.0
+    max_points: int = 60000
+
+    def validate(self):
+        if self.voxel_size < 0 or self.min_range < 0 or self.max_range <= self.min_range or self.max_points < 100:
+            raise UserError(f'invalid preprocessing {self}: need voxel_size >= 0, 0 <= min_range < max_range, '
+                            f'max_points >= 100')
+
+
+@dataclass
+class Gates:
+    min_confidence: float = 0.15
+    min_inlier_ratio: float = 0.2
+    inlier_radius: float = 0.0        # 0: the network's superpoint voxel m
+    min_gicp_inlier_ratio: float = 0.3
+
+
+class Registrar:
+    def __init__(self, model, device='cpu', refine='gicp', preprocessing: Preprocessing = None,
+                 gates: Gates = None, threads: int = 2):
+        if refine not in REFINE_MODES:
+            raise UserError(f"unknown refine '{refine}': expected one of {', '.join(REFINE_MODES)}")
+        self.device = resolve_device(device)
+        self.model = model.to(self.device).eval()
+        self.refine = refine
+        self.pre = preprocessing or Preprocessing()
+        self.pre.validate()
+        self.gates = gates or Gates()
+        self.threads = threads
+
+    @classmethod
+    def from_pretrained(cls, weights=None, device='auto', refine='gicp', voxel_size=0.3, min_range=0.0,
+                        max_range=100.0, max_points=60000, threads=2, **gate_kwargs):
+        """weights: path of a `.pt` with its `.json` card; None = the shipped default in weights/."""
+        dev = resolve_device(device)
+        model = load_weights(weights, device='cpu')
+        return cls(model, dev, refine, Preprocessing(voxel_size, min_range, max_range, max_points),
+                   Gates(**gate_kwargs), threads)
+
+    # ---- stages ----------------------------------------------------------------------------------------
+    def preprocess(self, points) -> np.ndarray:
+        """(N, >=3) array -> (K, 3) float32: finite, in range, on the voxel grid, at most max_points."""
+        pts = np.asarray(points)
+        if pts.ndim != 2 or pts.shape[1] < 3:
+            raise ValueError(f'expected an (N, 3) or (N, 4) array, got shape {pts.shape}')
+        xyz = pts[:, :3].astype(np.float32, copy=False)
+        xyz = xyz[np.isfinite(xyz).all(axis=1)]
+        r = np.linalg.norm(xyz, axis=1)
+        xyz = xyz[(r >= self.pre.min_range) & (r <= self.pre.max_range)]
+        if self.pre.voxel_size > 0 and len(xyz):
+            xyz, _ = grid_subsample(xyz, self.pre.voxel_size)
+        if len(xyz) > self.pre.max_points:
+            keep = np.random.default_rng(0).choice(len(xyz), self.pre.max_points, replace=False)
+            xyz = xyz[np.sort(keep)]
+        return np.ascontiguousarray(xyz, dtype=np.float32)
+
+    @torch.no_grad()
+    def prepare(self, points) -> PreparedScan:
+        t0 = time.perf_counter()
+        xyz = self.preprocess(points)
+        if len(xyz) < 100:
+            raise ValueError(f'too few points after preprocessing: {len(xyz)} (need 100)')
+        t1 = time.perf_counter()
+        scan = prepare_scan(xyz, self.model.cfg).to(self.device)
+        t2 = time.perf_counter()
+        feats = self.model.embed(scan)
+        t3 = time.perf_counter()
+        return PreparedScan(xyz, scan, feats, dict(preprocess=(t1 - t0) * 1e3, pyramid=(t2 - t1) * 1e3,
+                                                    backbone=(t3 - t2) * 1e3))
+
+    def refine_gicp(self, source: PreparedScan, target: PreparedScan, initial: np.ndarray):
+        """GICP from `initial`, coarse then fine. Returns (T_target_source (4, 4), inlier ratio of the source)."""
+        res = max(self.pre.voxel_size, 0.25)
+        tgt_cloud, tgt_tree = target.gicp_cloud(res, self.threads)
+        src_cloud, _ = source.gicp_cloud(res, self.threads)
+        T = np.asarray(initial, dtype=np.float64)
+        for max_dist in (3.0, 1.0):
+            result = small_gicp.align(tgt_cloud, src_cloud, tgt_tree, init_T_target_source=T,
+                                      registration_type='GICP', max_correspondence_distance=max_dist,
+                                      num_threads=self.threads, max_iterations=30)
+            T = result.T_target_source
+        return T, result.num_inliers / max(src_cloud.size(), 1)
+
+    @torch.no_grad()
+    def register_prepared(self, source: PreparedScan, target: PreparedScan, initial=None) -> RegistrationResult:
+        """Registers prepared scans. `initial` is ignored by the network (it needs no guess)."""
+        timings = {f'source_{k}': v for k, v in source.timings_ms.items()}
+        timings.update({f'target_{k}': v for k, v in target.timings_ms.items()})
+        t0 = time.perf_counter()
+        out = self.model(source.scan, target.scan, source.feats, target.feats)
+        T_net = out['transform'].double().cpu().numpy()
+        t1 = time.perf_counter()
+        timings['network'] = (t1 - t0) * 1e3
+        ov_x, ov_y = out['src_overlap'].sigmoid(), out['tgt_overlap'].sigmoid()
+        # consistency: how many weighted correspondences agree with the estimate
+        radius = self.gates.inlier_radius or self.model.cfg.m
+        T_t = torch.as_tensor(T_net, dtype=out['src_xyz'].dtype, device=out['src_xyz'].device)
+        res_x = (apply_transform(T_t, out['src_xyz']) - out['src_corr']).norm(dim=1)
+        res_y = (apply_transform(T_t, out['tgt_corr']) - out['tgt_xyz']).norm(dim=1)
+        w = torch.cat([ov_x, ov_y])
+        inlier = torch.cat([res_x, res_y]) < radius
+        inlier_ratio = float((w * inlier).sum() / w.sum().clamp(min=1e-6))
+        mean_overlap = float(w.mean())
+        confidence = float(np.sqrt(max(mean_overlap, 0.0) * inlier_ratio))
+        success, reason = True, ''
+        if confidence < self.gates.min_confidence:
+            success, reason = False, f'low confidence {confidence:.2f}'
+        elif inlier_ratio < self.gates.min_inlier_ratio:
+            success, reason = False, f'inconsistent correspondences (inlier share {inlier_ratio:.2f})'
+        T, refined, inliers = T_net, False, int(inlier.sum())
+        if self.refine == 'gicp':
+            t2 = time.perf_counter()
+            T, ratio = self.refine_gicp(source, target, T_net)
+            timings['gicp'] = (time.perf_counter() - t2) * 1e3
+            refined = True
+            inliers = int(round(ratio * len(source.points)))
+            if ratio < self.gates.min_gicp_inlier_ratio:
+                success, reason = False, f'GICP found few inliers ({ratio:.2f})'
+        timings['total'] = sum(v for k, v in timings.items() if k != 'total')
+        return RegistrationResult(
+            transform=T, success=success, confidence=confidence, inliers=inliers,
+            overlap_source=ov_x[source.scan.dense_of_first].cpu().numpy(),
+            overlap_target=ov_y[target.scan.dense_of_first].cpu().numpy(),
+            points_source=source.scan.first_points.cpu().numpy(),
+            points_target=target.scan.first_points.cpu().numpy(),
+            network_transform=T_net, refined=refined, reason=reason, timings_ms=timings)
+
+    def register(self, source, target) -> RegistrationResult:
+        """source, target: (N, 3) or (N, 4) float arrays. Returns T_target_source and its diagnostics."""
+        return self.register_prepared(self.prepare(source), self.prepare(target))
