@@ -27,13 +27,15 @@ class LidarScanner:
         self.pass_prob = np.array([m.pass_prob for m in MATERIALS], dtype=np.float32)
         self.pass_range = np.array([m.pass_range for m in MATERIALS], dtype=np.float32)
         self.depth_sigma = np.array([m.depth_sigma for m in MATERIALS], dtype=np.float32)
+        self.sigma = np.hypot(self.depth_sigma, sensor.range_sigma).astype(np.float32)
+        self._base = None
         elevation = np.radians(np.asarray(sensor.elevations_deg, dtype=np.float64))
         self._cos_el, self._sin_el = np.cos(elevation)[:, None], np.sin(elevation)[:, None]
         self.beam_gain = (np.ones(sensor.beams, np.float32) if beam_gain is None else
                           np.asarray(beam_gain, np.float32))
 
-    def directions(self, azimuth_offset):
-        """(B, C, 3) float64 unit directions in the sensor frame (x forward, z up)."""
+    def directions(self, azimuth_offset=0.0):
+        """(B, C, 3) float32 unit directions in the sensor frame (x forward, z up), beam-major."""
         c = self.sensor.columns
         # Velodynes spin clockwise seen from above: the firing at column k looks at azimuth -2 pi k / C.
         azimuth = azimuth_offset - 2.0 * np.pi * np.arange(c) / c
@@ -41,53 +43,56 @@ class LidarScanner:
         out[..., 0] = self._cos_el * np.cos(azimuth)
         out[..., 1] = self._cos_el * np.sin(azimuth)
         out[..., 2] = self._sin_el
-        return out
+        return out.astype(np.float32)
 
     def scan(self, pose, rng, next_pose=None):
         """pose (4, 4) world <- sensor at the sweep start; next_pose: pose one sweep later for motion distortion
         (points are then given in the sweep-start frame, as a raw driver would). -> (N, 4) float32."""
         sensor = self.sensor
-        dirs = self.directions(rng.uniform(0.0, 2.0 * np.pi / sensor.columns))
-        rot, origin = pose[:3, :3], pose[:3, 3]
+        if self._base is None:
+            self._base = self.directions().reshape(-1, 3)
+        offset = rng.uniform(0.0, 2.0 * np.pi / sensor.columns)
+        spin = np.array([[np.cos(offset), -np.sin(offset), 0.0], [np.sin(offset), np.cos(offset), 0.0], [0, 0, 1]])
+        rays = np.empty((len(self._base), 6), dtype=np.float32)
         if next_pose is None:
-            world_dirs = dirs @ rot.T
-            origins = np.broadcast_to(origin, world_dirs.shape)
+            rays[:, :3] = pose[:3, 3]
+            rays[:, 3:] = self._base @ (pose[:3, :3] @ spin).T.astype(np.float32)
         else:
             rel = np.linalg.inv(pose) @ next_pose
-            frac = np.arange(sensor.columns) / sensor.columns
-            col_rot, col_t = _interpolate(rel, frac)                       # (C, 3, 3), (C, 3) in sweep-start frame
-            local_dirs = np.einsum('cij,bcj->bci', col_rot, dirs)
-            local_orig = np.broadcast_to(col_t, dirs.shape)
-            world_dirs = local_dirs @ rot.T
-            origins = local_orig @ rot.T + origin
-        rays = np.concatenate([origins, world_dirs], -1).reshape(-1, 6).astype(np.float32)
-        hit = self.scene.cast_rays(o3d.core.Tensor(rays), nthreads=self.threads)
+            col_rot, col_t = _interpolate(rel, np.arange(sensor.columns) / sensor.columns)   # sweep-start frame
+            local_dirs = np.einsum('cij,bcj->bci', col_rot @ spin, self._base.reshape(sensor.beams, -1, 3))
+            local_orig = np.broadcast_to(col_t, local_dirs.shape).reshape(-1, 3)
+            local_dirs = local_dirs.reshape(-1, 3)
+            rays[:, :3] = local_orig @ pose[:3, :3].T + pose[:3, 3]
+            rays[:, 3:] = local_dirs @ pose[:3, :3].T
+        hit = self.scene.cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=self.threads)
         rng_t = hit['t_hit'].numpy()
-        ok = np.isfinite(rng_t) & (rng_t >= sensor.min_range) & (rng_t <= sensor.max_range)
-        index = np.flatnonzero(ok)
-        r = rng_t[index].astype(np.float64)
+        index = np.flatnonzero((rng_t >= sensor.min_range) & (rng_t <= sensor.max_range))
+        r = rng_t[index]
         prim = hit['primitive_ids'].numpy()[index]
         normals = hit['primitive_normals'].numpy()[index]
-        ray_dirs = rays[index, 3:]
-        cos_inc = np.abs(np.einsum('ij,ij->i', normals, ray_dirs)).clip(0.0, 1.0)
+        cos_inc = np.abs(np.einsum('ij,ij->i', normals, rays[index, 3:]))
+        np.minimum(cos_inc, 1.0, out=cos_inc)
         mat = self.material[prim]
         refl = self.reflectivity[prim]
         n = len(index)
         u = rng.random((4, n), dtype=np.float32)
-        signal = refl * (0.2 + 0.8 * cos_inc) * np.minimum(1.0, (40.0 / r) ** 2)
-        keep = (u[0] >= sensor.dropout + self.drop[mat]) & (signal >= 0.01) & (u[1] >= 0.5 * (cos_inc < 0.03))
+        shade = refl * (0.55 + 0.45 * cos_inc) * (1.0 / (1.0 + (r / 35.0) ** 3))
+        signal = refl * (0.2 + 0.8 * cos_inc) * (30.0 / r) ** 2            # weak returns are lost
+        keep = (u[0] >= sensor.dropout + self.drop[mat]) & (signal >= 0.02)
+        keep &= u[1] >= 0.5 * (cos_inc < 0.03)
         passed = u[2] < self.pass_prob[mat]
         r = r + passed * u[3] * self.pass_range[mat]
-        r = r + rng.standard_normal(n) * np.hypot(sensor.range_sigma, self.depth_sigma[mat])
+        r += rng.standard_normal(n, dtype=np.float32) * self.sigma[mat]
         beam = index // sensor.columns
-        intensity = refl * (0.25 + 0.75 * cos_inc) * self.beam_gain[beam] * (1.0 + 0.05 * rng.standard_normal(n))
-        intensity = np.round(np.clip(intensity, 0.0, 0.99), 2)
+        intensity = shade * self.beam_gain[beam] * (1.0 + 0.05 * rng.standard_normal(n, dtype=np.float32))
+        out = np.empty((n, 4), dtype=np.float32)
+        out[:, 3] = np.clip(np.round(intensity, 2), 0.0, 0.99)
         if next_pose is None:
-            xyz = dirs.reshape(-1, 3)[index] * r[:, None]
+            out[:, :3] = (self._base[index] @ spin.T.astype(np.float32)) * r[:, None]
         else:
-            xyz = local_orig.reshape(-1, 3)[index] + local_dirs.reshape(-1, 3)[index] * r[:, None]
-        out = np.concatenate([xyz, intensity[:, None]], 1)[keep]
-        return out.astype(np.float32)
+            out[:, :3] = local_orig[index] + local_dirs[index] * r[:, None]
+        return out[keep]
 
 
 def _interpolate(rel, frac):

@@ -19,18 +19,18 @@ class Material:
 
 
 MATERIALS = (
-    Material('asphalt', (0.08, 0.22)),
-    Material('marking', (0.6, 0.9)),
-    Material('sidewalk', (0.25, 0.4)),
-    Material('terrain', (0.2, 0.45), depth_sigma=0.02),
-    Material('facade', (0.2, 0.6)),
-    Material('glass', (0.05, 0.2), drop=0.45, pass_prob=0.3, pass_range=4.0),
-    Material('vegetation', (0.3, 0.6), drop=0.1, pass_prob=0.25, pass_range=1.5, depth_sigma=0.08),
-    Material('car', (0.05, 0.7)),
-    Material('metal', (0.3, 0.6)),
+    Material('asphalt', (0.3, 0.5)),
+    Material('marking', (0.75, 1.0)),
+    Material('sidewalk', (0.4, 0.6)),
+    Material('terrain', (0.3, 0.6), depth_sigma=0.02),
+    Material('facade', (0.3, 0.75)),
+    Material('glass', (0.05, 0.3), drop=0.45, pass_prob=0.3, pass_range=4.0),
+    Material('vegetation', (0.35, 0.75), drop=0.1, pass_prob=0.25, pass_range=1.5, depth_sigma=0.08),
+    Material('car', (0.1, 0.9)),
+    Material('metal', (0.4, 0.8)),
     Material('sign', (0.85, 1.0)),
-    Material('concrete', (0.3, 0.5)),
-    Material('fence', (0.3, 0.5), drop=0.55, pass_prob=0.3, pass_range=3.0),
+    Material('concrete', (0.35, 0.6)),
+    Material('fence', (0.35, 0.6), drop=0.55, pass_prob=0.3, pass_range=3.0),
 )
 MATERIAL_ID = {m.name: i for i, m in enumerate(MATERIALS)}
 

@@ -27,6 +27,8 @@ STYLES = {
                   stop_prob=0.0),
 }
 STYLE_NAMES = tuple(STYLES)
+# Dirichlet concentration of each style in a seed's mix: mostly streets, sometimes highway/open, rarely walls.
+STYLE_PRIOR = {'urban': 1.0, 'suburban': 1.0, 'highway': 0.5, 'open': 0.5, 'walls': 0.3}
 
 
 class Terrain:
@@ -109,7 +111,7 @@ def make_route(rng, length, step=0.5, style_weights=None, styles=None):
     """
     allowed = list(STYLE_NAMES if styles is None else styles)
     if style_weights is None:
-        style_weights = rng.dirichlet(np.full(len(allowed), 0.7))
+        style_weights = rng.dirichlet([STYLE_PRIOR[name] for name in allowed])
     style_weights = np.asarray(style_weights, dtype=np.float64)
     style_weights = style_weights / style_weights.sum()
     kappa, style_idx, lanes, speed, stops, district_starts = [], [], [], [], [], []

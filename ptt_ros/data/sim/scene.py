@@ -206,7 +206,7 @@ class SceneBuilder:
             self.quads_along('marking', s0, s1, edge - w / 2, edge + w / 2, 0.005, 0.005, ds=2.0)
             if walk > 0:
                 curb = self.rng.uniform(0.1, 0.18)
-                refl = self.rng.uniform(0.25, 0.4)
+                refl = self.rng.uniform(0.4, 0.6)
                 self.quads_along('sidewalk', s0, s1, side * half, side * half, -0.05, curb, ds=1.0, refl=refl)
                 self.quads_along('sidewalk', s0, s1, side * half, side * (half + walk), curb, curb, ds=1.0,
                                  refl=refl)
@@ -237,7 +237,7 @@ class SceneBuilder:
         n = np.stack([-t[:, 1], t[:, 0]], -1)
         g = self.ground(xy)
         body_h = np.where(van, rng.uniform(1.6, 2.2, k), rng.uniform(0.6, 0.8, k))
-        refl = rng.uniform(0.05, 0.7, k)
+        refl = rng.uniform(0.1, 0.9, k)
         zero = np.zeros(k)
         self.box_local('car', xy, t, n, 1, zero, zero, g + 0.3 + body_h / 2, length, width, body_h, heading, refl)
         cabin = ~van
@@ -248,7 +248,7 @@ class SceneBuilder:
         for fu in (-0.33, 0.33):
             for fv in (-1, 1):
                 self.box_local('car', xy, t, n, 1, fu * length, fv * (width / 2 - 0.12), g + 0.3,
-                               np.full(k, 0.62), np.full(k, 0.22), np.full(k, 0.6), heading, np.full(k, 0.05))
+                               np.full(k, 0.62), np.full(k, 0.22), np.full(k, 0.6), heading, np.full(k, 0.1))
 
     def trees(self, s, side, lateral, scale=1.0):
         rng, k = self.rng, len(s)
@@ -264,7 +264,7 @@ class SceneBuilder:
         xy, _, _, _ = self.frame(s, side * lateral)
         g = self.ground(xy)
         trunk_h = rng.uniform(1.5, 3.5, k) * scale
-        self.parts.add('prism', 'facade', refl=rng.uniform(0.2, 0.4, k), bases=np.c_[xy, g - 0.2],
+        self.parts.add('prism', 'facade', refl=rng.uniform(0.3, 0.5, k), bases=np.c_[xy, g - 0.2],
                        radii=rng.uniform(0.1, 0.3, k) * scale, heights=trunk_h + 0.2 + radius)
         n_blobs = rng.integers(1, 4, k)
         owner = np.repeat(np.arange(k), n_blobs)
@@ -322,6 +322,25 @@ class SceneBuilder:
         zero = np.zeros(k)
         self.box_local('sign', xy, t, n, side, zero, zero, g + h, np.full(k, 0.04), size, size, heading)
 
+    FURNITURE = np.array([[0.6, 0.6, 1.0], [0.15, 0.15, 0.9], [0.9, 0.5, 1.4], [1.8, 0.5, 0.5], [2.0, 0.6, 1.0],
+                          [1.2, 1.2, 2.4]])    # bin, bollard, utility box, bench, bike rack, kiosk
+
+    def furniture(self, s, side, lateral):
+        """Small street furniture boxes on the sidewalk."""
+        rng, k = self.rng, len(s)
+        if k == 0:
+            return
+        lateral = np.broadcast_to(np.asarray(lateral, dtype=np.float64), np.shape(s)).copy()
+        size = self.FURNITURE[rng.integers(0, len(self.FURNITURE), k)] * rng.uniform(0.8, 1.2, (k, 1))
+        keep = self.accept(s, side, lateral, size[:, 0] / 2, size[:, 1], 0.0)
+        s, lateral, size = s[keep], lateral[keep], size[keep]
+        k = len(s)
+        xy, t, n, heading = self.frame(s, side * lateral)
+        zero = np.zeros(k)
+        material = 'metal' if rng.random() < 0.5 else 'concrete'
+        self.box_local(material, xy, t, n, side, zero, size[:, 1] / 2, self.ground(xy) + size[:, 2] / 2 + 0.1,
+                       size[:, 0], size[:, 1], size[:, 2], heading)
+
     def buildings(self, s0, s1, side, front, style):
         """Rows of buildings (urban: contiguous facades with relief; suburban: houses with gable roofs)."""
         rng = self.rng
@@ -337,8 +356,8 @@ class SceneBuilder:
             setback = rng.uniform(0.0, 1.5) if urban else rng.uniform(3.0, 9.0)
             depth = rng.uniform(10.0, 20.0) if urban else rng.uniform(7.0, 11.0)
             lateral = front + setback
-            if not self.accept(np.array([centre]), side, np.array([lateral - 1.6]), np.array([width / 2]),
-                               np.array([depth + 1.6]), front - self._road_half(centre))[0]:
+            if not self.accept(np.array([centre]), side, np.array([lateral]), np.array([width / 2]),
+                               np.array([depth]), front - self._road_half(centre))[0]:
                 continue
             if urban:
                 self._facade_building(centre, side, lateral, width, depth)
@@ -356,7 +375,7 @@ class SceneBuilder:
         height = rng.uniform(6.0, 28.0)
         floor = rng.uniform(2.8, 3.6)
         bay = rng.uniform(3.0, 6.0)
-        colour = rng.uniform(0.2, 0.6)
+        colour = rng.uniform(0.3, 0.75)
         one = lambda v: np.atleast_1d(np.asarray(v, dtype=np.float64))
         ground_z = base + 0.3
 
@@ -394,7 +413,7 @@ class SceneBuilder:
         mid = xy + side * n * depth / 2
         base = self.ground(mid)[0] - 0.3
         height = rng.uniform(2.8, 6.0)
-        colour = rng.uniform(0.25, 0.6)
+        colour = rng.uniform(0.3, 0.75)
         yaw = heading + (np.pi / 2 if rng.random() < 0.3 else 0.0)
         size = np.array([[width, depth, height + 0.3]]) if yaw[0] == heading[0] else np.array(
             [[depth, width, height + 0.3]])
@@ -403,7 +422,7 @@ class SceneBuilder:
         roof = size.copy()
         roof[0, :2] += 0.6
         roof[0, 2] = rng.uniform(1.5, 3.5)
-        self.parts.add('gable', 'facade', refl=rng.uniform(0.1, 0.35), centres=np.c_[mid, [base + height + 0.3]],
+        self.parts.add('gable', 'facade', refl=rng.uniform(0.15, 0.5), centres=np.c_[mid, [base + height + 0.3]],
                        sizes=roof, yaws=yaw)
         k = rng.integers(2, 5)
         u = np.linspace(-width / 2 + 1.5, width / 2 - 1.5, k)
@@ -434,19 +453,25 @@ class SceneBuilder:
         self.road(s0, s1, style)
         for side in (-1, 1):
             if style == 'urban':
-                park = rng.uniform(0.3, 0.9)
+                park = rng.uniform(0.5, 0.95)
                 s = self.along(s0, s1, (5.0, 8.0), park)
                 self.cars(s, side, np.full(len(s), half - 1.1))
                 self.poles(self.along(s0, s1, (25.0, 40.0)), side, half + 0.5)
-                if rng.random() < 0.5:
+                s = self.along(s0, s1, (4.0, 15.0), 0.6)
+                self.furniture(s, side, half + rng.uniform(0.3, max(0.4, walk - 1.0), len(s)))
+                if rng.random() < 0.6:
                     s = self.along(s0, s1, (8.0, 15.0), 0.8)
                     self.trees(s, side, np.full(len(s), half + walk * 0.5), scale=0.8)
                 s = self.along(s0, s1, (30.0, 90.0))
                 self.signs(s, side, np.full(len(s), half + 0.4))
                 self.buildings(s0, s1, side, half + walk, style)
             elif style == 'suburban':
-                s = self.along(s0, s1, (6.0, 20.0), rng.uniform(0.1, 0.5))
+                s = self.along(s0, s1, (6.0, 20.0), rng.uniform(0.2, 0.7))
                 self.cars(s, side, np.full(len(s), half - 1.0))
+                s = self.along(s0, s1, (3.0, 10.0), 0.7)
+                self.bushes(s, side, half + walk + rng.uniform(1.0, 6.0, len(s)))
+                s = self.along(s0, s1, (10.0, 30.0), 0.5)
+                self.furniture(s, side, half + rng.uniform(0.2, max(0.3, walk - 0.5), len(s)))
                 self.poles(self.along(s0, s1, (30.0, 50.0)), side, half + walk + 0.3, arm=rng.random() < 0.5)
                 s = self.along(s0, s1, (6.0, 14.0), 0.6)
                 self.trees(s, side, np.full(len(s), half + walk + rng.uniform(0.5, 2.0)))
