@@ -9,12 +9,7 @@ from conftest import shared_data
 from ptt_ros.data import kitti
 from ptt_ros.data.kitti import KittiSequence
 from ptt_ros.errors import UserError
-
-
-def _error(T_a, T_b):
-    d = np.linalg.inv(T_a) @ T_b
-    angle = np.degrees(np.arccos(np.clip((np.trace(d[:3, :3]) - 1) / 2, -1, 1)))
-    return np.linalg.norm(d[:3, 3]), angle
+from ptt_ros.evaluation.pairwise import rre_deg, rte_m
 
 
 def test_real_kitti_relative_poses_match_gicp():
@@ -29,7 +24,7 @@ def test_real_kitti_relative_poses_match_gicp():
         assert T[0, 3] > 0.05 and abs(T[2, 3]) < 0.05
         est = small_gicp.align(seq.scan(i)[:, :3].astype(np.float64), seq.scan(j)[:, :3].astype(np.float64), T,
                                downsampling_resolution=0.25, num_threads=2).T_target_source
-        dt, dr = _error(T, est)
+        dt, dr = rte_m(est, T), rre_deg(est, T)
         assert dt < 0.02 and dr < 0.1, (i, j, dt, dr)
 
 

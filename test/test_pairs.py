@@ -9,16 +9,12 @@ from ptt_ros.data.kitti import KittiSequence
 from ptt_ros.data.pairs import Augment, PairDataset, distance_pairs, overlap_labels
 from ptt_ros.data.sim import Simulator
 from ptt_ros.errors import UserError
+from ptt_ros.evaluation.pairwise import rre_deg, rte_m
 
 
 @pytest.fixture(scope='module')
 def sim():
     return Simulator(seed=21, sensor='hdl64', frames=60, styles=['urban', 'suburban'])
-
-
-def _pose_error(T_a, T_b):
-    d = np.linalg.inv(T_a) @ T_b
-    return np.linalg.norm(d[:3, 3]), np.degrees(np.arccos(np.clip((np.trace(d[:3, :3]) - 1) / 2, -1, 1)))
 
 
 def test_consecutive_pairs_and_ground_truth(sim):
@@ -48,14 +44,14 @@ def test_augmented_pairs_keep_the_transform_right(sim):
     item = ds[10]
     plain = PairDataset([sim], offsets=(2,))[10]
     assert len(item['src']) < len(plain['src'])                    # point dropout
-    assert _pose_error(item['T'], plain['T'])[1] > 1.0              # the rotation changed T
+    assert rre_deg(item['T'], plain['T']) > 1.0                     # the rotation changed T
     src_ok, tgt_ok = overlap_labels(item['src'][:, :3], item['tgt'][:, :3], item['T'], 0.3)
     assert src_ok.mean() > 0.7 and tgt_ok.mean() > 0.7
     wrong, _ = overlap_labels(item['src'][:, :3], item['tgt'][:, :3], np.eye(4), 0.3)
     assert wrong.mean() < 0.5
     est = small_gicp.align(item['tgt'][:, :3].astype(np.float64), item['src'][:, :3].astype(np.float64), item['T'],
                            downsampling_resolution=0.25, num_threads=2).T_target_source
-    dt, dr = _pose_error(item['T'], est)
+    dt, dr = rte_m(est, item['T']), rre_deg(est, item['T'])
     assert dt < 0.03 and dr < 0.15, (dt, dr)
 
 
@@ -94,7 +90,8 @@ def test_real_and_simulated_mixed_with_gicp_refined_ground_truth(sim):
     assert len(ds) == 1 + 57
     first = ds[0]
     assert first['seq'] == 'kitti07_first4' and (first['i'], first['j']) == (0, 3)
-    dt, dr = _pose_error(first['T'], kitti.relative_pose(0, 3))
+    truth = kitti.relative_pose(0, 3)
+    dt, dr = rte_m(first['T'], truth), rre_deg(first['T'], truth)
     assert dt < 0.02 and dr < 0.1
     assert ds[len(ds) - 1]['seq'] == sim.name
 

@@ -10,16 +10,12 @@ from ptt_ros.data.sim import SENSORS, Simulator, simulate_sequence
 from ptt_ros.data.sim.route import STYLE_NAMES, Terrain, make_route
 from ptt_ros.data.sim.trajectory import drive
 from ptt_ros.errors import UserError
+from ptt_ros.evaluation.pairwise import rre_deg, rte_m
 
 
 @pytest.fixture(scope='module')
 def sim():
     return Simulator(seed=11, sensor='hdl64', frames=8, styles=['urban', 'suburban'])
-
-
-def _pose_error(T_a, T_b):
-    d = np.linalg.inv(T_a) @ T_b
-    return np.linalg.norm(d[:3, 3]), np.degrees(np.arccos(np.clip((np.trace(d[:3, :3]) - 1) / 2, -1, 1)))
 
 
 def _transform(points, T):
@@ -84,7 +80,7 @@ def test_ground_truth_relative_pose_aligns_static_surfaces(sim):
     assert np.median(_point_to_plane(_transform(src, wrong), tgt)) > sigma + 0.02
     est = small_gicp.align(tgt[:, :3].astype(np.float64), src[:, :3].astype(np.float64), T,
                            downsampling_resolution=0.25, num_threads=2).T_target_source
-    dt, dr = _pose_error(T, est)
+    dt, dr = rte_m(est, T), rre_deg(est, T)
     assert dt < 0.02 and dr < 0.1, (dt, dr)
 
 
