@@ -33,23 +33,26 @@ def kitti_stamps_ns(times, count):
     return np.round(np.asarray(times, dtype=np.float64) * 1e9).astype(np.int64)
 
 
-def kitti_to_bag(kitti_dir, out, storage='mcap', topic='/velodyne_points', frame='velodyne',
-                 gt_topic='/ground_truth', world_frame='world', overwrite=False, progress=True):
-    """Convert a KITTI-layout folder to a bag at `out`; returns a ConversionSummary.
-
-    Nothing is left at `out` when it fails (see BagWriter).
-    """
+def kitti_to_bag(kitti_dir, out, **options):
+    """Convert a KITTI-layout folder to a bag at `out` (options: see sequence_to_bag); a ConversionSummary."""
     sequence = KittiSequence(kitti_dir, require_poses=False)
     try:
         poses = sequence.poses
     except UserError:  # a folder of scans without poses.txt: no ground truth topic
         poses = None
+    return sequence_to_bag(sequence, out, poses=poses, **options)
+
+
+def sequence_to_bag(sequence, out, poses=None, storage='mcap', topic='/velodyne_points', frame='velodyne',
+                    gt_topic='/ground_truth', world_frame='world', overwrite=False, progress=True):
+    """Write a sequence (`len`, `scan(i)` (N, 4) float32, `times` (M,) s or None) and its LiDAR-frame `poses`
+    (M, 4, 4) or None to a bag at `out`, one scan at a time. Nothing is left at `out` when it fails."""
     stamps = kitti_stamps_ns(sequence.times, len(sequence))
     with BagWriter(out, storage=storage, overwrite=overwrite) as bag:
         bag.add_topic(topic, 'sensor_msgs/msg/PointCloud2')
         if poses is not None:
             bag.add_topic(gt_topic, 'nav_msgs/msg/Odometry')
-        for i in tqdm(range(len(sequence)), desc='from-kitti', unit='scan', disable=not progress):
+        for i in tqdm(range(len(sequence)), desc='bag', unit='scan', disable=not progress):
             stamp = int(stamps[i])
             bag.write(topic, stamp, xyzi_to_cloud(sequence.scan(i), stamp, frame, bag.typestore))
             if poses is not None:
