@@ -101,3 +101,20 @@ def test_bad_arguments():
         PairDataset([])
     with pytest.raises(UserError):
         PairDataset([Simulator(seed=1, frames=2)], refine='icp')
+
+
+def test_benchmark_recipe_keeps_scenes_apart(tmp_path):
+    from ptt_ros.data.splits import load_splits, pair_protocol
+    splits = load_splits()
+    assert set(splits) == {'train', 'val', 'test'} and all(splits.values())
+    seeds = {name: {spec.seed for spec in specs} for name, specs in splits.items()}
+    assert not seeds['train'] & seeds['val'] and not seeds['train'] & seeds['test'] and not seeds['val'] & seeds['test']
+    assert {'hdl64', 'hdl32'} <= {spec.sensor for spec in splits['train']}
+    assert pair_protocol('test') == {'min_distance': 10.0}
+    bad = tmp_path / 'splits.yaml'
+    bad.write_text('splits:\n  train:\n    - {sensor: hdl64, seeds: [1, 5]}\n  test:\n    - {sensor: vlp16, seeds: [5, 6]}\n')
+    with pytest.raises(UserError, match='seed 5 is in both train and test'):
+        load_splits(bad)
+    bad.write_text('splits:\n  train:\n    - {sensor: hdl99, seeds: [1, 2]}\n')
+    with pytest.raises(UserError, match='unknown sensor'):
+        load_splits(bad)

@@ -56,7 +56,7 @@ class LidarScanner:
         rays = np.empty((len(self._base), 6), dtype=np.float32)
         if next_pose is None:
             rays[:, :3] = pose[:3, 3]
-            rays[:, 3:] = self._base @ (pose[:3, :3] @ spin).T.astype(np.float32)
+            rays[:, 3:] = self._base @ np.ascontiguousarray((pose[:3, :3] @ spin).T, dtype=np.float32)
         else:
             rel = np.linalg.inv(pose) @ next_pose
             col_rot, col_t = _interpolate(rel, np.arange(sensor.columns) / sensor.columns)   # sweep-start frame
@@ -70,8 +70,8 @@ class LidarScanner:
         index = np.flatnonzero((rng_t >= sensor.min_range) & (rng_t <= sensor.max_range))
         r = rng_t[index]
         prim = hit['primitive_ids'].numpy()[index]
-        normals = hit['primitive_normals'].numpy()[index]
-        cos_inc = np.abs(np.einsum('ij,ij->i', normals, rays[index, 3:]))
+        normals = np.take(hit['primitive_normals'].numpy(), index, axis=0)
+        cos_inc = np.abs(np.einsum('ij,ij->i', normals, np.take(rays[:, 3:], index, axis=0)))
         np.minimum(cos_inc, 1.0, out=cos_inc)
         mat = self.material[prim]
         refl = self.reflectivity[prim]
@@ -89,7 +89,8 @@ class LidarScanner:
         out = np.empty((n, 4), dtype=np.float32)
         out[:, 3] = np.clip(np.round(intensity, 2), 0.0, 0.99)
         if next_pose is None:
-            out[:, :3] = (self._base[index] @ spin.T.astype(np.float32)) * r[:, None]
+            out[:, :3] = np.take(self._base, index, axis=0) @ np.ascontiguousarray(spin.T, dtype=np.float32)
+            out[:, :3] *= r[:, None]
         else:
             out[:, :3] = local_orig[index] + local_dirs[index] * r[:, None]
         return out[keep]

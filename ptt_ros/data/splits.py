@@ -1,0 +1,69 @@
+"""The simulated benchmark recipe (config/splits.yaml): which sensors and seeds form train / val / test.
+
+`load_splits(path)` -> {split: [SimSpec]}; `SimSpec.make()` builds the Simulator (scene built on demand).
+"""
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from ptt_ros.errors import UserError
+from ptt_ros.paths import config_dir
+
+
+@dataclass(frozen=True)
+class SimSpec:
+    """One simulated sequence of a split."""
+    sensor: str
+    seed: int
+    frames: int
+    styles: tuple = None
+
+    def make(self, **kwargs):
+        from ptt_ros.data.sim import Simulator
+        return Simulator(seed=self.seed, sensor=self.sensor, frames=self.frames,
+                         styles=list(self.styles) if self.styles else None, **kwargs)
+
+
+def default_splits_path():
+    return config_dir() / 'splits.yaml'
+
+
+def load_splits(path=None):
+    """{split name: [SimSpec]} from the recipe; UserError for a malformed file or a seed in two splits."""
+    from ptt_ros.data.sim.sensors import get_sensor
+    path = Path(path or default_splits_path())
+    try:
+        recipe = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as err:
+        raise UserError(f'{path}: cannot read the splits recipe ({err})') from None
+    if not isinstance(recipe, dict) or not isinstance(recipe.get('splits'), dict):
+        raise UserError(f'{path}: needs a "splits:" mapping of split name -> list of {{sensor, seeds}}')
+    frames = int(recipe.get('frames', 200))
+    out, owner = {}, {}
+    for split, entries in recipe['splits'].items():
+        specs = []
+        for entry in entries or []:
+            try:
+                first, last = (int(v) for v in entry['seeds'])
+                sensor = get_sensor(entry['sensor']).name
+            except (KeyError, TypeError, ValueError):
+                raise UserError(f'{path}: split {split}: each entry needs sensor and seeds: [first, last]') from None
+            styles = tuple(entry['styles']) if entry.get('styles') else None
+            for seed in range(first, last + 1):
+                if owner.get(seed, split) != split:
+                    raise UserError(f'{path}: seed {seed} is in both {owner[seed]} and {split}')
+                owner[seed] = split
+                specs.append(SimSpec(sensor, seed, int(entry.get('frames', frames)), styles))
+        out[split] = specs
+    return out
+
+
+def pair_protocol(split, path=None):
+    """The `pairs:` options of a split (PairDataset keyword arguments)."""
+    path = Path(path or default_splits_path())
+    recipe = yaml.safe_load(path.read_text())
+    options = dict((recipe.get('pairs') or {}).get(split) or {})
+    if 'offsets' in options:
+        options['offsets'] = tuple(options['offsets'])
+    return options
