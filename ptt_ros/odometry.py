@@ -1,0 +1,108 @@
+"""Scan-to-keyframe LiDAR odometry on top of a `Registrar`: each scan is prepared once and reused as target.
+
+Poses are `world <- current` (4, 4) float64, the first scan being the world frame. A registration the quality
+gates reject is replaced by a constant-velocity prediction refined by GICP, and the step is flagged `fallback`.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+
+@dataclass
+class OdometryStep:
+    """One scan's outcome.
+
+    pose: (4, 4) float64 world <- current scan. relative: (4, 4) float64 previous scan <- current scan.
+    result: the RegistrationResult against the keyframe (None for the first scan after a reset).
+    fallback: the pose came from the constant-velocity prediction refined by GICP, not from the network.
+    keyframe: this scan became the keyframe later scans register to.
+    """
+    pose: np.ndarray
+    relative: np.ndarray
+    result: object
+    fallback: bool
+    keyframe: bool
+    stamp: float
+
+
+def scale_motion(transform, factor):
+    """The rigid motion `transform` (4, 4) stretched to `factor` times its size (rotation vector and translation)."""
+    scaled = np.eye(4)
+    scaled[:3, :3] = Rotation.from_rotvec(Rotation.from_matrix(transform[:3, :3]).as_rotvec() * factor).as_matrix()
+    scaled[:3, 3] = transform[:3, 3] * factor
+    return scaled
+
+
+def motion_size(transform):
+    """(translation metres, rotation angle radians) of a rigid motion (4, 4)."""
+    angle = float(np.linalg.norm(Rotation.from_matrix(transform[:3, :3]).as_rotvec()))
+    return float(np.linalg.norm(transform[:3, 3])), angle
+
+
+class ScanOdometry:
+    """Register each new scan to the last keyframe and chain the poses.
+
+    keyframe_distance (m) / keyframe_angle (rad): the current scan becomes the keyframe once it is that far from
+    the keyframe; 0 and 0 make every scan a keyframe (scan-to-scan odometry). A fallback step also becomes the
+    keyframe, since the old one no longer registers.
+    """
+
+    def __init__(self, registrar, keyframe_distance=1.0, keyframe_angle=np.deg2rad(10.0)):
+        if keyframe_distance < 0 or keyframe_angle < 0:
+            raise ValueError('keyframe_distance and keyframe_angle must be >= 0')
+        self.registrar = registrar
+        self.keyframe_distance = float(keyframe_distance)
+        self.keyframe_angle = float(keyframe_angle)
+        self.reset()
+
+    def reset(self):
+        """Forget every scan, keyframe and pose: the next scan starts a new world frame."""
+        self._keyframe = None          # PreparedScan
+        self._keyframe_pose = None     # (4, 4) world <- keyframe
+        self._pose = None              # (4, 4) world <- last scan
+        self._stamp = None
+        self._last_motion = np.eye(4)  # previous scan <- last scan
+        self._last_dt = None
+
+    def _predict(self, stamp):
+        """Constant-velocity guess of world <- current from the last motion, scaled to the time since the last scan."""
+        factor = 1.0
+        if self._last_dt and stamp is not None and self._stamp is not None and stamp > self._stamp:
+            factor = (stamp - self._stamp) / self._last_dt
+        return self._pose @ scale_motion(self._last_motion, factor)
+
+    def add(self, points, stamp=None):
+        """Register scan `points` ((N, 3) or (N, 4) float) taken at `stamp` (seconds) and return its OdometryStep.
+
+        Raises ValueError (from Registrar.prepare) when too few points remain after preprocessing; the odometry
+        state is then unchanged.
+        """
+        scan = self.registrar.prepare(points)
+        if self._keyframe is None:
+            self._keyframe, self._keyframe_pose, self._pose, self._stamp = scan, np.eye(4), np.eye(4), stamp
+            return OdometryStep(np.eye(4), np.eye(4), None, fallback=False, keyframe=True, stamp=stamp)
+
+        predicted = self._predict(stamp)
+        initial = np.linalg.inv(self._keyframe_pose) @ predicted  # keyframe <- current
+        result = self.registrar.register_prepared(scan, self._keyframe, initial=initial)
+        fallback = not result.success
+        if fallback:
+            key_current, _ = self.registrar.refine_gicp(scan, self._keyframe, initial)
+        else:
+            key_current = np.asarray(result.transform, dtype=np.float64)
+        result.fallback = fallback
+
+        pose = self._keyframe_pose @ key_current
+        relative = np.linalg.inv(self._pose) @ pose
+        if stamp is not None and self._stamp is not None and stamp > self._stamp:
+            self._last_dt = stamp - self._stamp
+        else:
+            self._last_dt = None
+        self._last_motion, self._pose, self._stamp = relative, pose, stamp
+
+        distance, angle = motion_size(key_current)
+        keyframe = fallback or distance >= self.keyframe_distance or angle >= self.keyframe_angle
+        if keyframe:
+            self._keyframe, self._keyframe_pose = scan, pose
+        return OdometryStep(pose.copy(), relative, result, fallback=fallback, keyframe=keyframe, stamp=stamp)

@@ -1,0 +1,357 @@
+"""register_node: LiDAR registration with the Point Tree Transformer as a ROS 2 node.
+
+Modes: `sequence` (odometry from one PointCloud2 topic) and `pair` (each source cloud registered to the target cloud
+with the nearest stamp). Publishes ~/transform, ~/odometry (sequence), ~/overlap, /diagnostics and, when tf2_msgs
+imports and publish_tf is true, /tf. Callbacks only check and queue; a worker thread converts, registers and
+publishes, the newest scan winning when scans arrive faster than they are processed.
+"""
+import argparse
+import sys
+import threading
+import time
+import traceback
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import TransformStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from scipy.spatial.transform import Rotation
+from sensor_msgs.msg import PointCloud2
+from std_srvs.srv import Trigger
+
+from ptt_ros.errors import UserError
+from ptt_ros.odometry import ScanOdometry
+from ptt_ros.ros import params, qos
+from ptt_ros.ros.diagnostics import GapCounter, NodeStats, diagnostic_status
+from ptt_ros.ros.pairing import PairMatcher
+from ptt_ros.ros.pointcloud import MalformedCloud, from_pointcloud2, to_pointcloud2
+from ptt_ros.ros.worker import DropOldestQueue
+
+try:
+    from tf2_msgs.msg import TFMessage
+except ImportError:  # not on PyPI: /tf stays off
+    TFMessage = None
+
+NODE_NAME = 'register_node'
+
+
+def stamp_seconds(stamp):
+    """builtin_interfaces/Time -> float seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def declare_parameters(node):
+    """Declare every parameter of `params.PARAMETERS` on `node` (read-only, described) and validate the values."""
+    values = {}
+    for spec in params.PARAMETERS:
+        descriptor = ParameterDescriptor(description=spec.description, read_only=True, dynamic_typing=True)
+        if spec.choices:
+            descriptor.additional_constraints = 'one of ' + ', '.join(spec.choices)
+        values[spec.name] = node.declare_parameter(spec.name, spec.default, descriptor).value
+    return params.validate(values)
+
+
+def covariance(confidence, fallback, scale=1.0):
+    """Row-major 6x6 (x, y, z, rot x, rot y, rot z) diagonal covariance of one registration step.
+
+    Standard deviations grow from 1 cm / 0.06 deg at confidence 1 to 0.5 m / 3 deg at confidence 0; a fallback
+    step counts as confidence 0. `scale` multiplies the variances (1 / dt^2 for twists).
+    """
+    c = 0.0 if fallback else float(np.clip(confidence, 0.0, 1.0))
+    sigma_t, sigma_r = 0.01 + 0.49 * (1.0 - c), 0.001 + 0.05 * (1.0 - c)
+    diagonal = np.array([sigma_t] * 3 + [sigma_r] * 3) ** 2 * scale
+    return np.diag(diagonal).reshape(-1).tolist()
+
+
+def _fill_pose(position, orientation, transform):
+    position.x, position.y, position.z = (float(v) for v in transform[:3, 3])
+    orientation.x, orientation.y, orientation.z, orientation.w = (
+        float(v) for v in Rotation.from_matrix(transform[:3, :3]).as_quat())
+
+
+class RegisterNode(Node):
+    """See the module docstring; parameters in ptt_ros.ros.params."""
+
+    def __init__(self):
+        super().__init__(NODE_NAME)
+        self.config = declare_parameters(self)
+        self._warn_unknown_parameters()
+        from ptt_ros import Registrar
+        self.registrar = Registrar.from_pretrained(**self.config.registrar_options())
+        cfg = self.config
+        self.stats = NodeStats()
+        self._previous_snapshot = None
+        self._queue = DropOldestQueue(cfg.queue_size)
+        self._generation = 0              # bumped by ~/reset; the worker drops work of older generations
+        self._last_stamp = {}             # topic -> last accepted stamp (s)
+        self._gaps = {}                   # topic -> GapCounter
+        self._matcher = PairMatcher(cfg.max_time_diff)
+        self._odometry = ScanOdometry(self.registrar, cfg.keyframe_distance, cfg.keyframe_angle)
+        self._odometry_generation = 0
+        self._previous_step_stamp = None
+
+        out = qos.output_qos()
+        self.pub_transform = self.create_publisher(TransformStamped, '~/transform', out)
+        self.pub_overlap = self.create_publisher(PointCloud2, '~/overlap', qos.output_qos(depth=2))
+        self.pub_odometry = self.create_publisher(Odometry, '~/odometry', out) if cfg.mode == 'sequence' else None
+        self.pub_diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', out)
+        self.pub_tf = None
+        if cfg.mode == 'sequence' and cfg.publish_tf:
+            if TFMessage is None:
+                self.get_logger().info('tf2_msgs is not importable: /tf is not published')
+            else:
+                self.pub_tf = self.create_publisher(TFMessage, '/tf', qos.output_qos(depth=100))
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_timer(cfg.diagnostics_period, self._publish_diagnostics)
+
+        self._worker = threading.Thread(target=self._work, name='register_node-worker', daemon=True)
+        self._worker.start()
+        topics = [cfg.input_topic] if cfg.mode == 'sequence' else [cfg.source_topic, cfg.target_topic]
+        in_qos = qos.input_qos(cfg.qos_reliability, cfg.qos_depth)
+        self._subscriptions_by_topic = {}
+        for side, topic in zip(('input',) if cfg.mode == 'sequence' else PairMatcher.SIDES, topics):
+            self._gaps[topic] = GapCounter()
+            events = SubscriptionEventCallbacks(message_lost=self._on_message_lost)
+            self._subscriptions_by_topic[topic] = self.create_subscription(
+                PointCloud2, topic, lambda msg, s=side, t=topic: self._on_cloud(msg, s, t), in_qos,
+                event_callbacks=events)
+        self.get_logger().info(
+            f'ready: mode {cfg.mode} on {", ".join(self.resolve_topic_name(t) for t in topics)}, device '
+            f'{self.registrar.device}, refine {cfg.refine}, qos {cfg.qos_reliability}')
+
+    # ----- callbacks (never block) -----
+    def _warn_unknown_parameters(self):
+        overrides = getattr(self, '_parameter_overrides', {}) or {}
+        unknown = sorted(name for name in overrides if not self.has_parameter(name))
+        if unknown:
+            self.get_logger().warning(f'ignoring unknown parameters: {", ".join(unknown)} '
+                                      f'(see register_node --help)')
+
+    def _reject(self, kind, detail):
+        """Count a skipped message; log the first one of each kind."""
+        if self.stats.reject(kind):
+            self.get_logger().warning(f'skipping malformed message ({kind}): {detail}; further ones of this kind '
+                                      f'are only counted in /diagnostics')
+
+    def _on_message_lost(self, info):
+        self.stats.count('dds_lost', int(info.total_count_change))
+
+    def _on_cloud(self, msg, side, topic):
+        received = time.monotonic()
+        self.stats.count('received')
+        stamp = stamp_seconds(msg.header.stamp)
+        last = self._last_stamp.get(topic)
+        if last is not None and stamp < last:
+            self._reject('time_backwards', f'{topic} stamp {stamp:.6f} is before the previous {last:.6f} '
+                                           f'(call ~/reset after a restart of the source)')
+            return
+        self._last_stamp[topic] = stamp
+        self.stats.count('stamp_gaps', self._gaps[topic].add(stamp))
+        item = (msg, received, self._generation)
+        if self.config.mode == 'pair':
+            pair, unmatched = self._matcher.add(side, stamp, item)
+            self.stats.count('unmatched', unmatched)
+            if pair is None:
+                return
+            item = (pair, received, self._generation)
+        self.stats.count('dropped', self._queue.put(item))
+
+    def _on_reset(self, request, response):
+        self._generation += 1
+        dropped = self._queue.clear()
+        self._matcher.clear()
+        self._last_stamp.clear()
+        for gaps in self._gaps.values():
+            gaps.reset()
+        response.success = True
+        response.message = f'reset: buffer, keyframes and pose cleared ({dropped} waiting scans dropped)'
+        self.get_logger().info(response.message)
+        return response
+
+    def _publish_diagnostics(self):
+        values = self.stats.snapshot()
+        device = str(self.registrar.device)
+        extra = [('mode', self.config.mode), ('device', device), ('refine', self.config.refine),
+                 ('queue', str(len(self._queue)))]
+        array = DiagnosticArray()
+        array.header.stamp = self.get_clock().now().to_msg()
+        array.status = [diagnostic_status(values, self._previous_snapshot, f'{self.get_name()}: registration',
+                                  device, extra)]
+        self._previous_snapshot = values
+        self.pub_diagnostics.publish(array)
+
+    # ----- worker thread -----
+    def _work(self):
+        while not self._queue.closed:
+            item = self._queue.get(timeout=0.2)
+            if item is None:
+                continue
+            try:
+                self._process(*item)
+            except Exception:  # a bug must not stop the node: log it and go on
+                self.stats.count('failures')
+                self.get_logger().error('registration failed:\n' + traceback.format_exc())
+
+    def _cloud(self, msg):
+        """Finite xyz (N, 3) float32 of `msg`, or None after counting why it was skipped."""
+        try:
+            cloud = from_pointcloud2(msg)
+        except MalformedCloud as error:
+            self._reject(error.kind, str(error))
+            return None
+        if len(cloud.xyz) < self.config.min_points:
+            self._reject('too_few_points', f'{len(cloud.xyz)} finite points of {cloud.total}, fewer than '
+                                           f'min_points {self.config.min_points}')
+            return None
+        return cloud.xyz
+
+    def _process(self, payload, received, generation):
+        if generation != self._generation:
+            return
+        if self.config.mode == 'pair':
+            self._process_pair(*payload, received)
+        else:
+            self._process_scan(payload, received, generation)
+
+    def _process_pair(self, source_item, target_item, received):
+        source_msg, target_msg = source_item[0], target_item[0]
+        source, target = self._cloud(source_msg), self._cloud(target_msg)
+        if source is None or target is None:
+            return
+        result = self.registrar.register(source, target)
+        self.stats.count('processed')
+        if not result.success:
+            self._failed(result)
+            return
+        transform = TransformStamped()
+        transform.header.stamp = source_msg.header.stamp
+        transform.header.frame_id = target_msg.header.frame_id
+        transform.child_frame_id = source_msg.header.frame_id
+        self._fill_transform(transform, result.transform)
+        self.pub_transform.publish(transform)
+        self._publish_overlap(source_msg, source, result)
+        self.stats.latency((time.monotonic() - received) * 1e3)
+
+    def _failed(self, result):
+        self.stats.count('failures')
+        self.get_logger().warning(f'registration rejected by the quality gates (confidence '
+                                  f'{result.confidence:.2f}): no transform published',
+                                  throttle_duration_sec=5.0)
+
+    def _process_scan(self, msg, received, generation):
+        points = self._cloud(msg)
+        if points is None:
+            return
+        if self._odometry_generation != generation:
+            self._odometry.reset()
+            self._odometry_generation = generation
+            self._previous_step_stamp = None
+        stamp = stamp_seconds(msg.header.stamp)
+        step = self._odometry.add(points, stamp)
+        if generation != self._generation:  # ~/reset came while this scan was registered
+            return
+        self.stats.count('processed')
+        if step.keyframe:
+            self.stats.count('keyframes')
+        if step.fallback:
+            self.stats.count('fallbacks')
+            self._failed(step.result)
+        cfg = self.config
+        child = cfg.base_frame or msg.header.frame_id
+        odometry = Odometry()
+        odometry.header.stamp = msg.header.stamp
+        odometry.header.frame_id = cfg.odom_frame
+        odometry.child_frame_id = child
+        _fill_pose(odometry.pose.pose.position, odometry.pose.pose.orientation, step.pose)
+        confidence = 1.0 if step.result is None else step.result.confidence
+        odometry.pose.covariance = covariance(confidence, step.fallback)
+        dt = None if self._previous_step_stamp is None else stamp - self._previous_step_stamp
+        if dt and dt > 0:
+            from scipy.spatial.transform import Rotation
+            linear = step.relative[:3, 3] / dt
+            angular = Rotation.from_matrix(step.relative[:3, :3]).as_rotvec() / dt
+            twist = odometry.twist.twist
+            twist.linear.x, twist.linear.y, twist.linear.z = (float(v) for v in linear)
+            twist.angular.x, twist.angular.y, twist.angular.z = (float(v) for v in angular)
+            odometry.twist.covariance = covariance(confidence, step.fallback, scale=1.0 / dt ** 2)
+        self._previous_step_stamp = stamp
+        self.pub_odometry.publish(odometry)
+
+        transform = TransformStamped()
+        transform.header = odometry.header
+        transform.child_frame_id = child
+        self._fill_transform(transform, step.pose)
+        self.pub_transform.publish(transform)
+        if self.pub_tf is not None:
+            self.pub_tf.publish(TFMessage(transforms=[transform]))
+        if step.result is not None:
+            self._publish_overlap(msg, points, step.result)
+        self.stats.latency((time.monotonic() - received) * 1e3)
+
+    @staticmethod
+    def _fill_transform(message, matrix):
+        t = message.transform.translation
+        t.x, t.y, t.z = (float(v) for v in matrix[:3, 3])
+        r = message.transform.rotation
+        r.x, r.y, r.z, r.w = (float(v) for v in Rotation.from_matrix(matrix[:3, :3]).as_quat())
+
+    def _publish_overlap(self, header, result):
+        """The preprocessed source points the network saw, with their overlap scores (only when subscribed)."""
+        points, overlap = result.points_source, result.overlap_source
+        if overlap is None or points is None or self.pub_overlap.get_subscription_count() == 0:
+            return
+        self.pub_overlap.publish(to_pointcloud2(points, header=header, overlap=overlap))
+
+    def stop(self):
+        self._queue.close()
+        self._worker.join(timeout=5.0)
+
+
+
+def build_parser():
+    parser = argparse.ArgumentParser(
+        prog=NODE_NAME, formatter_class=argparse.RawDescriptionHelpFormatter,
+        description='Register LiDAR scans with the Point Tree Transformer: odometry from one PointCloud2 topic '
+                    '(mode sequence) or the transform between two (mode pair).',
+        usage=f'{NODE_NAME} [-h] [--ros-args -p name:=value ... | --params-file FILE]',
+        epilog=params.help_text() + '\n\npublishes: ~/transform, ~/odometry, ~/overlap, /diagnostics, /tf; '
+               'service: ~/reset (std_srvs/Trigger)\nlarge clouds over DDS: export '
+               'FASTRTPS_DEFAULT_PROFILES_FILE=<share>/ptt_ros/config/fastdds_large_data.xml')
+    return parser
+
+
+def main(argv=None):
+    """Console script `register_node`; returns the exit status (2 for a bad parameter or weights file)."""
+    argv = list(sys.argv if argv is None else argv)
+    if '--ros-args' in argv:
+        plain = argv[1:argv.index('--ros-args')]
+    else:
+        plain = argv[1:]
+    build_parser().parse_args(plain)  # --help exits here, before ROS starts
+
+    rclpy.init(args=argv)
+    node = None
+    try:
+        node = RegisterNode()
+        rclpy.spin(node)
+        return 0
+    except UserError as error:
+        print(f'{NODE_NAME}: error: {error}', file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    finally:
+        if node is not None:
+            node.stop()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,77 @@
+"""ScanOdometry on the real Registrar: chaining, keyframes, reset, and the constant-velocity GICP fallback."""
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from node_harness import random_weights
+from ptt_ros import Registrar
+from ptt_ros.data.sim import Simulator
+from ptt_ros.odometry import ScanOdometry, motion_size, scale_motion
+
+FRAMES = 4
+
+
+@pytest.fixture(scope='module')
+def drive():
+    sim = Simulator(seed=1, sensor='vlp16', frames=FRAMES)
+    return [scan for scan, _ in sim.scans()], sim
+
+
+@pytest.fixture(scope='module')
+def untrained(tmp_path_factory):
+    return random_weights(tmp_path_factory.mktemp('weights'))
+
+
+def test_scale_motion_stretches_rotation_and_translation():
+    transform = np.eye(4)
+    transform[:3, :3] = Rotation.from_rotvec([0.0, 0.0, 0.2]).as_matrix()
+    transform[:3, 3] = [1.0, -2.0, 0.5]
+    np.testing.assert_allclose(scale_motion(transform, 2.0)[:3, 3], [2.0, -4.0, 1.0])
+    assert motion_size(scale_motion(transform, 2.0))[1] == pytest.approx(0.4)
+    np.testing.assert_allclose(scale_motion(transform, 1.0), transform, atol=1e-12)
+    np.testing.assert_allclose(scale_motion(transform, 0.0), np.eye(4), atol=1e-12)
+    assert motion_size(transform) == pytest.approx((np.sqrt(5.25), 0.2))
+
+
+def test_rejected_registrations_fall_back_to_constant_velocity_gicp(drive, untrained):
+    """An untrained network never passes the gates: every step is a flagged fallback, yet the poses follow the drive
+    (GICP from the constant-velocity guess)."""
+    scans, sim = drive
+    odometry = ScanOdometry(Registrar.from_pretrained(untrained, device='cpu'), keyframe_distance=5.0)
+    steps = [odometry.add(scan, stamp) for scan, stamp in zip(scans, sim.times)]
+
+    first = steps[0]
+    assert first.result is None and first.keyframe and not first.fallback
+    np.testing.assert_array_equal(first.pose, np.eye(4))
+    for previous, step in zip(steps, steps[1:]):
+        assert step.fallback and step.result.fallback and not step.result.success
+        assert step.keyframe  # a fallback scan becomes the keyframe
+        assert step.pose.dtype == np.float64
+        np.testing.assert_allclose(previous.pose @ step.relative, step.pose, atol=1e-9)
+    path = np.linalg.norm(np.diff(sim.poses[:, :3, 3], axis=0), axis=1).sum()
+    error = np.linalg.norm(steps[-1].pose[:3, 3] - sim.poses[-1][:3, 3])
+    assert error < 0.05 * path, (error, path)
+
+    odometry.reset()
+    again = odometry.add(scans[2], sim.times[2])
+    assert again.result is None and again.keyframe
+    np.testing.assert_array_equal(again.pose, np.eye(4))
+
+
+def test_accepted_registrations_chain_to_the_keyframe(drive, untrained):
+    """With the gates opened every result is accepted: poses are keyframe pose @ result.transform, and a scan only
+    becomes the keyframe past keyframe_distance."""
+    scans, sim = drive
+    registrar = Registrar.from_pretrained(untrained, device='cpu', refine='none', min_confidence=0.0,
+                                          min_inlier_ratio=0.0)
+    odometry = ScanOdometry(registrar, keyframe_distance=1e6, keyframe_angle=1e6)
+    steps = [odometry.add(scan, stamp) for scan, stamp in zip(scans[:3], sim.times)]
+    for step in steps[1:]:
+        assert not step.fallback and step.result.success and not step.keyframe
+        np.testing.assert_allclose(step.pose, step.result.transform)  # the keyframe is still scan 0 (world)
+    np.testing.assert_allclose(steps[1].pose @ steps[2].relative, steps[2].pose, atol=1e-9)
+
+
+def test_negative_thresholds_are_refused(untrained):
+    with pytest.raises(ValueError, match='keyframe'):
+        ScanOdometry(object(), keyframe_distance=-1.0)
