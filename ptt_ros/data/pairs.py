@@ -40,7 +40,7 @@ class Augment:
         """(N, 4) -> rotated, jittered, thinned (K, 4) float32."""
         keep = rng.random(len(points)) >= self.dropout
         pts = points[keep].astype(np.float64)
-        pts[:, :3] = pts[:, :3] @ rotation.T
+        pts[:, :3] = np.einsum('ij,kj->ik', pts[:, :3], rotation)
         noise = np.clip(rng.normal(0.0, self.jitter_sigma, (len(pts), 3)), -self.jitter_clip, self.jitter_clip)
         pts[:, :3] += noise
         return pts.astype(np.float32)
@@ -78,12 +78,17 @@ def refine_gicp(tgt_xyz, src_xyz, T, voxel=0.25, max_distance=1.0, threads=2):
     return np.asarray(result.T_target_source)
 
 
+def transform_points(xyz, T):
+    """(N, >=3) points -> (N, 3) float64 T @ p. (einsum: numpy's BLAS call for this shape is slow beside open3d.)"""
+    return np.einsum('ij,kj->ik', np.asarray(xyz, np.float64)[:, :3], T[:3, :3]) + T[:3, 3]
+
+
 def overlap_labels(src_xyz, tgt_xyz, T, radius):
     """Points with a counterpart within radius after aligning: (src_mask (N,), tgt_mask (M,)) bool.
 
     src_xyz (N, 3), tgt_xyz (M, 3), T (4, 4) T_target_source.
     """
-    src = np.asarray(src_xyz, np.float64)[:, :3] @ T[:3, :3].T + T[:3, 3]
+    src = transform_points(src_xyz, T)
     tgt = np.asarray(tgt_xyz, np.float64)[:, :3]
     d_src, _ = cKDTree(tgt).query(src, distance_upper_bound=radius)
     d_tgt, _ = cKDTree(src).query(tgt, distance_upper_bound=radius)

@@ -56,15 +56,15 @@ class LidarScanner:
         rays = np.empty((len(self._base), 6), dtype=np.float32)
         if next_pose is None:
             rays[:, :3] = pose[:3, 3]
-            rays[:, 3:] = self._base @ np.ascontiguousarray((pose[:3, :3] @ spin).T, dtype=np.float32)
+            rays[:, 3:] = _rotate(self._base, pose[:3, :3] @ spin)
         else:
             rel = np.linalg.inv(pose) @ next_pose
             col_rot, col_t = _interpolate(rel, np.arange(sensor.columns) / sensor.columns)   # sweep-start frame
             local_dirs = np.einsum('cij,bcj->bci', col_rot @ spin, self._base.reshape(sensor.beams, -1, 3))
             local_orig = np.broadcast_to(col_t, local_dirs.shape).reshape(-1, 3)
             local_dirs = local_dirs.reshape(-1, 3)
-            rays[:, :3] = local_orig @ pose[:3, :3].T + pose[:3, 3]
-            rays[:, 3:] = local_dirs @ pose[:3, :3].T
+            rays[:, :3] = _rotate(local_orig, pose[:3, :3]) + pose[:3, 3]
+            rays[:, 3:] = _rotate(local_dirs, pose[:3, :3])
         hit = self.scene.cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=self.threads)
         rng_t = hit['t_hit'].numpy()
         index = np.flatnonzero((rng_t >= sensor.min_range) & (rng_t <= sensor.max_range))
@@ -89,11 +89,16 @@ class LidarScanner:
         out = np.empty((n, 4), dtype=np.float32)
         out[:, 3] = np.clip(np.round(intensity, 2), 0.0, 0.99)
         if next_pose is None:
-            out[:, :3] = np.take(self._base, index, axis=0) @ np.ascontiguousarray(spin.T, dtype=np.float32)
+            out[:, :3] = _rotate(np.take(self._base, index, axis=0), spin)
             out[:, :3] *= r[:, None]
         else:
-            out[:, :3] = local_orig[index] + local_dirs[index] * r[:, None]
+            out[:, :3] = np.take(local_orig, index, axis=0) + np.take(local_dirs, index, axis=0) * r[:, None]
         return out[keep]
+
+
+def _rotate(vectors, rotation):
+    """(N, 3) float32 vectors rotated by (3, 3): einsum's own loop beats a BLAS call for this shape."""
+    return np.einsum('ij,kj->ik', vectors, rotation.astype(np.float32))
 
 
 def _interpolate(rel, frac):

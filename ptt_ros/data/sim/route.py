@@ -32,7 +32,10 @@ STYLE_PRIOR = {'urban': 1.0, 'suburban': 1.0, 'highway': 0.5, 'open': 0.5, 'wall
 
 
 class Terrain:
-    """Gentle hills: z = sum of a few long-wavelength sinusoids (seeded). `height(xy)` (N, 2) -> (N,)."""
+    """Gentle hills: z = sum of a few long-wavelength sinusoids (seeded). `height(xy)` (N, 2) -> (N,).
+
+    (einsum, not @: numpy's threaded BLAS is ~100x slower for these thin shapes once open3d is loaded.)
+    """
 
     def __init__(self, rng, amplitude=None):
         amplitude = rng.uniform(0.3, 2.5) if amplitude is None else amplitude
@@ -45,12 +48,12 @@ class Terrain:
 
     def height(self, xy):
         xy = np.asarray(xy, dtype=np.float64)
-        return np.sin(xy @ self.k.T + self.phase) @ self.amp
+        return np.einsum('nk,k->n', np.sin(np.einsum('nd,kd->nk', xy, self.k) + self.phase), self.amp)
 
     def gradient(self, xy):
         """(N, 2) dz/dx, dz/dy."""
         xy = np.asarray(xy, dtype=np.float64)
-        return (np.cos(xy @ self.k.T + self.phase) * self.amp) @ self.k
+        return np.einsum('nk,kd->nd', np.cos(np.einsum('nd,kd->nk', xy, self.k) + self.phase) * self.amp, self.k)
 
 
 @dataclass

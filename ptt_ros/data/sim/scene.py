@@ -166,8 +166,10 @@ class SceneBuilder:
         d, _ = self.tree.query((cells + 0.5) * cell, distance_upper_bound=radius)
         cells = cells[np.isfinite(d)]
         corner_keys = (cells[:, None, :] + np.array([[0, 0], [1, 0], [1, 1], [0, 1]])[None]).reshape(-1, 2)
-        unique, inverse = np.unique(corner_keys, axis=0, return_inverse=True)
-        verts_xy = unique * cell
+        packed = (corner_keys[:, 0] << 32) + corner_keys[:, 1]          # one int64 key a grid corner
+        unique, inverse = np.unique(packed, return_inverse=True)
+        low = ((unique + (1 << 31)) & 0xFFFFFFFF) - (1 << 31)
+        verts_xy = np.stack([(unique - low) >> 32, low], 1) * cell
         clearance = self.road_clearance(verts_xy)
         sidewalk = self.route.sidewalk[self.idx[self.tree.query(verts_xy)[1]]]
         fade = np.clip((clearance - sidewalk - 0.5) / 3.0, 0.0, 1.0)
@@ -187,7 +189,7 @@ class SceneBuilder:
                 [np.cos(a := self.rng.uniform(0, 2 * np.pi, 6)), np.sin(a)], 1)
             self._bump_params = (k, self.rng.uniform(0, 2 * np.pi, 6), self.rng.uniform(0.01, 0.05, 6))
         k, phase, amp = self._bump_params
-        return np.sin(xy @ k.T + phase) @ amp
+        return np.einsum('nk,k->n', np.sin(np.einsum('nd,kd->nk', xy, k) + phase), amp)
 
     def road(self, s0, s1, style):
         r = self.route
