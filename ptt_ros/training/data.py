@@ -27,7 +27,7 @@ def resolve_sources(sources: list, cache_dir) -> list:
                 folder = Path(cache_dir) / f'sim_{sensor}_s{seed}_f{frames}'
                 if not (folder / 'poses.txt').is_file():
                     from ptt_ros.data.sim import simulate_sequence
-                    simulate_sequence(folder, sensor=sensor, frames=frames, seed=int(seed), progress=False)
+                    simulate_sequence(folder, sensor=sensor, frames=frames, seed=int(seed), force=True)
                 sequences.append(KittiSequence(folder))
         else:
             raise UserError(f'data source {source!r}: expected a "kitti" or "sim" key')

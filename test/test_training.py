@@ -1,0 +1,98 @@
+"""Training: exact resume, DDP with gloo on 2 CPU processes, config errors, weights round trip."""
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+
+from conftest import shared_data
+from ptt_ros.errors import UserError
+from ptt_ros.training.config import load_train_config
+from ptt_ros.training.trainer import Trainer
+from ptt_ros.weights import load_weights, save_weights
+
+TINY_MODEL = {'d_model': 32, 'num_heads': 2, 'num_layers': 1, 'max_points': 3000,
+              'backbone': {'first_voxel': 1.0, 'num_stages': 3, 'widths': [16, 32, 32], 'max_neighbors': 12}}
+
+
+def write_config(tmp_path, name='tiny', **extra):
+    kitti = str(shared_data('kitti07_first4'))
+    cfg = dict(name=name, out_dir=str(tmp_path / name), model=TINY_MODEL, steps=100, workers=0, threads=1,
+               log_every=1, val_every=0, checkpoint_minutes=100,
+               data=dict(train=[{'kitti': kitti}], val=[{'kitti': kitti}], max_offset=3, val_offset=2, val_pairs=2))
+    cfg.update(extra)
+    path = tmp_path / f'{name}.yaml'
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+def test_resume_is_exact(tmp_path):
+    straight = Trainer(load_train_config(write_config(tmp_path, 'straight')))
+    straight.run(max_steps=4)
+    first = Trainer(load_train_config(write_config(tmp_path, 'split')))
+    first.run(max_steps=2)
+    second = Trainer(load_train_config(write_config(tmp_path, 'split')), resume=True)
+    assert second.step == 2
+    second.run(max_steps=2)
+    assert second.step == 4
+    for (name, a), b in zip(straight.model.state_dict().items(), second.model.state_dict().values()):
+        assert torch.equal(a, b), name
+    rows = (tmp_path / 'split' / 'log.csv').read_text().strip().splitlines()
+    assert rows[0].startswith('step,') and len(rows) == 5
+
+
+def test_validation_reports_registration_metrics(tmp_path):
+    trainer = Trainer(load_train_config(write_config(tmp_path)))
+    metrics = trainer.validate()
+    assert {'odom_RR', 'global_RR', 'odom_RTE_all_median'} <= set(metrics)
+    assert 0.0 <= metrics['odom_RR'] <= 1.0
+
+
+def test_ddp_gloo_two_processes(tmp_path):
+    path = write_config(tmp_path, 'ddp')
+    torchrun = Path(sys.executable).parent / 'torchrun'
+    env = dict(os.environ, OMP_NUM_THREADS='1', MASTER_ADDR='127.0.0.1')
+    result = subprocess.run([str(torchrun), '--standalone', '--nproc_per_node', '2', '-m', 'ptt_ros.cli', 'train',
+                             '--config', str(path), '--max-steps', '2'],
+                            capture_output=True, text=True, timeout=300, env=env)
+    assert result.returncode == 0, result.stderr[-3000:]
+    state = torch.load(tmp_path / 'ddp' / 'checkpoint.pt', weights_only=True)
+    assert state['step'] == 2
+    assert all(torch.isfinite(v).all() for v in state['model'].values())
+
+
+def test_config_errors_are_one_line(tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('steps: 3\nbogus_key: 1\ndata: {train: [{kitti: /nonexistent}]}\n')
+    with pytest.raises(UserError, match='unknown keys'):
+        load_train_config(bad)
+    result = subprocess.run([sys.executable, '-m', 'ptt_ros.cli', 'train', '--config', str(tmp_path / 'none.yaml')],
+                            capture_output=True, text=True)
+    assert result.returncode == 2
+    assert 'does not exist' in result.stderr and 'Traceback' not in result.stderr
+
+
+def test_weights_round_trip_and_integrity(tmp_path):
+    trainer = Trainer(load_train_config(write_config(tmp_path)))
+    path = tmp_path / 'w.pt'
+    save_weights(trainer.model, path)
+    loaded = load_weights(path)
+    for a, b in zip(trainer.model.state_dict().values(), loaded.state_dict().values()):
+        assert torch.equal(a, b)
+    data = bytearray(path.read_bytes())
+    data[-20] ^= 0xFF
+    path.write_bytes(bytes(data))
+    with pytest.raises(UserError, match='sha256'):
+        load_weights(path)
+    # a pickle that is not a state dict is refused, even with a matching card
+    evil = tmp_path / 'evil.pt'
+    torch.save({'a': [1, 2, 3]}, evil)
+    card = (tmp_path / 'w.json').read_text().replace(
+        __import__('json').loads((tmp_path / 'w.json').read_text())['sha256'],
+        __import__('ptt_ros.weights', fromlist=['sha256_of']).sha256_of(evil))
+    (tmp_path / 'evil.json').write_text(card)
+    with pytest.raises(UserError, match='not a state dict'):
+        load_weights(evil)
