@@ -1,6 +1,6 @@
 """Ray casting a spinning LiDAR against a scene mesh (Open3D RaycastingScene, CPU).
 
-Per ray: first hit, range noise, random and material dropout (glass, foliage, mesh fences), pass-through returns,
+Per ray: first hit, range noise, random and material dropout, returns from behind glass, foliage and mesh fences,
 weak-return loss at grazing incidence and long range, intensity from reflectivity and incidence angle.
 """
 import numpy as np
@@ -25,7 +25,6 @@ class LidarScanner:
         self.reflectivity = np.asarray(reflectivity, dtype=np.float32)
         self.drop = np.array([m.drop for m in MATERIALS], dtype=np.float32)
         self.pass_prob = np.array([m.pass_prob for m in MATERIALS], dtype=np.float32)
-        self.pass_range = np.array([m.pass_range for m in MATERIALS], dtype=np.float32)
         self.depth_sigma = np.array([m.depth_sigma for m in MATERIALS], dtype=np.float32)
         self.sigma = np.hypot(self.depth_sigma, sensor.range_sigma).astype(np.float32)
         self._base = None
@@ -33,6 +32,16 @@ class LidarScanner:
         self._cos_el, self._sin_el = np.cos(elevation)[:, None], np.sin(elevation)[:, None]
         self.beam_gain = (np.ones(sensor.beams, np.float32) if beam_gain is None else
                           np.asarray(beam_gain, np.float32))
+
+    def _first_hits(self, rays, min_range=None):
+        """Cast (K, 6) rays -> ranges (H,), primitive ids (H,), normals (H, 3), indices (H,) of rays that hit
+        between min_range (default the sensor's) and max_range."""
+        hit = self.scene.cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=self.threads)
+        t_hit = hit['t_hit'].numpy()
+        lo = self.sensor.min_range if min_range is None else min_range
+        index = np.flatnonzero((t_hit >= lo) & (t_hit <= self.sensor.max_range))
+        return (t_hit[index], hit['primitive_ids'].numpy()[index],
+                np.take(hit['primitive_normals'].numpy(), index, axis=0), index)
 
     def directions(self, azimuth_offset=0.0):
         """(B, C, 3) float32 unit directions in the sensor frame (x forward, z up), beam-major."""
@@ -65,24 +74,31 @@ class LidarScanner:
             local_dirs = local_dirs.reshape(-1, 3)
             rays[:, :3] = _rotate(local_orig, pose[:3, :3]) + pose[:3, 3]
             rays[:, 3:] = _rotate(local_dirs, pose[:3, :3])
-        hit = self.scene.cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=self.threads)
-        rng_t = hit['t_hit'].numpy()
-        index = np.flatnonzero((rng_t >= sensor.min_range) & (rng_t <= sensor.max_range))
-        r = rng_t[index]
-        prim = hit['primitive_ids'].numpy()[index]
-        normals = np.take(hit['primitive_normals'].numpy(), index, axis=0)
+        r, prim, normals, index = self._first_hits(rays)
+        n = len(index)
+        u = rng.random((3, n), dtype=np.float32)
+        # rays through glass, foliage and mesh fences: a share returns from the next surface behind
+        through = np.flatnonzero(u[2] < self.pass_prob[self.material[prim]])
+        if len(through):
+            behind = np.take(rays, index[through], axis=0)
+            step = r[through] + 0.02
+            behind[:, :3] += behind[:, 3:] * step[:, None]
+            r2, prim2, normals2, found = self._first_hits(behind, min_range=0.0)
+            lost = np.ones(len(through), bool)
+            lost[found] = False
+            hit_again = through[found]
+            r[hit_again] = step[found] + r2
+            prim[hit_again], normals[hit_again] = prim2, normals2
+            r[through[lost]] = np.inf
+        r = np.where(r <= sensor.max_range, r, np.inf).astype(np.float32)
         cos_inc = np.abs(np.einsum('ij,ij->i', normals, np.take(rays[:, 3:], index, axis=0)))
         np.minimum(cos_inc, 1.0, out=cos_inc)
         mat = self.material[prim]
         refl = self.reflectivity[prim]
-        n = len(index)
-        u = rng.random((4, n), dtype=np.float32)
         shade = refl * (0.55 + 0.45 * cos_inc) * (1.0 / (1.0 + (r / 35.0) ** 3))
         signal = refl * (0.2 + 0.8 * cos_inc) * (30.0 / r) ** 2            # weak returns are lost
-        keep = (u[0] >= sensor.dropout + self.drop[mat]) & (signal >= 0.02)
+        keep = (u[0] >= sensor.dropout + self.drop[mat]) & (signal >= 0.02) & np.isfinite(r)
         keep &= u[1] >= 0.5 * (cos_inc < 0.03)
-        passed = u[2] < self.pass_prob[mat]
-        r = r + passed * u[3] * self.pass_range[mat]
         r += rng.standard_normal(n, dtype=np.float32) * self.sigma[mat]
         beam = index // sensor.columns
         intensity = shade * self.beam_gain[beam] * (1.0 + 0.05 * rng.standard_normal(n, dtype=np.float32))

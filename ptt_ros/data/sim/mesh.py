@@ -6,15 +6,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Materials: reflectivity range, probability a ray is lost, probability it passes through to a return further on
-# (glass, foliage, mesh fences) with the extra range up to `pass_range`, and a depth jitter sigma (foliage, grass).
+# Materials: reflectivity range, probability a ray is lost, probability it passes on to the next surface behind
+# (glass, foliage, mesh fences), and a depth jitter sigma (leaves, grass).
 @dataclass(frozen=True)
 class Material:
     name: str
     reflectivity: tuple
     drop: float = 0.0
     pass_prob: float = 0.0
-    pass_range: float = 0.0
     depth_sigma: float = 0.0
 
 
@@ -24,13 +23,13 @@ MATERIALS = (
     Material('sidewalk', (0.4, 0.6)),
     Material('terrain', (0.3, 0.6), depth_sigma=0.02),
     Material('facade', (0.3, 0.75)),
-    Material('glass', (0.05, 0.3), drop=0.45, pass_prob=0.3, pass_range=4.0),
-    Material('vegetation', (0.35, 0.75), drop=0.1, pass_prob=0.25, pass_range=1.5, depth_sigma=0.08),
+    Material('glass', (0.05, 0.3), drop=0.45, pass_prob=0.35),
+    Material('vegetation', (0.35, 0.75), drop=0.05, pass_prob=0.35, depth_sigma=0.05),
     Material('car', (0.1, 0.9)),
     Material('metal', (0.4, 0.8)),
     Material('sign', (0.85, 1.0)),
     Material('concrete', (0.35, 0.6)),
-    Material('fence', (0.35, 0.6), drop=0.55, pass_prob=0.3, pass_range=3.0),
+    Material('fence', (0.35, 0.6), drop=0.1, pass_prob=0.65),
 )
 MATERIAL_ID = {m.name: i for i, m in enumerate(MATERIALS)}
 

@@ -439,7 +439,7 @@ class SceneBuilder:
             h = rng.uniform(0.8, 1.8)
             self.slab_along('vegetation', s0, centre - 1.5, edge, edge + side * rng.uniform(0.5, 1.0), -0.1, h)
         elif kind < 0.7:
-            self.slab_along('fence', s0, centre - 1.5, edge, edge + side * 0.05, -0.1, rng.uniform(1.0, 1.6))
+            self.quads_along('fence', s0, centre - 1.5, edge, edge, -0.1, rng.uniform(1.0, 1.6), ds=2.0)
         if rng.random() < 0.7:
             self.trees(np.array([centre + rng.uniform(-width / 2, width / 2)]), side,
                        np.array([lateral - rng.uniform(1.5, 3.0)]) if lateral - front > 4.5 else
@@ -502,7 +502,7 @@ class SceneBuilder:
                 self.bushes(s, side, half + rng.uniform(1.5, 40.0, len(s)))
                 if rng.random() < 0.5:
                     edge = side * (half + rng.uniform(2.0, 5.0))
-                    self.slab_along('fence', s0, s1, edge, edge + side * 0.05, -0.1, rng.uniform(1.0, 1.5))
+                    self.quads_along('fence', s0, s1, edge, edge, -0.1, rng.uniform(1.0, 1.5), ds=2.0)   # wire mesh
                 self.poles(self.along(s0, s1, (35.0, 50.0)), side, half + rng.uniform(1.0, 3.0), (7.0, 10.0),
                            arm=False)
                 if rng.random() < 0.4:
