@@ -24,6 +24,10 @@ def test_consecutive_pairs_and_ground_truth(sim):
     assert (item['i'], item['j']) == (56, 59) and item['seq'] == sim.name
     assert np.allclose(item['T'], np.linalg.inv(sim.poses[56]) @ sim.poses[59])
     assert item['src'].dtype == np.float32 and item['T'].dtype == np.float64
+    item['src'][:] = 0.0                                            # the scan cache must not see caller edits
+    again = ds[len(ds) - 1]
+    uncached = PairDataset([sim], offsets=(1, 3), cache=0)[len(ds) - 1]
+    assert again['src'].tobytes() == uncached['src'].tobytes() == sim.scan(59).tobytes()
 
 
 def test_distance_protocol_pairs_are_at_least_10m_apart(sim):

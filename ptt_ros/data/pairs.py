@@ -4,6 +4,7 @@ A sequence needs `__len__`, `scan(i)` -> (N, 4) float32, `poses` (M, 4, 4) LiDAR
 An item is dict(src (N, 4) float32, tgt (M, 4) float32, T (4, 4) float64 T_target_source, seq, i, j):
 target = scan i, source = scan j (j > i), so T = inv(pose_i) @ pose_j.
 """
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -98,11 +99,12 @@ def overlap_labels(src_xyz, tgt_xyz, T, radius):
 class PairDataset:
     """Pairs over sequences: consecutive pairs `offsets` frames apart, or (min_distance set) the KITTI protocol.
 
-    augment: an Augment or None; refine: 'gicp' to refine ground truth with GICP (cached per pair);
+    augment: an Augment or None; refine: 'gicp' to refine ground truth with GICP (cached per pair); cache: how
+    many scans to keep in memory (simulated scans are computed on demand);
     set_epoch(e) changes the augmentation draw; everything is seeded.
     """
 
-    def __init__(self, sequences, offsets=(1,), min_distance=None, augment=None, refine=None, seed=0):
+    def __init__(self, sequences, offsets=(1,), min_distance=None, augment=None, refine=None, seed=0, cache=8):
         if not sequences:
             raise UserError('PairDataset needs at least one sequence')
         if refine not in (None, 'gicp'):
@@ -114,6 +116,20 @@ class PairDataset:
             pairs = distance_pairs(seq, min_distance) if min_distance else consecutive_pairs(seq, offsets)
             self.index += [(s, i, j) for i, j in pairs]
         self._refined = {}
+        self._cache, self._cache_size = OrderedDict(), int(cache)
+
+    def _scan(self, s, i):
+        """Scan i of sequence s, kept in a small LRU cache (a scan is the target of one pair, the source of another)."""
+        key = (s, i)
+        if key in self._cache:
+            self._cache.move_to_end(key)
+            return self._cache[key]
+        points = self.sequences[s].scan(i)
+        if self._cache_size > 0:
+            self._cache[key] = points
+            if len(self._cache) > self._cache_size:
+                self._cache.popitem(last=False)
+        return points
 
     def set_epoch(self, epoch):
         self.epoch = int(epoch)
@@ -128,8 +144,8 @@ class PairDataset:
         T = np.linalg.inv(seq.poses[i]) @ seq.poses[j]
         if self.refine == 'gicp':
             if k not in self._refined:
-                tgt = seq.scan(i) if tgt is None else tgt
-                src = seq.scan(j) if src is None else src
+                tgt = self._scan(s, i) if tgt is None else tgt
+                src = self._scan(s, j) if src is None else src
                 self._refined[k] = refine_gicp(tgt[:, :3], src[:, :3], T)
             T = self._refined[k]
         return T
@@ -140,7 +156,7 @@ class PairDataset:
         k %= len(self)
         s, i, j = self.index[k]
         seq = self.sequences[s]
-        tgt, src = seq.scan(i), seq.scan(j)
+        tgt, src = self._scan(s, i), self._scan(s, j)
         T = self.ground_truth(k, tgt, src)
         if self.augment is not None:
             rng = np.random.default_rng([self.seed, self.epoch, k])
@@ -150,4 +166,6 @@ class PairDataset:
             a_src, a_tgt = np.eye(4), np.eye(4)
             a_src[:3, :3], a_tgt[:3, :3] = r_src, r_tgt
             T = a_tgt @ T @ a_src.T
+        else:
+            src, tgt = src.copy(), tgt.copy()                   # callers may edit them; the cache keeps its own
         return dict(src=src, tgt=tgt, T=T, seq=getattr(seq, 'name', str(s)), i=i, j=j)
