@@ -10,6 +10,7 @@ from rosbags.highlevel import AnyReader
 
 from ptt_ros.bag.pointcloud import cloud_to_xyzi, stamp_to_ns
 from ptt_ros.bag.posemsg import POSE_TYPES, msg_to_pose
+from ptt_ros.bag.ros1 import to_ros2
 from ptt_ros.bag.writer import ros2_typestore
 from ptt_ros.errors import UserError
 
@@ -105,6 +106,17 @@ class BagReader:
             raise
         except Exception as err:
             raise UserError(f'cannot read bag {self.path} (truncated or corrupt?): {_one_line(err)}') from err
+
+    def cdr_messages(self, topics=None):
+        """Yield (connection, log_time_ns, ROS 2 CDR bytes): rosbag2 data as stored, ROS 1 data converted."""
+        ros2 = None
+        for conn, log_ns, raw in self.raw_messages(topics):
+            if self._reader.is2:
+                yield conn, log_ns, bytes(raw)
+                continue
+            ros2 = ros2 or ros2_typestore()
+            msg = to_ros2(self._reader.deserialize(raw, conn.msgtype), conn.msgtype, ros2)
+            yield conn, log_ns, bytes(ros2.serialize_cdr(msg, conn.msgtype))
 
     def messages(self, topic):
         """Yield (log_time_ns, deserialized message) of one topic."""
