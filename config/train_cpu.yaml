@@ -5,15 +5,16 @@ out_dir: runs/ptt_cpu
 model_profile: cpu
 data:
   cache_dir: runs/data
-  train:
-    - sim: {sensor: hdl64, seeds: [1, 2, 3, 4, 5, 6, 7, 8], frames: 120}
-    - sim: {sensor: hdl32, seeds: [11, 12, 13, 14], frames: 120}
-    - sim: {sensor: vlp16, seeds: [21, 22], frames: 120}
-    - sim: {sensor: os1-64, seeds: [31, 32], frames: 120}
-    - sim: {sensor: os1-128, seeds: [41, 42], frames: 120}
-  val:
-    - sim: {sensor: hdl64, seeds: [101], frames: 80}
-    - sim: {sensor: hdl32, seeds: [102], frames: 80}
+  train:   # seeds from the train split of config/splits.yaml; many short drives for scene variety
+    - sim: {sensor: hdl64, seeds: [1000, 1001, 1002, 1003, 1004, 1005, 1006, 1007, 1008, 1009, 1010, 1011, 1012, 1013], frames: 60}
+    - sim: {sensor: hdl32, seeds: [1160, 1161, 1162, 1163, 1164, 1165, 1166, 1167], frames: 60}
+    - sim: {sensor: vlp16, seeds: [1190, 1191, 1192, 1193], frames: 60}
+    - sim: {sensor: os1-64, seeds: [1210, 1211, 1212, 1213], frames: 60}
+    - sim: {sensor: os1-128, seeds: [1230, 1231, 1232], frames: 60}
+    - sim: {sensor: os0-128, seeds: [1250, 1251, 1252], frames: 60}
+  val:     # seeds from the val split
+    - sim: {sensor: hdl64, seeds: [2000], frames: 80}
+    - sim: {sensor: hdl32, seeds: [2008], frames: 80}
   min_offset: 1
   max_offset: 12
   global_prob: 0.5

@@ -57,7 +57,8 @@ def kernel_influence(support: np.ndarray, queries: np.ndarray, neighbors: np.nda
     kp = kernel_points(cfg.kernel_points) * (0.5 * cfg.conv_radius * voxel)
     padded = np.concatenate([support, np.full((1, 3), 1e6, np.float32)])
     rel = padded[neighbors] - queries[:, None, :]                        # (Q, K, 3)
-    sq = (rel ** 2).sum(-1, keepdims=True) + (kp ** 2).sum(-1) - 2.0 * (rel @ kp.T)  # (Q, K, P)
+    # einsum, not matmul: threaded OpenBLAS is many times slower for these skinny products here
+    sq = (rel ** 2).sum(-1, keepdims=True) + (kp ** 2).sum(-1) - 2.0 * np.einsum('qkd,pd->qkp', rel, kp, optimize=True)
     dist = np.sqrt(np.maximum(sq, 0.0))
     weight = np.maximum(1.0 - dist / (cfg.kernel_extent * voxel), 0.0)
     valid = (neighbors < len(support)).sum(axis=1).clip(min=1)

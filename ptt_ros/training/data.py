@@ -58,7 +58,7 @@ def random_motion(rng, yaw_deg, tilt_deg, translation_m) -> np.ndarray:
 def transform_points(T, points):
     """T (4, 4), points (N, >=3) -> same shape with xyz moved."""
     out = np.array(points, dtype=np.float32, copy=True)
-    out[:, :3] = points[:, :3] @ T[:3, :3].T.astype(np.float32) + T[:3, 3].astype(np.float32)
+    out[:, :3] = np.einsum('nj,ij->ni', points[:, :3], T[:3, :3].astype(np.float32)) + T[:3, 3].astype(np.float32)
     return out
 
 
