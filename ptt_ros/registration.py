@@ -9,8 +9,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import small_gicp
 import torch
+from pykdtree.kdtree import KDTree
 
 from ptt_ros.errors import UserError
+from ptt_ros.hypotheses import alignment_score, mutual_matches, ransac_rigid, structure_points
 from ptt_ros.model import prepare_scan
 from ptt_ros.model.device import resolve_device
 from ptt_ros.model.procrustes import apply_transform
@@ -26,8 +28,10 @@ class RegistrationResult:
 
     overlap_source / overlap_target: overlap score (0..1) of each *preprocessed* point (`points_source`,
     `points_target`: the cropped, voxelised clouds the network saw), from the superpoint that holds it.
-    confidence: 0..1 (mean overlap of the matched superpoints times their inlier share); inliers: number of
-    superpoint correspondences within `inlier_radius` of the estimate (or GICP inliers after refinement).
+    confidence: 0..1, the share of the source's above-ground structure that lands on target structure under
+    the network's pose; inliers: superpoint correspondences within `inlier_radius` of the network's pose (GICP
+    inliers after refinement). hypothesis: 'decoder' (the paper's weighted Procrustes) or 'features' (RANSAC on
+    mutual feature matches), whichever aligns more structure.
     """
     transform: np.ndarray
     success: bool
@@ -38,6 +42,7 @@ class RegistrationResult:
     points_source: np.ndarray = None
     points_target: np.ndarray = None
     network_transform: np.ndarray = None
+    hypothesis: str = 'decoder'
     refined: bool = False
     fallback: bool = False
     reason: str = ''
@@ -52,6 +57,13 @@ class PreparedScan:
     feats: torch.Tensor           # (M, D) backbone features of the superpoints
     timings_ms: dict
     _gicp: tuple = None           # (small_gicp.PointCloud, small_gicp.KdTree), built on first use
+    _structure: tuple = None      # (above-ground first-stage points, their KDTree), built on first use
+
+    def structure(self):
+        if self._structure is None:
+            pts = structure_points(self.scan.first_points.cpu().numpy())
+            self._structure = (pts, KDTree(pts) if len(pts) else None)
+        return self._structure
 
     def gicp_cloud(self, resolution, threads):
         if self._gicp is None:
@@ -75,10 +87,11 @@ class Preprocessing:
 
 @dataclass
 class Gates:
-    min_confidence: float = 0.15
-    min_inlier_ratio: float = 0.2
+    min_confidence: float = 0.25      # share of above-ground structure that must align
+    min_inlier_ratio: float = 0.0     # of overlap-weighted decoder correspondences (0: not gated)
     inlier_radius: float = 0.0        # 0: the network's superpoint voxel m
     min_gicp_inlier_ratio: float = 0.3
+    align_radius: float = 0.0         # 0: twice the first backbone voxel
 
 
 class Registrar:
@@ -158,16 +171,27 @@ class Registrar:
         t1 = time.perf_counter()
         timings['network'] = (t1 - t0) * 1e3
         ov_x, ov_y = out['src_overlap'].sigmoid(), out['tgt_overlap'].sigmoid()
-        # consistency: how many weighted correspondences agree with the estimate
-        radius = self.gates.inlier_radius or self.model.cfg.m
+        # consistency: how many weighted decoder correspondences agree with the estimate
+        cfg = self.model.cfg
+        radius = self.gates.inlier_radius or cfg.m
         T_t = torch.as_tensor(T_net, dtype=out['src_xyz'].dtype, device=out['src_xyz'].device)
         res_x = (apply_transform(T_t, out['src_xyz']) - out['src_corr']).norm(dim=1)
         res_y = (apply_transform(T_t, out['tgt_corr']) - out['tgt_xyz']).norm(dim=1)
         w = torch.cat([ov_x, ov_y])
         inlier = torch.cat([res_x, res_y]) < radius
         inlier_ratio = float((w * inlier).sum() / w.sum().clamp(min=1e-6))
-        mean_overlap = float(w.mean())
-        confidence = float(np.sqrt(max(mean_overlap, 0.0) * inlier_ratio))
+        # second hypothesis: RANSAC on mutual matches of the learned features; keep what aligns more structure
+        T_feat = self._feature_hypothesis(out)
+        src_struct, _ = source.structure()
+        _, tgt_tree = target.structure()
+        align_radius = self.gates.align_radius or 2 * cfg.backbone.first_voxel
+        score = lambda T: alignment_score(src_struct, tgt_tree, T, align_radius) if tgt_tree else 0.0  # noqa: E731
+        confidence, hypothesis = score(T_net), 'decoder'
+        if T_feat is not None:
+            feat_score = score(T_feat)
+            if feat_score > confidence:
+                T_net, confidence, hypothesis = T_feat, feat_score, 'features'
+        timings['hypotheses'] = (time.perf_counter() - t1) * 1e3
         success, reason = True, ''
         if confidence < self.gates.min_confidence:
             success, reason = False, f'low confidence {confidence:.2f}'
@@ -189,7 +213,16 @@ class Registrar:
             overlap_target=ov_y[target.scan.dense_of_first].cpu().numpy(),
             points_source=source.scan.first_points.cpu().numpy(),
             points_target=target.scan.first_points.cpu().numpy(),
-            network_transform=T_net, refined=refined, reason=reason, timings_ms=timings)
+            network_transform=T_net, hypothesis=hypothesis, refined=refined, reason=reason, timings_ms=timings)
+
+    def _feature_hypothesis(self, out):
+        """RANSAC on mutual nearest neighbours of the conditioned features, or None."""
+        fx = torch.nn.functional.normalize(out['src_feats'], dim=-1).cpu().numpy()
+        fy = torch.nn.functional.normalize(out['tgt_feats'], dim=-1).cpu().numpy()
+        i, j, _ = mutual_matches(fx, fy, self.model.feat_proj.detach().cpu().numpy())
+        T, _ = ransac_rigid(out['src_xyz'].cpu().numpy()[i], out['tgt_xyz'].cpu().numpy()[j],
+                            threshold=0.5 * self.model.cfg.m)
+        return T
 
     def register(self, source, target) -> RegistrationResult:
         """source, target: (N, 3) or (N, 4) float arrays. Returns T_target_source and its diagnostics."""

@@ -1,0 +1,78 @@
+"""A second pose hypothesis from the network's features, and geometric scoring to choose between hypotheses.
+
+The decoder's weighted Procrustes is the paper's estimator. Early in training, or on unfamiliar data, mutual
+nearest neighbours in the learned (InfoNCE) feature space can be right where the regressed coordinates are not,
+so the Registrar also runs RANSAC on them and keeps whichever hypothesis explains more of the target geometry.
+"""
+import numpy as np
+from pykdtree.kdtree import KDTree
+
+
+def mutual_matches(feat_src: np.ndarray, feat_tgt: np.ndarray, w_f: np.ndarray = None):
+    """Mutual nearest neighbours by bilinear similarity. feat_* (M, D), (N, D) L2-normalised.
+
+    Returns (i (K,), j (K,), score (K,)) index pairs into source and target.
+    """
+    left = feat_src @ w_f if w_f is not None else feat_src
+    sim = left @ feat_tgt.T                                   # (M, N)
+    best_j = sim.argmax(axis=1)
+    best_i = sim.argmax(axis=0)
+    i = np.nonzero(best_i[best_j] == np.arange(len(feat_src)))[0]
+    j = best_j[i]
+    return i, j, sim[i, j]
+
+
+def _kabsch_batch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a, b (H, k, 3) -> rigid T (H, 4, 4) mapping a onto b (unweighted, reflection-safe)."""
+    ca, cb = a.mean(1, keepdims=True), b.mean(1, keepdims=True)
+    cov = np.einsum('hki,hkj->hij', a - ca, b - cb)
+    u, _, vt = np.linalg.svd(cov)
+    d = np.sign(np.linalg.det(np.einsum('hji,hkj->hik', vt, u)))
+    d[d == 0] = 1
+    diag = np.zeros((len(a), 3, 3))
+    diag[:, 0, 0] = diag[:, 1, 1] = 1
+    diag[:, 2, 2] = d
+    rot = np.einsum('hji,hjk,hlk->hil', vt, diag, u)
+    T = np.tile(np.eye(4), (len(a), 1, 1))
+    T[:, :3, :3] = rot
+    T[:, :3, 3] = cb[:, 0] - np.einsum('hij,hj->hi', rot, ca[:, 0])
+    return T
+
+
+def ransac_rigid(src: np.ndarray, dst: np.ndarray, threshold: float, iterations: int = 400, seed: int = 0):
+    """Rigid T (4, 4) from putative correspondences src[k] <-> dst[k] (K, 3), and its inlier mask (K,).
+
+    Returns (None, None) with fewer than 3 correspondences."""
+    k = len(src)
+    if k < 3:
+        return None, None
+    rng = np.random.default_rng(seed)
+    picks = np.stack([rng.choice(k, 3, replace=False) for _ in range(iterations)])
+    T = _kabsch_batch(src[picks].astype(np.float64), dst[picks].astype(np.float64))
+    moved = np.einsum('hij,kj->hki', T[:, :3, :3], src) + T[:, None, :3, 3]
+    inliers = np.linalg.norm(moved - dst[None], axis=-1) < threshold       # (H, K)
+    best = int(inliers.sum(1).argmax())
+    mask = inliers[best]
+    if mask.sum() >= 3:
+        T_best = _kabsch_batch(src[None, mask].astype(np.float64), dst[None, mask].astype(np.float64))[0]
+        refined = np.linalg.norm(src @ T_best[:3, :3].T + T_best[:3, 3] - dst, axis=1) < threshold
+        if refined.sum() >= mask.sum():
+            return T_best, refined
+    return T[best], mask
+
+
+def structure_points(points: np.ndarray, ground_margin: float = 0.4) -> np.ndarray:
+    """The points (N, 3) above the ground: everything higher than the 30th height percentile + margin.
+
+    Ground aligns under any horizontal shift, so only structure tells a right pose from a wrong one."""
+    z = points[:, 2]
+    return points[z > np.percentile(z, 30) + ground_margin]
+
+
+def alignment_score(src_points: np.ndarray, target_tree: KDTree, T: np.ndarray, radius: float) -> float:
+    """Share of source points (N, 3) that land within `radius` of a target point under T (0 if none)."""
+    if len(src_points) == 0:
+        return 0.0
+    moved = np.einsum('nj,ij->ni', src_points, T[:3, :3].astype(np.float32)) + T[:3, 3].astype(np.float32)
+    dist, _ = target_tree.query(np.ascontiguousarray(moved, dtype=np.float32), k=1, distance_upper_bound=radius)
+    return float(np.isfinite(dist).mean())
