@@ -68,7 +68,8 @@ def covariance(confidence, fallback, scale=1.0):
     return np.diag(diagonal).reshape(-1).tolist()
 
 
-def _fill_pose(position, orientation, transform):
+def set_pose(position, orientation, transform):
+    """Write a (4, 4) rigid transform into a geometry_msgs Point/Vector3 and Quaternion."""
     position.x, position.y, position.z = (float(v) for v in transform[:3, 3])
     orientation.x, orientation.y, orientation.z, orientation.w = (
         float(v) for v in Rotation.from_matrix(transform[:3, :3]).as_quat())
@@ -194,6 +195,8 @@ class RegisterNode(Node):
             try:
                 self._process(*item)
             except Exception:  # a bug must not stop the node: log it and go on
+                if not self.context.ok():  # shutting down: publishers are gone
+                    return
                 self.stats.count('failures')
                 self.get_logger().error('registration failed:\n' + traceback.format_exc())
 
@@ -223,7 +226,11 @@ class RegisterNode(Node):
         source, target = self._cloud(source_msg), self._cloud(target_msg)
         if source is None or target is None:
             return
-        result = self.registrar.register(source, target)
+        try:
+            result = self.registrar.register(source, target)
+        except ValueError as error:  # too few points left after preprocessing
+            self._reject('too_few_points', str(error))
+            return
         self.stats.count('processed')
         if not result.success:
             self._failed(result)
@@ -232,15 +239,17 @@ class RegisterNode(Node):
         transform.header.stamp = source_msg.header.stamp
         transform.header.frame_id = target_msg.header.frame_id
         transform.child_frame_id = source_msg.header.frame_id
-        self._fill_transform(transform, result.transform)
+        set_pose(transform.transform.translation, transform.transform.rotation, result.transform)
         self.pub_transform.publish(transform)
-        self._publish_overlap(source_msg, source, result)
+        self._publish_overlap(source_msg.header, result)
         self.stats.latency((time.monotonic() - received) * 1e3)
 
     def _failed(self, result):
         self.stats.count('failures')
-        self.get_logger().warning(f'registration rejected by the quality gates (confidence '
-                                  f'{result.confidence:.2f}): no transform published',
+        what = ('pose from the constant-velocity prediction refined by GICP' if self.config.mode == 'sequence'
+                else 'no transform published')
+        reason = result.reason or f'confidence {result.confidence:.2f}'
+        self.get_logger().warning(f'registration rejected by the quality gates ({reason}): {what}',
                                   throttle_duration_sec=5.0)
 
     def _process_scan(self, msg, received, generation):
@@ -252,7 +261,11 @@ class RegisterNode(Node):
             self._odometry_generation = generation
             self._previous_step_stamp = None
         stamp = stamp_seconds(msg.header.stamp)
-        step = self._odometry.add(points, stamp)
+        try:
+            step = self._odometry.add(points, stamp)
+        except ValueError as error:  # too few points left after preprocessing
+            self._reject('too_few_points', str(error))
+            return
         if generation != self._generation:  # ~/reset came while this scan was registered
             return
         self.stats.count('processed')
@@ -267,12 +280,11 @@ class RegisterNode(Node):
         odometry.header.stamp = msg.header.stamp
         odometry.header.frame_id = cfg.odom_frame
         odometry.child_frame_id = child
-        _fill_pose(odometry.pose.pose.position, odometry.pose.pose.orientation, step.pose)
+        set_pose(odometry.pose.pose.position, odometry.pose.pose.orientation, step.pose)
         confidence = 1.0 if step.result is None else step.result.confidence
         odometry.pose.covariance = covariance(confidence, step.fallback)
         dt = None if self._previous_step_stamp is None else stamp - self._previous_step_stamp
         if dt and dt > 0:
-            from scipy.spatial.transform import Rotation
             linear = step.relative[:3, 3] / dt
             angular = Rotation.from_matrix(step.relative[:3, :3]).as_rotvec() / dt
             twist = odometry.twist.twist
@@ -285,20 +297,13 @@ class RegisterNode(Node):
         transform = TransformStamped()
         transform.header = odometry.header
         transform.child_frame_id = child
-        self._fill_transform(transform, step.pose)
+        set_pose(transform.transform.translation, transform.transform.rotation, step.pose)
         self.pub_transform.publish(transform)
         if self.pub_tf is not None:
             self.pub_tf.publish(TFMessage(transforms=[transform]))
         if step.result is not None:
-            self._publish_overlap(msg, points, step.result)
+            self._publish_overlap(msg.header, step.result)
         self.stats.latency((time.monotonic() - received) * 1e3)
-
-    @staticmethod
-    def _fill_transform(message, matrix):
-        t = message.transform.translation
-        t.x, t.y, t.z = (float(v) for v in matrix[:3, 3])
-        r = message.transform.rotation
-        r.x, r.y, r.z, r.w = (float(v) for v in Rotation.from_matrix(matrix[:3, :3]).as_quat())
 
     def _publish_overlap(self, header, result):
         """The preprocessed source points the network saw, with their overlap scores (only when subscribed)."""
@@ -310,7 +315,6 @@ class RegisterNode(Node):
     def stop(self):
         self._queue.close()
         self._worker.join(timeout=5.0)
-
 
 
 def build_parser():

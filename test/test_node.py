@@ -1,0 +1,199 @@
+"""register_node end to end over Fast DDS on loopback: sequence odometry, pair transforms, ~/reset, fuzzed input."""
+import array
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import TransformStamped
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from nav_msgs.msg import Odometry
+from scipy.spatial.transform import Rotation
+from sensor_msgs.msg import PointCloud2, PointField
+from std_srvs.srv import Trigger
+
+from node_harness import NodeProcess, Probe, random_weights, shipped_weights, start_player, write_playlist
+from ptt_ros.data.sim import Simulator
+from ptt_ros.ros.pointcloud import to_pointcloud2
+from ptt_ros.ros.qos import input_qos
+
+RATE_HZ = 10.0
+T0 = 1000.0  # stamp of the first scan
+
+
+def pose_of(msg):
+    """(4, 4) from a geometry_msgs Pose or Transform."""
+    position = getattr(msg, 'position', None) or msg.translation
+    orientation = getattr(msg, 'orientation', None) or msg.rotation
+    matrix = np.eye(4)
+    matrix[:3, :3] = Rotation.from_quat([orientation.x, orientation.y, orientation.z, orientation.w]).as_matrix()
+    matrix[:3, 3] = [position.x, position.y, position.z]
+    return matrix
+
+
+def seconds(stamp):
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def run_player(env, tmp_path, clouds, schedule, name):
+    playlist = tmp_path / f'{name}.npz'
+    write_playlist(playlist, clouds, schedule)
+    log = tmp_path / f'{name}.log'
+    player = start_player(env, playlist, log)
+    assert player.wait(120) == 0, log.read_text()
+    assert f'sent {len(schedule)}' in log.read_text()
+
+
+def test_sequence_mode_follows_a_simulated_drive_and_resets(ros_domain_env, tmp_path):
+    frames = 12
+    sim = Simulator(seed=1, sensor='vlp16', frames=frames)
+    clouds = [scan[:, :3] for scan, _ in sim.scans()]
+    stamps = T0 + sim.times
+    probe = Probe(ros_domain_env)
+    for msg_type, topic in ((Odometry, '/register_node/odometry'), (TransformStamped, '/register_node/transform'),
+                            (DiagnosticArray, '/diagnostics')):
+        probe.subscribe(msg_type, topic)
+    node = NodeProcess(ros_domain_env, {'weights': str(shipped_weights()), 'device': 'cpu', 'queue_size': 100,
+                                        'diagnostics_period': 0.5}, tmp_path / 'node.log')
+    try:
+        node.wait_for_line('ready:')
+        run_player(ros_domain_env, tmp_path, clouds,
+                   [dict(cloud=i, topic='/points', stamp=stamps[i], frame='velodyne', at=i / RATE_HZ)
+                    for i in range(frames)], 'drive')
+        probe.wait_for(lambda: len(probe.messages('/register_node/odometry')) >= frames, 150, 'all odometry')
+        odometry = probe.messages('/register_node/odometry')
+        assert [seconds(m.header.stamp) for m in odometry] == pytest.approx(list(stamps), abs=1e-6)
+        assert {(m.header.frame_id, m.child_frame_id) for m in odometry} == {('odom', 'velodyne')}
+        poses = [pose_of(m.pose.pose) for m in odometry]
+        np.testing.assert_allclose(poses[0], np.eye(4), atol=1e-9)
+        path = np.linalg.norm(np.diff(sim.poses[:, :3, 3], axis=0), axis=1).sum()
+        error = np.linalg.norm(poses[-1][:3, 3] - sim.poses[-1][:3, 3])
+        assert error < 0.01 * path, f'final position error {error:.3f} m on a {path:.1f} m path'
+        transforms = probe.messages('/register_node/transform')
+        assert len(transforms) == frames
+        np.testing.assert_allclose(pose_of(transforms[-1].transform), poses[-1], atol=1e-6)
+        probe.wait_for(lambda: probe.latest_diagnostics().get('processed') == str(frames), 5, 'diagnostics')
+        values = probe.latest_diagnostics()
+        assert values['received'] == str(frames) and values['dropped'] == '0' and values['rejected'] == '0'
+
+        response = probe.call(Trigger, '/register_node/reset')
+        assert response.success and 'reset' in response.message
+        # After the reset the next scan starts a new odom frame, even with an earlier stamp.
+        run_player(ros_domain_env, tmp_path, clouds[4:6],
+                   [dict(cloud=i, topic='/points', stamp=stamps[4 + i], frame='velodyne', at=i / RATE_HZ)
+                    for i in range(2)], 'after_reset')
+        probe.wait_for(lambda: len(probe.messages('/register_node/odometry')) >= frames + 2, 60, 'odometry')
+        first, second = (pose_of(m.pose.pose) for m in probe.messages('/register_node/odometry')[frames:])
+        np.testing.assert_allclose(first, np.eye(4), atol=1e-9)
+        truth = sim.relative_pose(4, 5)
+        assert np.linalg.norm(second[:3, 3] - truth[:3, 3]) < 0.1
+    finally:
+        assert node.stop() == 0, node.output()[-3000:]
+        probe.close()
+
+
+def test_pair_mode_matches_jittered_stamps_to_the_ground_truth(ros_domain_env, tmp_path):
+    sim = Simulator(seed=1, sensor='vlp16', frames=8)
+    clouds = [scan[:, :3] for scan, _ in sim.scans()]
+    rng = np.random.default_rng(5)
+    pairs = [(0, 2), (3, 4), (5, 7)]  # (target scan, source scan)
+    schedule, truth = [], {}
+    for k, (target, source) in enumerate(pairs):
+        stamp = T0 + k
+        jitter = rng.uniform(-0.04, 0.04)
+        schedule.append(dict(cloud=target, topic='/target/points', stamp=stamp, frame='lidar_a', at=k * 0.5))
+        schedule.append(dict(cloud=source, topic='/source/points', stamp=stamp + jitter, frame='lidar_b',
+                             at=k * 0.5 + 0.05))
+        truth[round(stamp + jitter, 6)] = sim.relative_pose(target, source)
+    # A target with no source within max_time_diff: never paired.
+    schedule.append(dict(cloud=1, topic='/target/points', stamp=T0 + 10, frame='lidar_a', at=2.0))
+    schedule.append(dict(cloud=1, topic='/source/points', stamp=T0 + 10.5, frame='lidar_b', at=2.1))
+    probe = Probe(ros_domain_env)
+    probe.subscribe(TransformStamped, '/register_node/transform')
+    probe.subscribe(DiagnosticArray, '/diagnostics')
+    node = NodeProcess(ros_domain_env, {'mode': 'pair', 'weights': str(shipped_weights()), 'device': 'cpu',
+                                        'max_time_diff': 0.05, 'queue_size': 10, 'diagnostics_period': 0.5},
+                       tmp_path / 'node.log')
+    try:
+        node.wait_for_line('ready:')
+        run_player(ros_domain_env, tmp_path, clouds, schedule, 'pairs')
+        probe.wait_for(lambda: probe.latest_diagnostics().get('processed') == str(len(pairs)), 90, 'pairs')
+        values = probe.latest_diagnostics()
+        assert values['failures'] == '0', values
+        transforms = probe.messages('/register_node/transform')
+        assert len(transforms) == len(pairs)
+        for msg in transforms:
+            assert (msg.header.frame_id, msg.child_frame_id) == ('lidar_a', 'lidar_b')
+            expected = truth[round(seconds(msg.header.stamp), 6)]
+            estimate = pose_of(msg.transform)
+            assert np.linalg.norm(estimate[:3, 3] - expected[:3, 3]) < 0.1
+            angle = Rotation.from_matrix(estimate[:3, :3].T @ expected[:3, :3]).magnitude()
+            assert np.degrees(angle) < 0.5
+        assert int(values['unmatched']) >= 1
+    finally:
+        assert node.stop() == 0, node.output()[-3000:]
+        probe.close()
+
+
+FIELD_NAMES = st.sampled_from(['x', 'y', 'z', 'intensity', 'rgb', ''])
+
+
+@st.composite
+def bad_clouds(draw):
+    """Random PointCloud2 messages: arbitrary layouts, data and stamps, mostly nonsense."""
+    names = draw(st.lists(FIELD_NAMES, max_size=3)) + (['x', 'y', 'z'] if draw(st.booleans()) else [])
+    fields = [PointField(name=name, offset=draw(st.integers(0, 64)), datatype=draw(st.integers(0, 9)),
+                         count=draw(st.integers(0, 3))) for name in draw(st.permutations(names))]
+    msg = PointCloud2(height=draw(st.integers(0, 4)), width=draw(st.integers(0, 2 ** 32 - 1) | st.integers(0, 50)),
+                      point_step=draw(st.integers(0, 64)), row_step=draw(st.integers(0, 2 ** 32 - 1)),
+                      is_bigendian=draw(st.booleans()), is_dense=draw(st.booleans()), fields=fields)
+    if draw(st.booleans()):  # a well-formed header of x, y, z with too few or non-finite points
+        msg = to_pointcloud2(np.array(draw(st.lists(st.tuples(*[st.floats(allow_nan=True, width=32)] * 3),
+                                                    max_size=20)), dtype=np.float32).reshape(-1, 3))
+    else:
+        msg.data = array.array('B', draw(st.binary(max_size=300)))
+    msg.header.frame_id = draw(st.text(st.characters(blacklist_categories=('Cs',)), max_size=8))
+    return msg
+
+
+def test_fuzzed_messages_never_stop_the_node_and_good_scans_still_get_answers(ros_domain_env, tmp_path):
+    probe = Probe(ros_domain_env)
+    probe.subscribe(Odometry, '/register_node/odometry')
+    probe.subscribe(DiagnosticArray, '/diagnostics')
+    publisher = probe.node.create_publisher(PointCloud2, '/points', input_qos('reliable', depth=1000))
+    node = NodeProcess(ros_domain_env, {'weights': str(random_weights(tmp_path)), 'device': 'cpu',
+                                        'qos_reliability': 'reliable', 'qos_depth': 1000, 'queue_size': 1000,
+                                        'diagnostics_period': 0.5}, tmp_path / 'node.log')
+    sent = []
+    try:
+        node.wait_for_line('ready:')
+        probe.wait_for(lambda: publisher.get_subscription_count() > 0, 30, 'the node to subscribe')
+
+        @settings(max_examples=1000, deadline=None, database=None, derandomize=True)
+        @given(bad_clouds(), st.integers(0, 9))
+        def publish(msg, backwards):
+            msg.header.stamp.sec = 0 if backwards == 0 else 1 + len(sent) // 20  # now and then a step back
+            publisher.publish(msg)
+            sent.append(msg)
+        publish()
+        assert len(sent) >= 1000
+        probe.wait_for(lambda: probe.latest_diagnostics().get('received') == str(len(sent)), 60, 'all received')
+        probe.wait_for(lambda: probe.latest_diagnostics().get('queue') == '0', 30, 'the queue to empty')
+        assert node.proc.poll() is None
+        values = probe.latest_diagnostics()
+        assert values['rejected'] == str(len(sent)) and values['processed'] == '0', values
+        assert int(values['rejected_time_backwards']) > 0 and int(values['rejected_truncated']) > 0
+        assert int(values['rejected_missing_field']) > 0 and int(values['rejected_too_few_points']) > 0
+        # Each kind was logged once, not once per message.
+        assert node.output().count('skipping malformed message (truncated)') == 1
+
+        sim = Simulator(seed=1, sensor='vlp16', frames=2)
+        for i, (scan, _) in enumerate(sim.scans()):
+            good = to_pointcloud2(scan[:, :3], frame_id='velodyne')
+            good.header.stamp.sec = 100 + i
+            publisher.publish(good)
+        probe.wait_for(lambda: len(probe.messages('/register_node/odometry')) == 2, 60, 'odometry of good scans')
+        assert [m.header.stamp.sec for m in probe.messages('/register_node/odometry')] == [100, 101]
+    finally:
+        assert node.stop() == 0, node.output()[-3000:]
+        probe.close()
