@@ -30,8 +30,9 @@ class RegistrationResult:
     `points_target`: the cropped, voxelised clouds the network saw), from the superpoint that holds it.
     confidence: 0..1, the share of the source's above-ground structure that lands on target structure under
     the network's pose; inliers: superpoint correspondences within `inlier_radius` of the network's pose (GICP
-    inliers after refinement). hypothesis: 'decoder' (the paper's weighted Procrustes) or 'features' (RANSAC on
-    mutual feature matches), whichever aligns more structure.
+    inliers after refinement). hypothesis: 'decoder' (the paper's weighted Procrustes), 'features' (RANSAC on
+    mutual feature matches) or 'prior' (the caller's initial guess), whichever aligns the most structure.
+    network_transform: the chosen hypothesis before refinement.
     """
     transform: np.ndarray
     success: bool
@@ -162,7 +163,8 @@ class Registrar:
 
     @torch.no_grad()
     def register_prepared(self, source: PreparedScan, target: PreparedScan, initial=None) -> RegistrationResult:
-        """Registers prepared scans. `initial` is ignored by the network (it needs no guess)."""
+        """Registers prepared scans. `initial` (4, 4), optional: a prior pose (e.g. constant velocity) that competes
+        with the network's hypotheses on structure alignment; the network itself needs no guess."""
         timings = {f'source_{k}': v for k, v in source.timings_ms.items()}
         timings.update({f'target_{k}': v for k, v in target.timings_ms.items()})
         t0 = time.perf_counter()
@@ -187,10 +189,11 @@ class Registrar:
         align_radius = self.gates.align_radius or 2 * cfg.backbone.first_voxel
         score = lambda T: alignment_score(src_struct, tgt_tree, T, align_radius) if tgt_tree else 0.0  # noqa: E731
         confidence, hypothesis = score(T_net), 'decoder'
-        if T_feat is not None:
-            feat_score = score(T_feat)
-            if feat_score > confidence:
-                T_net, confidence, hypothesis = T_feat, feat_score, 'features'
+        for name, T_other in (('features', T_feat), ('prior', initial)):
+            if T_other is not None:
+                other = score(np.asarray(T_other, dtype=np.float64))
+                if other > confidence:
+                    T_net, confidence, hypothesis = np.asarray(T_other, dtype=np.float64), other, name
         timings['hypotheses'] = (time.perf_counter() - t1) * 1e3
         success, reason = True, ''
         if confidence < self.gates.min_confidence:
@@ -224,6 +227,6 @@ class Registrar:
                             threshold=0.5 * self.model.cfg.m)
         return T
 
-    def register(self, source, target) -> RegistrationResult:
+    def register(self, source, target, initial=None) -> RegistrationResult:
         """source, target: (N, 3) or (N, 4) float arrays. Returns T_target_source and its diagnostics."""
-        return self.register_prepared(self.prepare(source), self.prepare(target))
+        return self.register_prepared(self.prepare(source), self.prepare(target), initial)
