@@ -1,0 +1,77 @@
+"""The node's pure pieces: approximate-time pairing, the newest-wins queue, stamp gaps, diagnostics, covariance."""
+import threading
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticStatus
+
+from ptt_ros.ros.diagnostics import GapCounter, NodeStats, diagnostic_status
+from ptt_ros.ros.node import covariance
+from ptt_ros.ros.pairing import PairMatcher
+from ptt_ros.ros.worker import DropOldestQueue
+
+
+def test_pairs_take_the_nearest_stamp_within_tolerance_and_count_the_rest():
+    matcher = PairMatcher(max_time_diff=0.05, buffer=3)
+    assert matcher.add('target', 1.00, 't1') == (None, 0)
+    assert matcher.add('target', 1.10, 't2') == (None, 0)
+    # 1.08 is 0.02 from t2 and 0.08 from t1: t2 wins, t1 can no longer pair.
+    assert matcher.add('source', 1.08, 's1') == (('s1', 't2'), 1)
+    assert matcher.add('source', 1.30, 's2') == (None, 0)  # nothing within 0.05
+    assert matcher.add('target', 1.34, 't3') == (('s2', 't3'), 0)
+    for k in range(4):  # a full buffer pushes the oldest out
+        pair, unmatched = matcher.add('source', 2.0 + k, f'x{k}')
+        assert pair is None and unmatched == (1 if k == 3 else 0)
+    matcher.clear()
+    assert matcher.add('target', 5.0, 't') == (None, 0)
+
+
+def test_queue_drops_the_oldest_when_full_and_wakes_the_consumer():
+    queue = DropOldestQueue(size=2)
+    assert [queue.put(i) for i in range(4)] == [0, 0, 1, 1]
+    assert queue.get() == 2 and queue.get() == 3 and len(queue) == 0
+    assert queue.get(timeout=0.01) is None
+    got = []
+    consumer = threading.Thread(target=lambda: got.append(queue.get(timeout=5)))
+    consumer.start()
+    queue.put('late')
+    consumer.join(2)
+    assert got == ['late']
+    queue.put(1)
+    assert queue.clear() == 1
+    queue.close()
+    assert queue.get(timeout=5) is None and queue.closed
+    with pytest.raises(ValueError):
+        DropOldestQueue(0)
+
+
+def test_gap_counter_sees_missing_scans_from_stamps():
+    gaps = GapCounter()
+    stamps = [0.1 * i for i in range(10)] + [1.3, 1.4, 1.5, 2.0]  # 1.0 to 1.2 missing, then 1.6 to 1.9
+    assert sum(gaps.add(s) for s in stamps) == 3 + 4
+    gaps.reset()
+    assert gaps.add(10.0) == 0
+
+
+def test_diagnostics_warn_when_drops_grow_and_report_every_counter():
+    stats = NodeStats()
+    stats.count('received', 3)
+    assert stats.reject('truncated') and not stats.reject('truncated')
+    stats.latency(10.0)
+    stats.latency(30.0)
+    first = stats.snapshot()
+    assert first['rejected'] == 2 and first['rejected_truncated'] == 2 and first['latency_ms_median'] == 20.0
+    status = diagnostic_status(first, None, 'register_node: registration', 'cpu', [('mode', 'sequence')])
+    assert status.level == DiagnosticStatus.WARN and 'rejected' in status.message
+    values = {kv.key: kv.value for kv in status.values}
+    assert values['mode'] == 'sequence' and values['received'] == '3' and values['latency_ms_p95'] == '29.0'
+    assert diagnostic_status(stats.snapshot(), first, 'n', 'cpu').level == DiagnosticStatus.OK
+    stats.count('dropped')
+    assert diagnostic_status(stats.snapshot(), first, 'n', 'cpu').message == 'new dropped'
+
+
+def test_covariance_grows_as_confidence_falls():
+    sure, unsure = np.reshape(covariance(1.0, False), (6, 6)), np.reshape(covariance(0.2, False), (6, 6))
+    assert np.all(np.diag(unsure) > np.diag(sure)) and np.count_nonzero(sure - np.diag(np.diag(sure))) == 0
+    np.testing.assert_allclose(covariance(0.9, True), covariance(0.0, False))
+    assert np.sqrt(sure[0, 0]) == pytest.approx(0.01)
