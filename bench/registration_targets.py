@@ -1,0 +1,127 @@
+"""The shipped model against the targets of weights/MODEL_CARD.md: network alone (no ICP refinement).
+
+1. Held-out simulated test split (config/splits.yaml), HDL-64E, pairs 10 frames apart.
+2. Real scans never seen in training, the source moved by a seeded random rigid motion (yaw +-180 deg, tilt <= 5
+   deg, translation <= 10 m; 20 draws a pair): ../shared/data/velodyne32_pair, consecutive balm_realworld pairs.
+3. Cost of one KITTI-size pair (120k points each): median latency on 2 threads, peak RSS.
+
+    .venv/bin/python bench/registration_targets.py [--weights weights/ptt_cpu.pt] [--json out.json] [--quick]
+"""
+import argparse
+import json
+import resource
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ptt_ros.data.clouds import read_balm_poses, read_cloud
+from ptt_ros.data.kitti import KittiSequence
+from ptt_ros.evaluation.pairwise import pair_errors, summarize_pairs
+from ptt_ros.paths import shared_data_dir
+from ptt_ros.registration import Registrar
+from ptt_ros.training.data import random_motion, transform_points
+
+
+def evaluate(registrar, pairs):
+    """pairs: [(src, tgt, T_gt)] -> summary dict with RR, mean/median errors, and per-hypothesis counts."""
+    est, gt, hyps = [], [], []
+    for src, tgt, T in pairs:
+        res = registrar.register(src, tgt)
+        est.append(res.transform)
+        gt.append(T)
+        hyps.append(res.hypothesis)
+    rre, rte, ok = pair_errors(np.array(est), np.array(gt))
+    out = summarize_pairs(rre, rte, ok)
+    out['RRE_deg_all_mean'] = float(rre.mean())
+    out['RTE_m_all_mean'] = float(rte.mean())
+    out['hypotheses'] = {h: hyps.count(h) for h in sorted(set(hyps))}
+    return out
+
+
+def moved_pairs(src, tgt, T, draws, seed):
+    """The protocol of the real-data targets: `draws` random motions of the source."""
+    rng = np.random.default_rng(seed)
+    pairs = []
+    for _ in range(draws):
+        M = random_motion(rng, 180.0, 5.0, 10.0)
+        pairs.append((transform_points(M, src), tgt, T @ np.linalg.inv(M)))
+    return pairs
+
+
+def sim_test_pairs(per_seq):
+    import yaml
+    from ptt_ros.data.sim import Simulator
+    from ptt_ros.paths import config_dir
+    splits = yaml.safe_load((config_dir() / 'splits.yaml').read_text())['splits']['test']
+    pairs = []
+    for group in splits:
+        if group['sensor'] != 'hdl64':
+            continue
+        for seed in range(group['seeds'][0], group['seeds'][1] + 1):
+            sim = Simulator(seed=seed, sensor='hdl64', frames=10 * per_seq + 1)
+            for k in range(per_seq):
+                i, j = 10 * k, 10 * k + 10
+                pairs.append((sim.scan(j), sim.scan(i), np.linalg.inv(sim.poses[i]) @ sim.poses[j]))
+    return pairs
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--weights', default=None)
+    parser.add_argument('--json', default=None)
+    parser.add_argument('--quick', action='store_true', help='fewer pairs (smoke run)')
+    args = parser.parse_args()
+    torch.set_num_threads(2)
+    data = shared_data_dir()
+    net = Registrar.from_pretrained(args.weights, device='cpu', refine='none')
+    rows = {}
+    draws = 4 if args.quick else 20
+
+    t0 = time.time()
+    rows['sim_test_hdl64_10frames'] = evaluate(net, sim_test_pairs(1 if args.quick else 3))
+    vel = data / 'velodyne32_pair'
+    src, tgt = read_cloud(vel / 'source.ply'), read_cloud(vel / 'target.ply')
+    T_ref = np.loadtxt(vel / 'T_target_source.txt')
+    rows['velodyne32_pair_global'] = evaluate(net, moved_pairs(src, tgt, T_ref, draws, seed=1))
+    balm = data / 'balm_realworld'
+    poses, _ = read_balm_poses(balm / 'alidarPose.csv')
+    frames = sorted(int(p.stem[4:]) for p in (balm / 'pcd').glob('full*.pcd'))
+    pairs = []
+    step = 5 if args.quick else 1
+    for k in range(0, len(frames) - 1, step):
+        a, b = frames[k], frames[k + 1]
+        if b != a + 1:
+            continue
+        s, t = read_cloud(balm / 'pcd' / f'full{b}.pcd'), read_cloud(balm / 'pcd' / f'full{a}.pcd')
+        pairs += moved_pairs(s, t, np.linalg.inv(poses[a]) @ poses[b], 1 if args.quick else 2, seed=b)
+    rows['balm_consecutive_global'] = evaluate(net, pairs)
+    # cost: a KITTI-size pair, network alone
+    kitti = KittiSequence(data / 'kitti07_first4')
+    a, b = kitti.scan(3), kitti.scan(0)
+    times = []
+    for _ in range(2 if args.quick else 7):
+        t = time.perf_counter()
+        net.register(a, b)
+        times.append((time.perf_counter() - t) * 1e3)
+    rows['cost_kitti_pair'] = {'points': [len(a), len(b)], 'median_ms': statistics.median(times[1:]),
+                               'peak_rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    print(f'weights: {args.weights or "default"}   (network alone, no ICP; {time.time() - t0:.0f} s)')
+    print(f"{'set':<28} {'pairs':>5} {'RR':>6} {'RRE_deg':>8} {'RTE_m':>7} {'hypotheses'}")
+    for name, r in rows.items():
+        if name.startswith('cost'):
+            continue
+        f = lambda v: f'{v:.3f}' if v is not None else '-'  # noqa: E731
+        print(f"{name:<28} {r['pairs']:>5} {f(r['RR']):>6} {f(r['RRE_deg']):>8} {f(r['RTE_m']):>7} {r['hypotheses']}")
+    c = rows['cost_kitti_pair']
+    print(f"KITTI pair {c['points']}: median {c['median_ms']:.0f} ms, peak RSS {c['peak_rss_mb']:.0f} MB")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=2))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
