@@ -171,3 +171,20 @@ def test_ptt_methods_are_wired(tmp_path):
         assert entry['pairs'] == 2 and entry['latency_ms_median'] > 0
         assert 0 <= entry['failures_flagged'] <= 2
         assert len(np.loadtxt(out / f'{name}_kitti.txt')) == 3
+
+
+def test_ptt_method_flags_a_scan_too_sparse_to_register(tmp_path):
+    """A scan with too few points is flagged (identity) and the last good scan stays the next target."""
+    torch = pytest.importorskip('torch')
+    from ptt_ros.evaluation.ptt_method import PttMethod
+    from ptt_ros.model import PointTreeTransformer, PTTConfig
+    from ptt_ros.weights import save_weights
+    torch.manual_seed(0)
+    save_weights(PointTreeTransformer(PTTConfig.cpu()), tmp_path / 'w.pt')
+    method = PttMethod(refine='none', weights=tmp_path / 'w.pt', device='cpu')
+    cloud = np.random.default_rng(0).normal(scale=10, size=(4000, 4)).astype(np.float32)
+    assert not method.step(cloud).flagged
+    kept = method._previous
+    sparse = method.step(cloud[:20])
+    assert sparse.flagged and np.array_equal(sparse.relative, np.eye(4)) and method._previous is kept
+    assert method.step(cloud).relative.shape == (4, 4)

@@ -1,7 +1,8 @@
 """The Point Tree Transformer as an evaluation method (`ptt`, `ptt+gicp`), through `ptt_ros.registration.Registrar`.
 
 Scan to previous scan with no initial guess; each scan is prepared once (backbone features cached) and serves as
-the source once and the target once. `flagged` = the Registrar's quality gates rejected the result.
+the source once and the target once. `flagged` = the Registrar's quality gates rejected the result, or the scan
+had too few points to register.
 """
 import time
 
@@ -27,7 +28,12 @@ class PttMethod:
 
     def step(self, points, stamp_s=None):
         start = time.perf_counter()
-        current = self.registrar.prepare(points)
+        try:
+            current = self.registrar.prepare(points)
+        except ValueError:  # too few points after preprocessing: flag it, keep the last good scan as target
+            # (identity here puts this frame at the last good pose, so the next relative, registered to that
+            # scan, still chains correctly)
+            return Step(np.eye(4), True, (time.perf_counter() - start) * 1e3)
         previous, self._previous = self._previous, current
         if previous is None:
             return Step(np.eye(4), False, (time.perf_counter() - start) * 1e3)
