@@ -28,6 +28,6 @@ checkpoint_minutes: 4
 val_every: 500
 log_every: 20
 workers: 1
-threads: 2
+threads: 1   # main process; the data worker takes the other core (2 threads with a busy worker spin-wait)
 seed: 0
 device: cpu
