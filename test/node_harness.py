@@ -55,6 +55,15 @@ def shipped_weights():
     return path
 
 
+def shipped_or_untrained(folder):
+    """The default weights file when shipped, else an untrained network (`random_weights`): the node's pipeline is
+    then carried by the constant-velocity prior and GICP, which the Registrar weighs against the network."""
+    from ptt_ros.weights import default_weights_path
+
+    path = default_weights_path()
+    return path if path.is_file() else random_weights(folder)
+
+
 def large_data_env(env):
     env = dict(env)
     env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(PROFILE)

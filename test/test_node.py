@@ -12,7 +12,8 @@ from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import PointCloud2, PointField
 from std_srvs.srv import Trigger
 
-from node_harness import NodeProcess, Probe, random_weights, shipped_weights, start_player, write_playlist
+from node_harness import (NodeProcess, Probe, random_weights, shipped_or_untrained, shipped_weights, start_player,
+                          write_playlist)
 from ptt_ros.data.sim import Simulator
 from ptt_ros.ros.pointcloud import to_pointcloud2
 from ptt_ros.ros.qos import input_qos
@@ -46,15 +47,16 @@ def run_player(env, tmp_path, clouds, schedule, name):
 
 def test_sequence_mode_follows_a_simulated_drive_and_resets(ros_domain_env, tmp_path):
     frames = 12
-    sim = Simulator(seed=1, sensor='vlp16', frames=frames)
+    sim = Simulator(seed=1, sensor='hdl32', frames=frames)
     clouds = [scan[:, :3] for scan, _ in sim.scans()]
     stamps = T0 + sim.times
     probe = Probe(ros_domain_env)
     for msg_type, topic in ((Odometry, '/register_node/odometry'), (TransformStamped, '/register_node/transform'),
                             (DiagnosticArray, '/diagnostics')):
         probe.subscribe(msg_type, topic)
-    node = NodeProcess(ros_domain_env, {'weights': str(shipped_weights()), 'device': 'cpu', 'queue_size': 100,
-                                        'diagnostics_period': 0.5}, tmp_path / 'node.log')
+    # queue_size 100: every scan is registered even when the node is slower than 10 Hz on a busy machine.
+    node = NodeProcess(ros_domain_env, {'weights': str(shipped_or_untrained(tmp_path)), 'device': 'cpu',
+                                        'queue_size': 100, 'diagnostics_period': 0.5}, tmp_path / 'node.log')
     try:
         node.wait_for_line('ready:')
         run_player(ros_domain_env, tmp_path, clouds,
@@ -93,7 +95,7 @@ def test_sequence_mode_follows_a_simulated_drive_and_resets(ros_domain_env, tmp_
 
 
 def test_pair_mode_matches_jittered_stamps_to_the_ground_truth(ros_domain_env, tmp_path):
-    sim = Simulator(seed=1, sensor='vlp16', frames=8)
+    sim = Simulator(seed=1, sensor='hdl32', frames=8)
     clouds = [scan[:, :3] for scan, _ in sim.scans()]
     rng = np.random.default_rng(5)
     pairs = [(0, 2), (3, 4), (5, 7)]  # (target scan, source scan)

@@ -34,10 +34,11 @@ def test_scale_motion_stretches_rotation_and_translation():
 
 
 def test_rejected_registrations_fall_back_to_constant_velocity_gicp(drive, untrained):
-    """An untrained network never passes the gates: every step is a flagged fallback, yet the poses follow the drive
-    (GICP from the constant-velocity guess)."""
+    """Gates no result can pass (confidence above 1): every step is a flagged fallback, yet the poses follow the
+    drive (GICP from the constant-velocity guess)."""
     scans, sim = drive
-    odometry = ScanOdometry(Registrar.from_pretrained(untrained, device='cpu'), keyframe_distance=5.0)
+    registrar = Registrar.from_pretrained(untrained, device='cpu', min_confidence=1.01)
+    odometry = ScanOdometry(registrar, keyframe_distance=5.0)
     steps = [odometry.add(scan, stamp) for scan, stamp in zip(scans, sim.times)]
 
     first = steps[0]

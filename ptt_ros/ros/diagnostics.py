@@ -4,8 +4,10 @@ from collections import Counter, deque
 
 import numpy as np
 
-COUNTERS = ('received', 'processed', 'dropped', 'rejected', 'failures', 'fallbacks', 'keyframes', 'unmatched',
-            'dds_lost', 'stamp_gaps')
+# failures: results the quality gates rejected; fallbacks: of those, sequence steps posed by constant velocity +
+# GICP; prior_wins: accepted steps where the constant-velocity prior aligned more structure than the network.
+COUNTERS = ('received', 'processed', 'dropped', 'rejected', 'failures', 'fallbacks', 'prior_wins', 'keyframes',
+            'unmatched', 'dds_lost', 'stamp_gaps', 'errors')
 
 
 class GapCounter:
@@ -84,7 +86,7 @@ def diagnostic_status(values, previous, name, hardware_id, extra=()):
     """
     from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
-    grew = [key for key in ('dropped', 'rejected', 'failures', 'dds_lost')
+    grew = [key for key in ('dropped', 'rejected', 'failures', 'dds_lost', 'errors')
             if values[key] > (previous or {}).get(key, 0)]
     status = DiagnosticStatus(name=name, hardware_id=hardware_id)
     status.level = DiagnosticStatus.WARN if grew else DiagnosticStatus.OK

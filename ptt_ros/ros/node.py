@@ -197,7 +197,7 @@ class RegisterNode(Node):
             except Exception:  # a bug must not stop the node: log it and go on
                 if not self.context.ok():  # shutting down: publishers are gone
                     return
-                self.stats.count('failures')
+                self.stats.count('errors')
                 self.get_logger().error('registration failed:\n' + traceback.format_exc())
 
     def _cloud(self, msg):
@@ -274,6 +274,8 @@ class RegisterNode(Node):
         if step.fallback:
             self.stats.count('fallbacks')
             self._failed(step.result)
+        elif step.result is not None and getattr(step.result, 'hypothesis', '') == 'prior':
+            self.stats.count('prior_wins')
         cfg = self.config
         child = cfg.base_frame or msg.header.frame_id
         odometry = Odometry()
