@@ -29,7 +29,7 @@ class RegistrationResult:
     overlap_source / overlap_target: overlap score (0..1) of each *preprocessed* point (`points_source`,
     `points_target`: the cropped, voxelised clouds the network saw), from the superpoint that holds it.
     confidence: 0..1, the share of the source's above-ground structure that lands on target structure under
-    the network's pose; inliers: superpoint correspondences within `inlier_radius` of the network's pose (GICP
+    the returned pose; inliers: decoder correspondences within `inlier_radius` of the chosen hypothesis (GICP
     inliers after refinement). hypothesis: 'decoder' (the paper's weighted Procrustes), 'features' (RANSAC on
     mutual feature matches) or 'prior' (the caller's initial guess), whichever aligns the most structure.
     network_transform: the chosen hypothesis before refinement.
@@ -173,15 +173,7 @@ class Registrar:
         t1 = time.perf_counter()
         timings['network'] = (t1 - t0) * 1e3
         ov_x, ov_y = out['src_overlap'].sigmoid(), out['tgt_overlap'].sigmoid()
-        # consistency: how many weighted decoder correspondences agree with the estimate
         cfg = self.model.cfg
-        radius = self.gates.inlier_radius or cfg.m
-        T_t = torch.as_tensor(T_net, dtype=out['src_xyz'].dtype, device=out['src_xyz'].device)
-        res_x = (apply_transform(T_t, out['src_xyz']) - out['src_corr']).norm(dim=1)
-        res_y = (apply_transform(T_t, out['tgt_corr']) - out['tgt_xyz']).norm(dim=1)
-        w = torch.cat([ov_x, ov_y])
-        inlier = torch.cat([res_x, res_y]) < radius
-        inlier_ratio = float((w * inlier).sum() / w.sum().clamp(min=1e-6))
         # second hypothesis: RANSAC on mutual matches of the learned features; keep what aligns more structure
         T_feat = self._feature_hypothesis(out)
         src_struct, _ = source.structure()
@@ -194,21 +186,30 @@ class Registrar:
                 other = score(np.asarray(T_other, dtype=np.float64))
                 if other > confidence:
                     T_net, confidence, hypothesis = np.asarray(T_other, dtype=np.float64), other, name
+        # consistency: how many overlap-weighted decoder correspondences agree with the chosen pose
+        radius = self.gates.inlier_radius or cfg.m
+        T_t = torch.as_tensor(T_net, dtype=out['src_xyz'].dtype, device=out['src_xyz'].device)
+        res_x = (apply_transform(T_t, out['src_xyz']) - out['src_corr']).norm(dim=1)
+        res_y = (apply_transform(T_t, out['tgt_corr']) - out['tgt_xyz']).norm(dim=1)
+        w = torch.cat([ov_x, ov_y])
+        inlier = torch.cat([res_x, res_y]) < radius
+        inlier_ratio = float((w * inlier).sum() / w.sum().clamp(min=1e-6))
         timings['hypotheses'] = (time.perf_counter() - t1) * 1e3
+        T, refined, inliers, gicp_ratio = T_net, False, int(inlier.sum()), None
+        if self.refine == 'gicp':
+            t2 = time.perf_counter()
+            T, gicp_ratio = self.refine_gicp(source, target, T_net)
+            refined = True
+            inliers = int(round(gicp_ratio * len(source.points)))
+            confidence = score(T)                 # the final pose is what the gates judge
+            timings['gicp'] = (time.perf_counter() - t2) * 1e3
         success, reason = True, ''
         if confidence < self.gates.min_confidence:
             success, reason = False, f'low confidence {confidence:.2f}'
         elif inlier_ratio < self.gates.min_inlier_ratio:
             success, reason = False, f'inconsistent correspondences (inlier share {inlier_ratio:.2f})'
-        T, refined, inliers = T_net, False, int(inlier.sum())
-        if self.refine == 'gicp':
-            t2 = time.perf_counter()
-            T, ratio = self.refine_gicp(source, target, T_net)
-            timings['gicp'] = (time.perf_counter() - t2) * 1e3
-            refined = True
-            inliers = int(round(ratio * len(source.points)))
-            if ratio < self.gates.min_gicp_inlier_ratio:
-                success, reason = False, f'GICP found few inliers ({ratio:.2f})'
+        elif gicp_ratio is not None and gicp_ratio < self.gates.min_gicp_inlier_ratio:
+            success, reason = False, f'GICP found few inliers ({gicp_ratio:.2f})'
         timings['total'] = sum(v for k, v in timings.items() if k != 'total')
         return RegistrationResult(
             transform=T, success=success, confidence=confidence, inliers=inliers,
