@@ -1,0 +1,65 @@
+"""The Registrar on real scans with the shipped weights: accuracy with GICP, quality gates, input handling."""
+import numpy as np
+import pytest
+
+from conftest import shared_data
+from ptt_ros import Registrar
+from ptt_ros.data.clouds import read_cloud
+from ptt_ros.errors import UserError
+from ptt_ros.evaluation.pairwise import rre_deg, rte_m
+
+
+@pytest.fixture(scope='module')
+def registrar():
+    return Registrar.from_pretrained(device='cpu', refine='gicp')
+
+
+@pytest.fixture(scope='module')
+def velodyne_pair():
+    folder = shared_data('velodyne32_pair')
+    return (read_cloud(folder / 'source.ply'), read_cloud(folder / 'target.ply'),
+            np.loadtxt(folder / 'T_target_source.txt'))
+
+
+def test_real_velodyne_pair_with_gicp(registrar, velodyne_pair):
+    src, tgt, T_ref = velodyne_pair
+    result = registrar.register(src, tgt)
+    assert result.success, result.reason
+    assert rte_m(result.transform, T_ref) < 0.05
+    assert rre_deg(result.transform, T_ref) < 0.5
+    assert result.refined and 0.25 <= result.confidence <= 1.0
+    assert result.overlap_source.shape == (len(result.points_source),)
+    assert result.overlap_target.shape == (len(result.points_target),)
+    assert ((result.overlap_source >= 0) & (result.overlap_source <= 1)).all()
+    assert {'network', 'gicp', 'total', 'source_backbone'} <= set(result.timings_ms)
+
+
+def test_scans_of_different_places_are_rejected(registrar, velodyne_pair):
+    src, _, _ = velodyne_pair
+    other = read_cloud(shared_data('balm_realworld') / 'pcd' / 'full30.pcd')
+    result = registrar.register(src, other)
+    assert not result.success
+    assert result.reason
+
+
+def test_preprocessing_drops_nonfinite_and_out_of_range_points(registrar):
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(-20, 20, (5000, 4)).astype(np.float32)
+    pts[:10, 0] = np.nan
+    pts[10:20, 1] = np.inf
+    pts[20:30, :3] = 500.0
+    out = registrar.preprocess(pts)
+    assert np.isfinite(out).all()
+    assert np.linalg.norm(out, axis=1).max() <= registrar.pre.max_range
+    assert out.shape[1] == 3 and len(out) <= 5000 - 30
+
+
+def test_bad_input_is_a_clear_error(registrar):
+    with pytest.raises(ValueError, match='shape'):
+        registrar.register(np.zeros((100, 2)), np.zeros((100, 3)))
+    with pytest.raises(ValueError, match='too few points'):
+        registrar.register(np.zeros((50, 3)), np.zeros((50, 3)))
+    with pytest.raises(UserError, match='does not exist'):
+        Registrar.from_pretrained('/nonexistent/w.pt')
+    with pytest.raises(UserError, match='unknown refine'):
+        Registrar.from_pretrained(refine='icp')
