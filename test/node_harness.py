@@ -232,6 +232,8 @@ class Probe:
     def close(self):
         self.context.try_shutdown()
         self._thread.join(timeout=5)
+        self.executor.shutdown()
+        self.node.destroy_node()
 
 
 if __name__ == '__main__':

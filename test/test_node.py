@@ -50,12 +50,13 @@ def test_sequence_mode_follows_a_simulated_drive_and_resets(ros_domain_env, tmp_
     sim = Simulator(seed=1, sensor='hdl32', frames=frames)
     clouds = [scan[:, :3] for scan, _ in sim.scans()]
     stamps = T0 + sim.times
+    weights = shipped_or_untrained(tmp_path)
     probe = Probe(ros_domain_env)
     for msg_type, topic in ((Odometry, '/register_node/odometry'), (TransformStamped, '/register_node/transform'),
                             (DiagnosticArray, '/diagnostics')):
         probe.subscribe(msg_type, topic)
     # queue_size 100: every scan is registered even when the node is slower than 10 Hz on a busy machine.
-    node = NodeProcess(ros_domain_env, {'weights': str(shipped_or_untrained(tmp_path)), 'device': 'cpu',
+    node = NodeProcess(ros_domain_env, {'weights': str(weights), 'device': 'cpu',
                                         'queue_size': 100, 'diagnostics_period': 0.5}, tmp_path / 'node.log')
     try:
         node.wait_for_line('ready:')
@@ -98,22 +99,24 @@ def test_pair_mode_matches_jittered_stamps_to_the_ground_truth(ros_domain_env, t
     sim = Simulator(seed=1, sensor='hdl32', frames=8)
     clouds = [scan[:, :3] for scan, _ in sim.scans()]
     rng = np.random.default_rng(5)
-    pairs = [(0, 2), (3, 4), (5, 7)]  # (target scan, source scan)
+    pairs = [(0, 2), (3, 4), (5, 7), (6, 1)]  # (target scan, source scan)
     schedule, truth = [], {}
     for k, (target, source) in enumerate(pairs):
-        stamp = T0 + k
+        stamp = T0 + (k if k < 3 else 11)
         jitter = rng.uniform(-0.04, 0.04)
         schedule.append(dict(cloud=target, topic='/target/points', stamp=stamp, frame='lidar_a', at=k * 0.5))
         schedule.append(dict(cloud=source, topic='/source/points', stamp=stamp + jitter, frame='lidar_b',
                              at=k * 0.5 + 0.05))
         truth[round(stamp + jitter, 6)] = sim.relative_pose(target, source)
-    # A target with no source within max_time_diff: never paired.
-    schedule.append(dict(cloud=1, topic='/target/points', stamp=T0 + 10, frame='lidar_a', at=2.0))
-    schedule.append(dict(cloud=1, topic='/source/points', stamp=T0 + 10.5, frame='lidar_b', at=2.1))
+    # Before the last pair: a target and a source with no partner within max_time_diff. The last pair's match
+    # makes the stale target unpairable (counted as unmatched).
+    schedule[6:6] = [dict(cloud=1, topic='/target/points', stamp=T0 + 10, frame='lidar_a', at=1.4),
+                     dict(cloud=1, topic='/source/points', stamp=T0 + 10.5, frame='lidar_b', at=1.45)]
+    weights = shipped_weights()  # an untrained network has no prior to fall back on in pair mode
     probe = Probe(ros_domain_env)
     probe.subscribe(TransformStamped, '/register_node/transform')
     probe.subscribe(DiagnosticArray, '/diagnostics')
-    node = NodeProcess(ros_domain_env, {'mode': 'pair', 'weights': str(shipped_weights()), 'device': 'cpu',
+    node = NodeProcess(ros_domain_env, {'mode': 'pair', 'weights': str(weights), 'device': 'cpu',
                                         'max_time_diff': 0.05, 'queue_size': 10, 'diagnostics_period': 0.5},
                        tmp_path / 'node.log')
     try:
@@ -159,11 +162,12 @@ def bad_clouds(draw):
 
 
 def test_fuzzed_messages_never_stop_the_node_and_good_scans_still_get_answers(ros_domain_env, tmp_path):
+    weights = random_weights(tmp_path)
     probe = Probe(ros_domain_env)
     probe.subscribe(Odometry, '/register_node/odometry')
     probe.subscribe(DiagnosticArray, '/diagnostics')
     publisher = probe.node.create_publisher(PointCloud2, '/points', input_qos('reliable', depth=1000))
-    node = NodeProcess(ros_domain_env, {'weights': str(random_weights(tmp_path)), 'device': 'cpu',
+    node = NodeProcess(ros_domain_env, {'weights': str(weights), 'device': 'cpu',
                                         'qos_reliability': 'reliable', 'qos_depth': 1000, 'queue_size': 1000,
                                         'diagnostics_period': 0.5}, tmp_path / 'node.log')
     sent = []

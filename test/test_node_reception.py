@@ -19,11 +19,12 @@ def test_120k_point_clouds_at_10_hz_arrive_under_the_shipped_profile(ros_domain_
     playlist = tmp_path / 'playlist.npz'
     write_playlist(playlist, [cloud], schedule)
 
+    # The node registers what it can meanwhile (newest wins); untrained weights: reception does not depend on them.
+    weights = random_weights(tmp_path)
     probe = Probe(ros_domain_env)
     probe.subscribe(DiagnosticArray, '/diagnostics')
-    # The node registers what it can meanwhile (newest wins); untrained weights: reception does not depend on them.
     node = NodeProcess(ros_domain_env, {'input_topic': '/points', 'diagnostics_period': 0.5, 'device': 'cpu',
-                                        'weights': str(random_weights(tmp_path))}, tmp_path / 'node.log')
+                                        'weights': str(weights)}, tmp_path / 'node.log')
     try:
         node.wait_for_line('ready:')
         player = start_player(ros_domain_env, playlist, tmp_path / 'player.log')
