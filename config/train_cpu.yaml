@@ -21,7 +21,7 @@ data:
   val_offset: 10
   val_pairs: 24
 steps: 200000
-lr: 0.0001
+lr: 0.0003   # the paper uses 1e-4 for ~100x more steps than 2 CPU cores allow; 3e-4 from step 800
 weight_decay: 0.0001
 halve_every: 40000
 checkpoint_minutes: 4

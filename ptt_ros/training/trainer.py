@@ -84,6 +84,12 @@ class Trainer:
         self.scheduler.load_state_dict(state['scheduler'])
         self.step, self.wall, self.best = state['step'], state['wall'], state.get('best')
         _set_rng_state(state['rng'])
+        # the config's schedule wins over the checkpoint's, so lr / halve_every can be changed between runs
+        self.scheduler.base_lrs = [self.cfg.lr for _ in self.optimizer.param_groups]
+        self.scheduler.step_size = self.cfg.halve_every
+        for group in self.optimizer.param_groups:
+            group['initial_lr'] = self.cfg.lr
+            group['lr'] = self.cfg.lr * 0.5 ** (self.step // self.cfg.halve_every)
 
     def _on_signal(self, signum, frame):
         self.stop_requested = True
