@@ -23,7 +23,7 @@ from ptt_ros.data.kitti import KittiSequence
 from ptt_ros.evaluation.pairwise import pair_errors, summarize_pairs
 from ptt_ros.paths import shared_data_dir
 from ptt_ros.registration import Registrar
-from ptt_ros.training.data import random_motion, transform_points
+from ptt_ros.training.data import moved, random_motion
 
 
 def evaluate(registrar, pairs):
@@ -48,7 +48,7 @@ def moved_pairs(src, tgt, T, draws, seed):
     pairs = []
     for _ in range(draws):
         M = random_motion(rng, 180.0, 5.0, 10.0)
-        pairs.append((transform_points(M, src), tgt, T @ np.linalg.inv(M)))
+        pairs.append((moved(M, src), tgt, T @ np.linalg.inv(M)))
     return pairs
 
 

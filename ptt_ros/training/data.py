@@ -9,6 +9,7 @@ import numpy as np
 import torch
 
 from ptt_ros.data.kitti import KittiSequence
+from ptt_ros.data.pairs import transform_points
 from ptt_ros.errors import UserError
 from ptt_ros.model import prepare_scan
 from ptt_ros.training.config import DataConfig
@@ -55,10 +56,10 @@ def random_motion(rng, yaw_deg, tilt_deg, translation_m) -> np.ndarray:
     return M
 
 
-def transform_points(T, points):
-    """T (4, 4), points (N, >=3) -> same shape with xyz moved."""
+def moved(T, points):
+    """T (4, 4), points (N, >=3) float32 -> a copy with xyz moved (extra columns kept)."""
     out = np.array(points, dtype=np.float32, copy=True)
-    out[:, :3] = np.einsum('nj,ij->ni', points[:, :3], T[:3, :3].astype(np.float32)) + T[:3, 3].astype(np.float32)
+    out[:, :3] = transform_points(points, T)
     return out
 
 
@@ -105,12 +106,12 @@ class TrainPairs(torch.utils.data.Dataset):
                 M = random_motion(rng, d.yaw_deg, d.tilt_deg, d.translation_m)
             else:
                 M = random_motion(rng, d.small_yaw_deg, 1.0, 0.5)
-            src = transform_points(M, src)
+            src = moved(M, src)
             T = T @ np.linalg.inv(M)
             # the whole pair turns about the up axis too, so no heading is special
             W = np.eye(4)
             W[:3, :3] = rotation(rng.uniform(-np.pi, np.pi))
-            src, tgt = transform_points(W, src), transform_points(W, tgt)
+            src, tgt = moved(W, src), moved(W, tgt)
             T = W @ T @ np.linalg.inv(W)
         info = dict(seq=seq.name, i=i, j=j, is_global=is_global)
         return src, tgt, T, info
@@ -139,6 +140,6 @@ def validation_pairs(sequences, data: DataConfig, seed: int = 12345):
         is_global = n % 2 == 1
         if is_global:
             M = random_motion(rng, data.yaw_deg, data.tilt_deg, data.translation_m)
-            src, T = transform_points(M, src), T @ np.linalg.inv(M)
+            src, T = moved(M, src), T @ np.linalg.inv(M)
         pairs.append((src, tgt, T, is_global))
     return pairs
