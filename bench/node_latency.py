@@ -149,7 +149,10 @@ def run_node(label, parameters, messages, rate, sim, log_dir):
                 median_ms=float(np.median(latencies)) if len(latencies) else float('nan'),
                 p95_ms=float(np.percentile(latencies, 95)) if len(latencies) else float('nan'),
                 peak_rss_mb=rss, drift_percent=drift, node_received=int(diagnostics.get('received', -1)),
-                node_dropped=int(diagnostics.get('dropped', -1)), log=str(log_path))
+                node_dropped=int(diagnostics.get('dropped', -1)),
+                node_internal_median_ms=float(diagnostics.get('latency_ms_median') or 'nan'),
+                stages_ms={k[len('stage_ms_'):]: float(v) for k, v in diagnostics.items() if k.startswith('stage_ms_')},
+                log=str(log_path))
 
 
 def run_kiss_icp(scans, sim):
@@ -211,6 +214,10 @@ def main():
     checks = {f'PTT + GICP median <= {TARGET_MEDIAN_MS:.0f} ms': gicp['median_ms'] <= TARGET_MEDIAN_MS,
               'PTT + GICP no drops': gicp['drops'] == 0,
               f'peak RSS <= {TARGET_RSS_MB:.0f} MB': max(r['peak_rss_mb'] for r in rows[:2]) <= TARGET_RSS_MB}
+    for r in rows[:2]:
+        stages = ', '.join(f'{k} {v:.0f}' for k, v in r['stages_ms'].items() if not k.startswith('target_'))
+        print(f'{r["method"]}: in-node median {r["node_internal_median_ms"]:.0f} ms (callback to publish); last '
+              f'scan stages ms: {stages}')
     for name, ok in checks.items():
         print(f'target {name}: {"met" if ok else "NOT met"}')
     print(f'load average after the run: {os.getloadavg()[0]:.2f} (2 cores shared with other work inflate times)')

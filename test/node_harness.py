@@ -212,7 +212,10 @@ class Probe:
             if predicate():
                 return
             time.sleep(0.05)
-        raise AssertionError(f'timed out after {timeout} s waiting for {what}')
+        diagnostics = self.latest_diagnostics() if '/diagnostics' in self.received else 'not subscribed'
+        counts = {topic: len(messages) for topic, messages in self.received.items()}
+        raise AssertionError(f'timed out after {timeout} s waiting for {what}; messages {counts}; last register_node '
+                             f'diagnostics {diagnostics}')
 
     def latest_diagnostics(self):
         """{key: value} of the newest register_node status on /diagnostics, or {}."""

@@ -36,11 +36,11 @@ def seconds(stamp):
     return stamp.sec + stamp.nanosec * 1e-9
 
 
-def run_player(env, tmp_path, clouds, schedule, name):
+def run_player(env, tmp_path, clouds, schedule, name, reliability='best_effort'):
     playlist = tmp_path / f'{name}.npz'
     write_playlist(playlist, clouds, schedule)
     log = tmp_path / f'{name}.log'
-    player = start_player(env, playlist, log)
+    player = start_player(env, playlist, log, reliability)
     assert player.wait(120) == 0, log.read_text()
     assert f'sent {len(schedule)}' in log.read_text()
 
@@ -55,15 +55,16 @@ def test_sequence_mode_follows_a_simulated_drive_and_resets(ros_domain_env, tmp_
     for msg_type, topic in ((Odometry, '/register_node/odometry'), (TransformStamped, '/register_node/transform'),
                             (DiagnosticArray, '/diagnostics')):
         probe.subscribe(msg_type, topic)
-    # queue_size 100: every scan is registered even when the node is slower than 10 Hz on a busy machine.
-    node = NodeProcess(ros_domain_env, {'weights': str(weights), 'device': 'cpu',
+    # Every scan must get its odometry: reliable QoS (best effort is the reception test's), and queue_size 100 so
+    # that each scan is registered even when the node is slower than 10 Hz on a busy machine.
+    node = NodeProcess(ros_domain_env, {'weights': str(weights), 'device': 'cpu', 'qos_reliability': 'reliable',
                                         'queue_size': 100, 'diagnostics_period': 0.5}, tmp_path / 'node.log')
     try:
         node.wait_for_line('ready:')
         run_player(ros_domain_env, tmp_path, clouds,
                    [dict(cloud=i, topic='/points', stamp=stamps[i], frame='velodyne', at=i / RATE_HZ)
-                    for i in range(frames)], 'drive')
-        probe.wait_for(lambda: len(probe.messages('/register_node/odometry')) >= frames, 150, 'all odometry')
+                    for i in range(frames)], 'drive', 'reliable')
+        probe.wait_for(lambda: len(probe.messages('/register_node/odometry')) >= frames, 90, 'all odometry')
         odometry = probe.messages('/register_node/odometry')
         assert [seconds(m.header.stamp) for m in odometry] == pytest.approx(list(stamps), abs=1e-6)
         assert {(m.header.frame_id, m.child_frame_id) for m in odometry} == {('odom', 'velodyne')}
@@ -84,7 +85,7 @@ def test_sequence_mode_follows_a_simulated_drive_and_resets(ros_domain_env, tmp_
         # After the reset the next scan starts a new odom frame, even with an earlier stamp.
         run_player(ros_domain_env, tmp_path, clouds[4:6],
                    [dict(cloud=i, topic='/points', stamp=stamps[4 + i], frame='velodyne', at=i / RATE_HZ)
-                    for i in range(2)], 'after_reset')
+                    for i in range(2)], 'after_reset', 'reliable')
         probe.wait_for(lambda: len(probe.messages('/register_node/odometry')) >= frames + 2, 60, 'odometry')
         first, second = (pose_of(m.pose.pose) for m in probe.messages('/register_node/odometry')[frames:])
         np.testing.assert_allclose(first, np.eye(4), atol=1e-9)

@@ -48,6 +48,7 @@ class NodeStats:
         self._rejected = Counter()
         self._latencies = deque(maxlen=latency_window)
         self._last_latency = None
+        self._stages = {}
 
     def count(self, name, n=1):
         assert name in COUNTERS, name
@@ -66,16 +67,24 @@ class NodeStats:
             self._latencies.append(ms)
             self._last_latency = ms
 
+    def stages(self, timings_ms):
+        """Keep the stage timings (ms) of the latest registration (RegistrationResult.timings_ms)."""
+        with self._lock:
+            self._stages = dict(timings_ms or {})
+
     def snapshot(self):
-        """{counter: int, 'rejected_<kind>': int, 'latency_ms_median'/'_p95'/'_last': float or None}."""
+        """{counter: int, 'rejected_<kind>': int, 'latency_ms_median'/'_p95'/'_last': float or None,
+        'stage_ms_<stage>': float of the latest registration}."""
         with self._lock:
             values = {name: self._counts[name] for name in COUNTERS}
             values.update({f'rejected_{kind}': n for kind, n in sorted(self._rejected.items())})
             latencies = np.array(self._latencies)
             last = self._last_latency
+            stages = {f'stage_ms_{k}': float(v) for k, v in self._stages.items()}
         values['latency_ms_median'] = float(np.median(latencies)) if len(latencies) else None
         values['latency_ms_p95'] = float(np.percentile(latencies, 95)) if len(latencies) else None
         values['latency_ms_last'] = last
+        values.update(stages)
         return values
 
 

@@ -6,6 +6,7 @@ imports and publish_tf is true, /tf. Callbacks only check and queue; a worker th
 publishes, the newest scan winning when scans arrive faster than they are processed.
 """
 import argparse
+import os
 import sys
 import threading
 import time
@@ -232,6 +233,7 @@ class RegisterNode(Node):
             self._reject('too_few_points', str(error))
             return
         self.stats.count('processed')
+        self.stats.stages(result.timings_ms)
         if not result.success:
             self._failed(result)
             return
@@ -269,6 +271,8 @@ class RegisterNode(Node):
         if generation != self._generation:  # ~/reset came while this scan was registered
             return
         self.stats.count('processed')
+        if step.result is not None:
+            self.stats.stages(step.result.timings_ms)
         if step.keyframe:
             self.stats.count('keyframes')
         if step.fallback:
@@ -339,6 +343,10 @@ def main(argv=None):
     else:
         plain = argv[1:]
     build_parser().parse_args(plain)  # --help exits here, before ROS starts
+    # OpenMP threads that spin while waiting starve everything else on a shared CPU: measured here on 2 busy cores,
+    # one network pass took 2.6-3.3 s with the default policy and 73-114 ms with PASSIVE. It must be set before
+    # torch loads (Registrar import); a value the user exported wins.
+    os.environ.setdefault('OMP_WAIT_POLICY', 'PASSIVE')
 
     rclpy.init(args=argv)
     node = None
