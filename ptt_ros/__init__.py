@@ -4,6 +4,12 @@
 `import ptt_ros.model` stays light (no rclpy, no Open3D).
 """
 
+import os
+
+# OpenMP threads that spin while waiting make torch many times slower on a busy 2-core machine (one network pass:
+# ~3 s spinning vs ~0.1 s passive, measured here); a user's own setting wins. Only effective before torch loads.
+os.environ.setdefault('OMP_WAIT_POLICY', 'PASSIVE')
+
 __all__ = ['Registrar', 'RegistrationResult']
 
 
