@@ -17,7 +17,10 @@ data:
     - sim: {sensor: hdl32, seeds: [2008], frames: 80}
   min_offset: 1
   max_offset: 12
-  global_prob: 0.5
+  # From step 2000: mostly odometry-like pairs in the vehicle frame (x forward). Learning full yaw invariance from
+  # scratch did not progress in 2000 steps on 2 cores; a few global pairs keep the large-motion case in view.
+  global_prob: 0.15
+  pair_yaw_deg: 0.0
   val_offset: 10
   val_pairs: 24
 steps: 200000

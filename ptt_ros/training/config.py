@@ -21,6 +21,7 @@ class DataConfig:
     tilt_deg: float = 5.0
     translation_m: float = 10.0
     small_yaw_deg: float = 10.0           # yaw jitter of the other pairs
+    pair_yaw_deg: float = 180.0           # both scans turned together about the up axis (0: keep the vehicle frame)
     jitter_m: float = 0.01
     dropout: float = 0.2                  # max share of points dropped per scan
     val_offset: int = 10

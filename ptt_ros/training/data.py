@@ -110,7 +110,7 @@ class TrainPairs(torch.utils.data.Dataset):
             T = T @ np.linalg.inv(M)
             # the whole pair turns about the up axis too, so no heading is special
             W = np.eye(4)
-            W[:3, :3] = rotation(rng.uniform(-np.pi, np.pi))
+            W[:3, :3] = rotation(np.deg2rad(rng.uniform(-d.pair_yaw_deg, d.pair_yaw_deg)))
             src, tgt = moved(W, src), moved(W, tgt)
             T = W @ T @ np.linalg.inv(W)
         info = dict(seq=seq.name, i=i, j=j, is_global=is_global)
