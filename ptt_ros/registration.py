@@ -79,6 +79,7 @@ class Preprocessing:
     min_range: float = 0.0
     max_range: float = 100.0
     max_points: int = 60000
+    gicp_resolution: float = 0.3  # GICP's own grid (coarser is faster; on velodyne32 0.4-0.5 m cost 0.3-0.4 deg)
 
     def validate(self):
         if self.voxel_size < 0 or self.min_range < 0 or self.max_range <= self.min_range or self.max_points < 100:
@@ -150,11 +151,11 @@ class Registrar:
 
     def refine_gicp(self, source: PreparedScan, target: PreparedScan, initial: np.ndarray):
         """GICP from `initial`, coarse then fine. Returns (T_target_source (4, 4), inlier ratio of the source)."""
-        res = max(self.pre.voxel_size, 0.25)
+        res = max(self.pre.voxel_size, self.pre.gicp_resolution)
         tgt_cloud, tgt_tree = target.gicp_cloud(res, self.threads)
         src_cloud, _ = source.gicp_cloud(res, self.threads)
         T = np.asarray(initial, dtype=np.float64)
-        for max_dist in (3.0, 1.0):
+        for max_dist in (1.5, 0.75):
             result = small_gicp.align(tgt_cloud, src_cloud, tgt_tree, init_T_target_source=T,
                                       registration_type='GICP', max_correspondence_distance=max_dist,
                                       num_threads=self.threads, max_iterations=30)
