@@ -155,7 +155,7 @@ class Registrar:
         tgt_cloud, tgt_tree = target.gicp_cloud(res, self.threads)
         src_cloud, _ = source.gicp_cloud(res, self.threads)
         T = np.asarray(initial, dtype=np.float64)
-        for max_dist in (1.5, 0.75):
+        for max_dist in (3.0, 0.75):   # a wide basin for coarse network poses, then fine
             result = small_gicp.align(tgt_cloud, src_cloud, tgt_tree, init_T_target_source=T,
                                       registration_type='GICP', max_correspondence_distance=max_dist,
                                       num_threads=self.threads, max_iterations=30)
