@@ -3,6 +3,10 @@
 name: ptt_cpu
 out_dir: runs/ptt_cpu
 model_profile: cpu
+model:
+  # from step 3200: the decoder predicts offsets from each superpoint; the paper's absolute coordinates stayed at
+  # identity-level error for 3000 steps on 2 cores
+  residual_coords: true
 data:
   cache_dir: runs/data
   train:   # seeds from the train split of config/splits.yaml; many short drives for scene variety

@@ -34,6 +34,7 @@ class PTTConfig:
     attention: str = 'pta'        # 'pta' (Point Tree Attention) or 'standard' (the paper's PTT_ST ablation)
     ffn_factor: int = 2
     coord_scale: float = 10.0     # the decoder predicts coordinates in units of this many metres
+    residual_coords: bool = False  # True: the decoder predicts the offset from the point itself (not the paper)
     max_points: int = 30000       # cap on input points after the first voxel grid
     # loss
     overlap_radius: float = 0.0   # r_o; 0 means 2 * first_voxel
