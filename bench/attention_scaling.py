@@ -15,7 +15,7 @@ import sys
 import time
 
 D, HEADS, LAYERS, TOP_S = 128, 8, 3, 8
-EXPLICIT_LIMIT_GB = 8.0
+EXPLICIT_LIMIT_GB = 16.0
 
 
 def make_inputs(n, seed):

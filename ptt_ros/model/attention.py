@@ -42,7 +42,9 @@ class MultiHeadAttention(nn.Module):
             attn = torch.softmax(q @ k.transpose(1, 2) / math.sqrt(self.dh), dim=-1)   # (H, Nq, Nk)
             out, amap = attn @ v, attn.mean(0)
         else:
-            out, amap = F.scaled_dot_product_attention(q, k, v), None
+            # 4D input: the CPU flash kernel is only chosen for (B, H, N, dh); 3D falls back to the math path
+            out = F.scaled_dot_product_attention(q[None], k[None], v[None])[0]
+            amap = None
         return self.out(out.transpose(0, 1).flatten(1)), amap
 
     def grouped(self, xq, xk, q_index, k_index, need_map=False):
