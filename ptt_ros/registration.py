@@ -33,6 +33,8 @@ class RegistrationResult:
     inliers after refinement). hypothesis: 'decoder' (the paper's weighted Procrustes), 'features' (RANSAC on
     mutual feature matches) or 'prior' (the caller's initial guess), whichever aligns the most structure.
     network_transform: the chosen hypothesis before refinement.
+    timings_ms: per stage; `source_*` / `target_*` were paid when each scan was prepared (once per scan in
+    odometry, where the target is cached), and `total` sums every stage, i.e. the cost of the pair from scratch.
     """
     transform: np.ndarray
     success: bool
