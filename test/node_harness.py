@@ -181,6 +181,7 @@ class Probe:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.received = {}
+        self.subscriptions = {}
         self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
@@ -200,7 +201,13 @@ class Probe:
         def keep(msg, topic=topic):
             with self._lock:
                 self.received[topic].append((time.monotonic(), msg))
-        self.node.create_subscription(msg_type, topic, keep, qos)
+        self.subscriptions[topic] = self.node.create_subscription(msg_type, topic, keep, qos)
+
+    def wait_connected(self, timeout=60.0):
+        """Until every subscribed topic has matched a publisher: messages sent before discovery completes are
+        lost (volatile durability), and discovery between processes took several seconds on a busy machine."""
+        self.wait_for(lambda: all(sub.get_publisher_count() > 0 for sub in self.subscriptions.values()),
+                      timeout, 'publishers of every subscribed topic')
 
     def messages(self, topic):
         with self._lock:

@@ -61,6 +61,7 @@ def test_sequence_mode_follows_a_simulated_drive_and_resets(ros_domain_env, tmp_
                                         'queue_size': 100, 'diagnostics_period': 0.5}, tmp_path / 'node.log')
     try:
         node.wait_for_line('ready:')
+        probe.wait_connected()
         run_player(ros_domain_env, tmp_path, clouds,
                    [dict(cloud=i, topic='/points', stamp=stamps[i], frame='velodyne', at=i / RATE_HZ)
                     for i in range(frames)], 'drive', 'reliable')
@@ -122,6 +123,7 @@ def test_pair_mode_matches_jittered_stamps_to_the_ground_truth(ros_domain_env, t
                        tmp_path / 'node.log')
     try:
         node.wait_for_line('ready:')
+        probe.wait_connected()
         run_player(ros_domain_env, tmp_path, clouds, schedule, 'pairs')
         probe.wait_for(lambda: probe.latest_diagnostics().get('processed') == str(len(pairs)), 90, 'pairs')
         values = probe.latest_diagnostics()
@@ -174,6 +176,7 @@ def test_fuzzed_messages_never_stop_the_node_and_good_scans_still_get_answers(ro
     sent = []
     try:
         node.wait_for_line('ready:')
+        probe.wait_connected()
         probe.wait_for(lambda: publisher.get_subscription_count() > 0, 30, 'the node to subscribe')
 
         @settings(max_examples=1000, deadline=None, database=None, derandomize=True)

@@ -27,6 +27,7 @@ def test_120k_point_clouds_at_10_hz_arrive_under_the_shipped_profile(ros_domain_
                                         'weights': str(weights)}, tmp_path / 'node.log')
     try:
         node.wait_for_line('ready:')
+        probe.wait_connected()
         player = start_player(ros_domain_env, playlist, tmp_path / 'player.log')
         assert player.wait(SECONDS + 60) == 0, (tmp_path / 'player.log').read_text()
         assert f'sent {count}' in (tmp_path / 'player.log').read_text()

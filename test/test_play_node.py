@@ -26,6 +26,7 @@ def test_player_drives_register_node_from_a_bag(ros_domain_env, tmp_path):
                        tmp_path / 'node.log')
     try:
         node.wait_for_line('ready:')
+        probe.wait_connected()
         player = subprocess.run([str(PTT), 'play', str(bag), '--topics', '/velodyne_points',
                                  '--wait-subscribers', '1'],
                                 env=large_data_env(ros_domain_env), capture_output=True, text=True, timeout=180)
