@@ -276,27 +276,33 @@ class SceneBuilder:
         centre = np.c_[xy[owner] + offset, g[owner] + trunk_h[owner] + r[:, 2] * 0.9]
         self.parts.add('blob', 'vegetation', centres=centre, radii=r)
 
-    def bushes(self, s, side, lateral):
-        rng, k = self.rng, len(s)
+    def placed(self, s, side, lateral, half_u, depth):
+        """Objects of one footprint (+-half_u along the road, depth outward) at arcs s (K,) and offsets lateral that
+        clear the road -> their frames (xy, t, n, heading), or None when none is asked for."""
         lateral = np.broadcast_to(np.asarray(lateral, dtype=np.float64), np.shape(s)).copy()
+        k = len(s)
         if k == 0:
+            return None
+        keep = self.accept(s, side, lateral, np.full(k, half_u), np.full(k, depth), 0.0)
+        return self.frame(s[keep], side * lateral[keep])
+
+    def bushes(self, s, side, lateral):
+        rng = self.rng
+        placed = self.placed(s, side, lateral, 0.8, 0.8)
+        if placed is None:
             return
-        keep = self.accept(s, side, lateral, np.full(k, 0.8), np.full(k, 0.8), 0.0)
-        s, lateral = s[keep], lateral[keep]
-        xy, _, _, _ = self.frame(s, side * lateral)
-        r = rng.uniform(0.4, 1.3, (len(s), 3))
+        xy = placed[0]
+        r = rng.uniform(0.4, 1.3, (len(xy), 3))
         r[:, 2] *= 0.7
         self.parts.add('blob', 'vegetation', centres=np.c_[xy, self.ground(xy) + r[:, 2] * 0.6], radii=r)
 
     def poles(self, s, side, lateral, height=(5.0, 9.0), arm=True):
-        rng, k = self.rng, len(s)
-        lateral = np.broadcast_to(np.asarray(lateral, dtype=np.float64), np.shape(s)).copy()
-        if k == 0:
+        rng = self.rng
+        placed = self.placed(s, side, lateral, 0.2, 0.2)
+        if placed is None:
             return
-        keep = self.accept(s, side, lateral, np.full(k, 0.2), np.full(k, 0.2), 0.0)
-        s, lateral = s[keep], lateral[keep]
-        k = len(s)
-        xy, t, n, heading = self.frame(s, side * lateral)
+        xy, t, n, heading = placed
+        k = len(xy)
         g = self.ground(xy)
         h = rng.uniform(*height, k)
         self.parts.add('prism', 'metal', bases=np.c_[xy, g - 0.2], radii=rng.uniform(0.08, 0.15, k), heights=h + 0.2)
@@ -309,14 +315,12 @@ class SceneBuilder:
                            np.full(k, 0.2), heading)
 
     def signs(self, s, side, lateral):
-        rng, k = self.rng, len(s)
-        lateral = np.broadcast_to(np.asarray(lateral, dtype=np.float64), np.shape(s)).copy()
-        if k == 0:
+        rng = self.rng
+        placed = self.placed(s, side, lateral, 0.5, 0.1)
+        if placed is None:
             return
-        keep = self.accept(s, side, lateral, np.full(k, 0.5), np.full(k, 0.1), 0.0)
-        s, lateral = s[keep], lateral[keep]
-        k = len(s)
-        xy, t, n, heading = self.frame(s, side * lateral)
+        xy, t, n, heading = placed
+        k = len(xy)
         g = self.ground(xy)
         h = rng.uniform(2.2, 3.0, k)
         self.parts.add('prism', 'metal', bases=np.c_[xy, g - 0.1], radii=np.full(k, 0.04), heights=h + 0.1)
