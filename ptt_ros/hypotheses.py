@@ -7,6 +7,8 @@ so the Registrar also runs RANSAC on them and keeps whichever hypothesis explain
 import numpy as np
 from pykdtree.kdtree import KDTree
 
+from ptt_ros.data.pairs import transform_points
+
 
 def mutual_matches(feat_src: np.ndarray, feat_tgt: np.ndarray, w_f: np.ndarray = None):
     """Mutual nearest neighbours by bilinear similarity. feat_* (M, D), (N, D) L2-normalised.
@@ -73,6 +75,6 @@ def alignment_score(src_points: np.ndarray, target_tree: KDTree, T: np.ndarray, 
     """Share of source points (N, 3) that land within `radius` of a target point under T (0 if none)."""
     if len(src_points) == 0:
         return 0.0
-    moved = np.einsum('nj,ij->ni', src_points, T[:3, :3].astype(np.float32)) + T[:3, 3].astype(np.float32)
-    dist, _ = target_tree.query(np.ascontiguousarray(moved, dtype=np.float32), k=1, distance_upper_bound=radius)
+    moved = transform_points(src_points, T).astype(np.float32)
+    dist, _ = target_tree.query(moved, k=1, distance_upper_bound=radius)
     return float(np.isfinite(dist).mean())
