@@ -1,12 +1,14 @@
 # The shipped CPU model (weights/ptt_cpu.pt): simulated drives of several sensors, trained on 2 CPU cores.
 # `ptt train --config config/train_cpu.yaml [--resume]`; simulated sequences are generated once into cache_dir.
 name: ptt_cpu
-out_dir: runs/ptt_cpu
+out_dir: runs/ptt_cpu_match
 model_profile: cpu
 model:
-  # from step 3200: the decoder predicts offsets from each superpoint; the paper's absolute coordinates stayed at
-  # identity-level error for 3000 steps on 2 cores
-  residual_coords: true
+  # Session 2: the decoder matches superpoints (softmax-weighted mean of the other cloud's superpoints). The
+  # paper's coordinate regression ('coords', then 'offsets' from step 3200) stayed near identity-level translation
+  # error for 5,474 steps on 2 cores; that run's backbone and encoder start this one.
+  decoder: matching
+init_weights: training_state/ptt_cpu_offsets_step5474.pt
 data:
   cache_dir: runs/data
   train:   # seeds from the train split of config/splits.yaml; many short drives for scene variety

@@ -197,3 +197,28 @@ def test_cuda_request_fails_clearly_without_cuda():
     with pytest.raises(UserError, match='unknown device'):
         resolve_device('tpu')
     assert resolve_device('auto').type == 'cpu'
+
+
+# ---- decoder ------------------------------------------------------------------------------------------------
+def test_matching_decoder_moves_with_the_other_cloud():
+    """'matching' takes its coordinates from the other cloud: moving Y rigidly moves corr_x by the same motion,
+    and the MLP decoders do not have this property."""
+    from ptt_ros.model.decoder import Decoder
+    torch.manual_seed(0)
+    fx, fy = torch.randn(50, 16), torch.randn(70, 16)
+    xyz_x, xyz_y = torch.from_numpy(random_cloud(50, 1)), torch.from_numpy(random_cloud(70, 2))
+    T = random_rigid(3).float()
+    for kind, equivariant in (('matching', True), ('offsets', False)):
+        dec = Decoder(16, 10.0, kind)
+        corr_x, _, corr_y, _ = dec(fx, fy, xyz_x, xyz_y)
+        moved_x, _, moved_y, _ = dec(fx, fy, xyz_x, apply_transform(T, xyz_y))
+        assert torch.allclose(moved_x, apply_transform(T, corr_x), atol=1e-3) == equivariant, kind
+        if equivariant:
+            assert torch.allclose(moved_y, corr_y, atol=1e-4)   # it lies in x's frame, which did not move
+
+
+def test_decoder_choice_and_the_legacy_field():
+    assert PTTConfig.from_dict({'residual_coords': True}).decoder == 'offsets'
+    assert PTTConfig.from_dict({'residual_coords': False}).decoder == 'coords'
+    with pytest.raises(ValueError, match='unknown decoder'):
+        PointTreeTransformer(PTTConfig(decoder='mlp'))

@@ -96,3 +96,17 @@ def test_weights_round_trip_and_integrity(tmp_path):
     (tmp_path / 'evil.json').write_text(card)
     with pytest.raises(UserError, match='not a state dict'):
         load_weights(evil)
+
+
+def test_init_weights_copies_matching_tensors(tmp_path):
+    source = Trainer(load_train_config(write_config(tmp_path, 'coords')))
+    save_weights(source.model, tmp_path / 'coords.pt')
+    model = dict(TINY_MODEL, decoder='matching')
+    warm = Trainer(load_train_config(write_config(tmp_path, 'warm', model=model,
+                                                  init_weights=str(tmp_path / 'coords.pt'))))
+    src_state, warm_state = source.model.state_dict(), warm.model.state_dict()
+    shared = [k for k in warm_state if k.startswith(('backbone', 'encoder', 'decoder.overlap'))]
+    assert len(shared) > 20 and all(torch.equal(warm_state[k], src_state[k]) for k in shared)
+    assert 'decoder.query.weight' in warm_state and 'decoder.corr.0.weight' not in warm_state
+    with pytest.raises(UserError, match='init_weights: no such file'):
+        Trainer(load_train_config(write_config(tmp_path, 'missing', init_weights=str(tmp_path / 'nope.pt'))))

@@ -33,8 +33,8 @@ class PTTConfig:
     group_factor: int = 2         # each coarser tree layer uses a grid `group_factor` times larger (N <= 8)
     attention: str = 'pta'        # 'pta' (Point Tree Attention) or 'standard' (the paper's PTT_ST ablation)
     ffn_factor: int = 2
-    coord_scale: float = 10.0     # the decoder predicts coordinates in units of this many metres
-    residual_coords: bool = False  # True: the decoder predicts the offset from the point itself (not the paper)
+    decoder: str = 'coords'       # 'coords' (the paper's MLP), 'offsets' or 'matching'; see model/decoder.py
+    coord_scale: float = 10.0     # the MLP decoders predict coordinates in units of this many metres
     max_points: int = 30000       # cap on input points after the first voxel grid
     # loss
     overlap_radius: float = 0.0   # r_o; 0 means 2 * first_voxel
@@ -71,6 +71,9 @@ class PTTConfig:
         backbone = dict(d.pop('backbone', {}))
         if 'widths' in backbone:
             backbone['widths'] = tuple(backbone['widths'])
+        if 'residual_coords' in d:   # the field of the first shipped weights
+            if d.pop('residual_coords'):
+                d['decoder'] = 'offsets'
         known = {f.name for f in fields(cls)}
         unknown = set(d) - known
         if unknown:

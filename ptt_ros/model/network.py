@@ -68,7 +68,7 @@ class PointTreeTransformer(nn.Module):
             raise ValueError(f'unknown attention {c.attention!r} (pta, full, standard)')
         self.backbone = KPConvBackbone(c.backbone, c.d_model)
         self.encoder = TreeEncoder(c.d_model, c.num_heads, c.num_layers, c.top_s, c.ffn_factor, c.attention)
-        self.decoder = Decoder(c.d_model, c.coord_scale, c.residual_coords)
+        self.decoder = Decoder(c.d_model, c.coord_scale, c.decoder)
         self.feat_proj = nn.Parameter(torch.eye(c.d_model))   # W_f of the InfoNCE loss
 
     def parameter_count(self) -> int:
@@ -91,8 +91,7 @@ class PointTreeTransformer(nn.Module):
         fx = self.embed(src) if src_feats is None else src_feats
         fy = self.embed(tgt) if tgt_feats is None else tgt_feats
         fx, fy = self.encoder(fx, fy, src.tree, tgt.tree)
-        corr_x, logit_x = self.decoder(fx, src.xyz)
-        corr_y, logit_y = self.decoder(fy, tgt.xyz)
+        corr_x, logit_x, corr_y, logit_y = self.decoder(fx, fy, src.xyz, tgt.xyz)
         out = dict(src_xyz=src.xyz, tgt_xyz=tgt.xyz, src_corr=corr_x, tgt_corr=corr_y,
                    src_overlap=logit_x, tgt_overlap=logit_y, src_feats=fx, tgt_feats=fy)
         out['transform'] = self.estimate_transform(out)

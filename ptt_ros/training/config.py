@@ -34,6 +34,7 @@ class TrainConfig:
     out_dir: str = 'runs/ptt'
     model_profile: str = 'cpu'
     model: dict = field(default_factory=dict)   # overrides of the profile's fields
+    init_weights: str = ''                # warm start (new runs only): copy the tensors whose name and shape match
     data: DataConfig = field(default_factory=DataConfig)
     steps: int = 100000
     lr: float = 1e-4

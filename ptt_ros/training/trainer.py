@@ -11,6 +11,7 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
+from ptt_ros.errors import UserError
 from ptt_ros.evaluation.pairwise import pair_errors, summarize_pairs
 from ptt_ros.model import PointTreeTransformer, prepare_scan
 from ptt_ros.model.device import resolve_device
@@ -63,6 +64,8 @@ class Trainer:
         self.checkpoint_path = self.out / 'checkpoint.pt'
         if resume and self.checkpoint_path.is_file():
             self._load_checkpoint()
+        elif cfg.init_weights:
+            self._warm_start(cfg.init_weights)
         self.train_sequences = resolve_sources(cfg.data.train, cfg.data.cache_dir)
         self.val_sequences = resolve_sources(cfg.data.val, cfg.data.cache_dir) if cfg.data.val else []
 
@@ -90,6 +93,20 @@ class Trainer:
         for group in self.optimizer.param_groups:
             group['initial_lr'] = self.cfg.lr
             group['lr'] = self.cfg.lr * 0.5 ** (self.step // self.cfg.halve_every)
+
+    def _warm_start(self, path):
+        """Copies from a weights file or a training checkpoint every tensor whose name and shape match."""
+        path = Path(path)
+        if not path.is_file():
+            raise UserError(f'init_weights: no such file: {path}')
+        state = torch.load(path, map_location='cpu', weights_only=True)
+        state = state.get('model', state)
+        own = self.model.state_dict()
+        copied = {k: v for k, v in state.items() if k in own and own[k].shape == v.shape}
+        self.model.load_state_dict(copied, strict=False)
+        if self.rank == 0:
+            print(f'init_weights {path}: copied {len(copied)} of {len(own)} tensors; new: '
+                  f'{sorted(set(own) - set(copied))}')
 
     def _on_signal(self, signum, frame):
         self.stop_requested = True
