@@ -23,8 +23,13 @@ register_node:
     device: "auto"
     # refinement after the network: 'gicp' (small_gicp) or 'none'
     refine: "gicp"
-    # voxel grid size (m) applied before the network (also the GICP resolution)
+    # voxel grid size (m) applied before the network
     voxel_size: 0.3
+    # voxel grid (m) of the GICP refinement, at least voxel_size (coarser is faster)
+    gicp_resolution: 0.5
+    # CPU threads for the network (torch) and GICP; 1 leaves a core to DDS and the driver (on 2 busy cores, 2
+    # threads made the node slower)
+    threads: 1
     # points nearer than this (m) to the sensor are dropped
     min_range: 0.0
     # points farther than this (m) from the sensor are dropped

@@ -77,16 +77,19 @@ class PreparedScan:
 
 @dataclass
 class Preprocessing:
-    voxel_size: float = 0.3       # grid before the network (and the GICP resolution); 0 disables it
+    voxel_size: float = 0.3       # grid before the network; 0 disables it
     min_range: float = 0.0
     max_range: float = 100.0
     max_points: int = 60000
-    gicp_resolution: float = 0.3  # GICP's own grid (coarser is faster; on velodyne32 0.4-0.5 m cost 0.3-0.4 deg)
+    gicp_resolution: float = 0.5  # GICP's own grid, at least voxel_size. Measured here, 0.3 -> 0.5 m: GICP 34 -> 16 ms
+    #                               on velodyne32_pair (0.99 -> 0.79 cm, 0.22 -> 0.28 deg), 23 -> 10 ms a simulated
+    #                               HDL-64E scan (0.34 -> 0.55 cm mean translation error)
 
     def validate(self):
-        if self.voxel_size < 0 or self.min_range < 0 or self.max_range <= self.min_range or self.max_points < 100:
+        if (self.voxel_size < 0 or self.min_range < 0 or self.max_range <= self.min_range or self.max_points < 100
+                or not self.gicp_resolution > 0):
             raise UserError(f'invalid preprocessing {self}: need voxel_size >= 0, 0 <= min_range < max_range, '
-                            f'max_points >= 100')
+                            f'max_points >= 100, gicp_resolution > 0')
 
 
 @dataclass
@@ -113,11 +116,12 @@ class Registrar:
 
     @classmethod
     def from_pretrained(cls, weights=None, device='auto', refine='gicp', voxel_size=0.3, min_range=0.0,
-                        max_range=100.0, max_points=60000, threads=2, **gate_kwargs):
-        """weights: path of a `.pt` with its `.json` card; None = the shipped default in weights/."""
+                        max_range=100.0, max_points=60000, gicp_resolution=0.5, threads=2, **gate_kwargs):
+        """weights: path of a `.pt` with its `.json` card; None = the shipped default in weights/. threads: GICP's
+        (torch's own thread count is the caller's: torch.set_num_threads)."""
         dev = resolve_device(device)
         model = load_weights(weights, device='cpu')
-        return cls(model, dev, refine, Preprocessing(voxel_size, min_range, max_range, max_points),
+        return cls(model, dev, refine, Preprocessing(voxel_size, min_range, max_range, max_points, gicp_resolution),
                    Gates(**gate_kwargs), threads)
 
     # ---- stages ----------------------------------------------------------------------------------------

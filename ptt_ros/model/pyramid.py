@@ -49,20 +49,21 @@ def kernel_points(count: int) -> np.ndarray:
 
 
 def kernel_influence(support: np.ndarray, queries: np.ndarray, neighbors: np.ndarray, voxel: float,
-                     cfg: BackboneConfig) -> np.ndarray:
+                     cfg: BackboneConfig) -> torch.Tensor:
     """Linear correlation of each neighbour with each kernel point, divided by the valid neighbour count.
 
     Returns (Q, K, P) float32; padded neighbours get weight 0. Kernel shell radius: 0.5 * conv_radius voxels.
     """
-    kp = kernel_points(cfg.kernel_points) * (0.5 * cfg.conv_radius * voxel)
-    padded = np.concatenate([support, np.full((1, 3), 1e6, np.float32)])
-    rel = padded[neighbors] - queries[:, None, :]                        # (Q, K, 3)
-    # einsum, not matmul: threaded OpenBLAS is many times slower for these skinny products here
-    sq = (rel ** 2).sum(-1, keepdims=True) + (kp ** 2).sum(-1) - 2.0 * np.einsum('qkd,pd->qkp', rel, kp, optimize=True)
-    dist = np.sqrt(np.maximum(sq, 0.0))
-    weight = np.maximum(1.0 - dist / (cfg.kernel_extent * voxel), 0.0)
-    valid = (neighbors < len(support)).sum(axis=1).clip(min=1)
-    return (weight / valid[:, None, None]).astype(np.float32)
+    kp = torch.from_numpy(kernel_points(cfg.kernel_points) * (0.5 * cfg.conv_radius * voxel))
+    sup, nbr = torch.from_numpy(support), torch.from_numpy(neighbors)
+    padded = torch.cat([sup, sup.new_full((1, 3), 1e6)])
+    rel = (padded[nbr] - torch.from_numpy(queries)[:, None, :]).view(-1, 3)        # (Q*K, 3)
+    # |rel - kp|^2 as one matrix product (rel is local, so float32 cancellation is harmless); torch, not numpy:
+    # numpy's products on these skinny arrays are many times slower here
+    sq = torch.addmm((kp * kp).sum(1)[None], rel, kp.t(), alpha=-2.0).add_((rel * rel).sum(1, keepdim=True))
+    weight = sq.clamp_(min=0).sqrt_().mul_(-1.0 / (cfg.kernel_extent * voxel)).add_(1.0).clamp_(min=0)
+    valid = (nbr < len(support)).sum(1).clamp(min=1).to(weight.dtype)
+    return weight.view(*nbr.shape, -1).div_(valid[:, None, None])
 
 
 @dataclass
@@ -106,4 +107,4 @@ def build_pyramid(points: np.ndarray, cfg: BackboneConfig) -> Pyramid:
         pool_nbr.append(nbr)
         pool_w.append(kernel_influence(pts[s - 1], p, nbr, prev_voxel, cfg))
     as_t = lambda xs: [None if x is None else torch.from_numpy(x) for x in xs]  # noqa: E731
-    return Pyramid(as_t(pts), as_t(conv_nbr), as_t(conv_w), as_t(pool_nbr), as_t(pool_w), as_t(cells))
+    return Pyramid(as_t(pts), as_t(conv_nbr), conv_w, as_t(pool_nbr), pool_w, as_t(cells))

@@ -83,7 +83,9 @@ class RegisterNode(Node):
         super().__init__(NODE_NAME)
         self.config = declare_parameters(self)
         self._warn_unknown_parameters()
+        import torch
         from ptt_ros import Registrar
+        torch.set_num_threads(self.config.threads)
         self.registrar = Registrar.from_pretrained(**self.config.registrar_options())
         cfg = self.config
         self.stats = NodeStats()

@@ -36,8 +36,11 @@ PARAMETERS = (
     Spec('device', 'auto', "inference device: 'cpu', 'cuda' (or 'cuda:N'), or 'auto' (cuda when available)",
          choices=('cpu', 'cuda', 'auto')),
     Spec('refine', 'gicp', "refinement after the network: 'gicp' (small_gicp) or 'none'", choices=('gicp', 'none')),
-    Spec('voxel_size', 0.3, 'voxel grid size (m) applied before the network (also the GICP resolution)',
+    Spec('voxel_size', 0.3, 'voxel grid size (m) applied before the network', minimum=0.0, exclusive=True),
+    Spec('gicp_resolution', 0.5, 'voxel grid (m) of the GICP refinement, at least voxel_size (coarser is faster)',
          minimum=0.0, exclusive=True),
+    Spec('threads', 1, 'CPU threads for the network (torch) and GICP; 1 leaves a core to DDS and the driver (on 2 '
+                       'busy cores, 2 threads made the node slower)', minimum=1),
     Spec('min_range', 0.0, 'points nearer than this (m) to the sensor are dropped', minimum=0.0),
     Spec('max_range', 100.0, 'points farther than this (m) from the sensor are dropped', minimum=0.0,
          exclusive=True),
@@ -74,6 +77,8 @@ class NodeConfig:
     device: str
     refine: str
     voxel_size: float
+    gicp_resolution: float
+    threads: int
     min_range: float
     max_range: float
     max_points: int
@@ -90,7 +95,7 @@ class NodeConfig:
         """Keyword arguments for Registrar.from_pretrained."""
         return dict(weights=self.weights or None, device=self.device, refine=self.refine,
                     voxel_size=self.voxel_size, min_range=self.min_range, max_range=self.max_range,
-                    max_points=self.max_points)
+                    max_points=self.max_points, gicp_resolution=self.gicp_resolution, threads=self.threads)
 
 
 def _type_name(value):
