@@ -6,6 +6,10 @@
 3. Cost of one KITTI-size pair (120k points each): median latency on 2 threads, peak RSS.
 
     .venv/bin/python bench/registration_targets.py [--weights weights/ptt_cpu.pt] [--json out.json] [--quick]
+        [--headings 12]
+
+The global sets run the network at `--headings` source headings (Registrar.register(..., headings=N)): it is
+trained for relative headings within a few tens of degrees, and no prior is given.
 """
 import argparse
 import json
@@ -26,11 +30,11 @@ from ptt_ros.registration import Registrar
 from ptt_ros.training.data import moved, random_motion
 
 
-def evaluate(registrar, pairs):
+def evaluate(registrar, pairs, headings=0):
     """pairs: [(src, tgt, T_gt)] -> summary dict with RR, mean/median errors, and per-hypothesis counts."""
     est, gt, hyps = [], [], []
     for src, tgt, T in pairs:
-        res = registrar.register(src, tgt)
+        res = registrar.register(src, tgt, headings=headings)
         est.append(res.transform)
         gt.append(T)
         hyps.append(res.hypothesis)
@@ -74,6 +78,8 @@ def main():
     parser.add_argument('--weights', default=None)
     parser.add_argument('--json', default=None)
     parser.add_argument('--quick', action='store_true', help='fewer pairs (smoke run)')
+    parser.add_argument('--headings', type=int, default=12,
+                        help='global sets: network passes at this many source headings (Registrar.register)')
     args = parser.parse_args()
     torch.set_num_threads(2)
     data = shared_data_dir()
@@ -86,7 +92,7 @@ def main():
     vel = data / 'velodyne32_pair'
     src, tgt = read_cloud(vel / 'source.ply'), read_cloud(vel / 'target.ply')
     T_ref = np.loadtxt(vel / 'T_target_source.txt')
-    rows['velodyne32_pair_global'] = evaluate(net, moved_pairs(src, tgt, T_ref, draws, seed=1))
+    rows['velodyne32_pair_global'] = evaluate(net, moved_pairs(src, tgt, T_ref, draws, seed=1), args.headings)
     balm = data / 'balm_realworld'
     poses, _ = read_balm_poses(balm / 'alidarPose.csv')
     frames = sorted(int(p.stem[4:]) for p in (balm / 'pcd').glob('full*.pcd'))
@@ -98,7 +104,7 @@ def main():
             continue
         s, t = read_cloud(balm / 'pcd' / f'full{b}.pcd'), read_cloud(balm / 'pcd' / f'full{a}.pcd')
         pairs += moved_pairs(s, t, np.linalg.inv(poses[a]) @ poses[b], 1 if args.quick else 2, seed=b)
-    rows['balm_consecutive_global'] = evaluate(net, pairs)
+    rows['balm_consecutive_global'] = evaluate(net, pairs, args.headings)
     # cost: a KITTI-size pair, network alone
     kitti = KittiSequence(data / 'kitti07_first4')
     a, b = kitti.scan(3), kitti.scan(0)
@@ -109,7 +115,8 @@ def main():
         times.append((time.perf_counter() - t) * 1e3)
     rows['cost_kitti_pair'] = {'points': [len(a), len(b)], 'median_ms': statistics.median(times[1:]),
                                'peak_rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
-    print(f'weights: {args.weights or "default"}   (network alone, no ICP; {time.time() - t0:.0f} s)')
+    print(f'weights: {args.weights or "default"}   (network alone, no ICP; global sets at {args.headings} '
+          f'headings; {time.time() - t0:.0f} s)')
     print(f"{'set':<28} {'pairs':>5} {'RR':>6} {'RRE_deg':>8} {'RTE_m':>7} {'hypotheses'}")
     for name, r in rows.items():
         if name.startswith('cost'):
@@ -119,7 +126,7 @@ def main():
     c = rows['cost_kitti_pair']
     print(f"KITTI pair {c['points']}: median {c['median_ms']:.0f} ms, peak RSS {c['peak_rss_mb']:.0f} MB")
     if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=2))
+        Path(args.json).write_text(json.dumps(dict(rows, headings=args.headings), indent=2))
     return 0
 
 

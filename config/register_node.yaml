@@ -30,6 +30,9 @@ register_node:
     # CPU threads for the network (torch) and GICP; 1 leaves a core to DDS and the driver (on 2 busy cores, 2
     # threads made the node slower)
     threads: 1
+    # pair mode: for clouds at any relative heading, also run the network on the source turned in 360/headings
+    # degree steps and keep the best pose (costs that many passes; 0: one pass)
+    headings: 0
     # points nearer than this (m) to the sensor are dropped
     min_range: 0.0
     # points farther than this (m) from the sensor are dropped

@@ -103,7 +103,7 @@ class Gates:
 
 class Registrar:
     def __init__(self, model, device='cpu', refine='gicp', preprocessing: Preprocessing = None,
-                 gates: Gates = None, threads: int = 2):
+                 gates: Gates = None, threads: int = 2, headings: int = 0):
         if refine not in REFINE_MODES:
             raise UserError(f"unknown refine '{refine}': expected one of {', '.join(REFINE_MODES)}")
         self.device = resolve_device(device)
@@ -113,16 +113,18 @@ class Registrar:
         self.pre.validate()
         self.gates = gates or Gates()
         self.threads = threads
+        self.headings = headings
 
     @classmethod
     def from_pretrained(cls, weights=None, device='auto', refine='gicp', voxel_size=0.3, min_range=0.0,
-                        max_range=100.0, max_points=60000, gicp_resolution=0.5, threads=2, **gate_kwargs):
+                        max_range=100.0, max_points=60000, gicp_resolution=0.5, threads=2, headings=0,
+                        **gate_kwargs):
         """weights: path of a `.pt` with its `.json` card; None = the shipped default in weights/. threads: GICP's
         (torch's own thread count is the caller's: torch.set_num_threads)."""
         dev = resolve_device(device)
         model = load_weights(weights, device='cpu')
         return cls(model, dev, refine, Preprocessing(voxel_size, min_range, max_range, max_points, gicp_resolution),
-                   Gates(**gate_kwargs), threads)
+                   Gates(**gate_kwargs), threads, headings)
 
     # ---- stages ----------------------------------------------------------------------------------------
     def preprocess(self, points) -> np.ndarray:
@@ -172,6 +174,11 @@ class Registrar:
     def register_prepared(self, source: PreparedScan, target: PreparedScan, initial=None) -> RegistrationResult:
         """Registers prepared scans. `initial` (4, 4), optional: a prior pose (e.g. constant velocity) that competes
         with the network's hypotheses on structure alignment; the network itself needs no guess."""
+        return self._finish(source, target, self._estimate(source, target, initial))
+
+    @torch.no_grad()
+    def _estimate(self, source: PreparedScan, target: PreparedScan, initial) -> '_Estimate':
+        """The network's pose hypotheses, the one that aligns the most structure, and its consistency."""
         timings = {f'source_{k}': v for k, v in source.timings_ms.items()}
         timings.update({f'target_{k}': v for k, v in target.timings_ms.items()})
         t0 = time.perf_counter()
@@ -179,18 +186,13 @@ class Registrar:
         T_net = out['transform'].double().cpu().numpy()
         t1 = time.perf_counter()
         timings['network'] = (t1 - t0) * 1e3
-        ov_x, ov_y = out['src_overlap'].sigmoid(), out['tgt_overlap'].sigmoid()
         cfg = self.model.cfg
         # second hypothesis: RANSAC on mutual matches of the learned features; keep what aligns more structure
         T_feat = self._feature_hypothesis(out)
-        src_struct, _ = source.structure()
-        _, tgt_tree = target.structure()
-        align_radius = self.gates.align_radius or 2 * cfg.backbone.first_voxel
-        score = lambda T: alignment_score(src_struct, tgt_tree, T, align_radius) if tgt_tree else 0.0  # noqa: E731
-        confidence, hypothesis = score(T_net), 'decoder'
+        confidence, hypothesis = self._score(source, target, T_net), 'decoder'
         for name, T_other in (('features', T_feat), ('prior', initial)):
             if T_other is not None:
-                other = score(np.asarray(T_other, dtype=np.float64))
+                other = self._score(source, target, np.asarray(T_other, dtype=np.float64))
                 if other > confidence:
                     T_net, confidence, hypothesis = np.asarray(T_other, dtype=np.float64), other, name
         # consistency: how many overlap-weighted decoder correspondences agree with the chosen pose
@@ -198,33 +200,48 @@ class Registrar:
         T_t = torch.as_tensor(T_net, dtype=out['src_xyz'].dtype, device=out['src_xyz'].device)
         res_x = (apply_transform(T_t, out['src_xyz']) - out['src_corr']).norm(dim=1)
         res_y = (apply_transform(T_t, out['tgt_corr']) - out['tgt_xyz']).norm(dim=1)
-        w = torch.cat([ov_x, ov_y])
+        w = torch.cat([out['src_overlap'], out['tgt_overlap']]).sigmoid()
         inlier = torch.cat([res_x, res_y]) < radius
         inlier_ratio = float((w * inlier).sum() / w.sum().clamp(min=1e-6))
         timings['hypotheses'] = (time.perf_counter() - t1) * 1e3
-        T, refined, inliers, gicp_ratio = T_net, False, int(inlier.sum()), None
+        return _Estimate(out, T_net, confidence, hypothesis, inlier_ratio, int(inlier.sum()), timings)
+
+    def _score(self, source: PreparedScan, target: PreparedScan, T) -> float:
+        """Share of the source's above-ground structure that lands on the target's under T."""
+        src_struct, _ = source.structure()
+        _, tgt_tree = target.structure()
+        if tgt_tree is None:
+            return 0.0
+        return alignment_score(src_struct, tgt_tree, T, self.gates.align_radius or 2 * self.model.cfg.backbone.first_voxel)
+
+    def _finish(self, source: PreparedScan, target: PreparedScan, est: '_Estimate') -> RegistrationResult:
+        """GICP refinement (when enabled) of the chosen hypothesis, then the quality gates."""
+        timings, out = est.timings, est.out
+        T, confidence, refined, inliers, gicp_ratio = est.transform, est.confidence, False, est.inliers, None
         if self.refine == 'gicp':
             t2 = time.perf_counter()
-            T, gicp_ratio = self.refine_gicp(source, target, T_net)
+            T, gicp_ratio = self.refine_gicp(source, target, est.transform)
             refined = True
             inliers = int(round(gicp_ratio * len(source.points)))
-            confidence = score(T)                 # the final pose is what the gates judge
+            confidence = self._score(source, target, T)      # the final pose is what the gates judge
             timings['gicp'] = (time.perf_counter() - t2) * 1e3
         success, reason = True, ''
         if confidence < self.gates.min_confidence:
             success, reason = False, f'low confidence {confidence:.2f}'
-        elif inlier_ratio < self.gates.min_inlier_ratio:
-            success, reason = False, f'inconsistent correspondences (inlier share {inlier_ratio:.2f})'
+        elif est.inlier_ratio < self.gates.min_inlier_ratio:
+            success, reason = False, f'inconsistent correspondences (inlier share {est.inlier_ratio:.2f})'
         elif gicp_ratio is not None and gicp_ratio < self.gates.min_gicp_inlier_ratio:
             success, reason = False, f'GICP found few inliers ({gicp_ratio:.2f})'
         timings['total'] = sum(v for k, v in timings.items() if k != 'total')
+        ov_x, ov_y = out['src_overlap'].sigmoid(), out['tgt_overlap'].sigmoid()
         return RegistrationResult(
             transform=T, success=success, confidence=confidence, inliers=inliers,
             overlap_source=ov_x[source.scan.dense_of_first].cpu().numpy(),
             overlap_target=ov_y[target.scan.dense_of_first].cpu().numpy(),
             points_source=source.scan.first_points.cpu().numpy(),
             points_target=target.scan.first_points.cpu().numpy(),
-            network_transform=T_net, hypothesis=hypothesis, refined=refined, reason=reason, timings_ms=timings)
+            network_transform=est.transform, hypothesis=est.hypothesis, refined=refined, reason=reason,
+            timings_ms=timings)
 
     def _feature_hypothesis(self, out):
         """RANSAC on mutual nearest neighbours of the conditioned features, or None."""
@@ -235,6 +252,58 @@ class Registrar:
                             threshold=0.5 * self.model.cfg.m)
         return T
 
-    def register(self, source, target, initial=None) -> RegistrationResult:
-        """source, target: (N, 3) or (N, 4) float arrays. Returns T_target_source and its diagnostics."""
-        return self.register_prepared(self.prepare(source), self.prepare(target), initial)
+    def register(self, source, target, initial=None, headings=None) -> RegistrationResult:
+        """source, target: (N, 3) or (N, 4) float arrays. Returns T_target_source and its diagnostics.
+
+        headings: global registration at any relative heading (no prior needed). The network is trained for
+        headings within a few tens of degrees, so it also runs on the source turned in 360/headings degree steps
+        about the up axis, and the pose that aligns the most structure wins (cost: `headings` network passes).
+        None uses the registrar's `headings` (0 or 1: one pass)."""
+        headings = self.headings if headings is None else int(headings)
+        if headings <= 1:
+            return self.register_prepared(self.prepare(source), self.prepare(target), initial)
+        points = np.asarray(source)
+        if points.ndim != 2 or points.shape[1] < 3:
+            raise ValueError(f'expected an (N, 3) or (N, 4) array, got shape {points.shape}')
+        target_scan = self.prepare(target)
+        best = None
+        network_ms = 0.0
+        for k in range(headings):
+            turn = yaw_matrix(2 * np.pi * k / headings)
+            turned = points[:, :3].astype(np.float64) @ turn[:3, :3].T
+            scan = self.prepare(turned)
+            est = self._estimate(scan, target_scan, None if initial is None else initial @ turn.T)
+            network_ms += sum(v for key, v in est.timings.items() if not key.startswith('target_'))
+            if best is None or est.confidence > best[1].confidence:
+                best = (scan, est, turn)
+        scan, est, turn = best
+        result = self._finish(scan, target_scan, est)
+        # back to the source's own frame: T(turned) @ turn maps the original source into the target
+        result.transform = result.transform @ turn
+        result.network_transform = result.network_transform @ turn
+        result.points_source = result.points_source @ turn[:3, :3].astype(np.float32)
+        result.timings_ms['headings'] = float(headings)
+        result.timings_ms['all_headings'] = network_ms
+        result.timings_ms['total'] = network_ms + result.timings_ms.get('gicp', 0.0) + sum(
+            v for key, v in result.timings_ms.items() if key.startswith('target_'))
+        return result
+
+
+@dataclass
+class _Estimate:
+    """The network's chosen pose for one source/target pair, before refinement and gates."""
+    out: dict
+    transform: np.ndarray
+    confidence: float
+    hypothesis: str
+    inlier_ratio: float
+    inliers: int
+    timings: dict
+
+
+def yaw_matrix(angle: float) -> np.ndarray:
+    """(4, 4) rotation by `angle` radians about the up (z) axis."""
+    c, s = np.cos(angle), np.sin(angle)
+    T = np.eye(4)
+    T[:2, :2] = [[c, -s], [s, c]]
+    return T

@@ -34,6 +34,24 @@ def test_real_velodyne_pair_with_gicp(registrar, velodyne_pair):
     assert {'network', 'gicp', 'total', 'source_backbone'} <= set(result.timings_ms)
 
 
+def test_heading_search_registers_a_pair_turned_half_way_round(registrar, velodyne_pair):
+    """With no prior and the source turned 150 degrees (and shifted 6 m), one network pass has nothing to go on;
+    the heading search runs it at 12 headings and the pose it keeps refines to the reference."""
+    from ptt_ros.registration import yaw_matrix
+    src, tgt, T_ref = velodyne_pair
+    M = yaw_matrix(np.deg2rad(150.0))
+    M[:3, 3] = [4.0, -4.5, 0.2]
+    moved = src[:, :3] @ M[:3, :3].T + M[:3, 3]
+    result = registrar.register(moved, tgt, headings=12)
+    T_expected = T_ref @ np.linalg.inv(M)
+    assert result.success, result.reason
+    assert rte_m(result.transform, T_expected) < 0.05 and rre_deg(result.transform, T_expected) < 0.5
+    assert result.timings_ms['headings'] == 12
+    # the overlap points are reported in the frame of the source as given, not turned
+    given = registrar.prepare(moved).scan.first_points.numpy()
+    np.testing.assert_allclose(result.points_source.mean(0), given.mean(0), atol=0.5)
+
+
 def test_scans_of_different_places_are_rejected(registrar, velodyne_pair):
     src, _, _ = velodyne_pair
     other = read_cloud(shared_data('balm_realworld') / 'pcd' / 'full30.pcd')

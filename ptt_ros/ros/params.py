@@ -41,6 +41,9 @@ PARAMETERS = (
          minimum=0.0, exclusive=True),
     Spec('threads', 1, 'CPU threads for the network (torch) and GICP; 1 leaves a core to DDS and the driver (on 2 '
                        'busy cores, 2 threads made the node slower)', minimum=1),
+    Spec('headings', 0, 'pair mode: for clouds at any relative heading, also run the network on the source turned '
+                        'in 360/headings degree steps and keep the best pose (costs that many passes; 0: one pass)',
+         minimum=0),
     Spec('min_range', 0.0, 'points nearer than this (m) to the sensor are dropped', minimum=0.0),
     Spec('max_range', 100.0, 'points farther than this (m) from the sensor are dropped', minimum=0.0,
          exclusive=True),
@@ -79,6 +82,7 @@ class NodeConfig:
     voxel_size: float
     gicp_resolution: float
     threads: int
+    headings: int
     min_range: float
     max_range: float
     max_points: int
@@ -95,7 +99,8 @@ class NodeConfig:
         """Keyword arguments for Registrar.from_pretrained."""
         return dict(weights=self.weights or None, device=self.device, refine=self.refine,
                     voxel_size=self.voxel_size, min_range=self.min_range, max_range=self.max_range,
-                    max_points=self.max_points, gicp_resolution=self.gicp_resolution, threads=self.threads)
+                    max_points=self.max_points, gicp_resolution=self.gicp_resolution, threads=self.threads,
+                    headings=self.headings if self.mode == 'pair' else 0)
 
 
 def _type_name(value):
