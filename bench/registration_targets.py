@@ -6,7 +6,7 @@
 3. Cost of one KITTI-size pair (120k points each): median latency on 2 threads, peak RSS.
 
     .venv/bin/python bench/registration_targets.py [--weights weights/ptt_cpu.pt] [--json out.json] [--quick]
-        [--headings 12]
+        [--passes 3] [--headings 12]
 
 The global sets run the network at `--headings` source headings (Registrar.register(..., headings=N)): it is
 trained for relative headings within a few tens of degrees, and no prior is given.
@@ -78,12 +78,14 @@ def main():
     parser.add_argument('--weights', default=None)
     parser.add_argument('--json', default=None)
     parser.add_argument('--quick', action='store_true', help='fewer pairs (smoke run)')
+    parser.add_argument('--passes', type=int, default=3,
+                        help='network passes, each from the previous estimate (Registrar passes)')
     parser.add_argument('--headings', type=int, default=12,
                         help='global sets: network passes at this many source headings (Registrar.register)')
     args = parser.parse_args()
     torch.set_num_threads(2)
     data = shared_data_dir()
-    net = Registrar.from_pretrained(args.weights, device='cpu', refine='none')
+    net = Registrar.from_pretrained(args.weights, device='cpu', refine='none', passes=args.passes)
     rows = {}
     draws = 4 if args.quick else 20
 
@@ -108,25 +110,30 @@ def main():
     # cost: a KITTI-size pair, network alone
     kitti = KittiSequence(data / 'kitti07_first4')
     a, b = kitti.scan(3), kitti.scan(0)
-    times = []
-    for _ in range(2 if args.quick else 7):
-        t = time.perf_counter()
-        net.register(a, b)
-        times.append((time.perf_counter() - t) * 1e3)
-    rows['cost_kitti_pair'] = {'points': [len(a), len(b)], 'median_ms': statistics.median(times[1:]),
-                               'peak_rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
-    print(f'weights: {args.weights or "default"}   (network alone, no ICP; global sets at {args.headings} '
-          f'headings; {time.time() - t0:.0f} s)')
+    for passes in sorted({1, args.passes}):
+        net.passes = passes
+        times = []
+        for _ in range(2 if args.quick else 7):
+            t = time.perf_counter()
+            net.register(a, b)
+            times.append((time.perf_counter() - t) * 1e3)
+        rows[f'cost_kitti_pair_{passes}_passes'] = {
+            'points': [len(a), len(b)], 'passes': passes, 'median_ms': statistics.median(times[1:]),
+            'peak_rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    print(f'weights: {args.weights or "default"}   (network alone, no ICP; {args.passes} passes; global sets at '
+          f'{args.headings} headings; {time.time() - t0:.0f} s)')
     print(f"{'set':<28} {'pairs':>5} {'RR':>6} {'RRE_deg':>8} {'RTE_m':>7} {'hypotheses'}")
     for name, r in rows.items():
         if name.startswith('cost'):
             continue
         f = lambda v: f'{v:.3f}' if v is not None else '-'  # noqa: E731
         print(f"{name:<28} {r['pairs']:>5} {f(r['RR']):>6} {f(r['RRE_deg']):>8} {f(r['RTE_m']):>7} {r['hypotheses']}")
-    c = rows['cost_kitti_pair']
-    print(f"KITTI pair {c['points']}: median {c['median_ms']:.0f} ms, peak RSS {c['peak_rss_mb']:.0f} MB")
+    for name, c in rows.items():
+        if name.startswith('cost'):
+            print(f"KITTI pair {c['points']}, {c['passes']} pass(es): median {c['median_ms']:.0f} ms, peak RSS "
+                  f"{c['peak_rss_mb']:.0f} MB")
     if args.json:
-        Path(args.json).write_text(json.dumps(dict(rows, headings=args.headings), indent=2))
+        Path(args.json).write_text(json.dumps(dict(rows, headings=args.headings, passes=args.passes), indent=2))
     return 0
 
 

@@ -11,6 +11,7 @@ import small_gicp
 import torch
 from pykdtree.kdtree import KDTree
 
+from ptt_ros.data.pairs import transform_points
 from ptt_ros.errors import UserError
 from ptt_ros.hypotheses import alignment_score, mutual_matches, ransac_rigid, structure_points
 from ptt_ros.model import prepare_scan
@@ -103,7 +104,7 @@ class Gates:
 
 class Registrar:
     def __init__(self, model, device='cpu', refine='gicp', preprocessing: Preprocessing = None,
-                 gates: Gates = None, threads: int = 2, headings: int = 0):
+                 gates: Gates = None, threads: int = 2, headings: int = 0, passes: int = 1):
         if refine not in REFINE_MODES:
             raise UserError(f"unknown refine '{refine}': expected one of {', '.join(REFINE_MODES)}")
         self.device = resolve_device(device)
@@ -114,17 +115,20 @@ class Registrar:
         self.gates = gates or Gates()
         self.threads = threads
         self.headings = headings
+        if passes < 1:
+            raise UserError(f'passes must be at least 1, got {passes}')
+        self.passes = passes
 
     @classmethod
     def from_pretrained(cls, weights=None, device='auto', refine='gicp', voxel_size=0.3, min_range=0.0,
                         max_range=100.0, max_points=60000, gicp_resolution=0.5, threads=2, headings=0,
-                        **gate_kwargs):
+                        passes=1, **gate_kwargs):
         """weights: path of a `.pt` with its `.json` card; None = the shipped default in weights/. threads: GICP's
         (torch's own thread count is the caller's: torch.set_num_threads)."""
         dev = resolve_device(device)
         model = load_weights(weights, device='cpu')
         return cls(model, dev, refine, Preprocessing(voxel_size, min_range, max_range, max_points, gicp_resolution),
-                   Gates(**gate_kwargs), threads, headings)
+                   Gates(**gate_kwargs), threads, headings, passes)
 
     # ---- stages ----------------------------------------------------------------------------------------
     def preprocess(self, points) -> np.ndarray:
@@ -174,7 +178,23 @@ class Registrar:
     def register_prepared(self, source: PreparedScan, target: PreparedScan, initial=None) -> RegistrationResult:
         """Registers prepared scans. `initial` (4, 4), optional: a prior pose (e.g. constant velocity) that competes
         with the network's hypotheses on structure alignment; the network itself needs no guess."""
-        return self._finish(source, target, self._estimate(source, target, initial))
+        est = self._more_passes(source, target, self._estimate(source, target, initial))
+        return self._finish(source, target, est)
+
+    def _more_passes(self, source: PreparedScan, target: PreparedScan, est: '_Estimate') -> '_Estimate':
+        """Runs the network `passes - 1` more times, each on the source moved by the current estimate (a nearly
+        aligned pair, the easiest case), and keeps a pass's correction when it aligns more structure."""
+        for _ in range(self.passes - 1):
+            t0 = time.perf_counter()
+            moved = self.prepare(transform_points(source.points, est.transform))
+            step = self._estimate(moved, target, None)
+            T = step.transform @ est.transform
+            confidence = self._score(source, target, T)
+            est.timings['passes'] = est.timings.get('passes', 0.0) + (time.perf_counter() - t0) * 1e3
+            if confidence <= est.confidence:
+                break
+            est.transform, est.confidence = T, confidence
+        return est
 
     @torch.no_grad()
     def _estimate(self, source: PreparedScan, target: PreparedScan, initial) -> '_Estimate':
@@ -277,14 +297,15 @@ class Registrar:
             if best is None or est.confidence > best[1].confidence:
                 best = (scan, est, turn)
         scan, est, turn = best
-        result = self._finish(scan, target_scan, est)
+        result = self._finish(scan, target_scan, self._more_passes(scan, target_scan, est))
         # back to the source's own frame: T(turned) @ turn maps the original source into the target
         result.transform = result.transform @ turn
         result.network_transform = result.network_transform @ turn
         result.points_source = result.points_source @ turn[:3, :3].astype(np.float32)
         result.timings_ms['headings'] = float(headings)
         result.timings_ms['all_headings'] = network_ms
-        result.timings_ms['total'] = network_ms + result.timings_ms.get('gicp', 0.0) + sum(
+        result.timings_ms['total'] = network_ms + result.timings_ms.get('passes', 0.0) + result.timings_ms.get(
+            'gicp', 0.0) + sum(
             v for key, v in result.timings_ms.items() if key.startswith('target_'))
         return result
 

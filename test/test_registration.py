@@ -52,6 +52,16 @@ def test_heading_search_registers_a_pair_turned_half_way_round(registrar, velody
     np.testing.assert_allclose(result.points_source.mean(0), given.mean(0), atol=0.5)
 
 
+def test_more_network_passes_never_align_less(velodyne_pair):
+    src, tgt, _ = velodyne_pair
+    one = Registrar.from_pretrained(device='cpu', refine='none').register(src, tgt)
+    three = Registrar.from_pretrained(device='cpu', refine='none', passes=3).register(src, tgt)
+    assert three.confidence >= one.confidence
+    assert 'passes' in three.timings_ms and 'passes' not in one.timings_ms
+    with pytest.raises(UserError, match='passes'):
+        Registrar.from_pretrained(device='cpu', passes=0)
+
+
 def test_scans_of_different_places_are_rejected(registrar, velodyne_pair):
     src, _, _ = velodyne_pair
     other = read_cloud(shared_data('balm_realworld') / 'pcd' / 'full30.pcd')
