@@ -33,6 +33,9 @@ register_node:
     # pair mode: for clouds at any relative heading, also run the network on the source turned in 360/headings
     # degree steps and keep the best pose (costs that many passes; 0: one pass)
     headings: 0
+    # network passes per registration, each on the source moved by the previous estimate (kept when it aligns more
+    # structure)
+    passes: 1
     # points nearer than this (m) to the sensor are dropped
     min_range: 0.0
     # points farther than this (m) from the sensor are dropped

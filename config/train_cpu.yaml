@@ -23,9 +23,11 @@ data:
     - sim: {sensor: hdl32, seeds: [2008], frames: 80}
   min_offset: 1
   max_offset: 12
-  # From step 2000: mostly odometry-like pairs in the vehicle frame (x forward). Learning full yaw invariance from
-  # scratch did not progress in 2000 steps on 2 cores; a few global pairs keep the large-motion case in view.
+  # Offsets run, from step 2000: mostly odometry-like pairs in the vehicle frame (x forward); full yaw invariance
+  # did not progress in 2000 steps on 2 cores. Matching run, from step 2000: the "global" pairs turn at most 20 deg
+  # (with up to 10 m and 5 deg tilt), because Registrar's heading search (30 deg steps) covers any heading.
   global_prob: 0.15
+  yaw_deg: 20.0
   pair_yaw_deg: 0.0
   val_offset: 10
   val_pairs: 24

@@ -44,6 +44,8 @@ PARAMETERS = (
     Spec('headings', 0, 'pair mode: for clouds at any relative heading, also run the network on the source turned '
                         'in 360/headings degree steps and keep the best pose (costs that many passes; 0: one pass)',
          minimum=0),
+    Spec('passes', 1, 'network passes per registration, each on the source moved by the previous estimate (kept '
+                      'when it aligns more structure)', minimum=1),
     Spec('min_range', 0.0, 'points nearer than this (m) to the sensor are dropped', minimum=0.0),
     Spec('max_range', 100.0, 'points farther than this (m) from the sensor are dropped', minimum=0.0,
          exclusive=True),
@@ -83,6 +85,7 @@ class NodeConfig:
     gicp_resolution: float
     threads: int
     headings: int
+    passes: int
     min_range: float
     max_range: float
     max_points: int
@@ -100,7 +103,7 @@ class NodeConfig:
         return dict(weights=self.weights or None, device=self.device, refine=self.refine,
                     voxel_size=self.voxel_size, min_range=self.min_range, max_range=self.max_range,
                     max_points=self.max_points, gicp_resolution=self.gicp_resolution, threads=self.threads,
-                    headings=self.headings if self.mode == 'pair' else 0)
+                    headings=self.headings if self.mode == 'pair' else 0, passes=self.passes)
 
 
 def _type_name(value):
