@@ -53,9 +53,12 @@ register_node:
     qos_reliability: "best_effort"
     # input QoS history depth
     qos_depth: 10
-    # scans waiting for the worker; when full the oldest waiting one is dropped and counted (1: the newest scan
-    # wins)
+    # scans waiting for each worker stage; when full the oldest waiting one is dropped and counted (1: the newest
+    # scan wins)
     queue_size: 1
+    # sequence mode: prepare the next scan (preprocessing, backbone) on a second thread while the current one is
+    # registered: more scans keep up, each a little later
+    pipeline: true
     # sequence mode: broadcast odom_frame -> base_frame on /tf (needs tf2_msgs); turn off where another node owns
     # that transform
     publish_tf: true

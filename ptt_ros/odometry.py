@@ -73,12 +73,14 @@ class ScanOdometry:
         return self._pose @ scale_motion(self._last_motion, factor)
 
     def add(self, points, stamp=None):
-        """Register scan `points` ((N, 3) or (N, 4) float) taken at `stamp` (seconds) and return its OdometryStep.
+        """Register scan `points` ((N, 3) or (N, 4) float, or the PreparedScan of `Registrar.prepare`) taken at
+        `stamp` (seconds) and return its OdometryStep.
 
         Raises ValueError (from Registrar.prepare) when too few points remain after preprocessing; the odometry
         state is then unchanged.
         """
-        scan = self.registrar.prepare(points)
+        from ptt_ros.registration import PreparedScan   # here: importing this module needs no torch
+        scan = points if isinstance(points, PreparedScan) else self.registrar.prepare(points)
         if self._keyframe is None:
             self._keyframe, self._keyframe_pose, self._pose, self._stamp = scan, np.eye(4), np.eye(4), stamp
             return OdometryStep(np.eye(4), np.eye(4), None, fallback=False, keyframe=True, stamp=stamp)

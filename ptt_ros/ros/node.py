@@ -113,8 +113,19 @@ class RegisterNode(Node):
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_timer(cfg.diagnostics_period, self._publish_diagnostics)
 
-        self._worker = threading.Thread(target=self._work, name='register_node-worker', daemon=True)
-        self._worker.start()
+        # sequence mode runs two stages on two threads: while one scan is registered, the next is already being
+        # prepared (preprocessing, pyramid, backbone), so a scan costs the slower stage, not both
+        self._prepared = DropOldestQueue(cfg.queue_size)
+        stages = [(self._work, self._queue, self._process)]
+        if cfg.mode == 'sequence' and cfg.pipeline:
+            stages = [(self._work, self._queue, self._prepare_scan),
+                      (self._work, self._prepared, self._process_scan)]
+        elif cfg.mode == 'sequence':
+            stages = [(self._work, self._queue, self._prepare_and_process_scan)]
+        self._workers = [threading.Thread(target=work, args=(queue, handle), name=f'register_node-worker{i}',
+                                          daemon=True) for i, (work, queue, handle) in enumerate(stages)]
+        for worker in self._workers:
+            worker.start()
         topics = [cfg.input_topic] if cfg.mode == 'sequence' else [cfg.source_topic, cfg.target_topic]
         in_qos = qos.input_qos(cfg.qos_reliability, cfg.qos_depth)
         self._subscriptions_by_topic = {}
@@ -167,7 +178,7 @@ class RegisterNode(Node):
 
     def _on_reset(self, request, response):
         self._generation += 1
-        dropped = self._queue.clear()
+        dropped = self._queue.clear() + self._prepared.clear()
         self._matcher.clear()
         self._last_stamp.clear()
         for gaps in self._gaps.values():
@@ -181,7 +192,7 @@ class RegisterNode(Node):
         values = self.stats.snapshot()
         device = str(self.registrar.device)
         extra = [('mode', self.config.mode), ('device', device), ('refine', self.config.refine),
-                 ('queue', str(len(self._queue)))]
+                 ('queue', str(len(self._queue) + len(self._prepared)))]
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
         array.status = [diagnostic_status(values, self._previous_snapshot, f'{self.get_name()}: registration',
@@ -190,13 +201,13 @@ class RegisterNode(Node):
         self.pub_diagnostics.publish(array)
 
     # ----- worker thread -----
-    def _work(self):
-        while not self._queue.closed:
-            item = self._queue.get(timeout=0.2)
+    def _work(self, queue, handle):
+        while not queue.closed:
+            item = queue.get(timeout=0.2)
             if item is None:
                 continue
             try:
-                self._process(*item)
+                handle(*item)
             except Exception:  # a bug must not stop the node: log it and go on
                 if not self.context.ok():  # shutting down: publishers are gone
                     return
@@ -217,12 +228,24 @@ class RegisterNode(Node):
         return cloud.xyz
 
     def _process(self, payload, received, generation):
+        """Pair mode: one matched (source, target) pair."""
         if generation != self._generation:
             return
-        if self.config.mode == 'pair':
-            self._process_pair(*payload, received)
-        else:
-            self._process_scan(payload, received, generation)
+        self._process_pair(*payload, received)
+
+    def _prepare_scan(self, msg, received, generation):
+        """Sequence mode, first stage: the scan's preprocessing and backbone, handed to the second stage."""
+        if generation != self._generation:
+            return
+        points = self._cloud(msg)
+        if points is None:
+            return
+        try:
+            scan = self.registrar.prepare(points)
+        except ValueError as error:  # too few points left after preprocessing
+            self._reject('too_few_points', str(error))
+            return
+        self.stats.count('dropped', self._prepared.put((msg, scan, received, generation)))
 
     def _process_pair(self, source_item, target_item, received):
         source_msg, target_msg = source_item[0], target_item[0]
@@ -256,20 +279,23 @@ class RegisterNode(Node):
         self.get_logger().warning(f'registration rejected by the quality gates ({reason}): {what}',
                                   throttle_duration_sec=5.0)
 
-    def _process_scan(self, msg, received, generation):
-        points = self._cloud(msg)
-        if points is None:
+    def _prepare_and_process_scan(self, msg, received, generation):
+        """Sequence mode without the pipeline: both stages on one thread."""
+        self._prepare_scan(msg, received, generation)
+        item = self._prepared.get(timeout=0)
+        if item is not None:
+            self._process_scan(*item)
+
+    def _process_scan(self, msg, scan, received, generation):
+        """Sequence mode, second stage: registration to the keyframe, then the outputs."""
+        if generation != self._generation:
             return
         if self._odometry_generation != generation:
             self._odometry.reset()
             self._odometry_generation = generation
             self._previous_step_stamp = None
         stamp = stamp_seconds(msg.header.stamp)
-        try:
-            step = self._odometry.add(points, stamp)
-        except ValueError as error:  # too few points left after preprocessing
-            self._reject('too_few_points', str(error))
-            return
+        step = self._odometry.add(scan, stamp)
         if generation != self._generation:  # ~/reset came while this scan was registered
             return
         self.stats.count('processed')
@@ -322,7 +348,9 @@ class RegisterNode(Node):
 
     def stop(self):
         self._queue.close()
-        self._worker.join(timeout=5.0)
+        self._prepared.close()
+        for worker in self._workers:
+            worker.join(timeout=5.0)
 
 
 def build_parser():

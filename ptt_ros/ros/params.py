@@ -59,8 +59,10 @@ PARAMETERS = (
     Spec('qos_reliability', 'best_effort', "input QoS: 'best_effort' (sensor data, what drivers publish) or "
                                            "'reliable'", choices=('best_effort', 'reliable')),
     Spec('qos_depth', 10, 'input QoS history depth', minimum=1),
-    Spec('queue_size', 1, 'scans waiting for the worker; when full the oldest waiting one is dropped and counted '
-                          '(1: the newest scan wins)', minimum=1),
+    Spec('queue_size', 1, 'scans waiting for each worker stage; when full the oldest waiting one is dropped and '
+                          'counted (1: the newest scan wins)', minimum=1),
+    Spec('pipeline', True, 'sequence mode: prepare the next scan (preprocessing, backbone) on a second thread while '
+                           'the current one is registered: more scans keep up, each a little later'),
     Spec('publish_tf', True, 'sequence mode: broadcast odom_frame -> base_frame on /tf (needs tf2_msgs); turn off '
                              'where another node owns that transform'),
     Spec('diagnostics_period', 1.0, 'seconds between /diagnostics messages', minimum=0.0, exclusive=True),
@@ -95,6 +97,7 @@ class NodeConfig:
     qos_reliability: str
     qos_depth: int
     queue_size: int
+    pipeline: bool
     publish_tf: bool
     diagnostics_period: float
 
