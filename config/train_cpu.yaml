@@ -32,7 +32,7 @@ data:
   val_offset: 10
   val_pairs: 24
 steps: 200000
-lr: 0.0003   # the paper uses 1e-4 for ~100x more steps than 2 CPU cores allow; 3e-4 from step 800
+lr: 0.0001   # the paper's value; 3e-4 from step 800 of the offsets run to step ~7,200 of the matching run, then 1e-4
 weight_decay: 0.0001
 halve_every: 40000
 checkpoint_minutes: 4
