@@ -57,8 +57,9 @@ register_node:
     # scan wins)
     queue_size: 1
     # sequence mode: prepare the next scan (preprocessing, backbone) on a second thread while the current one is
-    # registered: more scans keep up, each a little later
-    pipeline: true
+    # registered: more scans keep up, each later (on 2 busy cores: 48 instead of 42 of 60 answered, 335 instead of
+    # 198 ms median latency)
+    pipeline: false
     # sequence mode: broadcast odom_frame -> base_frame on /tf (needs tf2_msgs); turn off where another node owns
     # that transform
     publish_tf: true

@@ -61,8 +61,9 @@ PARAMETERS = (
     Spec('qos_depth', 10, 'input QoS history depth', minimum=1),
     Spec('queue_size', 1, 'scans waiting for each worker stage; when full the oldest waiting one is dropped and '
                           'counted (1: the newest scan wins)', minimum=1),
-    Spec('pipeline', True, 'sequence mode: prepare the next scan (preprocessing, backbone) on a second thread while '
-                           'the current one is registered: more scans keep up, each a little later'),
+    Spec('pipeline', False, 'sequence mode: prepare the next scan (preprocessing, backbone) on a second thread while '
+                            'the current one is registered: more scans keep up, each later (on 2 busy cores: 48 '
+                            'instead of 42 of 60 answered, 335 instead of 198 ms median latency)'),
     Spec('publish_tf', True, 'sequence mode: broadcast odom_frame -> base_frame on /tf (needs tf2_msgs); turn off '
                              'where another node owns that transform'),
     Spec('diagnostics_period', 1.0, 'seconds between /diagnostics messages', minimum=0.0, exclusive=True),
