@@ -304,9 +304,9 @@ class Registrar:
         result.points_source = result.points_source @ turn[:3, :3].astype(np.float32)
         result.timings_ms['headings'] = float(headings)
         result.timings_ms['all_headings'] = network_ms
-        result.timings_ms['total'] = network_ms + result.timings_ms.get('passes', 0.0) + result.timings_ms.get(
-            'gicp', 0.0) + sum(
-            v for key, v in result.timings_ms.items() if key.startswith('target_'))
+        timings = result.timings_ms
+        once = sum(v for key, v in timings.items() if key.startswith('target_') or key in ('passes', 'gicp'))
+        timings['total'] = network_ms + once   # every heading's source stages, the target's once
         return result
 
 
