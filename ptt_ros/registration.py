@@ -18,6 +18,7 @@ from ptt_ros.model import prepare_scan
 from ptt_ros.model.device import resolve_device
 from ptt_ros.model.procrustes import apply_transform
 from ptt_ros.model.pyramid import grid_subsample
+from ptt_ros.training.data import rotation
 from ptt_ros.weights import load_weights
 
 REFINE_MODES = ('none', 'gicp')
@@ -232,7 +233,8 @@ class Registrar:
         _, tgt_tree = target.structure()
         if tgt_tree is None:
             return 0.0
-        return alignment_score(src_struct, tgt_tree, T, self.gates.align_radius or 2 * self.model.cfg.backbone.first_voxel)
+        radius = self.gates.align_radius or 2 * self.model.cfg.backbone.first_voxel
+        return alignment_score(src_struct, tgt_tree, T, radius)
 
     def _finish(self, source: PreparedScan, target: PreparedScan, est: '_Estimate') -> RegistrationResult:
         """GICP refinement (when enabled) of the chosen hypothesis, then the quality gates."""
@@ -283,15 +285,17 @@ class Registrar:
         if headings <= 1:
             return self.register_prepared(self.prepare(source), self.prepare(target), initial)
         points = np.asarray(source)
-        if points.ndim != 2 or points.shape[1] < 3:
+        if points.ndim != 2 or points.shape[1] < 3:   # before the target, as in one pass
             raise ValueError(f'expected an (N, 3) or (N, 4) array, got shape {points.shape}')
         target_scan = self.prepare(target)
         best = None
         network_ms = 0.0
         for k in range(headings):
-            turn = yaw_matrix(2 * np.pi * k / headings)
-            turned = points[:, :3].astype(np.float64) @ turn[:3, :3].T
-            scan = self.prepare(turned)
+            turn = np.eye(4)
+            turn[:3, :3] = rotation(2 * np.pi * k / headings)
+            # the raw cloud turned, then preprocessed: turning the already gridded cloud instead costs accuracy
+            # (0.72 instead of under 0.5 deg after GICP on the turned velodyne32 test pair)
+            scan = self.prepare(transform_points(points[:, :3], turn))
             est = self._estimate(scan, target_scan, None if initial is None else initial @ turn.T)
             network_ms += sum(v for key, v in est.timings.items() if not key.startswith('target_'))
             if best is None or est.confidence > best[1].confidence:
@@ -320,11 +324,3 @@ class _Estimate:
     inlier_ratio: float
     inliers: int
     timings: dict
-
-
-def yaw_matrix(angle: float) -> np.ndarray:
-    """(4, 4) rotation by `angle` radians about the up (z) axis."""
-    c, s = np.cos(angle), np.sin(angle)
-    T = np.eye(4)
-    T[:2, :2] = [[c, -s], [s, c]]
-    return T

@@ -37,9 +37,10 @@ def test_real_velodyne_pair_with_gicp(registrar, velodyne_pair):
 def test_heading_search_registers_a_pair_turned_half_way_round(registrar, velodyne_pair):
     """With no prior and the source turned 150 degrees (and shifted 6 m), one network pass has nothing to go on;
     the heading search runs it at 12 headings and the pose it keeps refines to the reference."""
-    from ptt_ros.registration import yaw_matrix
+    from ptt_ros.training.data import rotation
     src, tgt, T_ref = velodyne_pair
-    M = yaw_matrix(np.deg2rad(150.0))
+    M = np.eye(4)
+    M[:3, :3] = rotation(np.deg2rad(150.0))
     M[:3, 3] = [4.0, -4.5, 0.2]
     moved = src[:, :3] @ M[:3, :3].T + M[:3, 3]
     result = registrar.register(moved, tgt, headings=12)
