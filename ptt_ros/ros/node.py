@@ -118,7 +118,7 @@ class RegisterNode(Node):
         self._prepared = DropOldestQueue(cfg.queue_size)
         stages = [(self._work, self._queue, self._process)]
         if cfg.mode == 'sequence' and cfg.pipeline:
-            stages = [(self._work, self._queue, self._prepare_scan),
+            stages = [(self._work, self._queue, self._prepare_and_hand_on),
                       (self._work, self._prepared, self._process_scan)]
         elif cfg.mode == 'sequence':
             stages = [(self._work, self._queue, self._prepare_and_process_scan)]
@@ -234,18 +234,24 @@ class RegisterNode(Node):
         self._process_pair(*payload, received)
 
     def _prepare_scan(self, msg, received, generation):
-        """Sequence mode, first stage: the scan's preprocessing and backbone, handed to the second stage."""
+        """Sequence mode, first stage: the scan's preprocessing and backbone. Returns the second stage's
+        arguments, or None when the scan was skipped."""
         if generation != self._generation:
-            return
+            return None
         points = self._cloud(msg)
         if points is None:
-            return
+            return None
         try:
-            scan = self.registrar.prepare(points)
+            return msg, self.registrar.prepare(points), received, generation
         except ValueError as error:  # too few points left after preprocessing
             self._reject('too_few_points', str(error))
-            return
-        self.stats.count('dropped', self._prepared.put((msg, scan, received, generation)))
+            return None
+
+    def _prepare_and_hand_on(self, msg, received, generation):
+        """Sequence mode with the pipeline: the first stage, queued for the second stage's thread."""
+        item = self._prepare_scan(msg, received, generation)
+        if item is not None:
+            self.stats.count('dropped', self._prepared.put(item))
 
     def _process_pair(self, source_item, target_item, received):
         source_msg, target_msg = source_item[0], target_item[0]
@@ -281,8 +287,7 @@ class RegisterNode(Node):
 
     def _prepare_and_process_scan(self, msg, received, generation):
         """Sequence mode without the pipeline: both stages on one thread."""
-        self._prepare_scan(msg, received, generation)
-        item = self._prepared.get(timeout=0)
+        item = self._prepare_scan(msg, received, generation)
         if item is not None:
             self._process_scan(*item)
 
