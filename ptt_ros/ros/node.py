@@ -394,6 +394,12 @@ def main(argv=None):
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
+    except RuntimeError:
+        # Ctrl-C can land in an object's __del__, where Python swallows the KeyboardInterrupt; rclpy's signal
+        # handler has shut the context down all the same, and spin then fails with RCLError: still a clean stop
+        if not rclpy.ok():
+            return 0
+        raise
     finally:
         if node is not None:
             node.stop()
