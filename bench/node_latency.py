@@ -7,7 +7,7 @@ median and p95, drops, the node's peak RSS, and the final position drift against
 Targets on 2 CPU threads: PTT + GICP median <= 100 ms with no drops, peak RSS <= 2 GB.
 
 Usage: .venv/bin/python bench/node_latency.py [--frames 100] [--sensor hdl64] [--seed 1] [--weights PATH]
-       [--device cpu] [--threads 1] [--pipeline] [--json PATH]
+       [--device cpu] [--threads 1] [--gicp-threads 2] [--no-pipeline] [--json PATH]
 """
 import argparse
 import json
@@ -180,8 +180,10 @@ def main():
     parser.add_argument('--seed', type=int, default=1)
     parser.add_argument('--weights', default='', help="weights file ('' = the shipped default)")
     parser.add_argument('--device', default='cpu')
-    parser.add_argument('--pipeline', action='store_true', help="the node's pipeline parameter on")
-    parser.add_argument('--threads', type=int, default=1, help="the node's threads parameter (torch and GICP)")
+    parser.add_argument('--no-pipeline', dest='pipeline', action='store_false',
+                        help="the node's pipeline parameter off (both stages on one thread)")
+    parser.add_argument('--threads', type=int, default=1, help="the node's threads parameter (torch)")
+    parser.add_argument('--gicp-threads', type=int, default=2, help="the node's gicp_threads parameter")
     parser.add_argument('--json', default=None, help='write the results to this JSON file')
     parser.add_argument('--log-dir', default='/tmp/node_latency', help='where the node logs go')
     args = parser.parse_args()
@@ -202,7 +204,7 @@ def main():
 
     rate = sim.sensor.rate_hz
     common = dict(weights=args.weights or '""', device=args.device, queue_size=1, input_topic='/points',
-                  diagnostics_period=0.2, threads=args.threads,
+                  diagnostics_period=0.2, threads=args.threads, gicp_threads=args.gicp_threads,
                   pipeline='true' if args.pipeline else 'false')
     rows = [run_node(label, dict(common, refine=refine), messages, rate, sim, log_dir)
             for label, refine in (('PTT', 'none'), ('PTT + GICP', 'gicp'))]
@@ -226,7 +228,8 @@ def main():
     print(f'load average after the run: {os.getloadavg()[0]:.2f} (2 cores shared with other work inflate times)')
     if args.json:
         Path(args.json).write_text(json.dumps(dict(sensor=args.sensor, frames=args.frames, seed=args.seed,
-                                                   threads=args.threads, pipeline=args.pipeline,
+                                                   threads=args.threads, gicp_threads=args.gicp_threads,
+                                                   pipeline=args.pipeline,
                                                    points_per_scan=float(points), rate_hz=rate, rows=rows,
                                                    targets=checks, load_average=os.getloadavg()[0]), indent=2))
         print(f'wrote {args.json}')

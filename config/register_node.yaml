@@ -27,9 +27,12 @@ register_node:
     voxel_size: 0.3
     # voxel grid (m) of the GICP refinement, at least voxel_size (coarser is faster)
     gicp_resolution: 0.5
-    # CPU threads for the network (torch) and GICP; 1 leaves a core to DDS and the driver (on 2 busy cores, 2
-    # threads made the node slower)
+    # torch threads for the network, per worker stage (on 2 busy cores, 2 threads made the node slower: its small
+    # operations pay more in thread hand-offs than they gain)
     threads: 1
+    # threads of the C++ stages, the voxel grid and GICP (small_gicp); measured on 2 cores, 2 instead of 1 thread:
+    # 13 -> 7 ms GICP, 10 -> 6 ms preprocessing a 117k-point scan
+    gicp_threads: 2
     # pair mode: for clouds at any relative heading, also run the network on the source turned in 360/headings
     # degree steps and keep the best pose (costs that many passes; 0: one pass)
     headings: 0
@@ -57,9 +60,9 @@ register_node:
     # scan wins)
     queue_size: 1
     # sequence mode: prepare the next scan (preprocessing, backbone) on a second thread while the current one is
-    # registered: more scans keep up, each later (on 2 busy cores: 48 instead of 42 of 60 answered, 335 instead of
-    # 198 ms median latency)
-    pipeline: false
+    # registered (on 2 cores, PTT + GICP at 10 Hz: 60 and 60 of 60 scans answered at 132 and 169 ms median latency;
+    # false: 54 and 50 at 157 and 181 ms)
+    pipeline: true
     # sequence mode: broadcast odom_frame -> base_frame on /tf (needs tf2_msgs); turn off where another node owns
     # that transform
     publish_tf: true

@@ -17,7 +17,6 @@ from ptt_ros.hypotheses import alignment_score, mutual_matches, ransac_rigid, st
 from ptt_ros.model import prepare_scan
 from ptt_ros.model.device import resolve_device
 from ptt_ros.model.procrustes import apply_transform
-from ptt_ros.model.pyramid import grid_subsample
 from ptt_ros.training.data import rotation
 from ptt_ros.weights import load_weights
 
@@ -33,7 +32,8 @@ class RegistrationResult:
     confidence: 0..1, the share of the source's above-ground structure that lands on target structure under
     the returned pose; inliers: decoder correspondences within `inlier_radius` of the chosen hypothesis (GICP
     inliers after refinement). hypothesis: 'decoder' (the paper's weighted Procrustes), 'features' (RANSAC on
-    mutual feature matches) or 'prior' (the caller's initial guess), whichever aligns the most structure.
+    mutual feature matches, tried only while the others align less than `Gates.features_below`) or 'prior' (the
+    caller's initial guess), whichever aligns the most structure.
     network_transform: the chosen hypothesis before refinement.
     timings_ms: per stage; `source_*` / `target_*` were paid when each scan was prepared (once per scan in
     odometry, where the target is cached), and `total` sums every stage, i.e. the cost of the pair from scratch.
@@ -101,6 +101,7 @@ class Gates:
     inlier_radius: float = 0.0        # 0: the network's superpoint voxel m
     min_gicp_inlier_ratio: float = 0.3
     align_radius: float = 0.0         # 0: twice the first backbone voxel
+    features_below: float = 0.5       # the feature-matching hypothesis is tried only below this confidence
 
 
 class Registrar:
@@ -138,11 +139,15 @@ class Registrar:
         if pts.ndim != 2 or pts.shape[1] < 3:
             raise ValueError(f'expected an (N, 3) or (N, 4) array, got shape {pts.shape}')
         xyz = pts[:, :3].astype(np.float32, copy=False)
-        xyz = xyz[np.isfinite(xyz).all(axis=1)]
-        r = np.linalg.norm(xyz, axis=1)
-        xyz = xyz[(r >= self.pre.min_range) & (r <= self.pre.max_range)]
+        # a non-finite coordinate makes the range NaN or inf: one cheap test on r instead of one on every coordinate
+        r = np.sqrt(np.einsum('ij,ij->i', xyz, xyz))
+        xyz = xyz[np.isfinite(r) & (r >= self.pre.min_range) & (r <= self.pre.max_range)]
         if self.pre.voxel_size > 0 and len(xyz):
-            xyz, _ = grid_subsample(xyz, self.pre.voxel_size)
+            # small_gicp's grid gives the same barycentres as model.pyramid.grid_subsample (up to float32
+            # rounding) in half the time (7 instead of 14 ms for 115k points, one thread)
+            grid = small_gicp.voxelgrid_sampling(xyz.astype(np.float64), self.pre.voxel_size,
+                                                 num_threads=self.threads)
+            xyz = grid.points()[:, :3].astype(np.float32)
         if len(xyz) > self.pre.max_points:
             keep = np.random.default_rng(0).choice(len(xyz), self.pre.max_points, replace=False)
             xyz = xyz[np.sort(keep)]
@@ -208,14 +213,18 @@ class Registrar:
         t1 = time.perf_counter()
         timings['network'] = (t1 - t0) * 1e3
         cfg = self.model.cfg
-        # second hypothesis: RANSAC on mutual matches of the learned features; keep what aligns more structure
-        T_feat = self._feature_hypothesis(out)
         confidence, hypothesis = self._score(source, target, T_net), 'decoder'
-        for name, T_other in (('features', T_feat), ('prior', initial)):
-            if T_other is not None:
-                other = self._score(source, target, np.asarray(T_other, dtype=np.float64))
+        if initial is not None:
+            prior = self._score(source, target, np.asarray(initial, dtype=np.float64))
+            if prior > confidence:
+                T_net, confidence, hypothesis = np.asarray(initial, dtype=np.float64), prior, 'prior'
+        if confidence < self.gates.features_below:
+            # RANSAC on mutual matches of the learned features (about 12 ms): only while nothing aligns well
+            T_feat = self._feature_hypothesis(out)
+            if T_feat is not None:
+                other = self._score(source, target, T_feat)
                 if other > confidence:
-                    T_net, confidence, hypothesis = np.asarray(T_other, dtype=np.float64), other, name
+                    T_net, confidence, hypothesis = T_feat, other, 'features'
         # consistency: how many overlap-weighted decoder correspondences agree with the chosen pose
         radius = self.gates.inlier_radius or cfg.m
         T_t = torch.as_tensor(T_net, dtype=out['src_xyz'].dtype, device=out['src_xyz'].device)

@@ -53,6 +53,11 @@ class KPConv(nn.Module):
         per_kernel = torch.bmm(influence.transpose(1, 2), neighbours)  # (Q, P, Cin)
         return per_kernel.flatten(1) @ self.weight
 
+    def on_ones(self, influence):
+        """forward() of an all-ones (N, 1) input: padded neighbours have zero influence, so the gather and the
+        batched product reduce to a sum over neighbours. influence (Q, K, P) -> (Q, Cout)."""
+        return influence.sum(dim=1) @ self.weight
+
 
 class ResBlock(nn.Module):
     """Bottleneck residual block: unary -> KPConv -> unary, plus shortcut (max-pooled when strided)."""
@@ -73,7 +78,8 @@ class ResBlock(nn.Module):
         x = self.act(self.conv_norm(self.conv(x, nbr, influence)))
         x = self.expand(x)
         if self.strided:
-            pooled = gather_padded(feats, nbr).max(dim=1).values      # (Q, Cin)
+            # amax, not max: max also computes the argmax indices, about 15x slower on CPU for this shape
+            pooled = gather_padded(feats, nbr).amax(dim=1)             # (Q, Cin)
             shortcut = self.shortcut(pooled)
         else:
             shortcut = self.shortcut(feats)
@@ -99,8 +105,7 @@ class KPConvBackbone(nn.Module):
         self.project = nn.Linear(w[cfg.num_stages - 1], out_dim)
 
     def forward(self, pyr: Pyramid) -> torch.Tensor:
-        ones = pyr.points[0].new_ones(len(pyr.points[0]), 1)
-        x = nn.functional.leaky_relu(self.first_norm(self.first(ones, pyr.conv_nbr[0], pyr.conv_w[0])), 0.1)
+        x = nn.functional.leaky_relu(self.first_norm(self.first.on_ones(pyr.conv_w[0])), 0.1)
         for s, blocks in enumerate(self.stages):
             for b, block in enumerate(blocks):
                 if s > 0 and b == 0:

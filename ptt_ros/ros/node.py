@@ -238,14 +238,18 @@ class RegisterNode(Node):
         arguments, or None when the scan was skipped."""
         if generation != self._generation:
             return None
+        start = time.monotonic()
         points = self._cloud(msg)
         if points is None:
             return None
+        # where a scan's time goes outside the registrar's own stages (diagnostics stage_ms_node_*)
+        node_ms = dict(node_queued=(start - received) * 1e3, node_convert=(time.monotonic() - start) * 1e3)
         try:
-            return msg, self.registrar.prepare(points), received, generation
+            scan = self.registrar.prepare(points)
         except ValueError as error:  # too few points left after preprocessing
             self._reject('too_few_points', str(error))
             return None
+        return msg, scan, received, generation, node_ms, time.monotonic()
 
     def _prepare_and_hand_on(self, msg, received, generation):
         """Sequence mode with the pipeline: the first stage, queued for the second stage's thread."""
@@ -291,10 +295,11 @@ class RegisterNode(Node):
         if item is not None:
             self._process_scan(*item)
 
-    def _process_scan(self, msg, scan, received, generation):
+    def _process_scan(self, msg, scan, received, generation, node_ms, prepared):
         """Sequence mode, second stage: registration to the keyframe, then the outputs."""
         if generation != self._generation:
             return
+        node_ms['node_handoff'] = (time.monotonic() - prepared) * 1e3
         if self._odometry_generation != generation:
             self._odometry.reset()
             self._odometry_generation = generation
@@ -304,8 +309,7 @@ class RegisterNode(Node):
         if generation != self._generation:  # ~/reset came while this scan was registered
             return
         self.stats.count('processed')
-        if step.result is not None:
-            self.stats.stages(step.result.timings_ms)
+        registered = time.monotonic()
         if step.keyframe:
             self.stats.count('keyframes')
         if step.fallback:
@@ -342,7 +346,11 @@ class RegisterNode(Node):
             self.pub_tf.publish(TFMessage(transforms=[transform]))
         if step.result is not None:
             self._publish_overlap(msg.header, step.result)
-        self.stats.latency((time.monotonic() - received) * 1e3)
+        done = time.monotonic()
+        if step.result is not None:
+            node_ms['node_publish'] = (done - registered) * 1e3
+            self.stats.stages({**step.result.timings_ms, **node_ms})
+        self.stats.latency((done - received) * 1e3)
 
     def _publish_overlap(self, header, result):
         """The preprocessed source points the network saw, with their overlap scores (only when subscribed)."""

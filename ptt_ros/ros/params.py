@@ -39,8 +39,11 @@ PARAMETERS = (
     Spec('voxel_size', 0.3, 'voxel grid size (m) applied before the network', minimum=0.0, exclusive=True),
     Spec('gicp_resolution', 0.5, 'voxel grid (m) of the GICP refinement, at least voxel_size (coarser is faster)',
          minimum=0.0, exclusive=True),
-    Spec('threads', 1, 'CPU threads for the network (torch) and GICP; 1 leaves a core to DDS and the driver (on 2 '
-                       'busy cores, 2 threads made the node slower)', minimum=1),
+    Spec('threads', 1, 'torch threads for the network, per worker stage (on 2 busy cores, 2 threads made the node '
+                       'slower: its small operations pay more in thread hand-offs than they gain)', minimum=1),
+    Spec('gicp_threads', 2, 'threads of the C++ stages, the voxel grid and GICP (small_gicp); measured on 2 cores, '
+                            '2 instead of 1 thread: 13 -> 7 ms GICP, 10 -> 6 ms preprocessing a 117k-point scan',
+         minimum=1),
     Spec('headings', 0, 'pair mode: for clouds at any relative heading, also run the network on the source turned '
                         'in 360/headings degree steps and keep the best pose (costs that many passes; 0: one pass)',
          minimum=0),
@@ -61,9 +64,9 @@ PARAMETERS = (
     Spec('qos_depth', 10, 'input QoS history depth', minimum=1),
     Spec('queue_size', 1, 'scans waiting for each worker stage; when full the oldest waiting one is dropped and '
                           'counted (1: the newest scan wins)', minimum=1),
-    Spec('pipeline', False, 'sequence mode: prepare the next scan (preprocessing, backbone) on a second thread while '
-                            'the current one is registered: more scans keep up, each later (on 2 busy cores: 48 '
-                            'instead of 42 of 60 answered, 335 instead of 198 ms median latency)'),
+    Spec('pipeline', True, 'sequence mode: prepare the next scan (preprocessing, backbone) on a second thread while '
+                           'the current one is registered (on 2 cores, PTT + GICP at 10 Hz: 60 and 60 of 60 scans '
+                           'answered at 132 and 169 ms median latency; false: 54 and 50 at 157 and 181 ms)'),
     Spec('publish_tf', True, 'sequence mode: broadcast odom_frame -> base_frame on /tf (needs tf2_msgs); turn off '
                              'where another node owns that transform'),
     Spec('diagnostics_period', 1.0, 'seconds between /diagnostics messages', minimum=0.0, exclusive=True),
@@ -87,6 +90,7 @@ class NodeConfig:
     voxel_size: float
     gicp_resolution: float
     threads: int
+    gicp_threads: int
     headings: int
     passes: int
     min_range: float
@@ -106,7 +110,7 @@ class NodeConfig:
         """Keyword arguments for Registrar.from_pretrained."""
         return dict(weights=self.weights or None, device=self.device, refine=self.refine,
                     voxel_size=self.voxel_size, min_range=self.min_range, max_range=self.max_range,
-                    max_points=self.max_points, gicp_resolution=self.gicp_resolution, threads=self.threads,
+                    max_points=self.max_points, gicp_resolution=self.gicp_resolution, threads=self.gicp_threads,
                     headings=self.headings if self.mode == 'pair' else 0, passes=self.passes)
 
 
