@@ -26,7 +26,10 @@ data:
   # Offsets run, from step 2000: mostly odometry-like pairs in the vehicle frame (x forward); full yaw invariance
   # did not progress in 2000 steps on 2 cores. Matching run, from step 2000: the "global" pairs turn at most 20 deg
   # (with up to 10 m and 5 deg tilt), because Registrar's heading search (30 deg steps) covers any heading.
-  global_prob: 0.15
+  # Session 3, from step ~14,500: 0.4 instead of 0.15. Moving an aligned test pair by dx along the road, the
+  # step-10,000 model answered about -0.8 dx (shrinkage toward "no motion"): more pairs with a random offset
+  # should stop it trusting equal absolute positions.
+  global_prob: 0.4
   yaw_deg: 20.0
   pair_yaw_deg: 0.0
   val_offset: 10

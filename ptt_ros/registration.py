@@ -102,7 +102,7 @@ class Gates:
     min_gicp_inlier_ratio: float = 0.3
     align_radius: float = 0.0         # 0: twice the first backbone voxel
     features_below: float = 0.5       # the feature-matching hypothesis is tried only below this confidence
-    robust_scale: float = 1.0         # m, Cauchy scale of the robust Procrustes on the decoder's correspondences
+    robust_scale: float = 10.0        # m, Cauchy scale of the robust Procrustes on the decoder's correspondences
 
 
 class Registrar:
@@ -238,9 +238,10 @@ class Registrar:
         return _Estimate(out, T_net, confidence, hypothesis, inlier_ratio, int(inlier.sum()), timings)
 
     def _robust_transform(self, out):
-        """The decoder's weighted Procrustes (out['transform']) re-solved robustly: on the simulated test pairs
-        (one pass) the mean rotation error of the registered pairs fell from 0.63 to 0.34 deg, translation 0.85 ->
-        0.74 m."""
+        """The decoder's weighted Procrustes (out['transform']) re-solved robustly. Measured on the 30 simulated
+        test pairs (one pass), mean errors of the registered ones: plain 0.62 deg / 0.85 m, scale 1 m 0.33 deg /
+        0.74 m, scale 10 m 0.49 deg / 0.74 m; but without GICP a 60-scan simulated drive drifted 3.8 % (plain),
+        14.7 % (1 m) and 1.7 % (10 m), so the default is the mild 10 m."""
         src = torch.cat([out['src_xyz'], out['tgt_corr']])
         dst = torch.cat([out['src_corr'], out['tgt_xyz']])
         w = torch.cat([out['src_overlap'], out['tgt_overlap']]).sigmoid()
