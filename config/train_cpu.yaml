@@ -8,6 +8,9 @@ model:
   # paper's coordinate regression ('coords', then 'offsets' from step 3200) stayed near identity-level translation
   # error for 5,474 steps on 2 cores; that run's backbone and encoder start this one.
   decoder: matching
+  # Session 3, from step ~16,500: InfoNCE on the decoder's own matching logits (bench/matching_bias.py showed its
+  # matches leaning about 10 % of the sensor displacement toward "the same place relative to my sensor")
+  lambda_match: 0.5
 init_weights: training_state/ptt_cpu_offsets_step5474.pt
 data:
   cache_dir: runs/data

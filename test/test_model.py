@@ -179,6 +179,34 @@ def test_forward_backward_on_20k_point_scans():
     assert sum(float(g.abs().sum()) for g in grads) > 0
 
 
+def test_matching_loss_rewards_logits_that_pick_the_true_partner():
+    from ptt_ros.model.losses import logits_nce_loss
+    rng = np.random.default_rng(0)
+    y = torch.tensor(rng.uniform(-30, 30, (60, 3)))
+    T = torch.eye(4, dtype=torch.float64)
+    T[:3, 3] = torch.tensor([3.0, -1.0, 0.0])
+    x = y[:40] - T[:3, 3]                               # x_i lands exactly on y_i
+    truth = torch.full((40, 60), -5.0, dtype=torch.float64)
+    truth[torch.arange(40), torch.arange(40)] = 5.0
+    wrong = truth.roll(1, dims=1)
+    right, off = logits_nce_loss(truth, x, y, T, 2.4, 2.4), logits_nce_loss(wrong, x, y, T, 2.4, 2.4)
+    assert float(right) < 0.01 < 5.0 < float(off)
+
+
+def test_match_loss_enters_the_total_when_enabled():
+    torch.manual_seed(0)
+    cfg = PTTConfig.cpu()
+    cfg.decoder, cfg.lambda_match = 'matching', 0.5
+    model = PointTreeTransformer(cfg)
+    src, tgt, T = scan_pair(6000, seed=4)
+    a, b = model.prepare(src), model.prepare(tgt)
+    losses = model.loss(model(a, b), a, b, T)
+    rest = losses['overlap'] + losses['corr'] + cfg.lambda_feat * losses['feat']
+    assert float(losses['match']) > 0
+    assert torch.isclose(losses['loss'].detach(), rest + 0.5 * losses['match'], rtol=1e-5)
+    assert 'match' not in PointTreeTransformer(PTTConfig.cpu()).loss(model(a, b), a, b, T)
+
+
 def test_model_is_deterministic_for_a_seed():
     src, tgt, _ = scan_pair(6000, seed=3)
     outs = []

@@ -40,6 +40,7 @@ class PTTConfig:
     overlap_radius: float = 0.0   # r_o; 0 means 2 * first_voxel
     lambda_corr: float = 1.0
     lambda_feat: float = 0.1
+    lambda_match: float = 0.0     # not the paper: InfoNCE on the matching decoder's logits (decoder 'matching')
 
     @property
     def m(self) -> float:

@@ -1,4 +1,5 @@
-"""The paper's losses: overlap BCE, L1 correspondence on overlapping points, InfoNCE feature loss."""
+"""The paper's losses (overlap BCE, L1 correspondence on overlapping points, InfoNCE feature loss), and an
+InfoNCE on the matching decoder's own logits (not the paper; `PTTConfig.lambda_match`)."""
 import torch
 import torch.nn.functional as F
 
@@ -22,14 +23,19 @@ def info_nce_loss(feat_x, feat_y, xyz_x, xyz_y, T, w_f, r_p, r_n):
 
     feat_x (Nx, D), feat_y (Ny, D); xyz_* in their own frames; T maps X into Y's frame; w_f (D, D).
     """
+    return logits_nce_loss((feat_x @ w_f) @ feat_y.t(), xyz_x, xyz_y, T, r_p, r_n)
+
+
+def logits_nce_loss(logits, xyz_x, xyz_y, T, r_p, r_n):
+    """InfoNCE on given similarity logits (Nx, Ny): each point of X with a positive in Y (its nearest within
+    r_p) against all Y beyond r_n (r_n = r_p: every other point is a negative)."""
     with torch.no_grad():
         dist = torch.cdist(apply_transform(T, xyz_x), xyz_y)      # (Nx, Ny)
         nearest, pos_idx = dist.min(dim=1)
         has_pos = nearest < r_p
         negative = dist > r_n
     if not has_pos.any():
-        return feat_x.sum() * 0
-    logits = (feat_x @ w_f) @ feat_y.t()                          # (Nx, Ny)
+        return logits.sum() * 0
     logits = logits[has_pos]
     pos = logits.gather(1, pos_idx[has_pos, None]).squeeze(1)
     neg = logits.masked_fill(~negative[has_pos], float('-inf'))

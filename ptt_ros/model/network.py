@@ -120,7 +120,8 @@ class PointTreeTransformer(nn.Module):
             return labels(src, tgt, T), labels(tgt, src, torch.linalg.inv(T))
 
     def loss(self, out: dict, src: ScanInput, tgt: ScanInput, T: torch.Tensor) -> dict:
-        """T (4, 4) ground truth T_target_source. Returns the three losses and their weighted sum 'loss'."""
+        """T (4, 4) ground truth T_target_source. Returns the losses and their weighted sum 'loss' (and 'match', the
+        matching decoder's InfoNCE, when lambda_match > 0)."""
         c = self.cfg
         T = T.to(out['src_xyz'])
         lab_x, lab_y = self.overlap_labels(src, tgt, T)
@@ -134,5 +135,15 @@ class PointTreeTransformer(nn.Module):
                + losses.info_nce_loss(fy, fx, out['tgt_xyz'], out['src_xyz'], T_inv, self.feat_proj.t(), c.m,
                                       2 * c.m))
         total = l_o + c.lambda_corr * l_c + c.lambda_feat * l_f
-        return dict(loss=total, overlap=l_o.detach(), corr=l_c.detach(), feat=l_f.detach(),
-                    overlap_ratio=(lab_x.mean() + lab_y.mean()).detach() / 2)
+        parts = dict(overlap=l_o.detach(), corr=l_c.detach(), feat=l_f.detach(),
+                     overlap_ratio=(lab_x.mean() + lab_y.mean()).detach() / 2)
+        if c.lambda_match > 0 and c.decoder == 'matching':
+            # the decoder's softmax itself: each superpoint's nearest true partner within m/2 against all others
+            match = self.decoder.match_logits
+            l_m = (losses.logits_nce_loss(match(out['src_feats'], out['tgt_feats']), out['src_xyz'], out['tgt_xyz'],
+                                          T, c.m / 2, c.m / 2)
+                   + losses.logits_nce_loss(match(out['tgt_feats'], out['src_feats']), out['tgt_xyz'],
+                                            out['src_xyz'], T_inv, c.m / 2, c.m / 2))
+            total = total + c.lambda_match * l_m
+            parts['match'] = l_m.detach()
+        return dict(loss=total, **parts)

@@ -19,7 +19,7 @@ from ptt_ros.training.config import TrainConfig
 from ptt_ros.training.data import TrainPairs, resolve_sources, validation_pairs
 from ptt_ros.weights import save_weights
 
-LOG_FIELDS = ['step', 'wall_s', 'lr', 'loss', 'overlap', 'corr', 'feat', 'overlap_ratio', 'steps_per_s']
+LOG_FIELDS = ['step', 'wall_s', 'lr', 'loss', 'overlap', 'corr', 'feat', 'overlap_ratio', 'steps_per_s', 'match']
 
 
 def _rng_state():
@@ -145,9 +145,13 @@ class Trainer:
                                              persistent_workers=False, prefetch_factor=2 if cfg.workers else None)
         old_handlers = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         log_path = self.out / 'log.csv'
-        new_log = not log_path.is_file()
+        new_log = not log_path.is_file() or log_path.stat().st_size == 0
+        fields = LOG_FIELDS
+        if not new_log:   # a resumed run keeps its log's columns (one started before a column was added too)
+            with open(log_path, newline='') as existing:
+                fields = next(csv.reader(existing), None) or LOG_FIELDS
         log_file = open(log_path, 'a', newline='')
-        log = csv.DictWriter(log_file, fieldnames=LOG_FIELDS, extrasaction='ignore')
+        log = csv.DictWriter(log_file, fieldnames=fields, extrasaction='ignore')
         if new_log and self.rank == 0:
             log.writeheader()
         progress = None
