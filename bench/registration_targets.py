@@ -6,7 +6,7 @@
 3. Cost of one KITTI-size pair (120k points each): median latency on 2 threads, peak RSS.
 
     .venv/bin/python bench/registration_targets.py [--weights weights/ptt_cpu.pt] [--json out.json] [--quick]
-        [--passes 5] [--headings 12]
+        [--passes 5] [--headings 12] [--robust-scale M]
 
 The global sets run the network at `--headings` source headings (Registrar.register(..., headings=N)): it is
 trained for relative headings within a few tens of degrees, and no prior is given.
@@ -82,10 +82,13 @@ def main():
                         help='network passes, each from the previous estimate (Registrar passes)')
     parser.add_argument('--headings', type=int, default=12,
                         help='global sets: network passes at this many source headings (Registrar.register)')
+    parser.add_argument('--robust-scale', type=float, default=None,
+                        help="Gates.robust_scale (m) of the decoder's robust Procrustes; 0: plain")
     args = parser.parse_args()
     torch.set_num_threads(2)
     data = shared_data_dir()
-    net = Registrar.from_pretrained(args.weights, device='cpu', refine='none', passes=args.passes)
+    gates = {} if args.robust_scale is None else dict(robust_scale=args.robust_scale)
+    net = Registrar.from_pretrained(args.weights, device='cpu', refine='none', passes=args.passes, **gates)
     rows = {}
     draws = 4 if args.quick else 20
 

@@ -31,9 +31,9 @@ class RegistrationResult:
     `points_target`: the cropped, voxelised clouds the network saw), from the superpoint that holds it.
     confidence: 0..1, the share of the source's above-ground structure that lands on target structure under
     the returned pose; inliers: decoder correspondences within `inlier_radius` of the chosen hypothesis (GICP
-    inliers after refinement). hypothesis: 'decoder' (the paper's weighted Procrustes, re-solved with robust
-    weights), 'features' (RANSAC on mutual feature matches, tried only while the others align less than
-    `Gates.features_below`) or 'prior' (the caller's initial guess), whichever aligns the most structure.
+    inliers after refinement). hypothesis: 'decoder' (the paper's weighted Procrustes; optionally re-solved
+    with robust weights, Gates.robust_scale), 'features' (RANSAC on mutual feature matches; with a prior, tried only while the others align less
+    than `Gates.features_below`) or 'prior' (the caller's initial guess), whichever aligns the most structure.
     network_transform: the chosen hypothesis before refinement.
     timings_ms: per stage; `source_*` / `target_*` were paid when each scan was prepared (once per scan in
     odometry, where the target is cached), and `total` sums every stage, i.e. the cost of the pair from scratch.
@@ -101,8 +101,9 @@ class Gates:
     inlier_radius: float = 0.0        # 0: the network's superpoint voxel m
     min_gicp_inlier_ratio: float = 0.3
     align_radius: float = 0.0         # 0: twice the first backbone voxel
-    features_below: float = 0.5       # the feature-matching hypothesis is tried only below this confidence
-    robust_scale: float = 10.0        # m, Cauchy scale of the robust Procrustes on the decoder's correspondences
+    features_below: float = 0.5       # with a prior, the feature-matching hypothesis is tried only below this
+    robust_scale: float = 0.0         # m, Cauchy scale of a robust re-solve of the decoder's Procrustes (0: the
+    #                                   paper's plain weighted Procrustes)
 
 
 class Registrar:
@@ -219,8 +220,10 @@ class Registrar:
             prior = self._score(source, target, np.asarray(initial, dtype=np.float64))
             if prior > confidence:
                 T_net, confidence, hypothesis = np.asarray(initial, dtype=np.float64), prior, 'prior'
-        if confidence < self.gates.features_below:
-            # RANSAC on mutual matches of the learned features (about 12 ms): only while nothing aligns well
+        if initial is None or confidence < self.gates.features_below:
+            # RANSAC on mutual matches of the learned features (about 12 ms): always without a prior (in the global
+            # sets of bench/registration_targets.py it is chosen for about a fifth of the pairs), with one only
+            # while nothing aligns well
             T_feat = self._feature_hypothesis(out)
             if T_feat is not None:
                 other = self._score(source, target, T_feat)
@@ -238,10 +241,13 @@ class Registrar:
         return _Estimate(out, T_net, confidence, hypothesis, inlier_ratio, int(inlier.sum()), timings)
 
     def _robust_transform(self, out):
-        """The decoder's weighted Procrustes (out['transform']) re-solved robustly. Measured on the 30 simulated
-        test pairs (one pass), mean errors of the registered ones: plain 0.62 deg / 0.85 m, scale 1 m 0.33 deg /
-        0.74 m, scale 10 m 0.49 deg / 0.74 m; but without GICP a 60-scan simulated drive drifted 3.8 % (plain),
-        14.7 % (1 m) and 1.7 % (10 m), so the default is the mild 10 m."""
+        """The decoder's weighted Procrustes (out['transform']), re-solved robustly when Gates.robust_scale > 0.
+        Measured with the step-10,000 weights, mean errors of the registered pairs: 30 simulated test pairs (one
+        pass) plain 0.62 deg / 0.85 m, scale 1 m 0.33 deg / 0.74 m; without GICP a 60-scan simulated drive drifted
+        3.8 % plain, 14.7 % at 1 m, 1.7 % at 10 m; bench/registration_targets.py RR plain 86.7 / 80 / 89.7 %, at
+        10 m 86.7 / 80 / 87.9 %. No clear gain, so the default stays the paper's plain estimate."""
+        if not self.gates.robust_scale > 0:
+            return out['transform']
         src = torch.cat([out['src_xyz'], out['tgt_corr']])
         dst = torch.cat([out['src_corr'], out['tgt_xyz']])
         w = torch.cat([out['src_overlap'], out['tgt_overlap']]).sigmoid()
