@@ -21,6 +21,7 @@ from ptt_ros.training.data import rotation
 from ptt_ros.weights import load_weights
 
 REFINE_MODES = ('none', 'gicp')
+RETRY_HEADINGS = 6   # heading search: how many of the best headings may get the extra passes
 
 
 @dataclass
@@ -102,6 +103,7 @@ class Gates:
     min_gicp_inlier_ratio: float = 0.3
     align_radius: float = 0.0         # 0: twice the first backbone voxel
     features_below: float = 0.5       # with a prior, the feature-matching hypothesis is tried only below this
+    retry_below: float = 0.6          # heading search: below this confidence the runner-up headings get passes too
     robust_scale: float = 0.0         # m, Cauchy scale of a robust re-solve of the decoder's Procrustes (0: the
     #                                   paper's plain weighted Procrustes)
 
@@ -314,7 +316,7 @@ class Registrar:
         if points.ndim != 2 or points.shape[1] < 3:   # before the target, as in one pass
             raise ValueError(f'expected an (N, 3) or (N, 4) array, got shape {points.shape}')
         target_scan = self.prepare(target)
-        best = None
+        candidates = []   # (scan, estimate, turn) of the best few headings
         network_ms = 0.0
         for k in range(headings):
             turn = np.eye(4)
@@ -324,10 +326,22 @@ class Registrar:
             scan = self.prepare(transform_points(points[:, :3], turn))
             est = self._estimate(scan, target_scan, None if initial is None else initial @ turn.T)
             network_ms += sum(v for key, v in est.timings.items() if not key.startswith('target_'))
+            candidates.append((scan, est, turn))
+            candidates = sorted(candidates, key=lambda c: -c[1].confidence)[:RETRY_HEADINGS]
+        # the best heading gets the extra passes; when even then little structure aligns, the runners-up get
+        # theirs too (on global velodyne32 draws the misses aligned 0.32-0.47, the hits 0.74-0.88)
+        best, passes_ms = None, 0.0
+        for scan, est, turn in candidates:
+            est = self._more_passes(scan, target_scan, est)
+            passes_ms += est.timings.get('passes', 0.0)
             if best is None or est.confidence > best[1].confidence:
                 best = (scan, est, turn)
+            if best[1].confidence >= self.gates.retry_below:
+                break
         scan, est, turn = best
-        result = self._finish(scan, target_scan, self._more_passes(scan, target_scan, est))
+        if passes_ms:
+            est.timings['passes'] = passes_ms
+        result = self._finish(scan, target_scan, est)
         # back to the source's own frame: T(turned) @ turn maps the original source into the target
         result.transform = result.transform @ turn
         result.network_transform = result.network_transform @ turn

@@ -63,6 +63,22 @@ def test_more_network_passes_never_align_less(velodyne_pair):
         Registrar.from_pretrained(device='cpu', passes=0)
 
 
+def test_heading_search_retries_runner_up_headings_only_when_little_aligns(velodyne_pair):
+    from ptt_ros.training.data import rotation
+    src, tgt, _ = velodyne_pair
+    M = np.eye(4)
+    M[:3, :3] = rotation(np.deg2rad(-100.0))
+    M[:3, 3] = [-7.0, 3.0, 0.0]
+    moved = src[:, :3] @ M[:3, :3].T + M[:3, 3]
+    results = {}
+    for retry_below in (0.0, 1.01):   # never retry, always retry
+        registrar = Registrar.from_pretrained(device='cpu', refine='none', passes=2, retry_below=retry_below)
+        results[retry_below] = registrar.register(moved, tgt, headings=12)
+    # the retry takes the best of a superset of candidates, and pays for the runners-up's passes
+    assert results[1.01].confidence >= results[0.0].confidence
+    assert results[1.01].timings_ms['passes'] > results[0.0].timings_ms.get('passes', 0.0)
+
+
 def test_scans_of_different_places_are_rejected(registrar, velodyne_pair):
     src, _, _ = velodyne_pair
     other = read_cloud(shared_data('balm_realworld') / 'pcd' / 'full30.pcd')
