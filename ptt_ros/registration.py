@@ -33,8 +33,9 @@ class RegistrationResult:
     confidence: 0..1, the share of the source's above-ground structure that lands on target structure under
     the returned pose; inliers: decoder correspondences within `inlier_radius` of the chosen hypothesis (GICP
     inliers after refinement). hypothesis: 'decoder' (the paper's weighted Procrustes; optionally re-solved
-    with robust weights, Gates.robust_scale), 'features' (RANSAC on mutual feature matches; with a prior, tried only while the others align less
-    than `Gates.features_below`) or 'prior' (the caller's initial guess), whichever aligns the most structure.
+    with robust weights, Gates.robust_scale), 'features' (RANSAC on mutual feature matches; with a prior, tried
+    only while the others align less than `Gates.features_below`) or 'prior' (the caller's initial guess),
+    whichever aligns the most structure.
     network_transform: the chosen hypothesis before refinement.
     timings_ms: per stage; `source_*` / `target_*` were paid when each scan was prepared (once per scan in
     odometry, where the target is cached), and `total` sums every stage, i.e. the cost of the pair from scratch.
