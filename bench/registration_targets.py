@@ -6,7 +6,7 @@
 3. Cost of one KITTI-size pair (120k points each): median latency on 2 threads, peak RSS.
 
     .venv/bin/python bench/registration_targets.py [--weights weights/ptt_cpu.pt] [--json out.json] [--quick]
-        [--passes 5] [--headings 12] [--robust-scale M]
+        [--passes 8] [--headings 12] [--robust-scale M]
 
 The global sets run the network at `--headings` source headings (Registrar.register(..., headings=N)): it is
 trained for relative headings within a few tens of degrees, and no prior is given.
@@ -78,7 +78,7 @@ def main():
     parser.add_argument('--weights', default=None)
     parser.add_argument('--json', default=None)
     parser.add_argument('--quick', action='store_true', help='fewer pairs (smoke run)')
-    parser.add_argument('--passes', type=int, default=5,
+    parser.add_argument('--passes', type=int, default=8,
                         help='network passes, each from the previous estimate (Registrar passes)')
     parser.add_argument('--headings', type=int, default=12,
                         help='global sets: network passes at this many source headings (Registrar.register)')
