@@ -21,14 +21,17 @@ def test_player_drives_register_node_from_a_bag(ros_domain_env, tmp_path):
     sequence_to_bag(sim, bag, poses=sim.poses, storage='mcap', topic='/velodyne_points', progress=False)
     probe = Probe(ros_domain_env)
     probe.subscribe(Odometry, '/register_node/odometry')
+    # reliable on both ends: this test is about the bag driving the node, and a best-effort 1 MB scan can be lost
+    # on 2 busy cores (seen once in CI: 9 of 10 arrived); best-effort reception has its own test
     node = NodeProcess(ros_domain_env, {'weights': str(shipped_weights()), 'device': 'cpu',
-                                        'input_topic': '/velodyne_points', 'queue_size': 100},
+                                        'input_topic': '/velodyne_points', 'queue_size': 100,
+                                        'qos_reliability': 'reliable'},
                        tmp_path / 'node.log')
     try:
         node.wait_for_line('ready:')
         probe.wait_connected()
         player = subprocess.run([str(PTT), 'play', str(bag), '--topics', '/velodyne_points',
-                                 '--wait-subscribers', '1'],
+                                 '--wait-subscribers', '1', '--reliable'],
                                 env=large_data_env(ros_domain_env), capture_output=True, text=True, timeout=180)
         assert player.returncode == 0, player.stderr[-2000:]
         probe.wait_for(lambda: len(probe.messages('/register_node/odometry')) >= frames, 150, 'odometry')
