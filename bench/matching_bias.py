@@ -21,16 +21,7 @@ import torch
 
 from ptt_ros.data.pairs import transform_points
 from ptt_ros.registration import Registrar
-
-
-def test_drives(frames):
-    import yaml
-    from ptt_ros.data.sim import Simulator
-    from ptt_ros.paths import config_dir
-    splits = yaml.safe_load((config_dir() / 'splits.yaml').read_text())['splits']['test']
-    seeds = [seed for group in splits if group['sensor'] == 'hdl64'
-             for seed in range(group['seeds'][0], group['seeds'][1] + 1)]
-    return [Simulator(seed=seed, sensor='hdl64', frames=frames) for seed in seeds]
+from registration_targets import hdl64_test_drives   # bench/ is on sys.path when run as a script
 
 
 @torch.no_grad()
@@ -59,7 +50,7 @@ def main():
     args = parser.parse_args()
     torch.set_num_threads(2)
     registrar = Registrar.from_pretrained(args.weights, device='cpu', refine='none')
-    drives = test_drives(max(args.offsets) * args.pairs + 1)
+    drives = hdl64_test_drives(max(args.offsets) * args.pairs + 1)
     rows = []
     for offset in args.offsets:
         along, across, distances, returned = [], [], [], []

@@ -56,20 +56,19 @@ def moved_pairs(src, tgt, T, draws, seed):
     return pairs
 
 
+def hdl64_test_drives(frames):
+    """Simulators of the test split's HDL-64E sequences (config/splits.yaml), `frames` scans each."""
+    from dataclasses import replace
+    from ptt_ros.data.splits import load_splits
+    return [replace(spec, frames=frames).make() for spec in load_splits()['test'] if spec.sensor == 'hdl64']
+
+
 def sim_test_pairs(per_seq):
-    import yaml
-    from ptt_ros.data.sim import Simulator
-    from ptt_ros.paths import config_dir
-    splits = yaml.safe_load((config_dir() / 'splits.yaml').read_text())['splits']['test']
     pairs = []
-    for group in splits:
-        if group['sensor'] != 'hdl64':
-            continue
-        for seed in range(group['seeds'][0], group['seeds'][1] + 1):
-            sim = Simulator(seed=seed, sensor='hdl64', frames=10 * per_seq + 1)
-            for k in range(per_seq):
-                i, j = 10 * k, 10 * k + 10
-                pairs.append((sim.scan(j), sim.scan(i), np.linalg.inv(sim.poses[i]) @ sim.poses[j]))
+    for sim in hdl64_test_drives(10 * per_seq + 1):
+        for k in range(per_seq):
+            i, j = 10 * k, 10 * k + 10
+            pairs.append((sim.scan(j), sim.scan(i), np.linalg.inv(sim.poses[i]) @ sim.poses[j]))
     return pairs
 
 

@@ -14,7 +14,7 @@ from pykdtree.kdtree import KDTree
 from ptt_ros.data.pairs import transform_points
 from ptt_ros.errors import UserError
 from ptt_ros.hypotheses import alignment_score, mutual_matches, ransac_rigid, structure_points
-from ptt_ros.model import prepare_scan
+from ptt_ros.model import PointTreeTransformer, prepare_scan
 from ptt_ros.model.device import resolve_device
 from ptt_ros.model.procrustes import apply_transform, robust_procrustes
 from ptt_ros.training.data import rotation
@@ -235,10 +235,8 @@ class Registrar:
         # consistency: how many overlap-weighted decoder correspondences agree with the chosen pose
         radius = self.gates.inlier_radius or cfg.m
         T_t = torch.as_tensor(T_net, dtype=out['src_xyz'].dtype, device=out['src_xyz'].device)
-        res_x = (apply_transform(T_t, out['src_xyz']) - out['src_corr']).norm(dim=1)
-        res_y = (apply_transform(T_t, out['tgt_corr']) - out['tgt_xyz']).norm(dim=1)
-        w = torch.cat([out['src_overlap'], out['tgt_overlap']]).sigmoid()
-        inlier = torch.cat([res_x, res_y]) < radius
+        src, dst, w = PointTreeTransformer.correspondences(out)
+        inlier = (apply_transform(T_t, src) - dst).norm(dim=1) < radius
         inlier_ratio = float((w * inlier).sum() / w.sum().clamp(min=1e-6))
         timings['hypotheses'] = (time.perf_counter() - t1) * 1e3
         return _Estimate(out, T_net, confidence, hypothesis, inlier_ratio, int(inlier.sum()), timings)
@@ -251,9 +249,7 @@ class Registrar:
         10 m 86.7 / 80 / 87.9 %. No clear gain, so the default stays the paper's plain estimate."""
         if not self.gates.robust_scale > 0:
             return out['transform']
-        src = torch.cat([out['src_xyz'], out['tgt_corr']])
-        dst = torch.cat([out['src_corr'], out['tgt_xyz']])
-        w = torch.cat([out['src_overlap'], out['tgt_overlap']]).sigmoid()
+        src, dst, w = PointTreeTransformer.correspondences(out)
         return robust_procrustes(src, dst, w, out['transform'], scale=self.gates.robust_scale)
 
     def _score(self, source: PreparedScan, target: PreparedScan, T) -> float:

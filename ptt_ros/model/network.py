@@ -98,12 +98,17 @@ class PointTreeTransformer(nn.Module):
         return out
 
     @staticmethod
-    def estimate_transform(out: dict) -> torch.Tensor:
-        """Weighted Procrustes on both directions: (x~, y^) with o^x and (x^, y~) with o^y."""
+    def correspondences(out: dict):
+        """Both directions' correspondences as one set: src (M+N, 3) in the source frame, dst (M+N, 3) in the
+        target frame, weights (M+N,) the overlap probabilities: (x~, y^) with o^x and (x^, y~) with o^y."""
         src = torch.cat([out['src_xyz'], out['tgt_corr']])
         dst = torch.cat([out['src_corr'], out['tgt_xyz']])
-        w = torch.cat([out['src_overlap'], out['tgt_overlap']]).sigmoid()
-        return weighted_procrustes(src, dst, w)
+        return src, dst, torch.cat([out['src_overlap'], out['tgt_overlap']]).sigmoid()
+
+    @staticmethod
+    def estimate_transform(out: dict) -> torch.Tensor:
+        """Weighted Procrustes on both directions' correspondences."""
+        return weighted_procrustes(*PointTreeTransformer.correspondences(out))
 
     # ---- training --------------------------------------------------------------------------------------
     def overlap_labels(self, src: ScanInput, tgt: ScanInput, T: torch.Tensor):
