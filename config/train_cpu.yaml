@@ -32,7 +32,10 @@ data:
   # Session 3, from step ~14,500: 0.4 instead of 0.15. Moving an aligned test pair by dx along the road, the
   # step-10,000 model answered about -0.8 dx (shrinkage toward "no motion"): more pairs with a random offset
   # should stop it trusting equal absolute positions.
-  global_prob: 0.4
+  # Session 4, from step 22,280: 1.0. The encoder adds a sinusoidal encoding of each cloud's own coordinates
+  # (the paper's PE), so with sensor-frame pairs "same absolute place" is a usable cue; offsetting every pair
+  # leaves geometry as the only one.
+  global_prob: 1.0
   yaw_deg: 20.0
   pair_yaw_deg: 0.0
   val_offset: 10

@@ -72,14 +72,14 @@ def test_pta_equals_full_attention_when_s_covers_all_keys(same):
     pta = PointTreeAttention(d, 4, top_s=s, mode='pta').double()
     full = PointTreeAttention(d, 4, top_s=s, mode='full').double()
     full.load_state_dict(pta.state_dict())
-    px, py = pta(tx, fx, ty, fy, same=same)
-    qx, qy = full(tx, fx, ty, fy, same=same)
+    px, py = pta(tx, fx, ty, fy, cross=not same)
+    qx, qy = full(tx, fx, ty, fy, cross=not same)
     assert torch.allclose(px, qx, atol=1e-5)
     assert torch.allclose(py, qy, atol=1e-5)
     # with a small S the attention really is restricted, so the result differs
     sparse = PointTreeAttention(d, 4, top_s=2, mode='pta').double()
     sparse.load_state_dict(pta.state_dict())
-    assert not torch.allclose(sparse(tx, fx, ty, fy, same=same)[0], qx, atol=1e-3)
+    assert not torch.allclose(sparse(tx, fx, ty, fy, cross=not same)[0], qx, atol=1e-3)
 
 
 def test_densest_pta_layer_is_plain_attention_of_guided_features():

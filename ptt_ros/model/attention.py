@@ -35,9 +35,24 @@ class MultiHeadAttention(nn.Module):
         """(..., D) -> (..., H, dh)"""
         return x.unflatten(-1, (self.h, self.dh))
 
+    def project(self, x):
+        """x (N, D) -> (q, k, v), each (N, H, dh), from one matrix product (the small products of this network
+        cost more in call overhead than in arithmetic on a CPU)."""
+        w = torch.cat([self.q.weight, self.k.weight, self.v.weight])
+        b = torch.cat([self.q.bias, self.k.bias, self.v.bias])
+        return F.linear(x, w, b).unflatten(-1, (3, self.h, self.dh)).unbind(1)
+
     def full(self, xq, xk, need_map=False):
         """Global attention. xq (Nq, D), xk (Nk, D) -> (out (Nq, D), head-averaged map (Nq, Nk) or None)."""
-        q, k, v = (self.split(p(x)).transpose(0, 1) for p, x in ((self.q, xq), (self.k, xk), (self.v, xk)))
+        q = self.split(self.q(xq))
+        k, v = self.split(self.k(xk)), self.split(self.v(xk))
+        out, amap = self.attend_full(q, k, v, need_map)
+        return self.out(out), amap
+
+    def attend_full(self, q, k, v, need_map=False):
+        """Global attention on projected heads q (Nq, H, dh), k and v (Nk, H, dh) -> (out (Nq, D) before W^O,
+        head-averaged map (Nq, Nk) or None)."""
+        q, k, v = q.transpose(0, 1), k.transpose(0, 1), v.transpose(0, 1)
         if need_map:
             attn = torch.softmax(q @ k.transpose(1, 2) / math.sqrt(self.dh), dim=-1)   # (H, Nq, Nk)
             out, amap = attn @ v, attn.mean(0)
@@ -45,17 +60,16 @@ class MultiHeadAttention(nn.Module):
             # 4D input: the CPU flash kernel is only chosen for (B, H, N, dh); 3D falls back to the math path
             out = F.scaled_dot_product_attention(q[None], k[None], v[None])[0]
             amap = None
-        return self.out(out.transpose(0, 1).flatten(1)), amap
+        return out.transpose(0, 1).flatten(1), amap
 
-    def grouped(self, xq, xk, q_index, k_index, need_map=False):
-        """Attention inside groups. xq (Nq, D), xk (Nk, D); q_index (G, Cq) into xq, padded with Nq, every valid
-        query appearing once, in increasing order; k_index (G, Kg) into xk, padded with Nk.
+    def attend_grouped(self, q, k, v, q_index, k_index, need_map=False):
+        """Attention inside groups, on projected heads q (Nq, H, dh), k and v (Nk, H, dh); q_index (G, Cq) into
+        q, padded with Nq, every valid query appearing once, in increasing order; k_index (G, Kg) into k, padded
+        with Nk.
 
-        Returns out (Nq, D) and, when need_map, the head-averaged map (Nq, Kg) over the group's keys.
+        Returns out (Nq, D) before W^O and, when need_map, the head-averaged map (Nq, Kg) over the group's keys.
         """
-        nq, nk = len(xq), len(xk)
-        q = self.split(self.q(xq))
-        k, v = self.split(self.k(xk)), self.split(self.v(xk))
+        nq, nk = len(q), len(k)
         qg = _gather_padded(q, q_index).permute(0, 2, 1, 3)   # (G, H, Cq, dh)
         kg = _gather_padded(k, k_index).permute(0, 2, 1, 3)   # (G, H, Kg, dh)
         vg = _gather_padded(v, k_index).permute(0, 2, 1, 3)
@@ -69,11 +83,19 @@ class MultiHeadAttention(nn.Module):
         q_ok = q_index < nq
         out = out.permute(0, 2, 1, 3)[q_ok]                # (Nq, H, dh), queries in increasing order
         amap = attn.mean(1)[q_ok] if need_map else None    # (Nq, Kg)
-        return self.out(out.flatten(1)), amap
+        return out.flatten(1), amap
+
+
+def both(fn, x, y):
+    """fn applied to the rows of x (Nx, ...) and y (Ny, ...) in one call: (fn(x), fn(y))."""
+    out = fn(torch.cat([x, y]))
+    return out[:len(x)], out[len(x):]
 
 
 class PointTreeAttention(nn.Module):
-    """PTA over two feature trees (self-attention when both are the same cloud).
+    """PTA over two feature trees, both directions at once: with cross=True X attends to Y and Y to X, with
+    cross=False each cloud attends to itself (self-attention). The projections of both clouds share one matrix
+    product per layer.
 
     mode 'pta': global attention on the coarsest layer, then in each denser layer the children of a query's
     parent attend to the children of the parent's top-S coarse keys. mode 'full': the same tree pipeline with
@@ -87,47 +109,44 @@ class PointTreeAttention(nn.Module):
         self.mha = MultiHeadAttention(d_model, num_heads)
         self.top_s, self.mode = top_s, mode
 
-    def forward(self, tree_x: Tree, feats_x: list, tree_y: Tree, feats_y: list, same=False):
-        return self.pair(tree_x, feats_x, tree_y, feats_y, same)
-
-    def pair(self, tree_x: Tree, feats_x: list, tree_y: Tree, feats_y: list, same=False):
-        """Both directions in lock-step (X attends to Y and Y to X). same=True: self-attention on one tree.
-
-        Returns (Φ_X dense (N_X, D), Φ_Y dense (N_Y, D)); Φ_Y is Φ_X when same.
-        """
+    def forward(self, tree_x: Tree, feats_x: list, tree_y: Tree, feats_y: list, cross=True):
+        """feats_*: per tree layer (N_l, D), coarsest first. Returns (Φ_X dense (N_X, D), Φ_Y dense (N_Y, D))."""
+        mha = self.mha
         layers = tree_x.num_layers
-        need = layers > 1
-        phi_x, map_x = self.mha.full(feats_x[0], feats_y[0], need_map=need and self.mode == 'pta')
-        cand_x = None
-        if not same:
-            phi_y, map_y = self.mha.full(feats_y[0], feats_x[0], need_map=need and self.mode == 'pta')
-            cand_y = None
+        trees = (tree_x, tree_y)
+        # keys (tree, projected heads) of each cloud's queries: the other cloud's, or its own
+        keys_of = (lambda heads: (heads[1], heads[0])) if cross else (lambda heads: heads)
+        heads = self._project(feats_x[0], feats_y[0])
+        need = layers > 1 and self.mode == 'pta'
+        outs, maps = zip(*(mha.attend_full(h[0], kv[1], kv[2], need) for h, kv in zip(heads, keys_of(heads))))
+        phi = both(mha.out, *outs)
+        cands = (None, None)
         for d in range(1, layers):
             c = d - 1
-            psi_x = feats_x[d] + phi_x[tree_x.parent[d]]
-            psi_y = psi_x if same else feats_y[d] + phi_y[tree_y.parent[d]]
-            need_map = d < layers - 1
+            psi = (feats_x[d] + phi[0][tree_x.parent[d]], feats_y[d] + phi[1][tree_y.parent[d]])
+            heads = self._project(*psi)
             if self.mode == 'full':
-                phi_x_new, _ = self.mha.full(psi_x, psi_y)
-                phi_y_new = phi_x_new if same else self.mha.full(psi_y, psi_x)[0]
+                outs = [mha.attend_full(h[0], kv[1], kv[2])[0] for h, kv in zip(heads, keys_of(heads))]
             else:
-                phi_x_new, map_x_new, cand_x_new = self._tree_layer(
-                    map_x, cand_x, tree_x, tree_y, c, psi_x, psi_y, need_map)
-                if same:
-                    phi_y_new = phi_x_new
-                else:
-                    phi_y_new, map_y, cand_y = self._tree_layer(
-                        map_y, cand_y, tree_y, tree_x, c, psi_y, psi_x, need_map)
-                map_x, cand_x = map_x_new, cand_x_new
-            phi_x = phi_x_new
-            if not same:
-                phi_y = phi_y_new
-        return phi_x, (phi_x if same else phi_y)
+                need_map = d < layers - 1
+                results = [self._tree_layer(amap, cand, tree_q, tree_k, c, h[0], kv[1], kv[2], need_map)
+                           for amap, cand, tree_q, tree_k, h, kv
+                           in zip(maps, cands, trees, keys_of(trees), heads, keys_of(heads))]
+                outs, maps, cands = zip(*results)
+            phi = both(mha.out, *outs)
+        return phi
 
-    def _tree_layer(self, amap, cand, tree_q, tree_k, c, psi_q, psi_k, need_map):
-        """One dense layer d = c+1. amap (N_c^q, K_c) scores over candidates cand (N_c^q, K_c) (None: all keys).
+    def _project(self, x, y):
+        """((q, k, v) of x, (q, k, v) of y), each (N, H, dh), from one matrix product."""
+        heads = self.mha.project(torch.cat([x, y]))
+        return tuple(h[:len(x)] for h in heads), tuple(h[len(x):] for h in heads)
 
-        Returns Φ_d^q (N_d^q, D), the map (N_d^q, K_d) and candidates (N_d^q, K_d) for the next layer."""
+    def _tree_layer(self, amap, cand, tree_q, tree_k, c, q, k, v, need_map):
+        """One dense layer d = c+1 on projected heads q (N_d^q, H, dh), k and v (N_d^k, H, dh). amap (N_c^q, K_c)
+        scores over candidates cand (N_c^q, K_c) (None: all keys).
+
+        Returns Φ_d^q (N_d^q, D) before W^O, the map (N_d^q, K_d) and candidates (N_d^q, K_d) for the next
+        layer."""
         n_kc = len(tree_k.coords[c])
         if cand is None:
             cand = torch.arange(n_kc, device=amap.device).expand(amap.shape[0], n_kc)
@@ -136,6 +155,6 @@ class PointTreeAttention(nn.Module):
         top = cand.gather(1, scores.topk(s, dim=1).indices)     # (N_c^q, S) coarse keys, maybe padding
         key_index = tree_k.children[c][top].flatten(1)          # (N_c^q, S*C_k) dense keys
         query_index = tree_q.children[c][:-1]                   # (N_c^q, C_q)
-        phi, new_map = self.mha.grouped(psi_q, psi_k, query_index, key_index, need_map)
+        out, new_map = self.mha.attend_grouped(q, k, v, query_index, key_index, need_map)
         new_cand = key_index[tree_q.parent[c + 1]] if need_map else None
-        return phi, new_map, new_cand
+        return out, new_map, new_cand

@@ -4,7 +4,7 @@ import math
 import torch
 from torch import nn
 
-from ptt_ros.model.attention import MultiHeadAttention, PointTreeAttention
+from ptt_ros.model.attention import MultiHeadAttention, PointTreeAttention, both
 from ptt_ros.model.tree import Tree
 
 
@@ -32,17 +32,19 @@ class FeaturePooling(nn.Module):
         super().__init__()
         self.mlp = nn.Sequential(nn.Linear(d_model + 3, d_model), nn.ReLU(), nn.Linear(d_model, d_model))
 
-    def forward(self, dense: torch.Tensor, tree: Tree) -> list:
-        """dense (N_dense, D) in tree order -> [F_0 (N_0, D), ..., F_{L-1} = dense]."""
-        feats = [dense]
-        for c in range(tree.num_layers - 2, -1, -1):
-            parent = tree.parent[c + 1]
-            rel = (tree.coords[c + 1] - tree.coords[c][parent]) / tree.voxel[c]
-            msg = self.mlp(torch.cat([feats[0], rel], dim=1))
-            n = len(tree.coords[c])
-            total = msg.new_zeros(n, msg.shape[1]).index_add_(0, parent, msg)
-            count = torch.bincount(parent, minlength=n).clamp(min=1).to(msg.dtype)
-            feats.insert(0, total / count[:, None])
+    def forward(self, dense_x: torch.Tensor, tree_x: Tree, dense_y: torch.Tensor, tree_y: Tree):
+        """Both clouds' trees, the MLP run once a layer on both. dense_* (N_dense, D) in tree order ->
+        ([F_0 (N_0, D), ..., F_{L-1} = dense_x], the same list for Y)."""
+        feats = ([dense_x], [dense_y])
+        for c in range(tree_x.num_layers - 2, -1, -1):
+            inputs = [torch.cat([f[0], (t.coords[c + 1] - t.coords[c][t.parent[c + 1]]) / t.voxel[c]], dim=1)
+                      for f, t in zip(feats, (tree_x, tree_y))]
+            msgs = both(self.mlp, *inputs)
+            for f, t, msg in zip(feats, (tree_x, tree_y), msgs):
+                parent, n = t.parent[c + 1], len(t.coords[c])
+                total = msg.new_zeros(n, msg.shape[1]).index_add_(0, parent, msg)
+                count = torch.bincount(parent, minlength=n).clamp(min=1).to(msg.dtype)
+                f.insert(0, total / count[:, None])
         return feats
 
 
@@ -71,9 +73,11 @@ class AttentionSublayer(nn.Module):
         self.ffn = FeedForward(d_model, ffn_factor)
         self.norm2 = nn.LayerNorm(d_model)
 
-    def _finish(self, f, phi):
-        f = self.norm1(f + phi)
-        return self.norm2(f + self.ffn(f))
+    def _finish(self, fx, phi_x, fy, phi_y):
+        """Residual/LayerNorm + FFN of both clouds in one pass (every operation here works row by row)."""
+        f = self.norm1(torch.cat([fx + phi_x, fy + phi_y]))
+        f = self.norm2(f + self.ffn(f))
+        return f[:len(fx)], f[len(fx):]
 
     def forward(self, fx, fy, pe_x, pe_y, tree_x, tree_y, same):
         """fx (N_X, D), fy (N_Y, D) dense features; pe_* their encodings. Returns updated (fx, fy)."""
@@ -81,14 +85,10 @@ class AttentionSublayer(nn.Module):
         if self.attention == 'standard':
             phi_x = self.mha.full(ix, ix if same else iy)[0]
             phi_y = self.mha.full(iy, iy if same else ix)[0]
-            return self._finish(fx, phi_x), self._finish(fy, phi_y)
-        tx, ty = self.pool(ix, tree_x), self.pool(iy, tree_y)
-        if same:
-            phi_x = self.pta(tree_x, tx, tree_x, tx, same=True)[0]
-            phi_y = self.pta(tree_y, ty, tree_y, ty, same=True)[0]
         else:
-            phi_x, phi_y = self.pta(tree_x, tx, tree_y, ty)
-        return self._finish(fx, phi_x), self._finish(fy, phi_y)
+            tx, ty = self.pool(ix, tree_x, iy, tree_y)
+            phi_x, phi_y = self.pta(tree_x, tx, tree_y, ty, cross=not same)
+        return self._finish(fx, phi_x, fy, phi_y)
 
 
 class TreeEncoder(nn.Module):
