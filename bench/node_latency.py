@@ -53,11 +53,15 @@ def node_command():
 
 
 def peak_rss_mb(pid):
-    """VmHWM of a live process, MB."""
+    """VmHWM of a live process plus those of its children (the node's preparation process), MB."""
+    total = float('nan')
     for line in Path(f'/proc/{pid}/status').read_text().splitlines():
         if line.startswith('VmHWM:'):
-            return int(line.split()[1]) / 1024
-    return float('nan')
+            total = int(line.split()[1]) / 1024
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        for child in (task / 'children').read_text().split():
+            total += peak_rss_mb(int(child))
+    return total
 
 
 def drift_percent(final_pose, truth_final, truth_poses):
@@ -182,6 +186,8 @@ def main():
     parser.add_argument('--device', default='cpu')
     parser.add_argument('--no-pipeline', dest='pipeline', action='store_false',
                         help="the node's pipeline parameter off (both stages on one thread)")
+    parser.add_argument('--no-prepare-process', dest='prepare_process', action='store_false',
+                        help="the node's prepare_process parameter off (the pipeline's first stage on a thread)")
     parser.add_argument('--threads', type=int, default=1, help="the node's threads parameter (torch)")
     parser.add_argument('--gicp-threads', type=int, default=2, help="the node's gicp_threads parameter")
     parser.add_argument('--json', default=None, help='write the results to this JSON file')
@@ -205,7 +211,8 @@ def main():
     rate = sim.sensor.rate_hz
     common = dict(weights=args.weights or '""', device=args.device, queue_size=1, input_topic='/points',
                   diagnostics_period=0.2, threads=args.threads, gicp_threads=args.gicp_threads,
-                  pipeline='true' if args.pipeline else 'false')
+                  pipeline='true' if args.pipeline else 'false',
+                  prepare_process='true' if args.prepare_process else 'false')
     rows = [run_node(label, dict(common, refine=refine), messages, rate, sim, log_dir)
             for label, refine in (('PTT', 'none'), ('PTT + GICP', 'gicp'))]
     rows.append(run_kiss_icp(scans, sim))
@@ -229,7 +236,7 @@ def main():
     if args.json:
         Path(args.json).write_text(json.dumps(dict(sensor=args.sensor, frames=args.frames, seed=args.seed,
                                                    threads=args.threads, gicp_threads=args.gicp_threads,
-                                                   pipeline=args.pipeline,
+                                                   pipeline=args.pipeline, prepare_process=args.prepare_process,
                                                    points_per_scan=float(points), rate_hz=rate, rows=rows,
                                                    targets=checks, load_average=os.getloadavg()[0]), indent=2))
         print(f'wrote {args.json}')

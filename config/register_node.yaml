@@ -59,10 +59,12 @@ register_node:
     # scans waiting for each worker stage; when full the oldest waiting one is dropped and counted (1: the newest
     # scan wins)
     queue_size: 1
-    # sequence mode: prepare the next scan (preprocessing, backbone) on a second thread while the current one is
-    # registered (on 2 cores, PTT + GICP at 10 Hz: 60 and 60 of 60 scans answered at 132 and 169 ms median latency;
-    # false: 54 and 50 at 157 and 181 ms)
+    # sequence mode: prepare the next scan (preprocessing, backbone) while the current one is registered, so that a
+    # scan costs the slower stage, not both
     pipeline: true
+    # with pipeline on the CPU: the preparing stage runs in a child process, so the two stages do not share one
+    # interpreter lock (false: a second thread)
+    prepare_process: true
     # sequence mode: broadcast odom_frame -> base_frame on /tf (needs tf2_msgs); turn off where another node owns
     # that transform
     publish_tf: true

@@ -149,9 +149,10 @@ class Registrar:
         xyz = xyz[np.isfinite(r) & (r >= self.pre.min_range) & (r <= self.pre.max_range)]
         if self.pre.voxel_size > 0 and len(xyz):
             # small_gicp's grid gives the same barycentres as model.pyramid.grid_subsample (up to float32
-            # rounding) in half the time (7 instead of 14 ms for 115k points, one thread)
-            grid = small_gicp.voxelgrid_sampling(xyz.astype(np.float64), self.pre.voxel_size,
-                                                 num_threads=self.threads)
+            # rounding) in half the time (7 instead of 14 ms for 115k points). One thread: with more, a voxel
+            # split between threads comes out twice (8,578 instead of 8,534 points on a simulated HDL-32E scan)
+            # and the order changes from run to run
+            grid = small_gicp.voxelgrid_sampling(xyz.astype(np.float64), self.pre.voxel_size, num_threads=1)
             xyz = grid.points()[:, :3].astype(np.float32)
         if len(xyz) > self.pre.max_points:
             keep = np.random.default_rng(0).choice(len(xyz), self.pre.max_points, replace=False)

@@ -45,8 +45,8 @@ def run_player(env, tmp_path, clouds, schedule, name, reliability='best_effort')
     assert f'sent {len(schedule)}' in log.read_text()
 
 
-@pytest.mark.parametrize('pipeline', [True, False])
-def test_sequence_mode_follows_a_simulated_drive_and_resets(ros_domain_env, tmp_path, pipeline):
+@pytest.mark.parametrize('pipeline, prepare_process', [(True, True), (True, False), (False, False)])
+def test_sequence_mode_follows_a_simulated_drive_and_resets(ros_domain_env, tmp_path, pipeline, prepare_process):
     frames = 12
     sim = Simulator(seed=1, sensor='hdl32', frames=frames)
     clouds = [scan[:, :3] for scan, _ in sim.scans()]
@@ -59,7 +59,8 @@ def test_sequence_mode_follows_a_simulated_drive_and_resets(ros_domain_env, tmp_
     # Every scan must get its odometry: reliable QoS (best effort is the reception test's), and queue_size 100 so
     # that each scan is registered even when the node is slower than 10 Hz on a busy machine.
     node = NodeProcess(ros_domain_env, {'weights': str(weights), 'device': 'cpu', 'qos_reliability': 'reliable',
-                                        'queue_size': 100, 'diagnostics_period': 0.5, 'pipeline': pipeline},
+                                        'queue_size': 100, 'diagnostics_period': 0.5, 'pipeline': pipeline,
+                                        'prepare_process': prepare_process},
                        tmp_path / 'node.log')
     try:
         node.wait_for_line('ready:')

@@ -27,6 +27,7 @@ from std_srvs.srv import Trigger
 
 from ptt_ros.errors import UserError
 from ptt_ros.odometry import ScanOdometry
+from ptt_ros.preparation import PreparationError, PreparationProcess
 from ptt_ros.ros import params, qos
 from ptt_ros.ros.diagnostics import GapCounter, NodeStats, diagnostic_status
 from ptt_ros.ros.pairing import PairMatcher
@@ -116,6 +117,9 @@ class RegisterNode(Node):
         # sequence mode runs two stages on two threads: while one scan is registered, the next is already being
         # prepared (preprocessing, pyramid, backbone), so a scan costs the slower stage, not both
         self._prepared = DropOldestQueue(cfg.queue_size)
+        self._preparer = None
+        if cfg.mode == 'sequence' and cfg.pipeline and cfg.prepare_process and self.registrar.device.type == 'cpu':
+            self._preparer = PreparationProcess(cfg.registrar_options(), cfg.threads)
         stages = [(self._work, self._queue, self._process)]
         if cfg.mode == 'sequence' and cfg.pipeline:
             stages = [(self._work, self._queue, self._prepare_and_hand_on),
@@ -245,11 +249,23 @@ class RegisterNode(Node):
         # where a scan's time goes outside the registrar's own stages (diagnostics stage_ms_node_*)
         node_ms = dict(node_queued=(start - received) * 1e3, node_convert=(time.monotonic() - start) * 1e3)
         try:
-            scan = self.registrar.prepare(points)
+            scan = self._prepare(points)
         except ValueError as error:  # too few points left after preprocessing
             self._reject('too_few_points', str(error))
             return None
         return msg, scan, received, generation, node_ms, time.monotonic()
+
+    def _prepare(self, points):
+        """Registrar.prepare, in the preparation process when there is one; if that process fails, here from
+        then on."""
+        if self._preparer is not None:
+            try:
+                return self._preparer.prepare(points)
+            except PreparationError as error:
+                self.stats.count('errors')
+                self.get_logger().error(f'{error}; preparing scans in this process from now on')
+                self._preparer = None
+        return self.registrar.prepare(points)
 
     def _prepare_and_hand_on(self, msg, received, generation):
         """Sequence mode with the pipeline: the first stage, queued for the second stage's thread."""
@@ -364,6 +380,8 @@ class RegisterNode(Node):
         self._prepared.close()
         for worker in self._workers:
             worker.join(timeout=5.0)
+        if self._preparer is not None:
+            self._preparer.close()
 
 
 def build_parser():

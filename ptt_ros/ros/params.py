@@ -64,9 +64,10 @@ PARAMETERS = (
     Spec('qos_depth', 10, 'input QoS history depth', minimum=1),
     Spec('queue_size', 1, 'scans waiting for each worker stage; when full the oldest waiting one is dropped and '
                           'counted (1: the newest scan wins)', minimum=1),
-    Spec('pipeline', True, 'sequence mode: prepare the next scan (preprocessing, backbone) on a second thread while '
-                           'the current one is registered (on 2 cores, PTT + GICP at 10 Hz: 60 and 60 of 60 scans '
-                           'answered at 132 and 169 ms median latency; false: 54 and 50 at 157 and 181 ms)'),
+    Spec('pipeline', True, 'sequence mode: prepare the next scan (preprocessing, backbone) while the current one is '
+                           'registered, so that a scan costs the slower stage, not both'),
+    Spec('prepare_process', True, 'with pipeline on the CPU: the preparing stage runs in a child process, so the two '
+                                  'stages do not share one interpreter lock (false: a second thread)'),
     Spec('publish_tf', True, 'sequence mode: broadcast odom_frame -> base_frame on /tf (needs tf2_msgs); turn off '
                              'where another node owns that transform'),
     Spec('diagnostics_period', 1.0, 'seconds between /diagnostics messages', minimum=0.0, exclusive=True),
@@ -103,6 +104,7 @@ class NodeConfig:
     qos_depth: int
     queue_size: int
     pipeline: bool
+    prepare_process: bool
     publish_tf: bool
     diagnostics_period: float
 

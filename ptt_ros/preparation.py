@@ -1,0 +1,139 @@
+"""`Registrar.prepare` in a child process: the scan being prepared and the scan being registered then run on two
+cores without sharing one interpreter lock.
+
+Why a process and not a thread: the network's forward pass is thousands of small torch calls, and small_gicp
+holds the interpreter lock while it works, so two Python threads mostly wait for each other. Measured here (2
+cores, 40 simulated HDL-64E scans at 10 Hz, prepare and register on two threads, no ROS): the network stage took
+70-91 ms a scan instead of 38-46 ms alone, and latency grew to 185-580 ms.
+
+The child is `python -m ptt_ros.preparation READ_FD WRITE_FD` (a fresh interpreter, so it neither re-runs the
+caller's main module nor inherits its threads). It sends back only what registration needs (the superpoint tree,
+backbone features, first-stage points), never the backbone pyramid, as plain numpy arrays.
+"""
+import os
+import signal
+import subprocess
+import sys
+import threading
+from multiprocessing.connection import Connection
+
+import numpy as np
+
+
+class PreparationError(RuntimeError):
+    """The child process failed or is gone."""
+
+
+class PreparationProcess:
+    """One child process that runs `Registrar.prepare` with registrar options `options` (the keyword arguments
+    of Registrar.from_pretrained; the child loads the same weights, on the CPU). `prepare(points)` blocks the
+    calling thread, not the interpreter. Raises ValueError as Registrar.prepare does (too few points), and
+    PreparationError when the child fails."""
+
+    def __init__(self, options: dict, torch_threads: int = 1, device='cpu'):
+        self._device = device
+        self._lock = threading.Lock()
+        to_child_r, to_child_w = os.pipe()
+        from_child_r, from_child_w = os.pipe()
+        # the child imports this very package, wherever the parent found it
+        package_root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [package_root, os.environ.get('PYTHONPATH')])))
+        self._process = subprocess.Popen(
+            [sys.executable, '-m', 'ptt_ros.preparation', str(to_child_r), str(from_child_w)],
+            pass_fds=(to_child_r, from_child_w), stdin=subprocess.DEVNULL, env=env,
+            start_new_session=True)   # Ctrl-C in a terminal is the parent's to handle: it closes the child
+        os.close(to_child_r)
+        os.close(from_child_w)
+        self._send = Connection(to_child_w, readable=False)
+        self._receive = Connection(from_child_r, writable=False)
+        self._call('start', (dict(options, device='cpu'), torch_threads))
+
+    def _call(self, kind, payload):
+        with self._lock:
+            try:
+                self._send.send((kind, payload))
+                status, value = self._receive.recv()
+            except (EOFError, OSError) as error:
+                raise PreparationError(f'the preparation process is gone (exit code {self._process.poll()})') \
+                    from error
+        if status == 'ValueError':
+            raise ValueError(value)
+        if status != 'ok':
+            raise PreparationError(f'preparation process: {status}: {value}')
+        return value
+
+    def prepare(self, points: np.ndarray):
+        """points (N, >=3) float -> PreparedScan, as Registrar.prepare (without the backbone pyramid)."""
+        points = np.asarray(points)
+        if points.ndim == 2 and points.shape[1] > 3:   # what the child needs, no more, through the pipe
+            points = np.ascontiguousarray(points[:, :3])
+        return _rebuild(self._call('prepare', points), self._device)
+
+    def close(self):
+        for connection in (self._send, self._receive):
+            connection.close()
+        try:
+            self._process.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            self._process.kill()
+            self._process.wait()
+
+
+def _arrays(prepared) -> dict:
+    """What the parent needs of a PreparedScan, as numpy arrays."""
+    scan, tree = prepared.scan, prepared.scan.tree
+    listed = lambda xs: [None if x is None else x.numpy() for x in xs]  # noqa: E731
+    return dict(points=prepared.points, feats=prepared.feats.numpy(), timings_ms=prepared.timings_ms,
+                first_points=scan.first_points.numpy(), dense_of_first=scan.dense_of_first.numpy(),
+                coords=listed(tree.coords), parent=listed(tree.parent), children=listed(tree.children),
+                voxel=list(tree.voxel), order=tree.order.numpy())
+
+
+def _rebuild(arrays, device):
+    """The child's arrays as a PreparedScan on `device`; its pyramid holds only the first-stage points."""
+    import torch
+    from ptt_ros.model.network import ScanInput
+    from ptt_ros.model.pyramid import Pyramid
+    from ptt_ros.model.tree import Tree
+    from ptt_ros.registration import PreparedScan
+    tensor = lambda x: None if x is None else torch.from_numpy(x).to(device)  # noqa: E731
+    listed = lambda xs: [tensor(x) for x in xs]  # noqa: E731
+    tree = Tree(listed(arrays['coords']), listed(arrays['parent']), listed(arrays['children']),
+                arrays['voxel'], tensor(arrays['order']))
+    pyramid = Pyramid([tensor(arrays['first_points'])], [], [], [], [], [])
+    scan = ScanInput(pyramid, tree, tensor(arrays['dense_of_first']))
+    return PreparedScan(arrays['points'], scan, tensor(arrays['feats']), arrays['timings_ms'])
+
+
+def _serve(read_fd: int, write_fd: int):
+    """The child's loop: ('start', (options, threads)) once, then ('prepare', points) until the pipe closes."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    receive, send = Connection(read_fd, writable=False), Connection(write_fd, readable=False)
+    registrar = None
+    while True:
+        try:
+            kind, payload = receive.recv()
+        except (EOFError, OSError):
+            return
+        try:
+            if kind == 'start':
+                import torch
+                from ptt_ros.registration import Registrar
+                options, threads = payload
+                torch.set_num_threads(threads)
+                registrar = Registrar.from_pretrained(**options)
+                reply = ('ok', None)
+            else:
+                reply = ('ok', _arrays(registrar.prepare(payload)))
+        except ValueError as error:
+            reply = ('ValueError', str(error))
+        except Exception as error:  # the parent decides; this process only reports
+            reply = (type(error).__name__, str(error))
+        try:
+            send.send(reply)
+        except (BrokenPipeError, OSError):
+            return
+
+
+if __name__ == '__main__':
+    _serve(int(sys.argv[1]), int(sys.argv[2]))

@@ -1,0 +1,52 @@
+"""The preparation process (ptt_ros/preparation.py): a child interpreter runs Registrar.prepare."""
+import numpy as np
+import pytest
+import torch
+
+from ptt_ros import Registrar
+from ptt_ros.data.sim import Simulator
+from ptt_ros.odometry import ScanOdometry
+from ptt_ros.preparation import PreparationError, PreparationProcess
+
+
+@pytest.fixture(scope='module')
+def scans():
+    return [scan[:, :3] for scan, _ in Simulator(seed=3, sensor='hdl32', frames=4).scans()]
+
+
+@pytest.fixture(scope='module')
+def child():
+    process = PreparationProcess(dict(device='cpu', refine='gicp'))
+    yield process
+    process.close()
+
+
+def test_the_child_prepares_what_the_registrar_would(child, scans):
+    registrar = Registrar.from_pretrained(device='cpu', refine='gicp')
+    here, there = registrar.prepare(scans[0]), child.prepare(scans[0])
+    np.testing.assert_array_equal(here.points, there.points)
+    torch.testing.assert_close(here.feats, there.feats, rtol=0, atol=0)
+    for a, b in zip(here.scan.tree.coords + [here.scan.tree.order, here.scan.dense_of_first, here.scan.first_points],
+                    there.scan.tree.coords + [there.scan.tree.order, there.scan.dense_of_first,
+                                              there.scan.first_points]):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    assert set(there.timings_ms) == {'preprocess', 'pyramid', 'backbone'}
+    # odometry on the child's scans gives the poses odometry on this process's scans gives
+    poses = []
+    for prepare in (registrar.prepare, child.prepare):
+        odometry = ScanOdometry(registrar, keyframe_distance=0.0, keyframe_angle=0.0)
+        poses.append([odometry.add(prepare(scan), stamp=0.1 * i).pose for i, scan in enumerate(scans)])
+    np.testing.assert_allclose(poses[0], poses[1], atol=1e-9)
+
+
+def test_the_childs_errors_reach_the_caller_and_it_keeps_working(child, scans):
+    with pytest.raises(ValueError, match='too few points'):
+        child.prepare(np.zeros((50, 3), dtype=np.float32))
+    with pytest.raises(ValueError, match='expected an'):
+        child.prepare(np.zeros(10, dtype=np.float32))
+    assert len(child.prepare(scans[1]).points) > 100
+
+
+def test_a_child_that_cannot_start_is_a_clear_error(tmp_path):
+    with pytest.raises(PreparationError, match='preparation process'):
+        PreparationProcess(dict(weights=str(tmp_path / 'missing.pt')))
