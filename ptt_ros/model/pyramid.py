@@ -57,13 +57,16 @@ def kernel_influence(support: np.ndarray, queries: np.ndarray, neighbors: np.nda
     kp = torch.from_numpy(kernel_points(cfg.kernel_points) * (0.5 * cfg.conv_radius * voxel))
     sup, nbr = torch.from_numpy(support), torch.from_numpy(neighbors)
     padded = torch.cat([sup, sup.new_full((1, 3), 1e6)])
-    rel = (padded[nbr] - torch.from_numpy(queries)[:, None, :]).view(-1, 3)        # (Q*K, 3)
+    rel = (padded.index_select(0, nbr.view(-1)).view(*nbr.shape, 3) - torch.from_numpy(queries)[:, None, :])
+    rel = rel.view(-1, 3)                                                             # (Q*K, 3)
     # |rel - kp|^2 as one matrix product (rel is local, so float32 cancellation is harmless); torch, not numpy:
     # numpy's products on these skinny arrays are many times slower here
-    sq = torch.addmm((kp * kp).sum(1)[None], rel, kp.t(), alpha=-2.0).add_((rel * rel).sum(1, keepdim=True))
-    weight = sq.clamp_(min=0).sqrt_().mul_(-1.0 / (cfg.kernel_extent * voxel)).add_(1.0).clamp_(min=0)
-    valid = (nbr < len(support)).sum(1).clamp(min=1).to(weight.dtype)
-    return weight.view(*nbr.shape, -1).div_(valid[:, None, None])
+    sq = torch.addmm((kp * kp).sum(1)[None], rel, kp.t(), alpha=-2.0).add_(rel.square().sum(1, keepdim=True))
+    # max(0, 1 - d / extent) / valid as max(0, a - d * a / extent) with a = 1 / valid: two passes fewer
+    valid = (nbr < len(support)).sum(1).clamp(min=1).to(sq.dtype)
+    a = (1.0 / valid)[:, None, None]
+    dist = sq.clamp_(min=0).sqrt_().view(*nbr.shape, -1)
+    return dist.mul_(-a / (cfg.kernel_extent * voxel)).add_(a).clamp_(min=0)
 
 
 @dataclass
