@@ -50,3 +50,14 @@ def test_the_childs_errors_reach_the_caller_and_it_keeps_working(child, scans):
 def test_a_child_that_cannot_start_is_a_clear_error(tmp_path):
     with pytest.raises(PreparationError, match='preparation process'):
         PreparationProcess(dict(weights=str(tmp_path / 'missing.pt')))
+
+
+def test_a_child_that_dies_is_a_clear_error(scans):
+    process = PreparationProcess(dict(device='cpu'))
+    try:
+        process._process.kill()
+        process._process.wait()
+        with pytest.raises(PreparationError, match='gone'):
+            process.prepare(scans[0])
+    finally:
+        process.close()
