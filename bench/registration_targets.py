@@ -6,10 +6,12 @@
 3. Cost of one KITTI-size pair (120k points each): median latency on 2 threads, peak RSS.
 
     .venv/bin/python bench/registration_targets.py [--weights weights/ptt_cpu.pt] [--json out.json] [--quick]
-        [--passes 8] [--headings 12] [--robust-scale M]
+        [--passes 8] [--headings 24] [--robust-scale M]
 
 The global sets run the network at `--headings` source headings (Registrar.register(..., headings=N)): it is
-trained for relative headings within a few tens of degrees, and no prior is given.
+trained for relative headings within a few tens of degrees, and no prior is given. 24 headings (15 deg steps)
+measured better than 12 on both real sets (session 4, step-10,000 weights: velodyne32 100 instead of 90 %, balm
+94.8 instead of 93.1 %), at twice the cost.
 """
 import argparse
 import json
@@ -79,7 +81,7 @@ def main():
     parser.add_argument('--quick', action='store_true', help='fewer pairs (smoke run)')
     parser.add_argument('--passes', type=int, default=8,
                         help='network passes, each from the previous estimate (Registrar passes)')
-    parser.add_argument('--headings', type=int, default=12,
+    parser.add_argument('--headings', type=int, default=24,
                         help='global sets: network passes at this many source headings (Registrar.register)')
     parser.add_argument('--robust-scale', type=float, default=None,
                         help="Gates.robust_scale (m) of the decoder's robust Procrustes; 0: plain")
