@@ -68,7 +68,9 @@ def test_sequence_mode_follows_a_simulated_drive_and_resets(ros_domain_env, tmp_
         run_player(ros_domain_env, tmp_path, clouds,
                    [dict(cloud=i, topic='/points', stamp=stamps[i], frame='velodyne', at=i / RATE_HZ)
                     for i in range(frames)], 'drive', 'reliable')
-        probe.wait_for(lambda: len(probe.messages('/register_node/odometry')) >= frames, 90, 'all odometry')
+        # the transform of a scan is published right after its odometry: wait for both
+        probe.wait_for(lambda: len(probe.messages('/register_node/odometry')) >= frames
+                       and len(probe.messages('/register_node/transform')) >= frames, 90, 'all odometry')
         odometry = probe.messages('/register_node/odometry')
         assert [seconds(m.header.stamp) for m in odometry] == pytest.approx(list(stamps), abs=1e-6)
         assert {(m.header.frame_id, m.child_frame_id) for m in odometry} == {('odom', 'velodyne')}
