@@ -1,5 +1,6 @@
 """register_node end to end over Fast DDS on loopback: sequence odometry, pair transforms, ~/reset, fuzzed input."""
 import array
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -100,6 +101,38 @@ def test_sequence_mode_follows_a_simulated_drive_and_resets(ros_domain_env, tmp_
     finally:
         assert node.stop() == 0, node.output()[-3000:]
         probe.close()
+
+
+def test_stopping_in_the_middle_of_a_drive_is_clean(ros_domain_env, tmp_path):
+    """Ctrl-C while scans are being prepared in the child process and registered: exit 0, no traceback, and the
+    preparation process is gone with the node."""
+    sim = Simulator(seed=2, sensor='hdl32', frames=4)
+    clouds = [scan[:, :3] for scan, _ in sim.scans()]
+    probe = Probe(ros_domain_env)
+    probe.subscribe(Odometry, '/register_node/odometry')
+    node = NodeProcess(ros_domain_env, {'weights': str(shipped_or_untrained(tmp_path)), 'device': 'cpu',
+                                        'qos_reliability': 'reliable', 'queue_size': 100}, tmp_path / 'node.log')
+    playlist = tmp_path / 'long.npz'
+    write_playlist(playlist, clouds, [dict(cloud=i % 4, topic='/points', stamp=T0 + i / RATE_HZ, frame='velodyne',
+                                           at=i / RATE_HZ) for i in range(100)])
+    player = None
+    try:
+        node.wait_for_line('ready:')
+        children = [int(c) for c in open(f'/proc/{node.proc.pid}/task/{node.proc.pid}/children').read().split()]
+        assert children, 'no preparation process'
+        probe.wait_connected()
+        player = start_player(ros_domain_env, playlist, tmp_path / 'player.log', 'reliable')
+        probe.wait_for(lambda: len(probe.messages('/register_node/odometry')) >= 3, 60, 'the first odometry')
+    finally:
+        code = node.stop()
+        if player is not None:
+            player.kill()
+            player.wait()
+        probe.close()
+    assert code == 0, node.output()[-3000:]
+    assert 'Traceback' not in node.output() and 'preparation process' not in node.output(), node.output()[-3000:]
+    for child in children:
+        assert not Path(f'/proc/{child}').exists() or 'zombie' in Path(f'/proc/{child}/status').read_text()
 
 
 def test_pair_mode_matches_jittered_stamps_to_the_ground_truth(ros_domain_env, tmp_path):

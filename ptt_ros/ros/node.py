@@ -118,6 +118,7 @@ class RegisterNode(Node):
         # prepared (preprocessing, pyramid, backbone), so a scan costs the slower stage, not both
         self._prepared = DropOldestQueue(cfg.queue_size)
         self._preparer = None
+        self._stopping = False
         if cfg.mode == 'sequence' and cfg.pipeline and cfg.prepare_process and self.registrar.device.type == 'cpu':
             self._preparer = PreparationProcess(cfg.registrar_options(), cfg.threads)
         stages = [(self._work, self._queue, self._process)]
@@ -213,7 +214,7 @@ class RegisterNode(Node):
             try:
                 handle(*item)
             except Exception:  # a bug must not stop the node: log it and go on
-                if not self.context.ok():  # shutting down: publishers are gone
+                if self._stopping or not self.context.ok():  # shutting down: publishers are gone
                     return
                 self.stats.count('errors')
                 self.get_logger().error('registration failed:\n' + traceback.format_exc())
@@ -262,6 +263,8 @@ class RegisterNode(Node):
             try:
                 return self._preparer.prepare(points)
             except PreparationError as error:
+                if self._stopping:   # stop() closed the process under this scan
+                    raise
                 self.stats.count('errors')
                 self.get_logger().error(f'{error}; preparing scans in this process from now on')
                 self._preparer = None
@@ -376,6 +379,7 @@ class RegisterNode(Node):
         self.pub_overlap.publish(to_pointcloud2(points, header=header, overlap=overlap))
 
     def stop(self):
+        self._stopping = True
         self._queue.close()
         self._prepared.close()
         for worker in self._workers:
