@@ -46,7 +46,11 @@ class PreparationProcess:
         os.close(from_child_w)
         self._send = Connection(to_child_w, readable=False)
         self._receive = Connection(from_child_r, writable=False)
-        self._call('start', (dict(options, device='cpu'), torch_threads))
+        try:
+            self._call('start', (dict(options, device='cpu'), torch_threads))
+        except PreparationError:
+            self.close()
+            raise
 
     def _call(self, kind, payload):
         with self._lock:

@@ -120,7 +120,10 @@ class RegisterNode(Node):
         self._preparer = None
         self._stopping = False
         if cfg.mode == 'sequence' and cfg.pipeline and cfg.prepare_process and self.registrar.device.type == 'cpu':
-            self._preparer = PreparationProcess(cfg.registrar_options(), cfg.threads)
+            try:
+                self._preparer = PreparationProcess(cfg.registrar_options(), cfg.threads)
+            except PreparationError as error:
+                self.get_logger().warning(f'{error}; the pipeline prepares scans on a second thread instead')
         stages = [(self._work, self._queue, self._process)]
         if cfg.mode == 'sequence' and cfg.pipeline:
             stages = [(self._work, self._queue, self._prepare_and_hand_on),
