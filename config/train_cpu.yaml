@@ -34,7 +34,8 @@ data:
   # should stop it trusting equal absolute positions.
   # Session 4, from step 22,280: 1.0. The encoder adds a sinusoidal encoding of each cloud's own coordinates
   # (the paper's PE), so with sensor-frame pairs "same absolute place" is a usable cue; offsetting every pair
-  # leaves geometry as the only one.
+  # leaves geometry as the only one. Measured to step 28,323: simulated validation RR up (83 %), velodyne32 RR down
+  # (55 % at step 27,500 against the shipped step 10,000's 100 %); see weights/MODEL_CARD.md before resuming.
   global_prob: 1.0
   yaw_deg: 20.0
   pair_yaw_deg: 0.0

@@ -95,6 +95,8 @@ def _arrays(prepared) -> dict:
 
 def _rebuild(arrays, device):
     """The child's arrays as a PreparedScan on `device`; its pyramid holds only the first-stage points."""
+    # torch is imported here, not at the top: register_node imports this module before it sets OMP_WAIT_POLICY,
+    # which must happen before torch loads
     import torch
     from ptt_ros.model.network import ScanInput
     from ptt_ros.model.pyramid import Pyramid

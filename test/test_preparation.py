@@ -1,4 +1,6 @@
 """The preparation process (ptt_ros/preparation.py): a child interpreter runs Registrar.prepare."""
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -47,13 +49,16 @@ def test_the_childs_errors_reach_the_caller_and_it_keeps_working(child, scans):
     assert len(child.prepare(scans[1]).points) > 100
 
 
-def test_a_child_that_cannot_start_is_a_clear_error_and_exits(tmp_path, monkeypatch):
-    started = []
-    original = PreparationProcess.close
-    monkeypatch.setattr(PreparationProcess, 'close', lambda self: (started.append(self._process), original(self)))
+def child_processes():
+    """PIDs of this process's live (unreaped) children."""
+    return {int(pid) for task in Path('/proc/self/task').iterdir() for pid in (task / 'children').read_text().split()}
+
+
+def test_a_child_that_cannot_start_is_a_clear_error_and_exits(tmp_path):
+    before = child_processes()
     with pytest.raises(PreparationError, match='preparation process'):
         PreparationProcess(dict(weights=str(tmp_path / 'missing.pt')))
-    assert started and started[0].poll() is not None   # closed, not left waiting for work
+    assert child_processes() <= before   # closed and reaped, not left waiting for work
 
 
 def test_a_child_that_dies_is_a_clear_error(scans):

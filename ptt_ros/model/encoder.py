@@ -75,9 +75,10 @@ class AttentionSublayer(nn.Module):
 
     def _finish(self, fx, phi_x, fy, phi_y):
         """Residual/LayerNorm + FFN of both clouds in one pass (every operation here works row by row)."""
-        f = self.norm1(torch.cat([fx + phi_x, fy + phi_y]))
-        f = self.norm2(f + self.ffn(f))
-        return f[:len(fx)], f[len(fx):]
+        def finish(f):
+            f = self.norm1(f)
+            return self.norm2(f + self.ffn(f))
+        return both(finish, fx + phi_x, fy + phi_y)
 
     def forward(self, fx, fy, pe_x, pe_y, tree_x, tree_y, same):
         """fx (N_X, D), fy (N_Y, D) dense features; pe_* their encodings. Returns updated (fx, fy)."""
