@@ -5,6 +5,7 @@ import torch
 
 from ptt_ros.errors import UserError
 from ptt_ros.model import PointTreeTransformer, PTTConfig
+from ptt_ros.model import attention
 from ptt_ros.model.attention import PointTreeAttention
 from ptt_ros.model.device import resolve_device
 from ptt_ros.model.procrustes import apply_transform, robust_procrustes, weighted_procrustes
@@ -102,6 +103,28 @@ def test_densest_pta_layer_is_plain_attention_of_guided_features():
     attn = torch.softmax(q @ k.transpose(1, 2) / np.sqrt(mha.dh), -1)
     expected = mha.out((attn @ v).transpose(0, 1).flatten(1))
     assert torch.allclose(out_x, expected, atol=1e-8)
+
+
+@pytest.mark.parametrize('cross', [True, False])
+def test_dense_masked_layers_equal_the_grouped_ones(cross, monkeypatch):
+    """Small layers attend through one masked product (attention.DENSE_LIMIT): the same key sets, the same
+    outputs as the grouped gathers, with S small enough to restrict the attention."""
+    torch.manual_seed(2)
+    d = 32
+    tx, ty = build_tree(random_cloud(300, 5), 8.0, 3), build_tree(random_cloud(240, 6), 8.0, 3)
+    fx = [torch.randn(len(c), d, dtype=torch.float64) for c in tx.coords]
+    fy = [torch.randn(len(c), d, dtype=torch.float64) for c in ty.coords]
+    pta = PointTreeAttention(d, 4, top_s=3).double()
+    monkeypatch.setattr(attention, 'DENSE_LIMIT', 0)
+    grouped = pta(tx, fx, ty, fy, cross=cross)
+    monkeypatch.setattr(attention, 'DENSE_LIMIT', 1 << 30)
+    dense = pta(tx, fx, ty, fy, cross=cross)
+    for a, b in zip(grouped, dense):
+        assert torch.allclose(a, b, atol=1e-10)
+    # only the middle layer dense, the densest grouped: the hand-over between the layouts
+    monkeypatch.setattr(attention, 'DENSE_LIMIT', len(tx.coords[1]) * len(ty.coords[1]))
+    for a, b in zip(grouped, pta(tx, fx, ty, fy, cross=cross)):
+        assert torch.allclose(a, b, atol=1e-10)
 
 
 # ---- Procrustes -------------------------------------------------------------------------------------------

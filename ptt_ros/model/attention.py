@@ -1,7 +1,9 @@
 """Multi-head attention and Point Tree Attention (PTA), grouped by parent on dense batched kernels.
 
 All children of one coarse query attend to the same region (the children of its top-S coarse keys), so queries
-are batched as (G, Cq) blocks against (G, S*Ck) padded keys: one gather per group, never per query.
+are batched as (G, Cq) blocks against (G, S*Ck) padded keys: one gather per group, never per query. Small layers
+(at most DENSE_LIMIT query-key pairs, e.g. the ~250 superpoints of a KITTI scan in the CPU profile) compute the
+same restricted attention as one masked (Nq, Nk) product instead: the gathers cost more than the whole product.
 """
 import math
 
@@ -10,6 +12,11 @@ import torch.nn.functional as F
 from torch import nn
 
 from ptt_ros.model.tree import Tree
+
+# query-key pairs up to which a tree layer attends through a dense mask. Measured on this project's 2-core VM, one
+# PTA call (3-layer tree, S = 8): 250 superpoints a cloud grouped 9.3 / dense 5.4 ms, 500 20.4 / 20.6 ms, 1000
+# 42 / 78 ms
+DENSE_LIMIT = 1 << 17
 
 
 def _gather_padded(x, index):
@@ -61,6 +68,16 @@ class MultiHeadAttention(nn.Module):
             out = F.scaled_dot_product_attention(q[None], k[None], v[None])[0]
             amap = None
         return out.transpose(0, 1).flatten(1), amap
+
+    def attend_masked(self, q, k, v, allowed, need_map=False):
+        """Attention of q (Nq, H, dh) to the keys k, v (Nk, H, dh) that `allowed` (Nq, Nk) bool permits (at least
+        one per query). Returns out (Nq, D) before W^O and, when need_map, the head-averaged map (Nq, Nk), zero
+        where not allowed. Equals attend_grouped on the same key sets; quadratic, so only for small layers."""
+        qh, kh, vh = q.transpose(0, 1), k.transpose(0, 1), v.transpose(0, 1)
+        logits = (qh @ kh.transpose(1, 2)).mul_(1.0 / math.sqrt(self.dh))          # (H, Nq, Nk)
+        attn = logits.masked_fill_(~allowed, float('-inf')).softmax(dim=-1)
+        out = (attn @ vh).transpose(0, 1).flatten(1)
+        return out, (attn.mean(0) if need_map else None)
 
     def attend_grouped(self, q, k, v, q_index, k_index, need_map=False):
         """Attention inside groups, on projected heads q (Nq, H, dh), k and v (Nk, H, dh); q_index (G, Cq) into
@@ -153,6 +170,17 @@ class PointTreeAttention(nn.Module):
         scores = amap.masked_fill(cand >= n_kc, -1.0)           # padding never beats a real key
         s = min(self.top_s, scores.shape[1])
         top = cand.gather(1, scores.topk(s, dim=1).indices)     # (N_c^q, S) coarse keys, maybe padding
+        n_q, n_k = len(q), len(k)
+        if n_q * n_k <= DENSE_LIMIT:
+            # the same key sets as a mask: query i may see key j when j's parent is among the top keys of i's parent
+            coarse_ok = torch.zeros(len(top), n_kc + 1, dtype=torch.bool, device=top.device)
+            coarse_ok.scatter_(1, top, True)
+            allowed = coarse_ok[:, :n_kc][tree_q.parent[c + 1]][:, tree_k.parent[c + 1]]   # (N_d^q, N_d^k)
+            out, new_map = self.mha.attend_masked(q, k, v, allowed, need_map)
+            new_cand = None
+            if need_map:   # candidates in the grouped layout: every key, padding where not allowed
+                new_cand = torch.where(allowed, torch.arange(n_k, device=allowed.device), n_k)
+            return out, new_map, new_cand
         key_index = tree_k.children[c][top].flatten(1)          # (N_c^q, S*C_k) dense keys
         query_index = tree_q.children[c][:-1]                   # (N_c^q, C_q)
         out, new_map = self.mha.attend_grouped(q, k, v, query_index, key_index, need_map)
