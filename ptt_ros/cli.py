@@ -16,6 +16,7 @@ COMMANDS = {
     'eval': ('evaluate', 'replay a bag or KITTI folder, score methods against ground truth, write a report'),
     'play': ('play', 'publish a bag over DDS with its original timing'),
     'train': ('train', 'train the Point Tree Transformer from a YAML config'),
+    'average': ('average', 'average several weights exports of one run into one weights file'),
     'demo': ('demo', 'simulate a short drive, evaluate ptt+gicp against kiss-icp, print the table'),
 }
 

@@ -68,3 +68,19 @@ def load_weights(path=None, device='cpu') -> PointTreeTransformer:
         raise UserError(f'{path}: state dict does not fit the config: missing {missing[:3]}, '
                         f'unexpected {unexpected[:3]}')
     return model.to(device).eval()
+
+
+def average_weights(paths) -> PointTreeTransformer:
+    """The element-wise mean of several weights files of one model config (stochastic weight averaging: exports
+    of one run at different steps). Every file is loaded and checked as load_weights does."""
+    paths = [Path(p) for p in paths]
+    if len(paths) < 2:
+        raise UserError('averaging needs at least two weights files')
+    models = [load_weights(p) for p in paths]
+    for path, model in zip(paths[1:], models[1:]):
+        if model.cfg.to_dict() != models[0].cfg.to_dict():
+            raise UserError(f'{path}: a different model config from {paths[0]}; only exports of one model average')
+    states = [m.state_dict() for m in models]
+    mean = {k: sum(s[k].double() for s in states).div(len(states)).to(v.dtype) for k, v in states[0].items()}
+    models[0].load_state_dict(mean)
+    return models[0]

@@ -110,3 +110,31 @@ def test_init_weights_copies_matching_tensors(tmp_path):
     assert 'decoder.query.weight' in warm_state and 'decoder.corr.0.weight' not in warm_state
     with pytest.raises(UserError, match='init_weights: no such file'):
         Trainer(load_train_config(write_config(tmp_path, 'missing', init_weights=str(tmp_path / 'nope.pt'))))
+
+
+def test_average_of_exports_is_their_mean_and_cli_errors_are_one_line(tmp_path):
+    a = Trainer(load_train_config(write_config(tmp_path, 'a'))).model
+    b = Trainer(load_train_config(write_config(tmp_path, 'b', seed=1))).model
+    with torch.no_grad():
+        for p in b.parameters():
+            p.add_(torch.randn_like(p))
+    save_weights(a, tmp_path / 'a.pt')
+    save_weights(b, tmp_path / 'b.pt')
+    out = tmp_path / 'mean.pt'
+    cli = [sys.executable, '-m', 'ptt_ros.cli', 'average']
+    result = subprocess.run(cli + [str(tmp_path / 'a.pt'), str(tmp_path / 'b.pt'), '--out', str(out)],
+                            capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    mean = load_weights(out)   # its card carries the sha256 of what was written
+    sa, sb = a.state_dict(), b.state_dict()
+    for key, value in mean.state_dict().items():
+        assert torch.allclose(value, (sa[key] + sb[key]) / 2, atol=1e-6)
+    assert not torch.allclose(mean.state_dict()['decoder.overlap.weight'], sa['decoder.overlap.weight'])
+    # a different config, an existing output, a single input: a one-line reason each, no traceback
+    other = Trainer(load_train_config(write_config(tmp_path, 'c', model=dict(TINY_MODEL, d_model=16)))).model
+    save_weights(other, tmp_path / 'c.pt')
+    for args, reason in (([tmp_path / 'a.pt', tmp_path / 'c.pt', '--out', tmp_path / 'x.pt'], 'different model'),
+                         ([tmp_path / 'a.pt', tmp_path / 'b.pt', '--out', out], 'exists'),
+                         ([tmp_path / 'a.pt', '--out', tmp_path / 'y.pt'], 'at least two')):
+        result = subprocess.run(cli + [str(x) for x in args], capture_output=True, text=True)
+        assert result.returncode == 2 and reason in result.stderr and 'Traceback' not in result.stderr
