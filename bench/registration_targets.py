@@ -1,6 +1,7 @@
 """The shipped model against the targets of weights/MODEL_CARD.md: network alone (no ICP refinement).
 
-1. Held-out simulated test split (config/splits.yaml), HDL-64E, pairs 10 frames apart.
+1. Held-out simulated test split (config/splits.yaml), HDL-64E, pairs 10 frames apart; also reported on the pairs
+   whose travel is observable (travel_information): one test drive is a featureless corridor.
 2. Real scans never seen in training, the source moved by a seeded random rigid motion (yaw +-180 deg, tilt <= 5
    deg, translation <= 10 m; 20 draws a pair): ../shared/data/velodyne32_pair, consecutive balm_realworld pairs.
 3. Cost of one KITTI-size pair (120k points each): median latency on 2 threads, peak RSS.
@@ -31,9 +32,12 @@ from ptt_ros.paths import shared_data_dir
 from ptt_ros.registration import Registrar
 from ptt_ros.training.data import moved, random_motion
 
+OBSERVABLE_MIN = 0.02   # travel_information below this: the shift along the road is not observable
 
-def evaluate(registrar, pairs, headings=0):
-    """pairs: [(src, tgt, T_gt)] -> summary dict with RR, mean/median errors, and per-hypothesis counts."""
+
+def evaluate(registrar, pairs, headings=0, observable=None):
+    """pairs: [(src, tgt, T_gt)] -> summary dict with RR, mean/median errors, and per-hypothesis counts.
+    observable: optional (K,) bool; the summary then also holds 'observable', the same figures on those pairs."""
     est, gt, hyps = [], [], []
     for src, tgt, T in pairs:
         res = registrar.register(src, tgt, headings=headings)
@@ -45,7 +49,24 @@ def evaluate(registrar, pairs, headings=0):
     out['RRE_deg_all_mean'] = float(rre.mean())
     out['RTE_m_all_mean'] = float(rte.mean())
     out['hypotheses'] = {h: hyps.count(h) for h in sorted(set(hyps))}
+    if observable is not None:
+        keep = np.asarray(observable, dtype=bool)
+        out['observable'] = summarize_pairs(rre[keep], rte[keep], ok[keep])
     return out
+
+
+def travel_information(target, T, radius=50.0):
+    """How well the target's geometry pins down a shift along the travel direction: the mean of (n . d)^2 over the
+    surface normals n of the target (0.3 m grid, within `radius`), d the direction from the target's sensor to the
+    source's. About 0.15-0.2 in streets; near 0 in a featureless corridor, where no registration can tell how far
+    the vehicle moved (a pure corridor drive of the test split measured 0.00)."""
+    import open3d as o3d
+    p = np.asarray(target[:, :3], dtype=np.float64)
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p[np.linalg.norm(p, axis=1) < radius]))
+    cloud = cloud.voxel_down_sample(0.3)
+    cloud.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(20))
+    d = T[:3, 3] / max(np.linalg.norm(T[:3, 3]), 1e-9)
+    return float(np.mean((np.asarray(cloud.normals) @ d) ** 2))
 
 
 def moved_pairs(src, tgt, T, draws, seed):
@@ -94,7 +115,9 @@ def main():
     draws = 4 if args.quick else 20
 
     t0 = time.time()
-    rows['sim_test_hdl64_10frames'] = evaluate(net, sim_test_pairs(1 if args.quick else 3))
+    sim_pairs = sim_test_pairs(1 if args.quick else 3)
+    observable = [travel_information(tgt, T) >= OBSERVABLE_MIN for _, tgt, T in sim_pairs]
+    rows['sim_test_hdl64_10frames'] = evaluate(net, sim_pairs, observable=observable)
     vel = data / 'velodyne32_pair'
     src, tgt = read_cloud(vel / 'source.ply'), read_cloud(vel / 'target.ply')
     T_ref = np.loadtxt(vel / 'T_target_source.txt')
@@ -132,6 +155,10 @@ def main():
             continue
         f = lambda v: f'{v:.3f}' if v is not None else '-'  # noqa: E731
         print(f"{name:<28} {r['pairs']:>5} {f(r['RR']):>6} {f(r['RRE_deg']):>8} {f(r['RTE_m']):>7} {r['hypotheses']}")
+        if 'observable' in r:
+            o = r['observable']
+            print(f"{'  observable travel only':<28} {o['pairs']:>5} {f(o['RR']):>6} {f(o['RRE_deg']):>8} "
+                  f"{f(o['RTE_m']):>7}")
     for name, c in rows.items():
         if name.startswith('cost'):
             print(f"KITTI pair {c['points']}, {c['passes']} pass(es): median {c['median_ms']:.0f} ms, peak RSS "
