@@ -131,7 +131,7 @@ class Registrar:
                         max_range=100.0, max_points=60000, gicp_resolution=0.5, threads=2, headings=0,
                         passes=1, **gate_kwargs):
         """weights: path of a `.pt` with its `.json` card; None = the shipped default in weights/. threads: GICP's
-        (torch's own thread count is the caller's: torch.set_num_threads)."""
+        and the backbone pyramid's (torch's own thread count is the caller's: torch.set_num_threads)."""
         dev = resolve_device(device)
         model = load_weights(weights, device='cpu')
         return cls(model, dev, refine, Preprocessing(voxel_size, min_range, max_range, max_points, gicp_resolution),
@@ -166,7 +166,7 @@ class Registrar:
         if len(xyz) < 100:
             raise ValueError(f'too few points after preprocessing: {len(xyz)} (need 100)')
         t1 = time.perf_counter()
-        scan = prepare_scan(xyz, self.model.cfg).to(self.device)
+        scan = prepare_scan(xyz, self.model.cfg, threads=self.threads).to(self.device)
         t2 = time.perf_counter()
         feats = self.model.embed(scan)
         t3 = time.perf_counter()

@@ -60,6 +60,20 @@ def test_tree_invariants():
     assert len(tree.coords[0]) < len(tree.coords[1]) < len(tree.coords[2])
 
 
+def test_pyramid_on_threads_is_the_same_pyramid():
+    from ptt_ros.model.config import BackboneConfig
+    from ptt_ros.model.pyramid import build_pyramid, grid_subsample
+    cfg = BackboneConfig()
+    pts, _ = grid_subsample(random_cloud(4000, 8), cfg.first_voxel)
+    one, two = build_pyramid(pts, cfg, threads=1), build_pyramid(pts, cfg, threads=2)
+    assert len(one.points) == cfg.num_stages and one.pool_w[0] is None
+    for name in ('points', 'conv_nbr', 'conv_w', 'pool_nbr', 'pool_w', 'cell'):
+        for a, b in zip(getattr(one, name), getattr(two, name)):
+            assert (a is None and b is None) or torch.equal(a, b), name
+    # pooling weights look up the denser stage, convolution weights their own
+    assert one.pool_nbr[1].max() <= len(one.points[0]) and one.conv_nbr[1].max() <= len(one.points[1])
+
+
 # ---- attention --------------------------------------------------------------------------------------------
 @pytest.mark.parametrize('same', [True, False])
 def test_pta_equals_full_attention_when_s_covers_all_keys(same):

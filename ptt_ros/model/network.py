@@ -38,9 +38,10 @@ class ScanInput:
         return ScanInput(self.pyramid.to(device), self.tree.to(device), self.dense_of_first.to(device))
 
 
-def prepare_scan(points: np.ndarray, cfg: PTTConfig, seed: int = 0) -> ScanInput:
+def prepare_scan(points: np.ndarray, cfg: PTTConfig, seed: int = 0, threads: int = 1) -> ScanInput:
     """points (N, >=3) float, finite -> ScanInput on the CPU: first voxel grid, cap of cfg.max_points (a seeded
-    random subset), backbone pyramid, tree. Needs only the config, so data loaders run it in workers."""
+    random subset), backbone pyramid (on `threads` threads), tree. Needs only the config, so data loaders run it in
+    workers."""
     xyz = np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float32)
     first, _ = grid_subsample(xyz, cfg.backbone.first_voxel)
     if len(first) > cfg.max_points:
@@ -48,7 +49,7 @@ def prepare_scan(points: np.ndarray, cfg: PTTConfig, seed: int = 0) -> ScanInput
         first = first[np.sort(keep)]
     if len(first) < 8:
         raise ValueError(f'too few points after the {cfg.backbone.first_voxel} m voxel grid: {len(first)}')
-    pyr = build_pyramid(first, cfg.backbone)
+    pyr = build_pyramid(first, cfg.backbone, threads)
     tree = build_tree(pyr.points[-1].numpy(), cfg.tree_voxel_scale * cfg.m, cfg.tree_layers, cfg.group_factor,
                       dense_voxel=cfg.m)
     owner = torch.arange(len(first))

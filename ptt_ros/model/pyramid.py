@@ -3,6 +3,7 @@
 Rigid KPConv influence weights depend only on geometry, so they are computed here once per scan and stage and
 shared by every convolution of that stage: the network itself only gathers features and multiplies.
 """
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -87,27 +88,33 @@ class Pyramid:
                        move(self.pool_w), move(self.cell))
 
 
-def build_pyramid(points: np.ndarray, cfg: BackboneConfig) -> Pyramid:
-    """points: (N, 3) float, already on the first voxel grid. Returns a CPU Pyramid of torch tensors."""
+def build_pyramid(points: np.ndarray, cfg: BackboneConfig, threads: int = 1) -> Pyramid:
+    """points: (N, 3) float, already on the first voxel grid. Returns a CPU Pyramid of torch tensors.
+
+    threads > 1 computes the stages' neighbourhoods and kernel weights (independent once the grids are known) on
+    that many threads: pykdtree and torch release the interpreter lock. Measured here on simulated HDL-64E scans
+    (3.8k first-stage points), 2 threads: 25.5 -> 15 ms. The result does not depend on `threads`."""
     pts = [np.ascontiguousarray(points, dtype=np.float32)]
     cells = [None]
     for s in range(1, cfg.num_stages):
         centres, cell = grid_subsample(pts[-1], cfg.first_voxel * 2 ** s)
         pts.append(centres)
         cells.append(cell)
-    conv_nbr, conv_w, pool_nbr, pool_w = [], [], [], []
-    for s, p in enumerate(pts):
-        voxel = cfg.first_voxel * 2 ** s
-        nbr = radius_neighbors(p, p, cfg.conv_radius * voxel, cfg.max_neighbors)
-        conv_nbr.append(nbr)
-        conv_w.append(kernel_influence(p, p, nbr, voxel, cfg))
-        if s == 0:
-            pool_nbr.append(None)
-            pool_w.append(None)
-            continue
-        prev_voxel = voxel / 2
-        nbr = radius_neighbors(pts[s - 1], p, cfg.conv_radius * prev_voxel, cfg.max_neighbors)
-        pool_nbr.append(nbr)
-        pool_w.append(kernel_influence(pts[s - 1], p, nbr, prev_voxel, cfg))
-    as_t = lambda xs: [None if x is None else torch.from_numpy(x) for x in xs]  # noqa: E731
-    return Pyramid(as_t(pts), as_t(conv_nbr), conv_w, as_t(pool_nbr), pool_w, as_t(cells))
+
+    def weights(s, pool):
+        """(neighbours, influence) of stage s's convolution (pool=False) or of its pooling from stage s-1."""
+        support, voxel = (pts[s - 1], cfg.first_voxel * 2 ** (s - 1)) if pool else (pts[s], cfg.first_voxel * 2 ** s)
+        nbr = radius_neighbors(support, pts[s], cfg.conv_radius * voxel, cfg.max_neighbors)
+        return torch.from_numpy(nbr), kernel_influence(support, pts[s], nbr, voxel, cfg)
+
+    jobs = [(s, False) for s in range(cfg.num_stages)] + [(s, True) for s in range(1, cfg.num_stages)]
+    if threads > 1:
+        with ThreadPoolExecutor(threads) as executor:
+            done = dict(zip(jobs, executor.map(lambda job: weights(*job), jobs)))
+    else:
+        done = {job: weights(*job) for job in jobs}
+    conv = [done[(s, False)] for s in range(cfg.num_stages)]
+    pool = [(None, None)] + [done[(s, True)] for s in range(1, cfg.num_stages)]
+    cells = [None if c is None else torch.from_numpy(c) for c in cells]
+    return Pyramid([torch.from_numpy(p) for p in pts], [n for n, _ in conv], [w for _, w in conv],
+                   [n for n, _ in pool], [w for _, w in pool], cells)

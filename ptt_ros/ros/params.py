@@ -41,8 +41,9 @@ PARAMETERS = (
          minimum=0.0, exclusive=True),
     Spec('threads', 1, 'torch threads for the network, per worker stage (on 2 busy cores, 2 threads made the node '
                        'slower: its small operations pay more in thread hand-offs than they gain)', minimum=1),
-    Spec('gicp_threads', 2, 'threads of the C++ stages, the voxel grid and GICP (small_gicp); measured on 2 cores, '
-                            '2 instead of 1 thread: 13 -> 7 ms GICP, 10 -> 6 ms preprocessing a 117k-point scan',
+    Spec('gicp_threads', 2, 'threads of GICP (small_gicp) and of the backbone pyramid (neighbour search, kernel '
+                            'weights); measured on 2 cores, 2 instead of 1 thread: GICP 13 -> 7 ms, pyramid 25.5 -> '
+                            '15 ms a simulated 117k-point HDL-64E scan',
          minimum=1),
     Spec('headings', 0, 'pair mode: for clouds at any relative heading, also run the network on the source turned '
                         'in 360/headings degree steps and keep the best pose (costs that many passes; 0: one pass)',
