@@ -228,8 +228,8 @@ def main():
               f'peak RSS <= {TARGET_RSS_MB:.0f} MB': max(r['peak_rss_mb'] for r in rows[:2]) <= TARGET_RSS_MB}
     for r in rows[:2]:
         stages = ', '.join(f'{k} {v:.0f}' for k, v in r['stages_ms'].items() if not k.startswith('target_'))
-        print(f'{r["method"]}: in-node median {r["node_internal_median_ms"]:.0f} ms (callback to publish); last '
-              f'scan stages ms: {stages}')
+        print(f'{r["method"]}: in-node median {r["node_internal_median_ms"]:.0f} ms (callback to publish); median '
+              f'stages ms (last 100 scans): {stages}')
     for name, ok in checks.items():
         print(f'target {name}: {"met" if ok else "NOT met"}')
     print(f'load average after the run: {os.getloadavg()[0]:.2f} (2 cores shared with other work inflate times)')

@@ -60,8 +60,10 @@ def test_diagnostics_warn_when_drops_grow_and_report_every_counter():
     stats.latency(10.0)
     stats.latency(30.0)
     stats.stages({'network': 12.5})
+    stats.stages({'network': 40.0, 'gicp': 7.0})
+    stats.stages({'network': 14.0})
     first = stats.snapshot()
-    assert first['stage_ms_network'] == 12.5
+    assert first['stage_ms_network'] == 14.0 and first['stage_ms_gicp'] == 7.0   # medians of what each stage saw
     assert first['rejected'] == 2 and first['rejected_truncated'] == 2 and first['latency_ms_median'] == 20.0
     status = diagnostic_status(first, None, 'register_node: registration', 'cpu', [('mode', 'sequence')])
     assert status.level == DiagnosticStatus.WARN and 'rejected' in status.message

@@ -42,13 +42,14 @@ class GapCounter:
 class NodeStats:
     """Thread-safe counters (see COUNTERS), rejected messages per kind, and recent latencies (ms)."""
 
-    def __init__(self, latency_window=500):
+    def __init__(self, latency_window=500, stage_window=100):
         self._lock = threading.Lock()
         self._counts = Counter()
         self._rejected = Counter()
         self._latencies = deque(maxlen=latency_window)
         self._last_latency = None
-        self._stages = {}
+        self._stage_window = stage_window
+        self._stages = {}   # stage -> deque of its last stage_window timings (ms)
 
     def count(self, name, n=1):
         assert name in COUNTERS, name
@@ -68,19 +69,20 @@ class NodeStats:
             self._last_latency = ms
 
     def stages(self, timings_ms):
-        """Keep the stage timings (ms) of the latest registration (RegistrationResult.timings_ms)."""
+        """Add the stage timings (ms) of one registration (RegistrationResult.timings_ms)."""
         with self._lock:
-            self._stages = dict(timings_ms or {})
+            for stage, ms in (timings_ms or {}).items():
+                self._stages.setdefault(stage, deque(maxlen=self._stage_window)).append(ms)
 
     def snapshot(self):
         """{counter: int, 'rejected_<kind>': int, 'latency_ms_median'/'_p95'/'_last': float or None,
-        'stage_ms_<stage>': float of the latest registration}."""
+        'stage_ms_<stage>': median over the last stage_window registrations that had that stage}."""
         with self._lock:
             values = {name: self._counts[name] for name in COUNTERS}
             values.update({f'rejected_{kind}': n for kind, n in sorted(self._rejected.items())})
             latencies = np.array(self._latencies)
             last = self._last_latency
-            stages = {f'stage_ms_{k}': float(v) for k, v in self._stages.items()}
+            stages = {f'stage_ms_{k}': float(np.median(v)) for k, v in self._stages.items()}
         values['latency_ms_median'] = float(np.median(latencies)) if len(latencies) else None
         values['latency_ms_p95'] = float(np.percentile(latencies, 95)) if len(latencies) else None
         values['latency_ms_last'] = last

@@ -257,7 +257,10 @@ class RegisterNode(Node):
         except ValueError as error:  # too few points left after preprocessing
             self._reject('too_few_points', str(error))
             return None
-        return msg, scan, received, generation, node_ms, time.monotonic()
+        prepared = time.monotonic()
+        # the first stage as this thread waited for it: the registrar's source_* stages plus any hand-over
+        node_ms['node_prepare'] = (prepared - start) * 1e3 - node_ms['node_convert']
+        return msg, scan, received, generation, node_ms, prepared
 
     def _prepare(self, points):
         """Registrar.prepare, in the preparation process when there is one; if that process fails, here from
@@ -327,7 +330,9 @@ class RegisterNode(Node):
             self._odometry_generation = generation
             self._previous_step_stamp = None
         stamp = stamp_seconds(msg.header.stamp)
+        begun = time.monotonic()
         step = self._odometry.add(scan, stamp)
+        node_ms['node_register'] = (time.monotonic() - begun) * 1e3
         if generation != self._generation:  # ~/reset came while this scan was registered
             return
         self.stats.count('processed')
