@@ -52,6 +52,7 @@ weight_decay: 0.0001
 halve_every: 40000
 checkpoint_minutes: 4
 val_every: 500
+keep_exports: true   # the shipped file averages the exports of steps 2,000-4,500 (ptt average)
 log_every: 20
 workers: 1
 threads: 1   # main process; the data worker takes the other core (2 threads with a busy worker spin-wait)

@@ -51,6 +51,17 @@ def test_validation_reports_registration_metrics(tmp_path):
     assert 0.0 <= metrics['odom_RR'] <= 1.0
 
 
+def test_keep_exports_keeps_every_validation_export(tmp_path):
+    trainer = Trainer(load_train_config(write_config(tmp_path, 'keep', val_every=1, keep_exports=True)))
+    trainer.run(max_steps=2)
+    exports = sorted(p.name for p in (tmp_path / 'keep' / 'exports').glob('*.pt'))
+    assert exports == ['step1.pt', 'step2.pt']
+    assert load_weights(tmp_path / 'keep' / 'exports' / 'step2.pt') is not None
+    plain = Trainer(load_train_config(write_config(tmp_path, 'plain', val_every=1)))
+    plain.run(max_steps=1)
+    assert (tmp_path / 'plain' / 'last.pt').is_file() and not (tmp_path / 'plain' / 'exports').exists()
+
+
 def test_ddp_gloo_two_processes(tmp_path):
     path = write_config(tmp_path, 'ddp')
     torchrun = Path(sys.executable).parent / 'torchrun'

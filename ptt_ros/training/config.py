@@ -43,6 +43,7 @@ class TrainConfig:
     grad_clip: float = 5.0
     checkpoint_minutes: float = 5.0
     val_every: int = 1000
+    keep_exports: bool = False            # also keep every validation export as out_dir/exports/step<N>.pt
     log_every: int = 20
     workers: int = 1
     threads: int = 2
