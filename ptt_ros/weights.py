@@ -77,8 +77,10 @@ def average_weights(paths) -> PointTreeTransformer:
     if len(paths) < 2:
         raise UserError('averaging needs at least two weights files')
     models = [load_weights(p) for p in paths]
+    # the loss weights only shape training (a fine-tune may change them); everything else must agree
+    network = lambda m: {k: v for k, v in m.cfg.to_dict().items() if not k.startswith('lambda_')}  # noqa: E731
     for path, model in zip(paths[1:], models[1:]):
-        if model.cfg.to_dict() != models[0].cfg.to_dict():
+        if network(model) != network(models[0]):
             raise UserError(f'{path}: a different model config from {paths[0]}; only exports of one model average')
     states = [m.state_dict() for m in models]
     mean = {k: sum(s[k].double() for s in states).div(len(states)).to(v.dtype) for k, v in states[0].items()}

@@ -141,6 +141,12 @@ def test_average_of_exports_is_their_mean_and_cli_errors_are_one_line(tmp_path):
     for key, value in mean.state_dict().items():
         assert torch.allclose(value, (sa[key] + sb[key]) / 2, atol=1e-6)
     assert not torch.allclose(mean.state_dict()['decoder.overlap.weight'], sa['decoder.overlap.weight'])
+    # a fine-tune's changed loss weights do not stop averaging
+    tuned = Trainer(load_train_config(write_config(tmp_path, 't', model=dict(TINY_MODEL, lambda_match=0.5)))).model
+    save_weights(tuned, tmp_path / 't.pt')
+    result = subprocess.run(cli + [str(tmp_path / 'a.pt'), str(tmp_path / 't.pt'), '--out', str(tmp_path / 'at.pt')],
+                            capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
     # a different config, an existing output, a single input: a one-line reason each, no traceback
     other = Trainer(load_train_config(write_config(tmp_path, 'c', model=dict(TINY_MODEL, d_model=16)))).model
     save_weights(other, tmp_path / 'c.pt')
