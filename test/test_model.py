@@ -19,6 +19,11 @@ def random_cloud(n, seed, extent=40.0):
     return pts
 
 
+def random_features(tree, d):
+    """Per tree layer (N_l, d) float64 standard normal features."""
+    return [torch.randn(len(c), d, dtype=torch.float64) for c in tree.coords]
+
+
 def random_rigid(seed):
     rng = np.random.default_rng(seed)
     q = rng.normal(size=4)
@@ -81,8 +86,8 @@ def test_pta_equals_full_attention_when_s_covers_all_keys(same):
     d = 32
     tx = build_tree(random_cloud(300, 1), 8.0, 3)
     ty = tx if same else build_tree(random_cloud(260, 2), 8.0, 3)
-    fx = [torch.randn(len(c), d, dtype=torch.float64) for c in tx.coords]
-    fy = fx if same else [torch.randn(len(c), d, dtype=torch.float64) for c in ty.coords]
+    fx = random_features(tx, d)
+    fy = fx if same else random_features(ty, d)
     s = max(len(c) for c in tx.coords + ty.coords)
     pta = PointTreeAttention(d, 4, top_s=s, mode='pta').double()
     full = PointTreeAttention(d, 4, top_s=s, mode='full').double()
@@ -102,8 +107,8 @@ def test_densest_pta_layer_is_plain_attention_of_guided_features():
     torch.manual_seed(1)
     d = 16
     tx, ty = build_tree(random_cloud(120, 3), 8.0, 2), build_tree(random_cloud(100, 4), 8.0, 2)
-    fx = [torch.randn(len(c), d, dtype=torch.float64) for c in tx.coords]
-    fy = [torch.randn(len(c), d, dtype=torch.float64) for c in ty.coords]
+    fx = random_features(tx, d)
+    fy = random_features(ty, d)
     pta = PointTreeAttention(d, 2, top_s=1000).double()
     out_x, _ = pta(tx, fx, ty, fy)
     mha = pta.mha
@@ -126,8 +131,8 @@ def test_dense_masked_layers_equal_the_grouped_ones(cross, monkeypatch):
     torch.manual_seed(2)
     d = 32
     tx, ty = build_tree(random_cloud(300, 5), 8.0, 3), build_tree(random_cloud(240, 6), 8.0, 3)
-    fx = [torch.randn(len(c), d, dtype=torch.float64) for c in tx.coords]
-    fy = [torch.randn(len(c), d, dtype=torch.float64) for c in ty.coords]
+    fx = random_features(tx, d)
+    fy = random_features(ty, d)
     pta = PointTreeAttention(d, 4, top_s=3).double()
     monkeypatch.setattr(attention, 'DENSE_LIMIT', 0)
     grouped = pta(tx, fx, ty, fy, cross=cross)

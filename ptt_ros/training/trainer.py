@@ -221,10 +221,10 @@ class Trainer:
         with open(self.out / 'val.log', 'a') as handle:
             handle.write(f'step={self.step} wall_s={self.wall:.0f} {line}\n')
         score = (metrics.get('odom_RR') or 0) + (metrics.get('global_RR') or 0)
-        save_weights(self.model, self.out / 'last.pt', extra=dict(step=self.step, validation=metrics))
+        card = dict(step=self.step, validation=metrics)
+        save_weights(self.model, self.out / 'last.pt', extra=card)
         if self.cfg.keep_exports:   # material for `ptt average`
-            save_weights(self.model, self.out / 'exports' / f'step{self.step}.pt',
-                         extra=dict(step=self.step, validation=metrics))
+            save_weights(self.model, self.out / 'exports' / f'step{self.step}.pt', extra=card)
         if self.best is None or score >= self.best:
             self.best = score
-            save_weights(self.model, self.out / 'best.pt', extra=dict(step=self.step, validation=metrics))
+            save_weights(self.model, self.out / 'best.pt', extra=card)
