@@ -155,3 +155,26 @@ def test_average_of_exports_is_their_mean_and_cli_errors_are_one_line(tmp_path):
                          ([tmp_path / 'a.pt', '--out', tmp_path / 'y.pt'], 'at least two')):
         result = subprocess.run(cli + [str(x) for x in args], capture_output=True, text=True)
         assert result.returncode == 2 and reason in result.stderr and 'Traceback' not in result.stderr
+
+
+def test_prealigned_pairs_are_the_ground_truth_up_to_a_small_error():
+    """prealign_prob 1: every non-global source arrives moved into the target's frame up to the small error
+    (translation <= prealign_m, yaw <= prealign_deg), and T still maps it onto the target."""
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+    from ptt_ros.data.pairs import transform_points
+    from ptt_ros.model.config import PTTConfig
+    from ptt_ros.training.config import DataConfig
+    from ptt_ros.training.data import TrainPairs, resolve_sources
+    sequences = resolve_sources([{'kitti': str(shared_data('kitti07_first4'))}], 'unused')
+    plain = DataConfig(max_offset=3, global_prob=0.0, dropout=0.0, jitter_m=0.0, pair_yaw_deg=0.0)
+    aligned = DataConfig(max_offset=3, global_prob=0.0, dropout=0.0, jitter_m=0.0, pair_yaw_deg=0.0, prealign_prob=1.0,
+                         prealign_m=0.8, prealign_deg=2.0)
+    for k in range(4):
+        src0, _, T0, info0 = TrainPairs(sequences, plain, PTTConfig.cpu(), seed=0).sample(k)
+        src, tgt, T, info = TrainPairs(sequences, aligned, PTTConfig.cpu(), seed=0).sample(k)
+        assert (info['i'], info['j']) == (info0['i'], info0['j'])
+        assert np.linalg.norm(T[:3, 3]) <= 0.8 + 1e-6
+        assert np.degrees(np.linalg.norm(Rotation.from_matrix(T[:3, :3]).as_rotvec())) <= 2.0 + 0.6
+        # both samples put the same raw points at the same place in the target frame
+        np.testing.assert_allclose(transform_points(src[:, :3], T), transform_points(src0[:, :3], T0), atol=1e-3)

@@ -22,6 +22,10 @@ class DataConfig:
     translation_m: float = 10.0
     small_yaw_deg: float = 10.0           # yaw jitter of the other pairs
     pair_yaw_deg: float = 180.0           # both scans turned together about the up axis (0: keep the vehicle frame)
+    prealign_prob: float = 0.0            # share of pairs (of the non-global ones) whose source is first moved by
+    #                                       the ground truth and a small error: what the Registrar's later passes see
+    prealign_m: float = 1.0               # that error: translation up to this (m), yaw up to prealign_deg
+    prealign_deg: float = 3.0
     jitter_m: float = 0.01
     dropout: float = 0.2                  # max share of points dropped per scan
     val_offset: int = 10

@@ -104,6 +104,10 @@ class TrainPairs(torch.utils.data.Dataset):
             is_global = rng.random() < d.global_prob
             if is_global:
                 M = random_motion(rng, d.yaw_deg, d.tilt_deg, d.translation_m)
+            elif d.prealign_prob > 0 and rng.random() < d.prealign_prob:
+                # the source already in the target's frame up to a small error E: T becomes E^-1, and the
+                # sensor origins differ by the whole motion (the view difference stays, the offset goes)
+                M = random_motion(rng, d.prealign_deg, 0.5, d.prealign_m) @ T
             else:
                 M = random_motion(rng, d.small_yaw_deg, 1.0, 0.5)
             src = moved(M, src)
