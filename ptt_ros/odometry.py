@@ -64,6 +64,7 @@ class ScanOdometry:
         self._stamp = None
         self._last_motion = np.eye(4)  # previous scan <- last scan
         self._last_dt = None
+        self._version = getattr(self, '_version', 0) + 1   # changes with every add() and reset()
 
     def _predict(self, stamp):
         """Constant-velocity guess of world <- current from the last motion, scaled to the time since the last scan."""
@@ -72,9 +73,20 @@ class ScanOdometry:
             factor = (stamp - self._stamp) / self._last_dt
         return self._pose @ scale_motion(self._last_motion, factor)
 
-    def add(self, points, stamp=None):
+    def prior(self, stamp=None):
+        """(keyframe PreparedScan, keyframe <- current initial guess (4, 4), state version) that add() at `stamp`
+        would use, or None before the first scan. Lets a caller refine the guess with
+        `Registrar.refine_gicp` before the scan is prepared, and hand the result to add() as `refined_prior`."""
+        if self._keyframe is None:
+            return None
+        return self._keyframe, np.linalg.inv(self._keyframe_pose) @ self._predict(stamp), self._version
+
+    def add(self, points, stamp=None, refined_prior=None):
         """Register scan `points` ((N, 3) or (N, 4) float, or the PreparedScan of `Registrar.prepare`) taken at
         `stamp` (seconds) and return its OdometryStep.
+
+        refined_prior, optional: (version, T, inlier ratio, ms), `Registrar.refine_gicp` of this scan from the
+        guess that `prior(stamp)` gave at state `version`; ignored when the state has changed since.
 
         Raises ValueError (from Registrar.prepare) when too few points remain after preprocessing; the odometry
         state is then unchanged.
@@ -83,14 +95,20 @@ class ScanOdometry:
         scan = points if isinstance(points, PreparedScan) else self.registrar.prepare(points)
         if self._keyframe is None:
             self._keyframe, self._keyframe_pose, self._pose, self._stamp = scan, np.eye(4), np.eye(4), stamp
+            self._version += 1
             return OdometryStep(np.eye(4), np.eye(4), None, fallback=False, keyframe=True, stamp=stamp)
 
         predicted = self._predict(stamp)
         initial = np.linalg.inv(self._keyframe_pose) @ predicted  # keyframe <- current
-        result = self.registrar.register_prepared(scan, self._keyframe, initial=initial)
+        refined = None
+        if refined_prior is not None and refined_prior[0] == self._version:
+            refined = tuple(refined_prior[1:])
+        result = self.registrar.register_prepared(scan, self._keyframe, initial=initial, refined_initial=refined)
+        self._version += 1
         fallback = not result.success
         if fallback:
-            key_current, _ = self.registrar.refine_gicp(scan, self._keyframe, initial)
+            key_current = refined[0] if refined is not None else \
+                self.registrar.refine_gicp(scan, self._keyframe, initial)[0]
         else:
             key_current = np.asarray(result.transform, dtype=np.float64)
         result.fallback = fallback

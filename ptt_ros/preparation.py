@@ -28,9 +28,14 @@ class PreparationProcess:
     """One child process that runs `Registrar.prepare` with registrar options `options` (the keyword arguments
     of Registrar.from_pretrained; the child loads the same weights, on the CPU). `prepare(points)` blocks the
     calling thread, not the interpreter. Raises ValueError as Registrar.prepare does (too few points), and
-    PreparationError when the child fails."""
+    PreparationError when the child fails.
 
-    def __init__(self, options: dict, torch_threads: int = 1, device='cpu'):
+    The child's pyramid runs on `pyramid_threads` threads. Measured in register_node on 2 cores
+    (bench/node_latency.py): with 2 threads instead of 1 the child's pyramid was no faster (31 ms a simulated
+    HDL-64E scan either way) and the other process's network was slower (49 against 44 ms); PTT + GICP latency
+    139 against 128 ms."""
+
+    def __init__(self, options: dict, torch_threads: int = 1, device='cpu', pyramid_threads: int = 1):
         self._device = device
         self._lock = threading.Lock()
         to_child_r, to_child_w = os.pipe()
@@ -47,16 +52,23 @@ class PreparationProcess:
         self._send = Connection(to_child_w, readable=False)
         self._receive = Connection(from_child_r, writable=False)
         try:
-            self._call('start', (dict(options, device='cpu'), torch_threads))
+            self._call('start', (dict(options, device='cpu', threads=pyramid_threads), torch_threads))
         except PreparationError:
             self.close()
             raise
 
-    def _call(self, kind, payload):
+    def _call(self, kind, payload, on_points=None):
+        """One request; the child's early ('points', preprocessed points) message goes to on_points."""
         with self._lock:
             try:
                 self._send.send((kind, payload))
                 status, value = self._receive.recv()
+                if status == 'points':
+                    try:
+                        if on_points is not None:
+                            on_points(value)
+                    finally:   # the reply must be read whatever the callback did, or the next call gets it
+                        status, value = self._receive.recv()
             except (EOFError, OSError) as error:
                 raise PreparationError(f'the preparation process is gone (exit code {self._process.poll()})') \
                     from error
@@ -66,12 +78,13 @@ class PreparationProcess:
             raise PreparationError(f'preparation process: {status}: {value}')
         return value
 
-    def prepare(self, points: np.ndarray):
-        """points (N, >=3) float -> PreparedScan, as Registrar.prepare (without the backbone pyramid)."""
+    def prepare(self, points: np.ndarray, on_points=None):
+        """points (N, >=3) float -> PreparedScan, as Registrar.prepare (without the backbone pyramid); on_points is
+        called in this thread with the preprocessed points while the child goes on with the pyramid."""
         points = np.asarray(points)
         if points.ndim == 2 and points.shape[1] > 3:   # what the child needs, no more, through the pipe
             points = np.ascontiguousarray(points[:, :3])
-        return _rebuild(self._call('prepare', points), self._device)
+        return _rebuild(self._call('prepare', points, on_points), self._device)
 
     def close(self):
         for connection in (self._send, self._receive):
@@ -130,7 +143,8 @@ def _serve(read_fd: int, write_fd: int):
                 registrar = Registrar.from_pretrained(**options)
                 reply = ('ok', None)
             else:
-                reply = ('ok', _arrays(registrar.prepare(payload)))
+                early = lambda xyz: send.send(('points', xyz))  # noqa: E731
+                reply = ('ok', _arrays(registrar.prepare(payload, on_points=early)))
         except ValueError as error:
             reply = ('ValueError', str(error))
         except Exception as error:  # the parent decides; this process only reports

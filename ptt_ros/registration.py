@@ -51,6 +51,7 @@ class RegistrationResult:
     network_transform: np.ndarray = None
     hypothesis: str = 'decoder'
     refined: bool = False
+    reused_refinement: bool = False   # the GICP result came from register_prepared's `refined_initial`
     fallback: bool = False
     reason: str = ''
     timings_ms: dict = field(default_factory=dict)
@@ -160,24 +161,35 @@ class Registrar:
         return np.ascontiguousarray(xyz, dtype=np.float32)
 
     @torch.no_grad()
-    def prepare(self, points) -> PreparedScan:
+    def prepare(self, points, on_points=None) -> PreparedScan:
+        """points (N, >=3) -> PreparedScan. on_points, optional: called with the preprocessed points (K, 3) as soon
+        as they exist, before the pyramid and the backbone (the node starts GICP from its prior there)."""
         t0 = time.perf_counter()
         xyz = self.preprocess(points)
         if len(xyz) < 100:
             raise ValueError(f'too few points after preprocessing: {len(xyz)} (need 100)')
+        preprocess_ms = (time.perf_counter() - t0) * 1e3
+        if on_points is not None:
+            on_points(xyz)
         t1 = time.perf_counter()
         scan = prepare_scan(xyz, self.model.cfg, threads=self.threads).to(self.device)
         t2 = time.perf_counter()
         feats = self.model.embed(scan)
         t3 = time.perf_counter()
-        return PreparedScan(xyz, scan, feats, dict(preprocess=(t1 - t0) * 1e3, pyramid=(t2 - t1) * 1e3,
+        return PreparedScan(xyz, scan, feats, dict(preprocess=preprocess_ms, pyramid=(t2 - t1) * 1e3,
                                                     backbone=(t3 - t2) * 1e3))
 
-    def refine_gicp(self, source: PreparedScan, target: PreparedScan, initial: np.ndarray):
-        """GICP from `initial`, coarse then fine. Returns (T_target_source (4, 4), inlier ratio of the source)."""
+    def gicp_cloud(self, points: np.ndarray):
+        """Preprocessed points (N, 3) -> the (small_gicp.PointCloud, KdTree) that PreparedScan.gicp_cloud builds."""
+        res = max(self.pre.voxel_size, self.pre.gicp_resolution)
+        return small_gicp.preprocess_points(points.astype(np.float64), res, num_threads=self.threads)
+
+    def refine_gicp(self, source, target: PreparedScan, initial: np.ndarray):
+        """GICP from `initial`, coarse then fine. source: a PreparedScan, or the `gicp_cloud` of its points.
+        Returns (T_target_source (4, 4), inlier ratio of the source)."""
         res = max(self.pre.voxel_size, self.pre.gicp_resolution)
         tgt_cloud, tgt_tree = target.gicp_cloud(res, self.threads)
-        src_cloud, _ = source.gicp_cloud(res, self.threads)
+        src_cloud, _ = source if isinstance(source, tuple) else source.gicp_cloud(res, self.threads)
         T = np.asarray(initial, dtype=np.float64)
         for max_dist in (3.0, 0.75):   # a wide basin for coarse network poses, then fine
             result = small_gicp.align(tgt_cloud, src_cloud, tgt_tree, init_T_target_source=T,
@@ -187,11 +199,15 @@ class Registrar:
         return T, result.num_inliers / max(src_cloud.size(), 1)
 
     @torch.no_grad()
-    def register_prepared(self, source: PreparedScan, target: PreparedScan, initial=None) -> RegistrationResult:
+    def register_prepared(self, source: PreparedScan, target: PreparedScan, initial=None,
+                          refined_initial=None) -> RegistrationResult:
         """Registers prepared scans. `initial` (4, 4), optional: a prior pose (e.g. constant velocity) that competes
-        with the network's hypotheses on structure alignment; the network itself needs no guess."""
+        with the network's hypotheses on structure alignment; the network itself needs no guess.
+        refined_initial, optional: `refine_gicp(source, target, initial)`'s (T, inlier ratio, ms), computed
+        beforehand (the node runs it while the network's inputs are still being prepared); used, instead of
+        refining again, when the prior wins."""
         est = self._more_passes(source, target, self._estimate(source, target, initial))
-        return self._finish(source, target, est)
+        return self._finish(source, target, est, refined_initial)
 
     def _more_passes(self, source: PreparedScan, target: PreparedScan, est: '_Estimate') -> '_Estimate':
         """Runs the network `passes - 1` more times, each on the source moved by the current estimate (a nearly
@@ -262,17 +278,22 @@ class Registrar:
         radius = self.gates.align_radius or 2 * self.model.cfg.backbone.first_voxel
         return alignment_score(src_struct, tgt_tree, T, radius)
 
-    def _finish(self, source: PreparedScan, target: PreparedScan, est: '_Estimate') -> RegistrationResult:
+    def _finish(self, source: PreparedScan, target: PreparedScan, est: '_Estimate',
+                refined_initial=None) -> RegistrationResult:
         """GICP refinement (when enabled) of the chosen hypothesis, then the quality gates."""
         timings, out = est.timings, est.out
         T, confidence, refined, inliers, gicp_ratio = est.transform, est.confidence, False, est.inliers, None
         if self.refine == 'gicp':
             t2 = time.perf_counter()
-            T, gicp_ratio = self.refine_gicp(source, target, est.transform)
+            if est.hypothesis == 'prior' and refined_initial is not None:
+                T, gicp_ratio, gicp_ms = refined_initial
+            else:
+                T, gicp_ratio = self.refine_gicp(source, target, est.transform)
+                gicp_ms = (time.perf_counter() - t2) * 1e3
             refined = True
             inliers = int(round(gicp_ratio * len(source.points)))
             confidence = self._score(source, target, T)      # the final pose is what the gates judge
-            timings['gicp'] = (time.perf_counter() - t2) * 1e3
+            timings['gicp'] = gicp_ms
         success, reason = True, ''
         if confidence < self.gates.min_confidence:
             success, reason = False, f'low confidence {confidence:.2f}'
@@ -288,7 +309,8 @@ class Registrar:
             overlap_target=ov_y[target.scan.dense_of_first].cpu().numpy(),
             points_source=source.scan.first_points.cpu().numpy(),
             points_target=target.scan.first_points.cpu().numpy(),
-            network_transform=est.transform, hypothesis=est.hypothesis, refined=refined, reason=reason,
+            network_transform=est.transform, hypothesis=est.hypothesis, refined=refined,
+            reused_refinement=refined and est.hypothesis == 'prior' and refined_initial is not None, reason=reason,
             timings_ms=timings)
 
     def _feature_hypothesis(self, out):

@@ -86,6 +86,8 @@ def test_sequence_mode_follows_a_simulated_drive_and_resets(ros_domain_env, tmp_
         probe.wait_for(lambda: probe.latest_diagnostics().get('processed') == str(frames), 5, 'diagnostics')
         values = probe.latest_diagnostics()
         assert values['received'] == str(frames) and values['dropped'] == '0' and values['rejected'] == '0'
+        # the early GICP (preparation process only) is used at most once a registered scan, and only there
+        assert 0 <= int(values['early_gicp_used']) <= (frames - 1 if prepare_process else 0), values
 
         response = probe.call(Trigger, '/register_node/reset')
         assert response.success and 'reset' in response.message

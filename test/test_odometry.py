@@ -76,3 +76,30 @@ def test_accepted_registrations_chain_to_the_keyframe(drive, untrained):
 def test_negative_thresholds_are_refused(untrained):
     with pytest.raises(ValueError, match='keyframe'):
         ScanOdometry(object(), keyframe_distance=-1.0)
+
+
+def test_a_refined_prior_computed_beforehand_gives_the_same_poses(drive, untrained):
+    """What register_node does while a scan is prepared: GICP from prior() handed to add(). The poses equal those
+    of plain add(); a refinement from an older state (another scan came in between) is ignored."""
+    scans, sim = drive
+    registrar = Registrar.from_pretrained(untrained, device='cpu')
+    plain, early = ScanOdometry(registrar), ScanOdometry(registrar)
+    reused = 0
+    for i, scan in enumerate(scans):
+        expected = plain.add(scan, stamp=sim.times[i]).pose
+        prepared = registrar.prepare(scan)
+        refined = None
+        prior = early.prior(sim.times[i])
+        if prior is not None:
+            keyframe, initial, version = prior
+            T, ratio = registrar.refine_gicp(registrar.gicp_cloud(prepared.points), keyframe, initial)
+            refined = (version, T, ratio, 1.0)
+        step = early.add(prepared, stamp=sim.times[i], refined_prior=refined)
+        reused += bool(step.result is not None and step.result.reused_refinement)
+        np.testing.assert_allclose(step.pose, expected, atol=1e-6)
+    assert reused >= 1   # untrained, the network rarely beats the constant-velocity prior
+    stale = early.prior(sim.times[-1] + 0.1)
+    early.add(scans[0], stamp=sim.times[-1] + 0.1)
+    bogus = (stale[2], np.eye(4) * 2, 1.0, 1.0)      # a wrong "refinement" of a state that is gone
+    step = early.add(scans[1], stamp=sim.times[-1] + 0.2, refined_prior=bogus)
+    assert not step.result.reused_refinement and np.isfinite(step.pose).all()

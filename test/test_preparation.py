@@ -41,6 +41,21 @@ def test_the_child_prepares_what_the_registrar_would(child, scans):
     np.testing.assert_allclose(poses[0], poses[1], atol=1e-9)
 
 
+def test_the_child_hands_over_the_preprocessed_points_first(child, scans):
+    """on_points gets the points the PreparedScan will hold, before the reply; a failing callback loses no reply."""
+    seen = []
+    prepared = child.prepare(scans[2], on_points=seen.append)
+    assert len(seen) == 1
+    np.testing.assert_array_equal(seen[0], prepared.points)
+
+    def broken(points):
+        raise RuntimeError('callback bug')
+    with pytest.raises(RuntimeError, match='callback bug'):
+        child.prepare(scans[2], on_points=broken)
+    np.testing.assert_array_equal(child.prepare(scans[3]).points, Registrar.from_pretrained(
+        device='cpu').prepare(scans[3]).points)   # the protocol is still in step
+
+
 def test_the_childs_errors_reach_the_caller_and_it_keeps_working(child, scans):
     with pytest.raises(ValueError, match='too few points'):
         child.prepare(np.zeros((50, 3), dtype=np.float32))

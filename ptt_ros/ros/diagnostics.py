@@ -6,8 +6,8 @@ import numpy as np
 
 # failures: results the quality gates rejected; fallbacks: of those, sequence steps posed by constant velocity +
 # GICP; prior_wins: accepted steps where the constant-velocity prior aligned more structure than the network.
-COUNTERS = ('received', 'processed', 'dropped', 'rejected', 'failures', 'fallbacks', 'prior_wins', 'keyframes',
-            'unmatched', 'dds_lost', 'stamp_gaps', 'errors')
+COUNTERS = ('received', 'processed', 'dropped', 'rejected', 'failures', 'fallbacks', 'prior_wins', 'early_gicp_used',
+            'keyframes', 'unmatched', 'dds_lost', 'stamp_gaps', 'errors')
 
 
 class GapCounter:

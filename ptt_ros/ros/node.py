@@ -97,6 +97,7 @@ class RegisterNode(Node):
         self._gaps = {}                   # topic -> GapCounter
         self._matcher = PairMatcher(cfg.max_time_diff)
         self._odometry = ScanOdometry(self.registrar, cfg.keyframe_distance, cfg.keyframe_angle)
+        self._odometry_lock = threading.Lock()   # held by the second stage while it registers
         self._odometry_generation = 0
         self._previous_step_stamp = None
 
@@ -252,22 +253,47 @@ class RegisterNode(Node):
             return None
         # where a scan's time goes outside the registrar's own stages (diagnostics stage_ms_node_*)
         node_ms = dict(node_queued=(start - received) * 1e3, node_convert=(time.monotonic() - start) * 1e3)
+        early = {}
+        on_points = None
+        if self._preparer is not None and self.config.refine == 'gicp':
+            on_points = lambda xyz: self._early_gicp(xyz, stamp_seconds(msg.header.stamp), early)  # noqa: E731
         try:
-            scan = self._prepare(points)
+            scan = self._prepare(points, on_points)
         except ValueError as error:  # too few points left after preprocessing
             self._reject('too_few_points', str(error))
             return None
+        if 'cloud' in early and np.array_equal(early['points'], scan.points):
+            scan._gicp = early['cloud']
         prepared = time.monotonic()
         # the first stage as this thread waited for it: the registrar's source_* stages plus any hand-over
         node_ms['node_prepare'] = (prepared - start) * 1e3 - node_ms['node_convert']
-        return msg, scan, received, generation, node_ms, prepared
+        return msg, scan, received, generation, node_ms, prepared, early.get('refined')
 
-    def _prepare(self, points):
+    def _early_gicp(self, points, stamp, early):
+        """First stage, while the preparation process builds the network's inputs from `points` (the preprocessed
+        scan): GICP from the odometry's constant-velocity prior to the keyframe, into `early`. The second stage
+        uses it instead of refining again when the prior wins, which takes GICP off the scan's critical path.
+        Skipped while the second stage is busy: the prior is not known until it is done."""
+        if not self._odometry_lock.acquire(blocking=False):
+            return
+        try:
+            prior = self._odometry.prior(stamp)
+        finally:
+            self._odometry_lock.release()
+        if prior is None:
+            return
+        keyframe, initial, version = prior
+        begun = time.perf_counter()
+        cloud = self.registrar.gicp_cloud(points)
+        T, ratio = self.registrar.refine_gicp(cloud, keyframe, initial)
+        early.update(points=points, cloud=cloud, refined=(version, T, ratio, (time.perf_counter() - begun) * 1e3))
+
+    def _prepare(self, points, on_points=None):
         """Registrar.prepare, in the preparation process when there is one; if that process fails, here from
         then on."""
         if self._preparer is not None:
             try:
-                return self._preparer.prepare(points)
+                return self._preparer.prepare(points, on_points)
             except PreparationError as error:
                 if self._stopping:   # stop() closed the process under this scan
                     raise
@@ -320,19 +346,23 @@ class RegisterNode(Node):
         if item is not None:
             self._process_scan(*item)
 
-    def _process_scan(self, msg, scan, received, generation, node_ms, prepared):
-        """Sequence mode, second stage: registration to the keyframe, then the outputs."""
+    def _process_scan(self, msg, scan, received, generation, node_ms, prepared, refined_prior=None):
+        """Sequence mode, second stage: registration to the keyframe, then the outputs. refined_prior: the first
+        stage's early GICP (see _early_gicp), or None."""
         if generation != self._generation:
             return
         node_ms['node_handoff'] = (time.monotonic() - prepared) * 1e3
-        if self._odometry_generation != generation:
-            self._odometry.reset()
-            self._odometry_generation = generation
-            self._previous_step_stamp = None
         stamp = stamp_seconds(msg.header.stamp)
         begun = time.monotonic()
-        step = self._odometry.add(scan, stamp)
+        with self._odometry_lock:
+            if self._odometry_generation != generation:
+                self._odometry.reset()
+                self._odometry_generation = generation
+                self._previous_step_stamp = None
+            step = self._odometry.add(scan, stamp, refined_prior)
         node_ms['node_register'] = (time.monotonic() - begun) * 1e3
+        if step.result is not None and step.result.reused_refinement:
+            self.stats.count('early_gicp_used')
         if generation != self._generation:  # ~/reset came while this scan was registered
             return
         self.stats.count('processed')
