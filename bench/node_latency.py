@@ -7,7 +7,7 @@ median and p95, drops, the node's peak RSS, and the final position drift against
 Targets on 2 CPU threads: PTT + GICP median <= 100 ms with no drops, peak RSS <= 2 GB.
 
 Usage: .venv/bin/python bench/node_latency.py [--frames 100] [--sensor hdl64] [--seed 1] [--weights PATH]
-       [--device cpu] [--threads 1] [--gicp-threads 2] [--no-pipeline] [--json PATH]
+       [--device cpu] [--threads 1] [--gicp-threads 2] [--no-pipeline] [--rate HZ] [--json PATH]
 """
 import argparse
 import json
@@ -190,6 +190,9 @@ def main():
                         help="the node's prepare_process parameter off (the pipeline's first stage on a thread)")
     parser.add_argument('--threads', type=int, default=1, help="the node's threads parameter (torch)")
     parser.add_argument('--gicp-threads', type=int, default=2, help="the node's gicp_threads parameter")
+    parser.add_argument('--rate', type=float, default=0.0,
+                        help="publishing rate (Hz); 0: the sensor's (10 Hz). Slower rates show the per-scan cost "
+                             "without one scan's work overlapping the next's")
     parser.add_argument('--json', default=None, help='write the results to this JSON file')
     parser.add_argument('--log-dir', default='/tmp/node_latency', help='where the node logs go')
     args = parser.parse_args()
@@ -208,7 +211,7 @@ def main():
     print(f'simulated {args.frames} {args.sensor} scans ({points:.0f} points, {len(messages[0].data) / 1e6:.1f} MB '
           f'each) in {time.perf_counter() - t0:.1f} s; load average {os.getloadavg()[0]:.2f}', flush=True)
 
-    rate = sim.sensor.rate_hz
+    rate = args.rate or sim.sensor.rate_hz
     common = dict(weights=args.weights or '""', device=args.device, queue_size=1, input_topic='/points',
                   diagnostics_period=0.2, threads=args.threads, gicp_threads=args.gicp_threads,
                   pipeline='true' if args.pipeline else 'false',
