@@ -29,13 +29,9 @@ class PreparationProcess:
     of Registrar.from_pretrained; the child loads the same weights, on the CPU). `prepare(points)` blocks the
     calling thread, not the interpreter. Raises ValueError as Registrar.prepare does (too few points), and
     PreparationError when the child fails.
+    """
 
-    The child's pyramid runs on `pyramid_threads` threads. Measured in register_node on 2 cores
-    (bench/node_latency.py): with 2 threads instead of 1 the child's pyramid was no faster (31 ms a simulated
-    HDL-64E scan either way) and the other process's network was slower (49 against 44 ms); PTT + GICP latency
-    139 against 128 ms."""
-
-    def __init__(self, options: dict, torch_threads: int = 1, device='cpu', pyramid_threads: int = 1):
+    def __init__(self, options: dict, torch_threads: int = 1, device='cpu'):
         self._device = device
         self._lock = threading.Lock()
         to_child_r, to_child_w = os.pipe()
@@ -52,7 +48,7 @@ class PreparationProcess:
         self._send = Connection(to_child_w, readable=False)
         self._receive = Connection(from_child_r, writable=False)
         try:
-            self._call('start', (dict(options, device='cpu', threads=pyramid_threads), torch_threads))
+            self._call('start', (dict(options, device='cpu'), torch_threads))
         except PreparationError:
             self.close()
             raise
@@ -80,7 +76,7 @@ class PreparationProcess:
 
     def prepare(self, points: np.ndarray, on_points=None):
         """points (N, >=3) float -> PreparedScan, as Registrar.prepare (without the backbone pyramid); on_points is
-        called in this thread with the preprocessed points while the child goes on with the pyramid."""
+        called in this thread with the preprocessed points while the child goes on with the backbone."""
         points = np.asarray(points)
         if points.ndim == 2 and points.shape[1] > 3:   # what the child needs, no more, through the pipe
             points = np.ascontiguousarray(points[:, :3])

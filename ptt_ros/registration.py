@@ -162,21 +162,23 @@ class Registrar:
 
     @torch.no_grad()
     def prepare(self, points, on_points=None) -> PreparedScan:
-        """points (N, >=3) -> PreparedScan. on_points, optional: called with the preprocessed points (K, 3) as soon
-        as they exist, before the pyramid and the backbone (the node starts GICP from its prior there)."""
+        """points (N, >=3) -> PreparedScan. on_points, optional: called with the preprocessed points (K, 3) between
+        the pyramid and the backbone. register_node's preparation process sends them there, and the node runs GICP
+        from its prior while the backbone runs: on 2 cores, GICP (2 threads) during the pyramid (2 threads) slowed
+        both (PTT + GICP latency 128 ms with a 1-thread pyramid, against 102 ms this way, bench/node_latency.py)."""
         t0 = time.perf_counter()
         xyz = self.preprocess(points)
         if len(xyz) < 100:
             raise ValueError(f'too few points after preprocessing: {len(xyz)} (need 100)')
-        preprocess_ms = (time.perf_counter() - t0) * 1e3
-        if on_points is not None:
-            on_points(xyz)
         t1 = time.perf_counter()
         scan = prepare_scan(xyz, self.model.cfg, threads=self.threads).to(self.device)
+        pyramid_ms = (time.perf_counter() - t1) * 1e3
+        if on_points is not None:
+            on_points(xyz)
         t2 = time.perf_counter()
         feats = self.model.embed(scan)
         t3 = time.perf_counter()
-        return PreparedScan(xyz, scan, feats, dict(preprocess=preprocess_ms, pyramid=(t2 - t1) * 1e3,
+        return PreparedScan(xyz, scan, feats, dict(preprocess=(t1 - t0) * 1e3, pyramid=pyramid_ms,
                                                     backbone=(t3 - t2) * 1e3))
 
     def gicp_cloud(self, points: np.ndarray):

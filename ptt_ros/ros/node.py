@@ -270,8 +270,8 @@ class RegisterNode(Node):
         return msg, scan, received, generation, node_ms, prepared, early.get('refined')
 
     def _early_gicp(self, points, stamp, early):
-        """First stage, while the preparation process builds the network's inputs from `points` (the preprocessed
-        scan): GICP from the odometry's constant-velocity prior to the keyframe, into `early`. The second stage
+        """First stage, while the preparation process runs the backbone on `points` (the preprocessed scan): GICP
+        from the odometry's constant-velocity prior to the keyframe, into `early`. The second stage
         uses it instead of refining again when the prior wins, which takes GICP off the scan's critical path.
         Skipped while the second stage is busy: the prior is not known until it is done."""
         if not self._odometry_lock.acquire(blocking=False):
