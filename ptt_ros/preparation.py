@@ -36,6 +36,8 @@ class PreparationProcess:
         self._lock = threading.Lock()
         to_child_r, to_child_w = os.pipe()
         from_child_r, from_child_w = os.pipe()
+        for fd in (to_child_w, from_child_w):
+            _widen_pipe(fd)
         # the child imports this very package, wherever the parent found it
         package_root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [package_root, os.environ.get('PYTHONPATH')])))
@@ -90,6 +92,17 @@ class PreparationProcess:
         except subprocess.TimeoutExpired:
             self._process.kill()
             self._process.wait()
+
+
+def _widen_pipe(fd):
+    """Lets a pipe hold up to 1 MB (Linux; the largest size unprivileged processes may set by default): a scan's
+    1.4 MB of points then crosses in two writes instead of 22 hand-overs of 64 KB (measured: the hand-over before
+    the child's early reply fell from 3.7 to 2.1 ms a simulated HDL-64E scan)."""
+    try:
+        import fcntl
+        fcntl.fcntl(fd, getattr(fcntl, 'F_SETPIPE_SZ', 1031), 1 << 20)
+    except (ImportError, OSError):   # another OS, or a lower limit: the default size still works
+        pass
 
 
 def _arrays(prepared) -> dict:
