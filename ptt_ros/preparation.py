@@ -15,6 +15,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from multiprocessing.connection import Connection
 
 import numpy as np
@@ -32,8 +33,10 @@ class PreparationProcess:
     """
 
     def __init__(self, options: dict, torch_threads: int = 1, device='cpu'):
+        from ptt_ros.registration import Preprocessing   # no torch at import time (see _rebuild)
         self._device = device
         self._lock = threading.Lock()
+        self._pre = Preprocessing.from_options(options)
         to_child_r, to_child_w = os.pipe()
         from_child_r, from_child_w = os.pipe()
         for fd in (to_child_w, from_child_w):
@@ -55,11 +58,21 @@ class PreparationProcess:
             self.close()
             raise
 
-    def _call(self, kind, payload, on_points=None):
-        """One request; the child's early ('points', preprocessed points) message goes to on_points."""
+    def _call(self, kind, payload, on_points=None, then=None):
+        """One request. then, optional: computed here once the request is sent, and sent after it as ('half',
+        value) (None when it failed; the child then answers with an error). The child's early ('points',
+        preprocessed points) message goes to on_points."""
         with self._lock:
             try:
                 self._send.send((kind, payload))
+                if then is not None:
+                    try:
+                        extra = then()
+                    except BaseException:
+                        self._send.send(('half', None))
+                        self._receive.recv()   # the child's error reply: the next call must not get it
+                        raise
+                    self._send.send(('half', extra))
                 status, value = self._receive.recv()
                 if status == 'points':
                     try:
@@ -79,10 +92,9 @@ class PreparationProcess:
     def prepare(self, points: np.ndarray, on_points=None):
         """points (N, >=3) float -> PreparedScan, as Registrar.prepare (without the backbone pyramid); on_points is
         called in this thread with the preprocessed points while the child goes on with the backbone."""
-        points = np.asarray(points)
-        if points.ndim == 2 and points.shape[1] > 3:   # what the child needs, no more, through the pipe
-            points = np.ascontiguousarray(points[:, :3])
-        return _rebuild(self._call('prepare', points, on_points), self._device)
+        # the child grids the half with x >= 0 while this thread grids the other (Preprocessing.split)
+        west, east = self._pre.split(points)
+        return _rebuild(self._call('prepare', east, on_points, then=lambda: self._pre.half(west)), self._device)
 
     def close(self):
         for connection in (self._send, self._receive):
@@ -134,7 +146,8 @@ def _rebuild(arrays, device):
 
 
 def _serve(read_fd: int, write_fd: int):
-    """The child's loop: ('start', (options, threads)) once, then ('prepare', points) until the pipe closes."""
+    """The child's loop: ('start', (options, threads)) once, then ('prepare', east half of a scan) and ('half',
+    the caller's grid of the west half) until the pipe closes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     receive, send = Connection(read_fd, writable=False), Connection(write_fd, readable=False)
     registrar = None
@@ -151,9 +164,17 @@ def _serve(read_fd: int, write_fd: int):
                 torch.set_num_threads(threads)
                 registrar = Registrar.from_pretrained(**options)
                 reply = ('ok', None)
-            else:
+            else:   # 'prepare': payload is the half of the scan with x >= 0; the caller's grid of the other follows
+                started = time.perf_counter()
+                try:
+                    east = registrar.pre.half(payload)
+                finally:   # read whatever happened, so that the next request is a request
+                    _, west = receive.recv()
+                if west is None:
+                    raise RuntimeError('the caller could not preprocess its half of the scan')
                 early = lambda xyz: send.send(('points', xyz))  # noqa: E731
-                reply = ('ok', _arrays(registrar.prepare(payload, on_points=early)))
+                xyz = registrar.pre.merge(west, east)
+                reply = ('ok', _arrays(registrar.prepare_preprocessed(xyz, on_points=early, started=started)))
         except ValueError as error:
             reply = ('ValueError', str(error))
         except Exception as error:  # the parent decides; this process only reports

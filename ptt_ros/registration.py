@@ -96,6 +96,53 @@ class Preprocessing:
             raise UserError(f'invalid preprocessing {self}: need voxel_size >= 0, 0 <= min_range < max_range, '
                             f'max_points >= 100, gicp_resolution > 0')
 
+    @classmethod
+    def from_options(cls, options: dict) -> 'Preprocessing':
+        """The preprocessing of Registrar.from_pretrained(**options)."""
+        return cls(**{k: options[k] for k in cls.__dataclass_fields__ if k in options})
+
+    # The scan is processed as two halves, x < 0 and x >= 0. A voxel never straddles x = 0 (small_gicp's cells
+    # start at multiples of the voxel size), so the halves' grids together are the whole scan's grid, and the
+    # preparation process grids one half while register_node grids the other (about 3.5 ms each, instead of 7).
+    @staticmethod
+    def split(points):
+        """(N, >=3) array -> (west (N_w, 3), east (N_e, 3)) float32, the points with x < 0 and the others."""
+        pts = np.asarray(points)
+        if pts.ndim != 2 or pts.shape[1] < 3:
+            raise ValueError(f'expected an (N, 3) or (N, 4) array, got shape {pts.shape}')
+        xyz = pts[:, :3].astype(np.float32, copy=False)
+        west = xyz[:, 0] < 0
+        return xyz[west], xyz[~west]
+
+    def half(self, xyz: np.ndarray) -> np.ndarray:
+        """One half of split(): (N, 3) float32 -> (K, 3) float32, finite, in range, on the voxel grid."""
+        # a non-finite coordinate makes the range NaN or inf: one cheap test on r instead of one on every coordinate
+        r = np.sqrt(np.einsum('ij,ij->i', xyz, xyz))
+        keep = np.isfinite(r) & (r >= self.min_range) & (r <= self.max_range)
+        if not keep.all():
+            xyz = xyz[keep]
+        if self.voxel_size > 0 and len(xyz):
+            # small_gicp's grid gives the same barycentres as model.pyramid.grid_subsample (up to float32
+            # rounding) in half the time (7 instead of 14 ms for 115k points). One thread: with more, a voxel
+            # split between threads comes out twice (8,578 instead of 8,534 points on a simulated HDL-32E scan)
+            # and the order changes from run to run
+            grid = small_gicp.voxelgrid_sampling(xyz.astype(np.float64), self.voxel_size, num_threads=1)
+            xyz = grid.points()[:, :3].astype(np.float32)
+        return np.ascontiguousarray(xyz, dtype=np.float32)
+
+    def merge(self, west: np.ndarray, east: np.ndarray) -> np.ndarray:
+        """The halves' points (west first) -> (K, 3) float32, at most max_points (a seeded random subset)."""
+        xyz = np.concatenate([west, east])
+        if len(xyz) > self.max_points:
+            keep = np.random.default_rng(0).choice(len(xyz), self.max_points, replace=False)
+            xyz = xyz[np.sort(keep)]
+        return np.ascontiguousarray(xyz, dtype=np.float32)
+
+    def apply(self, points) -> np.ndarray:
+        """(N, >=3) array -> (K, 3) float32: finite, in range, on the voxel grid, at most max_points."""
+        west, east = self.split(points)
+        return self.merge(self.half(west), self.half(east))
+
 
 @dataclass
 class Gates:
@@ -141,24 +188,7 @@ class Registrar:
     # ---- stages ----------------------------------------------------------------------------------------
     def preprocess(self, points) -> np.ndarray:
         """(N, >=3) array -> (K, 3) float32: finite, in range, on the voxel grid, at most max_points."""
-        pts = np.asarray(points)
-        if pts.ndim != 2 or pts.shape[1] < 3:
-            raise ValueError(f'expected an (N, 3) or (N, 4) array, got shape {pts.shape}')
-        xyz = pts[:, :3].astype(np.float32, copy=False)
-        # a non-finite coordinate makes the range NaN or inf: one cheap test on r instead of one on every coordinate
-        r = np.sqrt(np.einsum('ij,ij->i', xyz, xyz))
-        xyz = xyz[np.isfinite(r) & (r >= self.pre.min_range) & (r <= self.pre.max_range)]
-        if self.pre.voxel_size > 0 and len(xyz):
-            # small_gicp's grid gives the same barycentres as model.pyramid.grid_subsample (up to float32
-            # rounding) in half the time (7 instead of 14 ms for 115k points). One thread: with more, a voxel
-            # split between threads comes out twice (8,578 instead of 8,534 points on a simulated HDL-32E scan)
-            # and the order changes from run to run
-            grid = small_gicp.voxelgrid_sampling(xyz.astype(np.float64), self.pre.voxel_size, num_threads=1)
-            xyz = grid.points()[:, :3].astype(np.float32)
-        if len(xyz) > self.pre.max_points:
-            keep = np.random.default_rng(0).choice(len(xyz), self.pre.max_points, replace=False)
-            xyz = xyz[np.sort(keep)]
-        return np.ascontiguousarray(xyz, dtype=np.float32)
+        return self.pre.apply(points)
 
     @torch.no_grad()
     def prepare(self, points, on_points=None) -> PreparedScan:
@@ -167,7 +197,13 @@ class Registrar:
         from its prior while the backbone runs: on 2 cores, GICP (2 threads) during the pyramid (2 threads) slowed
         both (PTT + GICP latency 128 ms with a 1-thread pyramid, against 102 ms this way, bench/node_latency.py)."""
         t0 = time.perf_counter()
-        xyz = self.preprocess(points)
+        return self.prepare_preprocessed(self.preprocess(points), on_points, t0)
+
+    @torch.no_grad()
+    def prepare_preprocessed(self, xyz: np.ndarray, on_points=None, started=None) -> PreparedScan:
+        """prepare() from preprocess()'s points (K, 3) float32; `started` (perf_counter) is when preprocessing
+        began, for its timing."""
+        t0 = time.perf_counter() if started is None else started
         if len(xyz) < 100:
             raise ValueError(f'too few points after preprocessing: {len(xyz)} (need 100)')
         t1 = time.perf_counter()

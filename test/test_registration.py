@@ -99,6 +99,22 @@ def test_preprocessing_drops_nonfinite_and_out_of_range_points(registrar):
     assert out.shape[1] == 3 and len(out) <= 5000 - 30
 
 
+def test_the_two_halves_grid_the_scan_as_one_grid(registrar):
+    """Preprocessing grids x < 0 and x >= 0 apart (the node's two processes each take one): no voxel straddles
+    x = 0, so the points are those of one grid over the whole scan, voxels at x = 0 included."""
+    import small_gicp
+    rng = np.random.default_rng(1)
+    pts = rng.uniform(-20, 20, (20000, 3)).astype(np.float32)
+    pts[:3000, 0] = rng.uniform(-0.3, 0.3, 3000)          # a crowd on both sides of the split
+    pts[3000:3100, 0] = 0.0
+    pts[3100:3200, 0] = -0.0
+    out = registrar.preprocess(pts)
+    whole = small_gicp.voxelgrid_sampling(pts.astype(np.float64), registrar.pre.voxel_size, num_threads=1)
+    whole = whole.points()[:, :3].astype(np.float32)
+    assert out.shape == whole.shape
+    np.testing.assert_array_equal(out[np.lexsort(out.T)], whole[np.lexsort(whole.T)])
+
+
 def test_bad_input_is_a_clear_error(registrar):
     with pytest.raises(ValueError, match='shape'):
         registrar.register(np.zeros((100, 2)), np.zeros((100, 3)))
