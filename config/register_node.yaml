@@ -63,7 +63,8 @@ register_node:
     # scan costs the slower stage, not both
     pipeline: true
     # with pipeline on the CPU: the preparing stage runs in a child process, so the two stages do not share one
-    # interpreter lock (false: a second thread)
+    # interpreter lock (false: a second thread). The node then grids half of each scan itself and runs GICP from
+    # the prior while the child runs the backbone
     prepare_process: true
     # sequence mode: broadcast odom_frame -> base_frame on /tf (needs tf2_msgs); turn off where another node owns
     # that transform

@@ -68,7 +68,9 @@ PARAMETERS = (
     Spec('pipeline', True, 'sequence mode: prepare the next scan (preprocessing, backbone) while the current one is '
                            'registered, so that a scan costs the slower stage, not both'),
     Spec('prepare_process', True, 'with pipeline on the CPU: the preparing stage runs in a child process, so the two '
-                                  'stages do not share one interpreter lock (false: a second thread)'),
+                                  'stages do not share one interpreter lock (false: a second thread). The node then '
+                                  'grids half of each scan itself and runs GICP from the prior while the child runs '
+                                  'the backbone'),
     Spec('publish_tf', True, 'sequence mode: broadcast odom_frame -> base_frame on /tf (needs tf2_msgs); turn off '
                              'where another node owns that transform'),
     Spec('diagnostics_period', 1.0, 'seconds between /diagnostics messages', minimum=0.0, exclusive=True),
