@@ -21,6 +21,10 @@ from ptt_ros.training.data import rotation
 from ptt_ros.weights import load_weights
 
 REFINE_MODES = ('none', 'gicp')
+# a hypothesis this close (m, deg) to an already refined pose refines to that pose: GICP's first stage gathers
+# correspondences within 3 m. Measured on 59 scans of a simulated HDL-64E drive, the 12 where the network's pose
+# won lay 0.45 m (at most 0.82 m) / 0.22 deg from the refined prior, and GICP from them ended within 2e-6 m of it
+REUSE_RADIUS = (1.0, 2.0)
 RETRY_HEADINGS = 6   # heading search: how many of the best headings may get the extra passes
 
 
@@ -243,7 +247,7 @@ class Registrar:
         with the network's hypotheses on structure alignment; the network itself needs no guess.
         refined_initial, optional: `refine_gicp(source, target, initial)`'s (T, inlier ratio, ms), computed
         beforehand (the node runs it while the network's inputs are still being prepared); used, instead of
-        refining again, when the prior wins."""
+        refining again, when the prior wins or the chosen hypothesis lies within REUSE_RADIUS of its T."""
         est = self._more_passes(source, target, self._estimate(source, target, initial))
         return self._finish(source, target, est, refined_initial)
 
@@ -321,9 +325,12 @@ class Registrar:
         """GICP refinement (when enabled) of the chosen hypothesis, then the quality gates."""
         timings, out = est.timings, est.out
         T, confidence, refined, inliers, gicp_ratio = est.transform, est.confidence, False, est.inliers, None
+        reuse = False
         if self.refine == 'gicp':
             t2 = time.perf_counter()
-            if est.hypothesis == 'prior' and refined_initial is not None:
+            reuse = refined_initial is not None and (
+                est.hypothesis == 'prior' or _within(est.transform, refined_initial[0], *REUSE_RADIUS))
+            if reuse:
                 T, gicp_ratio, gicp_ms = refined_initial
             else:
                 T, gicp_ratio = self.refine_gicp(source, target, est.transform)
@@ -348,7 +355,7 @@ class Registrar:
             points_source=source.scan.first_points.cpu().numpy(),
             points_target=target.scan.first_points.cpu().numpy(),
             network_transform=est.transform, hypothesis=est.hypothesis, refined=refined,
-            reused_refinement=refined and est.hypothesis == 'prior' and refined_initial is not None, reason=reason,
+            reused_refinement=refined and reuse, reason=reason,
             timings_ms=timings)
 
     def _feature_hypothesis(self, out):
@@ -410,6 +417,13 @@ class Registrar:
         once = sum(v for key, v in timings.items() if key.startswith('target_') or key in ('passes', 'gicp'))
         timings['total'] = network_ms + once   # every heading's source stages, the target's once
         return result
+
+
+def _within(A, B, metres, degrees) -> bool:
+    """Whether rigid motions A and B (4, 4) differ by less than `metres` and `degrees`."""
+    D = np.linalg.inv(A) @ B
+    angle = np.degrees(np.arccos(np.clip((np.trace(D[:3, :3]) - 1) / 2, -1.0, 1.0)))
+    return bool(np.linalg.norm(D[:3, 3]) < metres and angle < degrees)
 
 
 @dataclass

@@ -34,6 +34,25 @@ def test_real_velodyne_pair_with_gicp(registrar, velodyne_pair):
     assert {'network', 'gicp', 'total', 'source_backbone'} <= set(result.timings_ms)
 
 
+def test_a_refinement_done_beforehand_is_used_only_near_the_chosen_pose(registrar, velodyne_pair):
+    """register_prepared(refined_initial=...): used (no second GICP) when the chosen hypothesis lies within
+    REUSE_RADIUS of it, refined again otherwise."""
+    from ptt_ros.registration import REUSE_RADIUS
+    src, tgt, T_ref = velodyne_pair
+    source, target = registrar.prepare(src), registrar.prepare(tgt)
+    plain = registrar.register_prepared(source, target)
+    assert plain.success and not plain.reused_refinement
+    near = plain.network_transform.copy()
+    near[0, 3] += 0.5 * REUSE_RADIUS[0]
+    reused = registrar.register_prepared(source, target, refined_initial=(near, 0.9, 1.0))
+    assert reused.reused_refinement and np.array_equal(reused.transform, near)
+    far = plain.network_transform.copy()
+    far[0, 3] += 2 * REUSE_RADIUS[0]
+    again = registrar.register_prepared(source, target, refined_initial=(far, 0.9, 1.0))
+    assert not again.reused_refinement
+    np.testing.assert_allclose(again.transform, plain.transform, atol=1e-9)
+
+
 def test_heading_search_registers_a_pair_turned_half_way_round(registrar, velodyne_pair):
     """With no prior and the source turned 150 degrees (and shifted 6 m), one network pass has nothing to go on;
     the heading search runs it at 12 headings and the pose it keeps refines to the reference."""
