@@ -1,5 +1,7 @@
-# Session 6 experiment: the shipped weights (the far fine-tune's mean) fine-tuned for the Registrar's later
-# passes. `ptt train --config config/train_cpu_refine.yaml [--resume]`.
+# Session 6 experiment, NOT shipped: the shipped weights (the far fine-tune's mean) fine-tuned for the
+# Registrar's later passes. `ptt train --config config/train_cpu_refine.yaml [--resume]`. Measured (see
+# weights/MODEL_CARD.md): the matching lean shrank, but the mean of steps 2,500-5,500 registered 80 % of the global
+# velodyne32 draws instead of 100 %.
 # bench/matching_bias.py: on a pair already aligned, the network's matches lean toward "no motion" by about 13 %
 # of the sensor displacement, and those pre-aligned pairs are what passes 2-8 see; training never showed them
 # (each source stays in its own sensor frame). prealign_prob puts a third of the pairs there. Pairs 1-20 frames
