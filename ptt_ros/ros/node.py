@@ -263,7 +263,7 @@ class RegisterNode(Node):
             self._reject('too_few_points', str(error))
             return None
         if 'cloud' in early and np.array_equal(early['points'], scan.points):
-            scan._gicp = early['cloud']
+            scan._gicp = early['cloud']   # what PreparedScan.gicp_cloud would build from these points
         prepared = time.monotonic()
         # the first stage as this thread waited for it: the registrar's source_* stages plus any hand-over
         node_ms['node_prepare'] = (prepared - start) * 1e3 - node_ms['node_convert']
@@ -271,9 +271,10 @@ class RegisterNode(Node):
 
     def _early_gicp(self, points, stamp, early):
         """First stage, while the preparation process runs the backbone on `points` (the preprocessed scan): GICP
-        from the odometry's constant-velocity prior to the keyframe, into `early`. The second stage
-        uses it instead of refining again when the prior wins, which takes GICP off the scan's critical path.
-        Skipped while the second stage is busy: the prior is not known until it is done."""
+        from the odometry's constant-velocity prior to the keyframe, into `early`. The second stage uses it instead
+        of refining again when the prior wins or the network's pose lies near it (registration.REUSE_RADIUS),
+        which takes GICP off the scan's critical path. Skipped while the second stage is busy: the prior is not
+        known until it is done. A failure here only costs the shortcut: the second stage refines as usual."""
         if not self._odometry_lock.acquire(blocking=False):
             return
         try:
@@ -284,8 +285,13 @@ class RegisterNode(Node):
             return
         keyframe, initial, version = prior
         begun = time.perf_counter()
-        cloud = self.registrar.gicp_cloud(points)
-        T, ratio = self.registrar.refine_gicp(cloud, keyframe, initial)
+        try:
+            cloud = self.registrar.gicp_cloud(points)
+            T, ratio = self.registrar.refine_gicp(cloud, keyframe, initial)
+        except Exception:  # a bug must not cost the scan
+            self.stats.count('errors')
+            self.get_logger().error('early GICP failed:\n' + traceback.format_exc())
+            return
         early.update(points=points, cloud=cloud, refined=(version, T, ratio, (time.perf_counter() - begun) * 1e3))
 
     def _prepare(self, points, on_points=None):
