@@ -54,6 +54,7 @@ class ScanOdometry:
         self.registrar = registrar
         self.keyframe_distance = float(keyframe_distance)
         self.keyframe_angle = float(keyframe_angle)
+        self._version = 0              # changes with every add() and reset(): tells a stale prior() apart
         self.reset()
 
     def reset(self):
@@ -64,7 +65,7 @@ class ScanOdometry:
         self._stamp = None
         self._last_motion = np.eye(4)  # previous scan <- last scan
         self._last_dt = None
-        self._version = getattr(self, '_version', 0) + 1   # changes with every add() and reset()
+        self._version += 1
 
     def _predict(self, stamp):
         """Constant-velocity guess of world <- current from the last motion, scaled to the time since the last scan."""
@@ -76,7 +77,7 @@ class ScanOdometry:
     def prior(self, stamp=None):
         """(keyframe PreparedScan, keyframe <- current initial guess (4, 4), state version) that add() at `stamp`
         would use, or None before the first scan. Lets a caller refine the guess with
-        `Registrar.refine_gicp` before the scan is prepared, and hand the result to add() as `refined_prior`."""
+        `Registrar.refine_cloud` before the scan is prepared, and hand the result to add() as `refined_prior`."""
         if self._keyframe is None:
             return None
         return self._keyframe, np.linalg.inv(self._keyframe_pose) @ self._predict(stamp), self._version
@@ -85,7 +86,7 @@ class ScanOdometry:
         """Register scan `points` ((N, 3) or (N, 4) float, or the PreparedScan of `Registrar.prepare`) taken at
         `stamp` (seconds) and return its OdometryStep.
 
-        refined_prior, optional: (version, T, inlier ratio, ms), `Registrar.refine_gicp` of this scan from the
+        refined_prior, optional: (version, T, inlier ratio, ms), `Registrar.refine_cloud` of this scan from the
         guess that `prior(stamp)` gave at state `version`; ignored when the state has changed since.
 
         Raises ValueError (from Registrar.prepare) when too few points remain after preprocessing; the odometry

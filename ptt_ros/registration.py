@@ -17,6 +17,7 @@ from ptt_ros.hypotheses import alignment_score, mutual_matches, ransac_rigid, st
 from ptt_ros.model import PointTreeTransformer, prepare_scan
 from ptt_ros.model.device import resolve_device
 from ptt_ros.model.procrustes import apply_transform, robust_procrustes
+from ptt_ros.odometry import motion_size
 from ptt_ros.training.data import rotation
 from ptt_ros.weights import load_weights
 
@@ -79,9 +80,13 @@ class PreparedScan:
 
     def gicp_cloud(self, resolution, threads):
         if self._gicp is None:
-            self._gicp = small_gicp.preprocess_points(self.points.astype(np.float64), resolution,
-                                                      num_threads=threads)
+            self._gicp = gicp_cloud(self.points, resolution, threads)
         return self._gicp
+
+
+def gicp_cloud(points: np.ndarray, resolution: float, threads: int):
+    """Points (N, 3) -> (small_gicp.PointCloud on a `resolution` grid with covariances, its small_gicp.KdTree)."""
+    return small_gicp.preprocess_points(points.astype(np.float64), resolution, num_threads=threads)
 
 
 @dataclass
@@ -221,17 +226,23 @@ class Registrar:
         return PreparedScan(xyz, scan, feats, dict(preprocess=(t1 - t0) * 1e3, pyramid=pyramid_ms,
                                                     backbone=(t3 - t2) * 1e3))
 
+    @property
+    def gicp_resolution(self) -> float:
+        """GICP's grid (m): Preprocessing.gicp_resolution, at least the voxel grid's."""
+        return max(self.pre.voxel_size, self.pre.gicp_resolution)
+
     def gicp_cloud(self, points: np.ndarray):
         """Preprocessed points (N, 3) -> the (small_gicp.PointCloud, KdTree) that PreparedScan.gicp_cloud builds."""
-        res = max(self.pre.voxel_size, self.pre.gicp_resolution)
-        return small_gicp.preprocess_points(points.astype(np.float64), res, num_threads=self.threads)
+        return gicp_cloud(points, self.gicp_resolution, self.threads)
 
-    def refine_gicp(self, source, target: PreparedScan, initial: np.ndarray):
-        """GICP from `initial`, coarse then fine. source: a PreparedScan, or the `gicp_cloud` of its points.
-        Returns (T_target_source (4, 4), inlier ratio of the source)."""
-        res = max(self.pre.voxel_size, self.pre.gicp_resolution)
-        tgt_cloud, tgt_tree = target.gicp_cloud(res, self.threads)
-        src_cloud, _ = source if isinstance(source, tuple) else source.gicp_cloud(res, self.threads)
+    def refine_gicp(self, source: PreparedScan, target: PreparedScan, initial: np.ndarray):
+        """GICP from `initial`, coarse then fine. Returns (T_target_source (4, 4), inlier ratio of the source)."""
+        return self.refine_cloud(source.gicp_cloud(self.gicp_resolution, self.threads), target, initial)
+
+    def refine_cloud(self, source_cloud: tuple, target: PreparedScan, initial: np.ndarray):
+        """refine_gicp() of a source given as its `gicp_cloud` (before its PreparedScan exists)."""
+        tgt_cloud, tgt_tree = target.gicp_cloud(self.gicp_resolution, self.threads)
+        src_cloud, _ = source_cloud
         T = np.asarray(initial, dtype=np.float64)
         for max_dist in (3.0, 0.75):   # a wide basin for coarse network poses, then fine
             result = small_gicp.align(tgt_cloud, src_cloud, tgt_tree, init_T_target_source=T,
@@ -421,9 +432,8 @@ class Registrar:
 
 def _within(A, B, metres, degrees) -> bool:
     """Whether rigid motions A and B (4, 4) differ by less than `metres` and `degrees`."""
-    D = np.linalg.inv(A) @ B
-    angle = np.degrees(np.arccos(np.clip((np.trace(D[:3, :3]) - 1) / 2, -1.0, 1.0)))
-    return bool(np.linalg.norm(D[:3, 3]) < metres and angle < degrees)
+    distance, angle = motion_size(np.linalg.inv(A) @ B)
+    return distance < metres and np.degrees(angle) < degrees
 
 
 @dataclass

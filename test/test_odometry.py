@@ -93,7 +93,7 @@ def test_a_refined_prior_computed_beforehand_gives_the_same_poses(drive, untrain
         prior = early.prior(sim.times[i])
         if prior is not None:
             keyframe, initial, version = prior
-            T, ratio = registrar.refine_gicp(registrar.gicp_cloud(prepared.points), keyframe, initial)
+            T, ratio = registrar.refine_cloud(registrar.gicp_cloud(prepared.points), keyframe, initial)
             refined = (version, T, ratio, 1.0)
         step = early.add(prepared, stamp=sim.times[i], refined_prior=refined)
         reused += bool(step.result is not None and step.result.reused_refinement)

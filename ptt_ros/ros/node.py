@@ -287,7 +287,7 @@ class RegisterNode(Node):
         begun = time.perf_counter()
         try:
             cloud = self.registrar.gicp_cloud(points)
-            T, ratio = self.registrar.refine_gicp(cloud, keyframe, initial)
+            T, ratio = self.registrar.refine_cloud(cloud, keyframe, initial)
         except Exception:  # a bug must not cost the scan
             self.stats.count('errors')
             self.get_logger().error('early GICP failed:\n' + traceback.format_exc())
