@@ -7,7 +7,7 @@
 3. Cost of one KITTI-size pair (120k points each): median latency on 2 threads, peak RSS.
 
     .venv/bin/python bench/registration_targets.py [--weights weights/ptt_cpu.pt] [--json out.json] [--quick]
-        [--passes 8] [--headings 24] [--robust-scale M]
+        [--passes 8] [--headings 24] [--robust-scale M] [--fine-iterations N]
 
 The global sets run the network at `--headings` source headings (Registrar.register(..., headings=N)): it is
 trained for relative headings within a few tens of degrees, and no prior is given. 24 headings (15 deg steps)
@@ -106,11 +106,15 @@ def main():
                         help='global sets: network passes at this many source headings (Registrar.register)')
     parser.add_argument('--robust-scale', type=float, default=None,
                         help="Gates.robust_scale (m) of the decoder's robust Procrustes; 0: plain")
+    parser.add_argument('--fine-iterations', type=int, default=None,
+                        help="iterations of the weights' fine matcher after the passes (default: the weights' own; "
+                             "0: the coarse network alone)")
     args = parser.parse_args()
     torch.set_num_threads(2)
     data = shared_data_dir()
     gates = {} if args.robust_scale is None else dict(robust_scale=args.robust_scale)
-    net = Registrar.from_pretrained(args.weights, device='cpu', refine='none', passes=args.passes, **gates)
+    net = Registrar.from_pretrained(args.weights, device='cpu', refine='none', passes=args.passes,
+                                    fine_iterations=args.fine_iterations, **gates)
     rows = {}
     draws = 4 if args.quick else 20
 
@@ -147,8 +151,9 @@ def main():
         rows[f'cost_kitti_pair_{passes}_passes'] = {
             'points': [len(a), len(b)], 'passes': passes, 'median_ms': statistics.median(times[1:]),
             'peak_rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
-    print(f'weights: {args.weights or "default"}   (network alone, no ICP; {args.passes} passes; global sets at '
-          f'{args.headings} headings; {time.time() - t0:.0f} s)')
+    print(f'weights: {args.weights or "default"}   (network alone, no ICP; {args.passes} passes; '
+          f'{net.fine_iterations} fine-matcher iterations; global sets at {args.headings} headings; '
+          f'{time.time() - t0:.0f} s)')
     print(f"{'set':<28} {'pairs':>5} {'RR':>6} {'RRE_deg':>8} {'RTE_m':>7} {'hypotheses'}")
     for name, r in rows.items():
         if name.startswith('cost'):
@@ -164,7 +169,8 @@ def main():
             print(f"KITTI pair {c['points']}, {c['passes']} pass(es): median {c['median_ms']:.0f} ms, peak RSS "
                   f"{c['peak_rss_mb']:.0f} MB")
     if args.json:
-        Path(args.json).write_text(json.dumps(dict(rows, headings=args.headings, passes=args.passes), indent=2))
+        Path(args.json).write_text(json.dumps(dict(rows, headings=args.headings, passes=args.passes,
+                                                   fine_iterations=net.fine_iterations), indent=2))
     return 0
 
 

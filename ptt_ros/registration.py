@@ -27,6 +27,9 @@ REFINE_MODES = ('none', 'gicp')
 # won lay 0.45 m (at most 0.82 m) / 0.22 deg from the refined prior, and GICP from them ended within 2e-6 m of it
 REUSE_RADIUS = (1.0, 2.0)
 RETRY_HEADINGS = 6   # heading search: how many of the best headings may get the extra passes
+# the fine matcher's correction is kept unless it aligns this much less structure than the coarse pose: a sharper
+# pose can move a few points across the alignment radius either way
+FINE_TOLERANCE = 0.01
 
 
 @dataclass
@@ -41,7 +44,8 @@ class RegistrationResult:
     with robust weights, Gates.robust_scale), 'features' (RANSAC on mutual feature matches; with a prior, tried
     only while the others align less than `Gates.features_below`) or 'prior' (the caller's initial guess),
     whichever aligns the most structure.
-    network_transform: the chosen hypothesis before refinement.
+    network_transform: the chosen hypothesis before refinement (after the fine matcher, when it ran).
+    fine: the model's fine matcher (model/fine.py) corrected the hypothesis.
     timings_ms: per stage; `source_*` / `target_*` were paid when each scan was prepared (once per scan in
     odometry, where the target is cached), and `total` sums every stage, i.e. the cost of the pair from scratch.
     """
@@ -57,6 +61,7 @@ class RegistrationResult:
     hypothesis: str = 'decoder'
     refined: bool = False
     reused_refinement: bool = False   # the GICP result came from register_prepared's `refined_initial`
+    fine: bool = False
     fallback: bool = False
     reason: str = ''
     timings_ms: dict = field(default_factory=dict)
@@ -69,6 +74,7 @@ class PreparedScan:
     scan: object                  # ScanInput on the registrar's device
     feats: torch.Tensor           # (M, D) backbone features of the superpoints
     timings_ms: dict
+    first_feats: torch.Tensor = None   # (N_0, C) first-stage backbone features, for the fine matcher
     _gicp: tuple = None           # (small_gicp.PointCloud, small_gicp.KdTree), built on first use
     _structure: tuple = None      # (above-ground first-stage points, their KDTree), built on first use
 
@@ -168,7 +174,8 @@ class Gates:
 
 class Registrar:
     def __init__(self, model, device='cpu', refine='gicp', preprocessing: Preprocessing = None,
-                 gates: Gates = None, threads: int = 2, headings: int = 0, passes: int = 1):
+                 gates: Gates = None, threads: int = 2, headings: int = 0, passes: int = 1,
+                 fine_iterations: int = None):
         if refine not in REFINE_MODES:
             raise UserError(f"unknown refine '{refine}': expected one of {', '.join(REFINE_MODES)}")
         self.device = resolve_device(device)
@@ -182,17 +189,25 @@ class Registrar:
         if passes < 1:
             raise UserError(f'passes must be at least 1, got {passes}')
         self.passes = passes
+        has_fine = getattr(self.model, 'fine', None) is not None
+        if fine_iterations is None:   # GICP, when it runs, needs no sharper start
+            fine_iterations = self.model.cfg.fine_iterations if has_fine and refine == 'none' else 0
+        if fine_iterations < 0 or (fine_iterations > 0 and not has_fine):
+            raise UserError(f'fine_iterations {fine_iterations}: needs 0, or weights with a fine matcher')
+        self.fine_iterations = fine_iterations
 
     @classmethod
     def from_pretrained(cls, weights=None, device='auto', refine='gicp', voxel_size=0.3, min_range=0.0,
                         max_range=100.0, max_points=60000, gicp_resolution=0.5, threads=2, headings=0,
-                        passes=1, **gate_kwargs):
+                        passes=1, fine_iterations=None, **gate_kwargs):
         """weights: path of a `.pt` with its `.json` card; None = the shipped default in weights/. threads: GICP's
-        and the backbone pyramid's (torch's own thread count is the caller's: torch.set_num_threads)."""
+        and the backbone pyramid's (torch's own thread count is the caller's: torch.set_num_threads).
+        fine_iterations: of the weights' fine matcher after the passes; None: the weights' own count without GICP,
+        0 with it."""
         dev = resolve_device(device)
         model = load_weights(weights, device='cpu')
         return cls(model, dev, refine, Preprocessing(voxel_size, min_range, max_range, max_points, gicp_resolution),
-                   Gates(**gate_kwargs), threads, headings, passes)
+                   Gates(**gate_kwargs), threads, headings, passes, fine_iterations)
 
     # ---- stages ----------------------------------------------------------------------------------------
     def preprocess(self, points) -> np.ndarray:
@@ -221,10 +236,14 @@ class Registrar:
         if on_points is not None:
             on_points(xyz)
         t2 = time.perf_counter()
-        feats = self.model.embed(scan)
+        first = None
+        if self.fine_iterations:
+            feats, first = self.model.embed_with_first(scan)
+        else:
+            feats = self.model.embed(scan)
         t3 = time.perf_counter()
         return PreparedScan(xyz, scan, feats, dict(preprocess=(t1 - t0) * 1e3, pyramid=pyramid_ms,
-                                                    backbone=(t3 - t2) * 1e3))
+                                                    backbone=(t3 - t2) * 1e3), first)
 
     @property
     def gicp_resolution(self) -> float:
@@ -260,7 +279,23 @@ class Registrar:
         beforehand (the node runs it while the network's inputs are still being prepared); used, instead of
         refining again, when the prior wins or the chosen hypothesis lies within REUSE_RADIUS of its T."""
         est = self._more_passes(source, target, self._estimate(source, target, initial))
-        return self._finish(source, target, est, refined_initial)
+        return self._finish(source, target, self._fine(source, target, est), refined_initial)
+
+    def _fine(self, source: PreparedScan, target: PreparedScan, est: '_Estimate') -> '_Estimate':
+        """The fine matcher (fine_iterations > 0) on the source moved by the estimate; its correction is kept unless
+        it aligns FINE_TOLERANCE less structure."""
+        if not self.fine_iterations:
+            return est
+        t0 = time.perf_counter()
+        moved = self.prepare(transform_points(source.points, est.transform))
+        correction = self.model.fine_transform(moved.scan, target.scan, moved.first_feats, target.first_feats,
+                                               self.fine_iterations)
+        T = correction.double().cpu().numpy() @ est.transform
+        confidence = self._score(source, target, T)
+        est.timings['fine'] = (time.perf_counter() - t0) * 1e3
+        if confidence >= est.confidence - FINE_TOLERANCE:
+            est.transform, est.confidence, est.fine = T, confidence, True
+        return est
 
     def _more_passes(self, source: PreparedScan, target: PreparedScan, est: '_Estimate') -> '_Estimate':
         """Runs the network `passes - 1` more times, each on the source moved by the current estimate (a nearly
@@ -366,7 +401,7 @@ class Registrar:
             points_source=source.scan.first_points.cpu().numpy(),
             points_target=target.scan.first_points.cpu().numpy(),
             network_transform=est.transform, hypothesis=est.hypothesis, refined=refined,
-            reused_refinement=refined and reuse, reason=reason,
+            reused_refinement=refined and reuse, fine=est.fine, reason=reason,
             timings_ms=timings)
 
     def _feature_hypothesis(self, out):
@@ -417,7 +452,7 @@ class Registrar:
         scan, est, turn = best
         if passes_ms:
             est.timings['passes'] = passes_ms
-        result = self._finish(scan, target_scan, est)
+        result = self._finish(scan, target_scan, self._fine(scan, target_scan, est))
         # back to the source's own frame: T(turned) @ turn maps the original source into the target
         result.transform = result.transform @ turn
         result.network_transform = result.network_transform @ turn
@@ -425,7 +460,8 @@ class Registrar:
         result.timings_ms['headings'] = float(headings)
         result.timings_ms['all_headings'] = network_ms
         timings = result.timings_ms
-        once = sum(v for key, v in timings.items() if key.startswith('target_') or key in ('passes', 'gicp'))
+        once = sum(v for key, v in timings.items()
+                   if key.startswith('target_') or key in ('passes', 'fine', 'gicp'))
         timings['total'] = network_ms + once   # every heading's source stages, the target's once
         return result
 
@@ -446,3 +482,4 @@ class _Estimate:
     inlier_ratio: float
     inliers: int
     timings: dict
+    fine: bool = False

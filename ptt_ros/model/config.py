@@ -36,6 +36,12 @@ class PTTConfig:
     decoder: str = 'coords'       # 'coords' (the paper's MLP), 'offsets' or 'matching'; see model/decoder.py
     coord_scale: float = 10.0     # the MLP decoders predict coordinates in units of this many metres
     max_points: int = 30000       # cap on input points after the first voxel grid
+    # fine matching below the superpoints (not the paper; model/fine.py), on the first backbone stage
+    fine: bool = False
+    fine_dim: int = 64
+    fine_neighbors: int = 16
+    fine_radius: float = 0.0      # search radius around each source point; 0 means 3 * first_voxel
+    fine_iterations: int = 3
     # loss
     overlap_radius: float = 0.0   # r_o; 0 means 2 * first_voxel
     lambda_corr: float = 1.0
@@ -45,6 +51,10 @@ class PTTConfig:
     @property
     def m(self) -> float:
         return self.backbone.last_voxel
+
+    @property
+    def fine_search_radius(self) -> float:
+        return self.fine_radius or 3.0 * self.backbone.first_voxel
 
     @property
     def r_o(self) -> float:

@@ -87,7 +87,8 @@ class ResBlock(nn.Module):
 
 
 class KPConvBackbone(nn.Module):
-    """Input: Pyramid; output features of the last stage (N_last, out_dim)."""
+    """Input: Pyramid; output features of the last stage (N_last, out_dim) and, with first=True, also those of
+    the first stage (N_0, widths[0])."""
 
     def __init__(self, cfg: BackboneConfig, out_dim: int):
         super().__init__()
@@ -104,12 +105,15 @@ class KPConvBackbone(nn.Module):
             self.stages.append(blocks)
         self.project = nn.Linear(w[cfg.num_stages - 1], out_dim)
 
-    def forward(self, pyr: Pyramid) -> torch.Tensor:
+    def forward(self, pyr: Pyramid, first: bool = False):
         x = nn.functional.leaky_relu(self.first_norm(self.first.on_ones(pyr.conv_w[0])), 0.1)
+        first_feats = None
         for s, blocks in enumerate(self.stages):
             for b, block in enumerate(blocks):
                 if s > 0 and b == 0:
                     x = block(x, pyr.pool_nbr[s], pyr.pool_w[s])
                 else:
                     x = block(x, pyr.conv_nbr[s], pyr.conv_w[s])
-        return self.project(x)
+            if s == 0:
+                first_feats = x
+        return (self.project(x), first_feats) if first else self.project(x)

@@ -10,6 +10,7 @@ from ptt_ros.model import losses
 from ptt_ros.model.config import PTTConfig
 from ptt_ros.model.decoder import Decoder
 from ptt_ros.model.encoder import TreeEncoder
+from ptt_ros.model.fine import FineMatcher
 from ptt_ros.model.kpconv import KPConvBackbone
 from ptt_ros.model.procrustes import apply_transform, weighted_procrustes
 from ptt_ros.model.pyramid import Pyramid, build_pyramid, grid_subsample
@@ -71,6 +72,8 @@ class PointTreeTransformer(nn.Module):
         self.encoder = TreeEncoder(c.d_model, c.num_heads, c.num_layers, c.top_s, c.ffn_factor, c.attention)
         self.decoder = Decoder(c.d_model, c.coord_scale, c.decoder)
         self.feat_proj = nn.Parameter(torch.eye(c.d_model))   # W_f of the InfoNCE loss
+        self.fine = (FineMatcher(c.backbone.widths[0], c.backbone.kernel_points, c.fine_dim, c.fine_neighbors,
+                                 c.fine_search_radius) if c.fine else None)
 
     def parameter_count(self) -> int:
         return sum(p.numel() for p in self.parameters())
@@ -83,6 +86,40 @@ class PointTreeTransformer(nn.Module):
     def embed(self, scan: ScanInput) -> torch.Tensor:
         """Backbone features of the superpoints in tree order: (M, D). Cache them per scan in odometry."""
         return self.backbone(scan.pyramid)[scan.tree.order]
+
+    def embed_with_first(self, scan: ScanInput):
+        """embed() and the backbone's first-stage features (N_0, widths[0]), which the fine matcher needs."""
+        feats, first = self.backbone(scan.pyramid, first=True)
+        return feats[scan.tree.order], first
+
+    # ---- fine matching (model/fine.py) -----------------------------------------------------------------
+    def fine_steps(self, src: ScanInput, tgt: ScanInput, src_first: torch.Tensor, tgt_first: torch.Tensor,
+                   iterations: int = None) -> list:
+        """FineMatcher.forward() on a nearly aligned pair (the source already moved near the target's frame and
+        prepared there); src_first / tgt_first: embed_with_first()'s first-stage features. Needs cfg.fine."""
+        if self.fine is None:
+            raise ValueError('this model has no fine matcher (PTTConfig.fine is False)')
+        pyr_s, pyr_t = src.pyramid, tgt.pyramid
+        ds = self.fine.describe(src_first, pyr_s.conv_nbr[0], pyr_s.conv_w[0])
+        dt = self.fine.describe(tgt_first, pyr_t.conv_nbr[0], pyr_t.conv_w[0])
+        return self.fine(src.first_points, ds, tgt.first_points, dt,
+                         self.cfg.fine_iterations if iterations is None else iterations)
+
+    def fine_transform(self, src: ScanInput, tgt: ScanInput, src_first, tgt_first, iterations: int = None):
+        """The fine matcher's correction (4, 4) of a nearly aligned pair, identity when nothing matched."""
+        steps = self.fine_steps(src, tgt, src_first, tgt_first, iterations)
+        return steps[-1][0] if steps else torch.eye(4, dtype=src.first_points.dtype, device=src.first_points.device)
+
+    def fine_loss(self, src: ScanInput, tgt: ScanInput, T: torch.Tensor, iterations: int = None) -> dict:
+        """Trains the fine matcher alone: the backbone runs without gradients. T (4, 4) maps src onto tgt (a
+        nearly aligned pair: DataConfig.prealign_prob)."""
+        with torch.no_grad():
+            _, src_first = self.backbone(src.pyramid, first=True)
+            _, tgt_first = self.backbone(tgt.pyramid, first=True)
+        steps = self.fine_steps(src, tgt, src_first, tgt_first, iterations)
+        fv = self.cfg.backbone.first_voxel
+        return FineMatcher.loss(steps, src.first_points, tgt.first_points, T, overlap_radius=fv,
+                                correct_radius=fv / 2)
 
     def forward(self, src: ScanInput, tgt: ScanInput, src_feats=None, tgt_feats=None) -> dict:
         """Registers src to tgt. Returns a dict (M source superpoints, N target superpoints):

@@ -39,6 +39,8 @@ class TrainConfig:
     model_profile: str = 'cpu'
     model: dict = field(default_factory=dict)   # overrides of the profile's fields
     init_weights: str = ''                # warm start (new runs only): copy the tensors whose name and shape match
+    train_only: str = ''                  # '' trains the whole network; 'fine': the fine matcher alone (model.fine
+    #                                       must be on; every other tensor stays as init_weights left it)
     data: DataConfig = field(default_factory=DataConfig)
     steps: int = 100000
     lr: float = 1e-4

@@ -16,10 +16,12 @@ from ptt_ros.evaluation.pairwise import pair_errors, summarize_pairs
 from ptt_ros.model import PointTreeTransformer, prepare_scan
 from ptt_ros.model.device import resolve_device
 from ptt_ros.training.config import TrainConfig
-from ptt_ros.training.data import TrainPairs, resolve_sources, validation_pairs
+from ptt_ros.training.data import TrainPairs, moved, random_motion, resolve_sources, validation_pairs
 from ptt_ros.weights import save_weights
 
 LOG_FIELDS = ['step', 'wall_s', 'lr', 'loss', 'overlap', 'corr', 'feat', 'overlap_ratio', 'steps_per_s', 'match']
+FINE_LOG_FIELDS = ['step', 'wall_s', 'lr', 'loss', 'fine_corr', 'fine_pose', 'fine_conf', 'steps_per_s']
+TRAIN_ONLY = ('', 'fine')
 
 
 def _rng_state():
@@ -51,11 +53,21 @@ class Trainer:
         self.out.mkdir(parents=True, exist_ok=True)
         self.model_cfg = cfg.model_config()
         self.model = PointTreeTransformer(self.model_cfg).to(self.device)
+        if cfg.train_only not in TRAIN_ONLY:
+            raise UserError(f"train_only must be one of {TRAIN_ONLY}, got {cfg.train_only!r}")
+        self.fine_only = cfg.train_only == 'fine'
+        if self.fine_only and self.model.fine is None:
+            raise UserError("train_only: fine needs the fine matcher (model: {fine: true})")
+        trained = self.model.fine if self.fine_only else self.model
+        if self.fine_only:
+            self.model.requires_grad_(False)
+            self.model.fine.requires_grad_(True)
         self.net = self.model
         if self.distributed:
             self.net = torch.nn.parallel.DistributedDataParallel(
                 self.model, device_ids=[self.device.index] if self.device.type == 'cuda' else None)
-        self.optimizer = torch.optim.AdamW(self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self.trained_parameters = list(trained.parameters())
+        self.optimizer = torch.optim.AdamW(self.trained_parameters, lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.scheduler = torch.optim.lr_scheduler.StepLR(self.optimizer, step_size=cfg.halve_every, gamma=0.5)
         self.step = 0
         self.wall = 0.0
@@ -116,6 +128,8 @@ class Trainer:
     def validate(self) -> dict:
         if not self.val_sequences:
             return {}
+        if self.fine_only:
+            return self.validate_fine()
         self.model.eval()
         pairs = validation_pairs(self.val_sequences, self.cfg.data)
         est, gt, kinds = [], [], []
@@ -135,6 +149,32 @@ class Trainer:
             result[f'{name}_RTE_all_median'] = float(np.median(rte[mask])) if mask.any() else None
         return result
 
+    @torch.no_grad()
+    def validate_fine(self) -> dict:
+        """The fine matcher on the validation pairs (the plain ones), each source moved into the target's frame up
+        to a seeded error of the training's prealign size: errors before and after its correction."""
+        self.model.eval()
+        rng = np.random.default_rng(54321)
+        d = self.cfg.data
+        truth, after = [], []
+        for src, tgt, T, is_global in validation_pairs(self.val_sequences, d):
+            if is_global:
+                continue
+            M = random_motion(rng, d.prealign_deg, 0.5, d.prealign_m) @ T
+            a = prepare_scan(moved(M, src), self.model_cfg).to(self.device)
+            b = prepare_scan(tgt, self.model_cfg).to(self.device)
+            _, fa = self.model.embed_with_first(a)
+            _, fb = self.model.embed_with_first(b)
+            truth.append(T @ np.linalg.inv(M))
+            after.append(self.model.fine_transform(a, b, fa, fb).double().cpu().numpy())
+        self.model.train()
+        result = {}
+        for name, est in (('before', [np.eye(4)] * len(truth)), ('after', after)):
+            rre, rte, _ = pair_errors(np.array(est), np.array(truth))
+            result.update({f'fine_{name}_RTE_mean': float(rte.mean()), f'fine_{name}_RTE_median': float(np.median(rte)),
+                           f'fine_{name}_RRE_mean': float(rre.mean())})
+        return result
+
     # ---- loop --------------------------------------------------------------------------------------------
     def run(self, max_steps=None, max_minutes=None):
         cfg = self.cfg
@@ -146,7 +186,7 @@ class Trainer:
         old_handlers = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         log_path = self.out / 'log.csv'
         new_log = not log_path.is_file() or log_path.stat().st_size == 0
-        fields = LOG_FIELDS
+        fields = FINE_LOG_FIELDS if self.fine_only else LOG_FIELDS
         if not new_log:   # a resumed run keeps its log's columns (one started before a column was added too)
             with open(log_path, newline='') as existing:
                 fields = next(csv.reader(existing), None) or LOG_FIELDS
@@ -167,11 +207,14 @@ class Trainer:
             for src, tgt, T, _ in loader:
                 t0 = time.monotonic()
                 src, tgt = src.to(self.device), tgt.to(self.device)
-                out = self.net(src, tgt)
-                losses = self.model.loss(out, src, tgt, T.to(self.device))
+                if self.fine_only:
+                    losses = self.model.fine_loss(src, tgt, T.to(self.device))
+                else:
+                    out = self.net(src, tgt)
+                    losses = self.model.loss(out, src, tgt, T.to(self.device))
                 self.optimizer.zero_grad(set_to_none=True)
                 losses['loss'].backward()
-                torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.grad_clip)
+                torch.nn.utils.clip_grad_norm_(self.trained_parameters, cfg.grad_clip)
                 self.optimizer.step()
                 self.scheduler.step()
                 self.step += 1
@@ -189,7 +232,8 @@ class Trainer:
                                lr=self.scheduler.get_last_lr()[0], steps_per_s=n / max(sum(window), 1e-9))
                     log.writerow(row)
                     log_file.flush()
-                    progress.set_postfix(loss=f"{row['loss']:.3f}", corr=f"{row['corr']:.2f}",
+                    corr = row.get('fine_corr' if self.fine_only else 'corr', 0.0)
+                    progress.set_postfix(loss=f"{row['loss']:.3f}", corr=f"{corr:.2f}",
                                          it_s=f"{row['steps_per_s']:.2f}")
                     window, running = [], {}
                 if self.rank == 0 and cfg.val_every and self.step % cfg.val_every == 0:
@@ -220,7 +264,10 @@ class Trainer:
         line = ' '.join(f'{k}={v:.3f}' if isinstance(v, float) else f'{k}={v}' for k, v in metrics.items())
         with open(self.out / 'val.log', 'a') as handle:
             handle.write(f'step={self.step} wall_s={self.wall:.0f} {line}\n')
-        score = (metrics.get('odom_RR') or 0) + (metrics.get('global_RR') or 0)
+        if self.fine_only:
+            score = -metrics.get('fine_after_RTE_mean', 0.0)
+        else:
+            score = (metrics.get('odom_RR') or 0) + (metrics.get('global_RR') or 0)
         card = dict(step=self.step, validation=metrics)
         save_weights(self.model, self.out / 'last.pt', extra=card)
         if self.cfg.keep_exports:   # material for `ptt average`
