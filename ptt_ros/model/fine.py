@@ -27,7 +27,10 @@ class FineMatcher(nn.Module):
         self.query = nn.Linear(dim, dim)
         self.key = nn.Linear(dim, dim)
         self.log_scale = nn.Parameter(torch.tensor(-0.5 * float(np.log(dim))))
-        self.offset = nn.Sequential(nn.Linear(3, 32), nn.ReLU(), nn.Linear(32, 1))
+        # the offset term: a learnt anisotropic quadratic -|A r|^2 + b . r of the offset r (in radii); an MLP on
+        # every (point, neighbour) offset cost most of a training step
+        self.offset_shape = nn.Parameter(torch.eye(3))
+        self.offset_bias = nn.Parameter(torch.zeros(3))
         self.confidence = nn.Sequential(nn.Linear(dim + 2, 32), nn.ReLU(), nn.Linear(32, 1))
         self.neighbors = neighbors
         self.radius = radius
@@ -44,11 +47,14 @@ class FineMatcher(nn.Module):
         _, idx = tree.query(xs.detach().cpu().numpy(), k=k, distance_upper_bound=self.radius)
         idx = torch.from_numpy(idx.reshape(len(xs), k).astype(np.int64)).to(xs.device)
         pad = idx >= len(ys)
-        idx = idx.masked_fill(pad, 0)
-        near = ys[idx]                                                    # (N, K, 3)
-        q, key = self.query(ds), self.key(dt)[idx]                        # (N, dim), (N, K, dim)
+        flat = idx.masked_fill(pad, 0).view(-1)
+        # index_select, not advanced indexing: its backward is much faster on CPU
+        near = ys.index_select(0, flat).view(len(xs), k, 3)              # (N, K, 3)
+        q = self.query(ds)                                                # (N, dim)
+        key = self.key(dt).index_select(0, flat).view(len(xs), k, -1)    # (N, K, dim)
         logits = (key @ q[:, :, None]).squeeze(-1) * self.log_scale.exp()
-        logits = logits + self.offset((near - xs[:, None, :]) / self.radius).squeeze(-1)
+        rel = (near - xs[:, None, :]) / self.radius
+        logits = logits - (rel @ self.offset_shape.t()).square().sum(-1) + rel @ self.offset_bias
         valid = ~pad.all(dim=1)
         prob = logits.masked_fill(pad, float('-inf')).softmax(dim=1).nan_to_num(0.0)
         corr = (prob[:, :, None] * near).sum(1)
