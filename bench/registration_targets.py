@@ -38,17 +38,19 @@ OBSERVABLE_MIN = 0.02   # travel_information below this: the shift along the roa
 def evaluate(registrar, pairs, headings=0, observable=None):
     """pairs: [(src, tgt, T_gt)] -> summary dict with RR, mean/median errors, and per-hypothesis counts.
     observable: optional (K,) bool; the summary then also holds 'observable', the same figures on those pairs."""
-    est, gt, hyps = [], [], []
+    est, gt, hyps, fine = [], [], [], 0
     for src, tgt, T in pairs:
         res = registrar.register(src, tgt, headings=headings)
         est.append(res.transform)
         gt.append(T)
         hyps.append(res.hypothesis)
+        fine += res.fine
     rre, rte, ok = pair_errors(np.array(est), np.array(gt))
     out = summarize_pairs(rre, rte, ok)
     out['RRE_deg_all_mean'] = float(rre.mean())
     out['RTE_m_all_mean'] = float(rte.mean())
     out['hypotheses'] = {h: hyps.count(h) for h in sorted(set(hyps))}
+    out['fine_kept'] = fine   # pairs where the fine matcher's correction was kept
     if observable is not None:
         keep = np.asarray(observable, dtype=bool)
         out['observable'] = summarize_pairs(rre[keep], rte[keep], ok[keep])
@@ -154,12 +156,13 @@ def main():
     print(f'weights: {args.weights or "default"}   (network alone, no ICP; {args.passes} passes; '
           f'{net.fine_iterations} fine-matcher iterations; global sets at {args.headings} headings; '
           f'{time.time() - t0:.0f} s)')
-    print(f"{'set':<28} {'pairs':>5} {'RR':>6} {'RRE_deg':>8} {'RTE_m':>7} {'hypotheses'}")
+    print(f"{'set':<28} {'pairs':>5} {'RR':>6} {'RRE_deg':>8} {'RTE_m':>7} {'fine':>5} {'hypotheses'}")
     for name, r in rows.items():
         if name.startswith('cost'):
             continue
         f = lambda v: f'{v:.3f}' if v is not None else '-'  # noqa: E731
-        print(f"{name:<28} {r['pairs']:>5} {f(r['RR']):>6} {f(r['RRE_deg']):>8} {f(r['RTE_m']):>7} {r['hypotheses']}")
+        print(f"{name:<28} {r['pairs']:>5} {f(r['RR']):>6} {f(r['RRE_deg']):>8} {f(r['RTE_m']):>7} "
+              f"{r['fine_kept']:>5} {r['hypotheses']}")
         if 'observable' in r:
             o = r['observable']
             print(f"{'  observable travel only':<28} {o['pairs']:>5} {f(o['RR']):>6} {f(o['RRE_deg']):>8} "

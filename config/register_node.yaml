@@ -39,6 +39,9 @@ register_node:
     # network passes per registration, each on the source moved by the previous estimate (kept when it aligns more
     # structure)
     passes: 1
+    # iterations of the weights' fine matcher after the passes (point-level matching below the superpoints); -1: the
+    # weights' own count with refine 'none', 0 with 'gicp'
+    fine_iterations: -1
     # points nearer than this (m) to the sensor are dropped
     min_range: 0.0
     # points farther than this (m) from the sensor are dropped

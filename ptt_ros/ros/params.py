@@ -50,6 +50,9 @@ PARAMETERS = (
          minimum=0),
     Spec('passes', 1, 'network passes per registration, each on the source moved by the previous estimate (kept '
                       'when it aligns more structure)', minimum=1),
+    Spec('fine_iterations', -1, "iterations of the weights' fine matcher after the passes (point-level matching below "
+                                "the superpoints); -1: the weights' own count with refine 'none', 0 with 'gicp'",
+         minimum=-1),
     Spec('min_range', 0.0, 'points nearer than this (m) to the sensor are dropped', minimum=0.0),
     Spec('max_range', 100.0, 'points farther than this (m) from the sensor are dropped', minimum=0.0,
          exclusive=True),
@@ -97,6 +100,7 @@ class NodeConfig:
     gicp_threads: int
     headings: int
     passes: int
+    fine_iterations: int
     min_range: float
     max_range: float
     max_points: int
@@ -116,7 +120,8 @@ class NodeConfig:
         return dict(weights=self.weights or None, device=self.device, refine=self.refine,
                     voxel_size=self.voxel_size, min_range=self.min_range, max_range=self.max_range,
                     max_points=self.max_points, gicp_resolution=self.gicp_resolution, threads=self.gicp_threads,
-                    headings=self.headings if self.mode == 'pair' else 0, passes=self.passes)
+                    headings=self.headings if self.mode == 'pair' else 0, passes=self.passes,
+                    fine_iterations=None if self.fine_iterations < 0 else self.fine_iterations)
 
 
 def _type_name(value):
