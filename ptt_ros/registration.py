@@ -281,6 +281,7 @@ class Registrar:
         est = self._more_passes(source, target, self._estimate(source, target, initial))
         return self._finish(source, target, self._fine(source, target, est), refined_initial)
 
+    @torch.no_grad()
     def _fine(self, source: PreparedScan, target: PreparedScan, est: '_Estimate') -> '_Estimate':
         """The fine matcher (fine_iterations > 0) on the source moved by the estimate; its correction is kept unless
         it aligns FINE_TOLERANCE less structure."""

@@ -102,9 +102,10 @@ def test_the_registrar_runs_the_fine_matcher_only_without_gicp(kitti_pair):
     assert Registrar(model, refine='gicp').fine_iterations == 0
     registrar = Registrar(model, refine='none')
     assert registrar.fine_iterations == model.cfg.fine_iterations
-    result = registrar.register(src, tgt)
-    assert 'fine' in result.timings_ms
-    assert result.timings_ms['total'] >= result.timings_ms['fine']
+    for headings in (0, 2):   # one pass, and the heading search
+        result = registrar.register(src, tgt, headings=headings)
+        assert 'fine' in result.timings_ms
+        assert result.timings_ms['total'] >= result.timings_ms['fine']
     coarse = tiny_model(fine=False)
     with pytest.raises(UserError, match='fine matcher'):
         Registrar(coarse, refine='none', fine_iterations=2)
