@@ -10,7 +10,8 @@ model:
   decoder: matching
   lambda_match: 0.5
   fine: true
-init_weights: weights/ptt_cpu.pt   # every coarse tensor; the fine matcher starts fresh
+init_weights: training_state/ptt_cpu_coarse.pt   # session 5's coarse-only file (sha256 259ee694...); the fine
+#                                                  matcher starts fresh
 train_only: fine
 data:
   cache_dir: runs/data

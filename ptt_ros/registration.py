@@ -14,7 +14,7 @@ from pykdtree.kdtree import KDTree
 from ptt_ros.data.pairs import transform_points
 from ptt_ros.errors import UserError
 from ptt_ros.hypotheses import alignment_score, mutual_matches, ransac_rigid, structure_points
-from ptt_ros.model import PointTreeTransformer, prepare_scan
+from ptt_ros.model import PointTreeTransformer, prepare_first_stage, prepare_scan
 from ptt_ros.model.device import resolve_device
 from ptt_ros.model.procrustes import apply_transform, robust_procrustes
 from ptt_ros.odometry import motion_size
@@ -288,8 +288,9 @@ class Registrar:
         if not self.fine_iterations:
             return est
         t0 = time.perf_counter()
-        moved = self.prepare(transform_points(source.points, est.transform))
-        correction = self.model.fine_transform(moved.scan, target.scan, moved.first_feats, target.first_feats,
+        # the moved source needs only its first stage (grid, neighbourhoods): a third of a whole preparation
+        moved = prepare_first_stage(transform_points(source.points, est.transform), self.model.cfg).to(self.device)
+        correction = self.model.fine_transform(moved, target.scan.first_stage, None, target.first_feats,
                                                self.fine_iterations)
         T = correction.double().cpu().numpy() @ est.transform
         confidence = self._score(source, target, T)

@@ -8,7 +8,7 @@ from conftest import shared_data
 from ptt_ros import Registrar
 from ptt_ros.data.kitti import KittiSequence
 from ptt_ros.errors import UserError
-from ptt_ros.model import PointTreeTransformer, PTTConfig, prepare_scan
+from ptt_ros.model import PointTreeTransformer, PTTConfig, prepare_first_stage, prepare_scan
 from ptt_ros.model.fine import FineMatcher
 from ptt_ros.training.config import load_train_config
 from ptt_ros.training.data import moved, random_motion
@@ -38,7 +38,11 @@ def test_the_correction_is_rigid_and_its_loss_trains_only_the_fine_matcher(kitti
     a, b = prepare_scan(moved(M, src), model.cfg), prepare_scan(tgt, model.cfg)
     with torch.no_grad():
         (_, fa), (_, fb) = model.embed_with_first(a), model.embed_with_first(b)
-        C = model.fine_transform(a, b, fa, fb).double()
+        C = model.fine_transform(a.first_stage, b.first_stage, fa, fb).double()
+        # the first stage alone gives the same inputs, and features computed inside the same correction
+        alone = prepare_first_stage(moved(M, src), model.cfg)
+        assert torch.equal(alone.points, a.first_points) and torch.equal(alone.conv_nbr, a.pyramid.conv_nbr[0])
+        assert torch.allclose(model.fine_transform(alone, b.first_stage).double(), C, atol=1e-5)
     R = C[:3, :3]
     assert torch.allclose(R @ R.t(), torch.eye(3, dtype=R.dtype), atol=1e-5)
     assert abs(float(torch.linalg.det(R)) - 1) < 1e-5

@@ -34,6 +34,21 @@ def test_real_velodyne_pair_with_gicp(registrar, velodyne_pair):
     assert {'network', 'gicp', 'total', 'source_backbone'} <= set(result.timings_ms)
 
 
+def test_the_shipped_fine_matcher_sharpens_the_network_pose(velodyne_pair):
+    """Network alone (no ICP) on the real pair, the source moved by a known motion: the fine matcher's
+    correction lands nearer the reference than the passes' pose."""
+    from ptt_ros.training.data import moved, random_motion
+    src, tgt, T_ref = velodyne_pair
+    M = random_motion(np.random.default_rng(7), 20.0, 2.0, 5.0)
+    src, T_ref = moved(M, src), T_ref @ np.linalg.inv(M)
+    coarse = Registrar.from_pretrained(device='cpu', refine='none', passes=8, fine_iterations=0).register(src, tgt)
+    fine = Registrar.from_pretrained(device='cpu', refine='none', passes=8).register(src, tgt)
+    assert fine.fine and not coarse.fine
+    assert rte_m(fine.transform, T_ref) < 0.2
+    assert rte_m(fine.transform, T_ref) < rte_m(coarse.transform, T_ref)
+    assert rre_deg(fine.transform, T_ref) < 1.0
+
+
 def test_a_refinement_done_beforehand_is_used_only_near_the_chosen_pose(registrar, velodyne_pair):
     """register_prepared(refined_initial=...): used (no second GICP) when the chosen hypothesis lies within
     REUSE_RADIUS of it, refined again otherwise."""
@@ -74,8 +89,9 @@ def test_heading_search_registers_a_pair_turned_half_way_round(registrar, velody
 
 def test_more_network_passes_never_align_less(velodyne_pair):
     src, tgt, _ = velodyne_pair
-    one = Registrar.from_pretrained(device='cpu', refine='none').register(src, tgt)
-    three = Registrar.from_pretrained(device='cpu', refine='none', passes=3).register(src, tgt)
+    # the passes alone: the fine matcher (kept within FINE_TOLERANCE of the structure) would blur the comparison
+    one = Registrar.from_pretrained(device='cpu', refine='none', fine_iterations=0).register(src, tgt)
+    three = Registrar.from_pretrained(device='cpu', refine='none', passes=3, fine_iterations=0).register(src, tgt)
     assert three.confidence >= one.confidence
     assert 'passes' in three.timings_ms and 'passes' not in one.timings_ms
     with pytest.raises(UserError, match='passes'):
@@ -91,7 +107,8 @@ def test_heading_search_retries_runner_up_headings_only_when_little_aligns(velod
     moved = src[:, :3] @ M[:3, :3].T + M[:3, 3]
     results = {}
     for retry_below in (0.0, 1.01):   # never retry, always retry
-        registrar = Registrar.from_pretrained(device='cpu', refine='none', passes=2, retry_below=retry_below)
+        registrar = Registrar.from_pretrained(device='cpu', refine='none', passes=2, retry_below=retry_below,
+                                              fine_iterations=0)
         results[retry_below] = registrar.register(moved, tgt, headings=12)
     # the retry takes the best of a superset of candidates, and pays for the runners-up's passes
     assert results[1.01].confidence >= results[0.0].confidence

@@ -42,6 +42,9 @@ class PTTConfig:
     fine_neighbors: int = 16
     fine_radius: float = 0.0      # search radius around each source point; 0 means 3 * first_voxel
     fine_iterations: int = 3
+    fine_max_points: int = 1500   # source points that match, at most (an evenly strided subset; 0: all). Measured
+    #                               on a KITTI pair (5.8k first-stage points), 6 iterations: all 110 ms, 1500 40 ms,
+    #                               the same accuracy on the registration_targets sets
     # loss
     overlap_radius: float = 0.0   # r_o; 0 means 2 * first_voxel
     lambda_corr: float = 1.0

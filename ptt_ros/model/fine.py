@@ -21,7 +21,8 @@ from ptt_ros.model.procrustes import apply_transform, weighted_procrustes
 
 
 class FineMatcher(nn.Module):
-    def __init__(self, in_dim: int, kernel_points: int, dim: int, neighbors: int, radius: float):
+    def __init__(self, in_dim: int, kernel_points: int, dim: int, neighbors: int, radius: float,
+                 max_points: int = 0):
         super().__init__()
         self.block = ResBlock(in_dim, dim, kernel_points, strided=False)
         self.query = nn.Linear(dim, dim)
@@ -34,15 +35,17 @@ class FineMatcher(nn.Module):
         self.confidence = nn.Sequential(nn.Linear(dim + 2, 32), nn.ReLU(), nn.Linear(32, 1))
         self.neighbors = neighbors
         self.radius = radius
+        self.max_points = max_points
 
     def describe(self, first_feats: torch.Tensor, conv_nbr: torch.Tensor, conv_w: torch.Tensor) -> torch.Tensor:
         """Backbone features of the first stage (N0, C) and that stage's neighbourhoods -> descriptors (N0, dim)."""
         return self.block(first_feats, conv_nbr, conv_w)
 
-    def match(self, xs, ds, ys, dt, tree: KDTree):
+    def match(self, xs, ds, ys, dt, tree: KDTree, q=None, keys=None):
         """One matching step. xs (N, 3) source points near the target's frame, ds (N, dim); ys (M, 3), dt (M, dim),
-        tree: KDTree of ys. Returns corr (N, 3) in the target frame, confidence logits (N,), valid (N,) bool (a
-        point with no target point within radius has no correspondence)."""
+        tree: KDTree of ys; q (N, dim), keys (M, dim): query(ds) and key(dt), when already computed. Returns corr
+        (N, 3) in the target frame, confidence logits (N,), valid (N,) bool (a point with no target point within
+        radius has no correspondence)."""
         k = min(self.neighbors, len(ys))
         _, idx = tree.query(xs.detach().cpu().numpy(), k=k, distance_upper_bound=self.radius)
         idx = torch.from_numpy(idx.reshape(len(xs), k).astype(np.int64)).to(xs.device)
@@ -50,8 +53,9 @@ class FineMatcher(nn.Module):
         flat = idx.masked_fill(pad, 0).view(-1)
         # index_select, not advanced indexing: its backward is much faster on CPU
         near = ys.index_select(0, flat).view(len(xs), k, 3)              # (N, K, 3)
-        q = self.query(ds)                                                # (N, dim)
-        key = self.key(dt).index_select(0, flat).view(len(xs), k, -1)    # (N, K, dim)
+        q = self.query(ds) if q is None else q                            # (N, dim)
+        keys = self.key(dt) if keys is None else keys
+        key = keys.index_select(0, flat).view(len(xs), k, -1)             # (N, K, dim)
         logits = (key @ q[:, :, None]).squeeze(-1) * self.log_scale.exp()
         rel = (near - xs[:, None, :]) / self.radius
         logits = logits - (rel @ self.offset_shape.t()).square().sum(-1) + rel @ self.offset_bias
@@ -67,11 +71,12 @@ class FineMatcher(nn.Module):
         ys (M, 3), dt (M, dim): the target's. Returns [(T (4, 4): the correction so far, corr (N, 3), confidence
         logits (N,), valid (N,))] per iteration; each iteration matches the source moved by the previous T."""
         tree = KDTree(ys.detach().cpu().numpy())
+        q, keys = self.query(ds), self.key(dt)
         T = torch.eye(4, dtype=xs.dtype, device=xs.device)
         steps = []
         for _ in range(iterations):
             moved = apply_transform(T.detach(), xs)
-            corr, conf, valid = self.match(moved, ds, ys, dt, tree)
+            corr, conf, valid = self.match(moved, ds, ys, dt, tree, q, keys)
             weight = conf.sigmoid() * valid
             if float(weight.detach().sum()) < 1e-6:
                 break
@@ -80,6 +85,13 @@ class FineMatcher(nn.Module):
             T = weighted_procrustes(xs, corr, weight)
             steps.append((T, corr, conf, valid))
         return steps
+
+    def subset(self, n: int, device=None):
+        """Indices of the source points that match: all of them (None) up to max_points, else an evenly strided
+        subset of max_points (the gathers of K keys a point are most of a step's cost)."""
+        if not self.max_points or n <= self.max_points:
+            return None
+        return torch.linspace(0, n - 1, self.max_points, device=device).round().long()
 
     @staticmethod
     def loss(steps, xs, ys, T_gt, overlap_radius: float, correct_radius: float) -> dict:

@@ -105,15 +105,19 @@ class KPConvBackbone(nn.Module):
             self.stages.append(blocks)
         self.project = nn.Linear(w[cfg.num_stages - 1], out_dim)
 
+    def first_stage(self, conv_nbr, conv_w) -> torch.Tensor:
+        """The first stage's features (N_0, widths[0]) from its neighbourhoods (Pyramid's conv_nbr[0], conv_w[0])."""
+        x = nn.functional.leaky_relu(self.first_norm(self.first.on_ones(conv_w)), 0.1)
+        for block in self.stages[0]:
+            x = block(x, conv_nbr, conv_w)
+        return x
+
     def forward(self, pyr: Pyramid, first: bool = False):
-        x = nn.functional.leaky_relu(self.first_norm(self.first.on_ones(pyr.conv_w[0])), 0.1)
-        first_feats = None
-        for s, blocks in enumerate(self.stages):
-            for b, block in enumerate(blocks):
-                if s > 0 and b == 0:
+        first_feats = x = self.first_stage(pyr.conv_nbr[0], pyr.conv_w[0])
+        for s in range(1, len(self.stages)):
+            for b, block in enumerate(self.stages[s]):
+                if b == 0:
                     x = block(x, pyr.pool_nbr[s], pyr.pool_w[s])
                 else:
                     x = block(x, pyr.conv_nbr[s], pyr.conv_w[s])
-            if s == 0:
-                first_feats = x
         return (self.project(x), first_feats) if first else self.project(x)

@@ -13,7 +13,7 @@ from ptt_ros.model.encoder import TreeEncoder
 from ptt_ros.model.fine import FineMatcher
 from ptt_ros.model.kpconv import KPConvBackbone
 from ptt_ros.model.procrustes import apply_transform, weighted_procrustes
-from ptt_ros.model.pyramid import Pyramid, build_pyramid, grid_subsample
+from ptt_ros.model.pyramid import Pyramid, build_pyramid, grid_subsample, stage_weights
 from ptt_ros.model.tree import Tree, build_tree
 
 
@@ -35,14 +35,29 @@ class ScanInput:
         """First-stage points (N_0, 3)."""
         return self.pyramid.points[0]
 
+    @property
+    def first_stage(self) -> 'FirstStage':
+        return FirstStage(self.pyramid.points[0], self.pyramid.conv_nbr[0], self.pyramid.conv_w[0])
+
     def to(self, device) -> 'ScanInput':
         return ScanInput(self.pyramid.to(device), self.tree.to(device), self.dense_of_first.to(device))
 
 
-def prepare_scan(points: np.ndarray, cfg: PTTConfig, seed: int = 0, threads: int = 1) -> ScanInput:
-    """points (N, >=3) float, finite -> ScanInput on the CPU: first voxel grid, cap of cfg.max_points (a seeded
-    random subset), backbone pyramid (on `threads` threads), tree. Needs only the config, so data loaders run it in
-    workers."""
+@dataclass
+class FirstStage:
+    """What the fine matcher needs of a scan: the first-stage points (N_0, 3), their convolution neighbours
+    conv_nbr (N_0, K) and kernel influences conv_w (N_0, K, P) (Pyramid's stage 0)."""
+    points: torch.Tensor
+    conv_nbr: torch.Tensor
+    conv_w: torch.Tensor
+
+    def to(self, device) -> 'FirstStage':
+        return FirstStage(self.points.to(device), self.conv_nbr.to(device), self.conv_w.to(device))
+
+
+def first_grid(points: np.ndarray, cfg: PTTConfig, seed: int = 0) -> np.ndarray:
+    """points (N, >=3) float, finite -> (N_0, 3) float32: the first voxel grid, capped at cfg.max_points (a seeded
+    random subset)."""
     xyz = np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float32)
     first, _ = grid_subsample(xyz, cfg.backbone.first_voxel)
     if len(first) > cfg.max_points:
@@ -50,6 +65,22 @@ def prepare_scan(points: np.ndarray, cfg: PTTConfig, seed: int = 0, threads: int
         first = first[np.sort(keep)]
     if len(first) < 8:
         raise ValueError(f'too few points after the {cfg.backbone.first_voxel} m voxel grid: {len(first)}')
+    return first
+
+
+def prepare_first_stage(points: np.ndarray, cfg: PTTConfig, seed: int = 0) -> FirstStage:
+    """The first stage alone of prepare_scan(points) (the same points and neighbourhoods), on the CPU: the
+    Registrar's fine matcher needs no more of the source moved by the coarse pose."""
+    first = first_grid(points, cfg, seed)
+    nbr, w = stage_weights(first, first, cfg.backbone.first_voxel, cfg.backbone)
+    return FirstStage(torch.from_numpy(first), nbr, w)
+
+
+def prepare_scan(points: np.ndarray, cfg: PTTConfig, seed: int = 0, threads: int = 1) -> ScanInput:
+    """points (N, >=3) float, finite -> ScanInput on the CPU: first voxel grid, cap of cfg.max_points (a seeded
+    random subset), backbone pyramid (on `threads` threads), tree. Needs only the config, so data loaders run it in
+    workers."""
+    first = first_grid(points, cfg, seed)
     pyr = build_pyramid(first, cfg.backbone, threads)
     tree = build_tree(pyr.points[-1].numpy(), cfg.tree_voxel_scale * cfg.m, cfg.tree_layers, cfg.group_factor,
                       dense_voxel=cfg.m)
@@ -73,7 +104,7 @@ class PointTreeTransformer(nn.Module):
         self.decoder = Decoder(c.d_model, c.coord_scale, c.decoder)
         self.feat_proj = nn.Parameter(torch.eye(c.d_model))   # W_f of the InfoNCE loss
         self.fine = (FineMatcher(c.backbone.widths[0], c.backbone.kernel_points, c.fine_dim, c.fine_neighbors,
-                                 c.fine_search_radius) if c.fine else None)
+                                 c.fine_search_radius, c.fine_max_points) if c.fine else None)
 
     def parameter_count(self) -> int:
         return sum(p.numel() for p in self.parameters())
@@ -91,35 +122,6 @@ class PointTreeTransformer(nn.Module):
         """embed() and the backbone's first-stage features (N_0, widths[0]), which the fine matcher needs."""
         feats, first = self.backbone(scan.pyramid, first=True)
         return feats[scan.tree.order], first
-
-    # ---- fine matching (model/fine.py) -----------------------------------------------------------------
-    def fine_steps(self, src: ScanInput, tgt: ScanInput, src_first: torch.Tensor, tgt_first: torch.Tensor,
-                   iterations: int = None) -> list:
-        """FineMatcher.forward() on a nearly aligned pair (the source already moved near the target's frame and
-        prepared there); src_first / tgt_first: embed_with_first()'s first-stage features. Needs cfg.fine."""
-        if self.fine is None:
-            raise ValueError('this model has no fine matcher (PTTConfig.fine is False)')
-        pyr_s, pyr_t = src.pyramid, tgt.pyramid
-        ds = self.fine.describe(src_first, pyr_s.conv_nbr[0], pyr_s.conv_w[0])
-        dt = self.fine.describe(tgt_first, pyr_t.conv_nbr[0], pyr_t.conv_w[0])
-        return self.fine(src.first_points, ds, tgt.first_points, dt,
-                         self.cfg.fine_iterations if iterations is None else iterations)
-
-    def fine_transform(self, src: ScanInput, tgt: ScanInput, src_first, tgt_first, iterations: int = None):
-        """The fine matcher's correction (4, 4) of a nearly aligned pair, identity when nothing matched."""
-        steps = self.fine_steps(src, tgt, src_first, tgt_first, iterations)
-        return steps[-1][0] if steps else torch.eye(4, dtype=src.first_points.dtype, device=src.first_points.device)
-
-    def fine_loss(self, src: ScanInput, tgt: ScanInput, T: torch.Tensor, iterations: int = None) -> dict:
-        """Trains the fine matcher alone: the backbone runs without gradients. T (4, 4) maps src onto tgt (a
-        nearly aligned pair: DataConfig.prealign_prob)."""
-        with torch.no_grad():
-            _, src_first = self.backbone(src.pyramid, first=True)
-            _, tgt_first = self.backbone(tgt.pyramid, first=True)
-        steps = self.fine_steps(src, tgt, src_first, tgt_first, iterations)
-        fv = self.cfg.backbone.first_voxel
-        return FineMatcher.loss(steps, src.first_points, tgt.first_points, T, overlap_radius=fv,
-                                correct_radius=fv / 2)
 
     def forward(self, src: ScanInput, tgt: ScanInput, src_feats=None, tgt_feats=None) -> dict:
         """Registers src to tgt. Returns a dict (M source superpoints, N target superpoints):
@@ -147,6 +149,43 @@ class PointTreeTransformer(nn.Module):
     def estimate_transform(out: dict) -> torch.Tensor:
         """Weighted Procrustes on both directions' correspondences."""
         return weighted_procrustes(*PointTreeTransformer.correspondences(out))
+
+    # ---- fine matching (model/fine.py) -----------------------------------------------------------------
+    def fine_steps(self, src: FirstStage, tgt: FirstStage, src_first: torch.Tensor = None,
+                   tgt_first: torch.Tensor = None, iterations: int = None):
+        """FineMatcher.forward() on a nearly aligned pair (the source already moved near the target's frame and
+        gridded there). src_first / tgt_first: their first-stage backbone features (embed_with_first()), computed
+        here when None. Returns (its steps, the source points that matched (N, 3): FineMatcher.subset()). Needs
+        cfg.fine."""
+        if self.fine is None:
+            raise ValueError('this model has no fine matcher (PTTConfig.fine is False)')
+        if src_first is None:
+            src_first = self.backbone.first_stage(src.conv_nbr, src.conv_w)
+        if tgt_first is None:
+            tgt_first = self.backbone.first_stage(tgt.conv_nbr, tgt.conv_w)
+        xs, ds = src.points, self.fine.describe(src_first, src.conv_nbr, src.conv_w)
+        dt = self.fine.describe(tgt_first, tgt.conv_nbr, tgt.conv_w)
+        keep = self.fine.subset(len(xs), xs.device)
+        if keep is not None:
+            xs, ds = xs[keep], ds[keep]
+        return self.fine(xs, ds, tgt.points, dt, self.cfg.fine_iterations if iterations is None else iterations), xs
+
+    def fine_transform(self, src: FirstStage, tgt: FirstStage, src_first=None, tgt_first=None,
+                       iterations: int = None) -> torch.Tensor:
+        """The fine matcher's correction (4, 4) of a nearly aligned pair, identity when nothing matched."""
+        steps, _ = self.fine_steps(src, tgt, src_first, tgt_first, iterations)
+        return steps[-1][0] if steps else torch.eye(4, dtype=src.points.dtype, device=src.points.device)
+
+    def fine_loss(self, src: ScanInput, tgt: ScanInput, T: torch.Tensor, iterations: int = None) -> dict:
+        """Trains the fine matcher alone: the backbone runs without gradients. T (4, 4) maps src onto tgt (a
+        nearly aligned pair: DataConfig.prealign_prob)."""
+        a, b = src.first_stage, tgt.first_stage
+        with torch.no_grad():
+            src_first = self.backbone.first_stage(a.conv_nbr, a.conv_w)
+            tgt_first = self.backbone.first_stage(b.conv_nbr, b.conv_w)
+        steps, xs = self.fine_steps(a, b, src_first, tgt_first, iterations)
+        fv = self.cfg.backbone.first_voxel
+        return FineMatcher.loss(steps, xs, b.points, T, overlap_radius=fv, correct_radius=fv / 2)
 
     # ---- training --------------------------------------------------------------------------------------
     def overlap_labels(self, src: ScanInput, tgt: ScanInput, T: torch.Tensor):

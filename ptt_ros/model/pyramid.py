@@ -70,6 +70,13 @@ def kernel_influence(support: np.ndarray, queries: np.ndarray, neighbors: np.nda
     return dist.mul_(-a / (cfg.kernel_extent * voxel)).add_(a).clamp_(min=0)
 
 
+def stage_weights(support: np.ndarray, queries: np.ndarray, voxel: float, cfg: BackboneConfig):
+    """A convolution's neighbours (Q, K) int64 tensor (padding len(support)) and influences (Q, K, P), for a stage
+    of `voxel` metres."""
+    nbr = radius_neighbors(support, queries, cfg.conv_radius * voxel, cfg.max_neighbors)
+    return torch.from_numpy(nbr), kernel_influence(support, queries, nbr, voxel, cfg)
+
+
 @dataclass
 class Pyramid:
     """Per backbone stage s: points[s] (N_s, 3); conv_nbr[s] (N_s, K) into points[s] (pad N_s) with
@@ -104,8 +111,7 @@ def build_pyramid(points: np.ndarray, cfg: BackboneConfig, threads: int = 1) -> 
     def weights(s, pool):
         """(neighbours, influence) of stage s's convolution (pool=False) or of its pooling from stage s-1."""
         support, voxel = (pts[s - 1], cfg.first_voxel * 2 ** (s - 1)) if pool else (pts[s], cfg.first_voxel * 2 ** s)
-        nbr = radius_neighbors(support, pts[s], cfg.conv_radius * voxel, cfg.max_neighbors)
-        return torch.from_numpy(nbr), kernel_influence(support, pts[s], nbr, voxel, cfg)
+        return stage_weights(support, pts[s], voxel, cfg)
 
     jobs = [(s, False) for s in range(cfg.num_stages)] + [(s, True) for s in range(1, cfg.num_stages)]
     if threads > 1:

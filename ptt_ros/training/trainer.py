@@ -166,7 +166,7 @@ class Trainer:
             _, fa = self.model.embed_with_first(a)
             _, fb = self.model.embed_with_first(b)
             truth.append(T @ np.linalg.inv(M))
-            after.append(self.model.fine_transform(a, b, fa, fb).double().cpu().numpy())
+            after.append(self.model.fine_transform(a.first_stage, b.first_stage, fa, fb).double().cpu().numpy())
         self.model.train()
         result = {}
         for name, est in (('before', [np.eye(4)] * len(truth)), ('after', after)):
