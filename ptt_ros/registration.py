@@ -28,8 +28,9 @@ REFINE_MODES = ('none', 'gicp')
 REUSE_RADIUS = (1.0, 2.0)
 RETRY_HEADINGS = 6   # heading search: how many of the best headings may get the extra passes
 # the fine matcher's correction is kept unless it aligns this much less structure than the coarse pose: a sharper
-# pose can move a few points across the alignment radius either way
-FINE_TOLERANCE = 0.01
+# pose can move points across the alignment radius either way. At 0.01 it rejected 6 of 108 corrections on the
+# registration_targets sets, all good ones (0.26-0.84 m -> 0.03-0.09 m) that aligned 0.011-0.015 less
+FINE_TOLERANCE = 0.03
 
 
 @dataclass
