@@ -14,9 +14,10 @@ from pykdtree.kdtree import KDTree
 from ptt_ros.data.pairs import transform_points
 from ptt_ros.errors import UserError
 from ptt_ros.hypotheses import alignment_score, mutual_matches, ransac_rigid, structure_points
-from ptt_ros.model import PointTreeTransformer, prepare_first_stage, prepare_scan
+from ptt_ros.model import FirstStage, PointTreeTransformer, prepare_first_stage, prepare_scan
 from ptt_ros.model.device import resolve_device
 from ptt_ros.model.procrustes import apply_transform, robust_procrustes
+from ptt_ros.model.pyramid import stage_weights
 from ptt_ros.odometry import motion_size
 from ptt_ros.training.data import rotation
 from ptt_ros.weights import load_weights
@@ -78,6 +79,22 @@ class PreparedScan:
     first_feats: torch.Tensor = None   # (N_0, C) first-stage backbone features, for the fine matcher
     _gicp: tuple = None           # (small_gicp.PointCloud, small_gicp.KdTree), built on first use
     _structure: tuple = None      # (above-ground first-stage points, their KDTree), built on first use
+    _first_stage: FirstStage = None
+
+    def first_stage(self, model) -> tuple:
+        """(FirstStage, first-stage backbone features) for the fine matcher, built on first use when the scan came
+        without them: register_node's preparation process sends only the first-stage points."""
+        if self._first_stage is None:
+            if self.scan.pyramid.conv_nbr:
+                self._first_stage = self.scan.first_stage
+            else:
+                pts = self.scan.first_points
+                nbr, w = stage_weights(pts.cpu().numpy(), pts.cpu().numpy(), model.cfg.backbone.first_voxel,
+                                       model.cfg.backbone)
+                self._first_stage = FirstStage(pts, nbr.to(pts.device), w.to(pts.device))
+        if self.first_feats is None:
+            self.first_feats = model.backbone.first_stage(self._first_stage.conv_nbr, self._first_stage.conv_w)
+        return self._first_stage, self.first_feats
 
     def structure(self):
         if self._structure is None:
@@ -291,8 +308,8 @@ class Registrar:
         t0 = time.perf_counter()
         # the moved source needs only its first stage (grid, neighbourhoods): a third of a whole preparation
         moved = prepare_first_stage(transform_points(source.points, est.transform), self.model.cfg).to(self.device)
-        correction = self.model.fine_transform(moved, target.scan.first_stage, None, target.first_feats,
-                                               self.fine_iterations)
+        stage, feats = target.first_stage(self.model)
+        correction = self.model.fine_transform(moved, stage, tgt_first=feats, iterations=self.fine_iterations)
         T = correction.double().cpu().numpy() @ est.transform
         confidence = self._score(source, target, T)
         est.timings['fine'] = (time.perf_counter() - t0) * 1e3

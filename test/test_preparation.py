@@ -41,6 +41,26 @@ def test_the_child_prepares_what_the_registrar_would(child, scans):
     np.testing.assert_allclose(poses[0], poses[1], atol=1e-9)
 
 
+def test_scans_from_the_child_feed_the_fine_matcher(scans):
+    """Without GICP the Registrar runs the weights' fine matcher, which needs the target's first-stage
+    neighbourhoods: the child sends only its points, so they are rebuilt here, the same as a local preparation's."""
+    registrar = Registrar.from_pretrained(device='cpu', refine='none')
+    assert registrar.fine_iterations > 0
+    process = PreparationProcess(dict(device='cpu', refine='none'))
+    try:
+        there = [process.prepare(scan) for scan in scans[:2]]
+    finally:
+        process.close()
+    here = [registrar.prepare(scan) for scan in scans[:2]]
+    (stage, feats), (own, own_feats) = there[0].first_stage(registrar.model), here[0].first_stage(registrar.model)
+    torch.testing.assert_close(stage.conv_nbr, own.conv_nbr, rtol=0, atol=0)
+    torch.testing.assert_close(stage.conv_w, own.conv_w)
+    torch.testing.assert_close(feats, own_feats)
+    remote, local = registrar.register_prepared(there[1], there[0]), registrar.register_prepared(here[1], here[0])
+    assert remote.fine and local.fine
+    np.testing.assert_allclose(remote.transform, local.transform, atol=1e-4)
+
+
 def test_the_child_hands_over_the_preprocessed_points_first(child, scans):
     """on_points gets the points the PreparedScan will hold, before the reply; a failing callback loses no reply."""
     seen = []
