@@ -14,10 +14,9 @@ from pykdtree.kdtree import KDTree
 from ptt_ros.data.pairs import transform_points
 from ptt_ros.errors import UserError
 from ptt_ros.hypotheses import alignment_score, mutual_matches, ransac_rigid, structure_points
-from ptt_ros.model import FirstStage, PointTreeTransformer, prepare_first_stage, prepare_scan
+from ptt_ros.model import FirstStage, PointTreeTransformer, first_stage_on, prepare_first_stage, prepare_scan
 from ptt_ros.model.device import resolve_device
 from ptt_ros.model.procrustes import apply_transform, robust_procrustes
-from ptt_ros.model.pyramid import stage_weights
 from ptt_ros.odometry import motion_size
 from ptt_ros.training.data import rotation
 from ptt_ros.weights import load_weights
@@ -85,13 +84,8 @@ class PreparedScan:
         """(FirstStage, first-stage backbone features) for the fine matcher, built on first use when the scan came
         without them: register_node's preparation process sends only the first-stage points."""
         if self._first_stage is None:
-            if self.scan.pyramid.conv_nbr:
-                self._first_stage = self.scan.first_stage
-            else:
-                pts = self.scan.first_points
-                nbr, w = stage_weights(pts.cpu().numpy(), pts.cpu().numpy(), model.cfg.backbone.first_voxel,
-                                       model.cfg.backbone)
-                self._first_stage = FirstStage(pts, nbr.to(pts.device), w.to(pts.device))
+            self._first_stage = (self.scan.first_stage if self.scan.pyramid.conv_nbr
+                                 else first_stage_on(self.scan.first_points, model.cfg))
         if self.first_feats is None:
             self.first_feats = model.backbone.first_stage(self._first_stage.conv_nbr, self._first_stage.conv_w)
         return self._first_stage, self.first_feats

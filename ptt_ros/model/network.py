@@ -68,12 +68,17 @@ def first_grid(points: np.ndarray, cfg: PTTConfig, seed: int = 0) -> np.ndarray:
     return first
 
 
+def first_stage_on(first: torch.Tensor, cfg: PTTConfig) -> FirstStage:
+    """The FirstStage of points already on the first grid (N_0, 3), on their device."""
+    pts = first.cpu().numpy()
+    nbr, w = stage_weights(pts, pts, cfg.backbone.first_voxel, cfg.backbone)
+    return FirstStage(first, nbr.to(first.device), w.to(first.device))
+
+
 def prepare_first_stage(points: np.ndarray, cfg: PTTConfig, seed: int = 0) -> FirstStage:
     """The first stage alone of prepare_scan(points) (the same points and neighbourhoods), on the CPU: the
     Registrar's fine matcher needs no more of the source moved by the coarse pose."""
-    first = first_grid(points, cfg, seed)
-    nbr, w = stage_weights(first, first, cfg.backbone.first_voxel, cfg.backbone)
-    return FirstStage(torch.from_numpy(first), nbr, w)
+    return first_stage_on(torch.from_numpy(first_grid(points, cfg, seed)), cfg)
 
 
 def prepare_scan(points: np.ndarray, cfg: PTTConfig, seed: int = 0, threads: int = 1) -> ScanInput:

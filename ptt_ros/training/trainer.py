@@ -13,7 +13,7 @@ import torch.distributed as dist
 
 from ptt_ros.errors import UserError
 from ptt_ros.evaluation.pairwise import pair_errors, summarize_pairs
-from ptt_ros.model import PointTreeTransformer, prepare_scan
+from ptt_ros.model import PointTreeTransformer, prepare_first_stage, prepare_scan
 from ptt_ros.model.device import resolve_device
 from ptt_ros.training.config import TrainConfig
 from ptt_ros.training.data import TrainPairs, moved, random_motion, resolve_sources, validation_pairs
@@ -59,9 +59,8 @@ class Trainer:
         if self.fine_only and self.model.fine is None:
             raise UserError("train_only: fine needs the fine matcher (model: {fine: true})")
         trained = self.model.fine if self.fine_only else self.model
-        if self.fine_only:
-            self.model.requires_grad_(False)
-            self.model.fine.requires_grad_(True)
+        self.model.requires_grad_(False)
+        trained.requires_grad_(True)
         self.net = self.model
         if self.distributed:
             self.net = torch.nn.parallel.DistributedDataParallel(
@@ -161,12 +160,10 @@ class Trainer:
             if is_global:
                 continue
             M = random_motion(rng, d.prealign_deg, 0.5, d.prealign_m) @ T
-            a = prepare_scan(moved(M, src), self.model_cfg).to(self.device)
-            b = prepare_scan(tgt, self.model_cfg).to(self.device)
-            _, fa = self.model.embed_with_first(a)
-            _, fb = self.model.embed_with_first(b)
+            a = prepare_first_stage(moved(M, src), self.model_cfg).to(self.device)
+            b = prepare_first_stage(tgt, self.model_cfg).to(self.device)
             truth.append(T @ np.linalg.inv(M))
-            after.append(self.model.fine_transform(a.first_stage, b.first_stage, fa, fb).double().cpu().numpy())
+            after.append(self.model.fine_transform(a, b).double().cpu().numpy())
         self.model.train()
         result = {}
         for name, est in (('before', [np.eye(4)] * len(truth)), ('after', after)):
