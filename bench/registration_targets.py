@@ -7,7 +7,8 @@
 3. Cost of one KITTI-size pair (120k points each): median latency on 2 threads, peak RSS.
 
     .venv/bin/python bench/registration_targets.py [--weights weights/ptt_cpu.pt] [--json out.json] [--quick]
-        [--passes 8] [--headings 24] [--robust-scale M] [--fine-iterations N]
+        [--passes 8] [--headings 24] [--robust-scale M] [--fine-iterations N] [--restarts 0|1]
+        [--pairs-per-drive 10]
 
 The global sets run the network at `--headings` source headings (Registrar.register(..., headings=N)): it is
 trained for relative headings within a few tens of degrees, and no prior is given. 24 headings (15 deg steps)
@@ -38,19 +39,23 @@ OBSERVABLE_MIN = 0.02   # travel_information below this: the shift along the roa
 def evaluate(registrar, pairs, headings=0, observable=None):
     """pairs: [(src, tgt, T_gt)] -> summary dict with RR, mean/median errors, and per-hypothesis counts.
     observable: optional (K,) bool; the summary then also holds 'observable', the same figures on those pairs."""
-    est, gt, hyps, fine = [], [], [], 0
+    est, gt, hyps, fine, restarted = [], [], [], 0, 0
+    t0 = time.perf_counter()
     for src, tgt, T in pairs:
         res = registrar.register(src, tgt, headings=headings)
         est.append(res.transform)
         gt.append(T)
         hyps.append(res.hypothesis)
         fine += res.fine
+        restarted += 'restarts' in res.timings_ms
     rre, rte, ok = pair_errors(np.array(est), np.array(gt))
     out = summarize_pairs(rre, rte, ok)
     out['RRE_deg_all_mean'] = float(rre.mean())
     out['RTE_m_all_mean'] = float(rte.mean())
     out['hypotheses'] = {h: hyps.count(h) for h in sorted(set(hyps))}
     out['fine_kept'] = fine   # pairs where the fine matcher's correction was kept
+    out['restarted'] = restarted   # pairs where the Registrar's restarts ran
+    out['seconds_per_pair'] = (time.perf_counter() - t0) / len(pairs)
     if observable is not None:
         keep = np.asarray(observable, dtype=bool)
         out['observable'] = summarize_pairs(rre[keep], rte[keep], ok[keep])
@@ -108,6 +113,11 @@ def main():
                         help='global sets: network passes at this many source headings (Registrar.register)')
     parser.add_argument('--robust-scale', type=float, default=None,
                         help="Gates.robust_scale (m) of the decoder's robust Procrustes; 0: plain")
+    parser.add_argument('--restarts', type=int, default=1, choices=(0, 1),
+                        help='1: the Registrar restarts the network from RESTART_OFFSETS when a pose aligns little '
+                             '(one-start sets only; the heading search is a multi-start of its own)')
+    parser.add_argument('--pairs-per-drive', type=int, default=10,
+                        help='simulated test pairs per HDL-64E test drive (frames 0-10, 10-20, ...)')
     parser.add_argument('--fine-iterations', type=int, default=None,
                         help="iterations of the weights' fine matcher after the passes (default: the weights' own; "
                              "0: the coarse network alone)")
@@ -116,12 +126,12 @@ def main():
     data = shared_data_dir()
     gates = {} if args.robust_scale is None else dict(robust_scale=args.robust_scale)
     net = Registrar.from_pretrained(args.weights, device='cpu', refine='none', passes=args.passes,
-                                    fine_iterations=args.fine_iterations, **gates)
+                                    fine_iterations=args.fine_iterations, restarts=bool(args.restarts), **gates)
     rows = {}
     draws = 4 if args.quick else 20
 
     t0 = time.time()
-    sim_pairs = sim_test_pairs(1 if args.quick else 3)
+    sim_pairs = sim_test_pairs(1 if args.quick else args.pairs_per_drive)
     observable = [travel_information(tgt, T) >= OBSERVABLE_MIN for _, tgt, T in sim_pairs]
     rows['sim_test_hdl64_10frames'] = evaluate(net, sim_pairs, observable=observable)
     vel = data / 'velodyne32_pair'
@@ -141,6 +151,7 @@ def main():
         pairs += moved_pairs(s, t, np.linalg.inv(poses[a]) @ poses[b], 1 if args.quick else 2, seed=b)
     rows['balm_consecutive_global'] = evaluate(net, pairs, args.headings)
     # cost: a KITTI-size pair, network alone
+    net.restarts = False   # the cost of one start; a restart's is in the sets' seconds_per_pair
     kitti = KittiSequence(data / 'kitti07_first4')
     a, b = kitti.scan(3), kitti.scan(0)
     for passes in sorted({1, args.passes}):
@@ -154,15 +165,17 @@ def main():
             'points': [len(a), len(b)], 'passes': passes, 'median_ms': statistics.median(times[1:]),
             'peak_rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
     print(f'weights: {args.weights or "default"}   (network alone, no ICP; {args.passes} passes; '
-          f'{net.fine_iterations} fine-matcher iterations; global sets at {args.headings} headings; '
+          f'{net.fine_iterations} fine-matcher iterations; restarts {"on" if args.restarts else "off"}; '
+          f'global sets at {args.headings} headings; '
           f'{time.time() - t0:.0f} s)')
-    print(f"{'set':<28} {'pairs':>5} {'RR':>6} {'RRE_deg':>8} {'RTE_m':>7} {'fine':>5} {'hypotheses'}")
+    print(f"{'set':<28} {'pairs':>5} {'RR':>6} {'RRE_deg':>8} {'RTE_m':>7} {'fine':>5} {'restarted':>9} "
+          f"{'s/pair':>6} {'hypotheses'}")
     for name, r in rows.items():
         if name.startswith('cost'):
             continue
         f = lambda v: f'{v:.3f}' if v is not None else '-'  # noqa: E731
         print(f"{name:<28} {r['pairs']:>5} {f(r['RR']):>6} {f(r['RRE_deg']):>8} {f(r['RTE_m']):>7} "
-              f"{r['fine_kept']:>5} {r['hypotheses']}")
+              f"{r['fine_kept']:>5} {r['restarted']:>9} {r['seconds_per_pair']:>6.2f} {r['hypotheses']}")
         if 'observable' in r:
             o = r['observable']
             print(f"{'  observable travel only':<28} {o['pairs']:>5} {f(o['RR']):>6} {f(o['RRE_deg']):>8} "
@@ -173,7 +186,8 @@ def main():
                   f"{c['peak_rss_mb']:.0f} MB")
     if args.json:
         Path(args.json).write_text(json.dumps(dict(rows, headings=args.headings, passes=args.passes,
-                                                   fine_iterations=net.fine_iterations), indent=2))
+                                                   fine_iterations=net.fine_iterations,
+                                                   restarts=bool(args.restarts)), indent=2))
     return 0
 
 

@@ -42,6 +42,9 @@ register_node:
     # iterations of the weights' fine matcher after the passes (point-level matching below the superpoints); -1: the
     # weights' own count with refine 'none', 0 with 'gicp'
     fine_iterations: -1
+    # when the estimate aligns little structure, start the network again from 26 offsets (up to 12 m and 20 deg)
+    # around the prior and keep the best pose (costs seconds a scan on 2 cores, so off for real-time odometry)
+    restarts: false
     # points nearer than this (m) to the sensor are dropped
     min_range: 0.0
     # points farther than this (m) from the sensor are dropped

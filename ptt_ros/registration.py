@@ -26,7 +26,15 @@ REFINE_MODES = ('none', 'gicp')
 # correspondences within 3 m. Measured on 59 scans of a simulated HDL-64E drive, the 12 where the network's pose
 # won lay 0.45 m (at most 0.82 m) / 0.22 deg from the refined prior, and GICP from them ended within 2e-6 m of it
 REUSE_RADIUS = (1.0, 2.0)
-RETRY_HEADINGS = 6   # heading search: how many of the best headings may get the extra passes
+RETRY_HEADINGS = 6   # heading search and restarts: how many of the best starts may get the extra passes
+# restarts (Registrar restarts=True): when the estimate aligns less than Gates.restart_below, the network starts
+# again from the source moved by each of these offsets (x m, y m, yaw deg; x forward in the frame of the initial
+# guess): a grid of 6 m and 10 deg up to 12 m and 20 deg, and 6 m sideways. One start converges from a few metres
+# and about 10 deg. On 100 simulated HDL-64E test pairs 10 frames apart (bench/registration_targets.py), 21 of the
+# 30 misses started 6-13 m or 20-24 deg from the truth and aligned 0.14-0.66 of their structure (the hits
+# 0.68-0.99); one needed both 6-8 m and 7-10 deg
+RESTART_OFFSETS = tuple((x, 0, yaw) for x in (0, 6, -6, 12, -12) for yaw in (0, 10, -10, 20, -20)
+                        if (x, yaw) != (0, 0)) + ((0, 6, 0), (0, -6, 0))
 # the fine matcher's correction is kept unless it aligns this much less structure than the coarse pose: a sharper
 # pose can move points across the alignment radius either way. At 0.01 it rejected 6 of 108 corrections on the
 # registration_targets sets, all good ones (0.26-0.84 m -> 0.03-0.09 m) that aligned 0.011-0.015 less
@@ -180,6 +188,7 @@ class Gates:
     align_radius: float = 0.0         # 0: twice the first backbone voxel
     features_below: float = 0.5       # with a prior, the feature-matching hypothesis is tried only below this
     retry_below: float = 0.6          # heading search: below this confidence the runner-up headings get passes too
+    restart_below: float = 0.7        # restarts: below this confidence the network starts again (RESTART_OFFSETS)
     robust_scale: float = 0.0         # m, Cauchy scale of a robust re-solve of the decoder's Procrustes (0: the
     #                                   paper's plain weighted Procrustes)
 
@@ -187,7 +196,7 @@ class Gates:
 class Registrar:
     def __init__(self, model, device='cpu', refine='gicp', preprocessing: Preprocessing = None,
                  gates: Gates = None, threads: int = 2, headings: int = 0, passes: int = 1,
-                 fine_iterations: int = None):
+                 fine_iterations: int = None, restarts: bool = False):
         if refine not in REFINE_MODES:
             raise UserError(f"unknown refine '{refine}': expected one of {', '.join(REFINE_MODES)}")
         self.device = resolve_device(device)
@@ -207,19 +216,21 @@ class Registrar:
         if fine_iterations < 0 or (fine_iterations > 0 and not has_fine):
             raise UserError(f'fine_iterations {fine_iterations}: needs 0, or weights with a fine matcher')
         self.fine_iterations = fine_iterations
+        self.restarts = restarts
 
     @classmethod
     def from_pretrained(cls, weights=None, device='auto', refine='gicp', voxel_size=0.3, min_range=0.0,
                         max_range=100.0, max_points=60000, gicp_resolution=0.5, threads=2, headings=0,
-                        passes=1, fine_iterations=None, **gate_kwargs):
+                        passes=1, fine_iterations=None, restarts=False, **gate_kwargs):
         """weights: path of a `.pt` with its `.json` card; None = the shipped default in weights/. threads: GICP's
         and the backbone pyramid's (torch's own thread count is the caller's: torch.set_num_threads).
         fine_iterations: of the weights' fine matcher after the passes; None: the weights' own count without GICP,
-        0 with it."""
+        0 with it. restarts: start the network again from RESTART_OFFSETS when the estimate aligns little
+        (register_prepared)."""
         dev = resolve_device(device)
         model = load_weights(weights, device='cpu')
         return cls(model, dev, refine, Preprocessing(voxel_size, min_range, max_range, max_points, gicp_resolution),
-                   Gates(**gate_kwargs), threads, headings, passes, fine_iterations)
+                   Gates(**gate_kwargs), threads, headings, passes, fine_iterations, restarts)
 
     # ---- stages ----------------------------------------------------------------------------------------
     def preprocess(self, points) -> np.ndarray:
@@ -289,9 +300,30 @@ class Registrar:
         with the network's hypotheses on structure alignment; the network itself needs no guess.
         refined_initial, optional: `refine_gicp(source, target, initial)`'s (T, inlier ratio, ms), computed
         beforehand (the node runs it while the network's inputs are still being prepared); used, instead of
-        refining again, when the prior wins or the chosen hypothesis lies within REUSE_RADIUS of its T."""
-        est = self._more_passes(source, target, self._estimate(source, target, initial))
-        return self._finish(source, target, self._fine(source, target, est), refined_initial)
+        refining again, when the prior wins or the chosen hypothesis lies within REUSE_RADIUS of its T.
+        With `restarts`, an estimate that aligns less than Gates.restart_below is searched again from
+        RESTART_OFFSETS around the initial guess (identity without one)."""
+        t0 = time.perf_counter()
+        est = self._fine(source, target, self._more_passes(source, target, self._estimate(source, target, initial)))
+        if not self.restarts or est.confidence >= self.gates.restart_below:
+            return self._finish(source, target, est, refined_initial)
+        base = np.eye(4) if initial is None else np.asarray(initial, dtype=np.float64)
+        starts = [_offset(*o) @ base for o in RESTART_OFFSETS]
+        moved, alt, start, search_ms = self._search(
+            lambda M: self.prepare_preprocessed(transform_points(source.points, M)), target, starts,
+            [np.eye(4)] * len(starts), self.gates.restart_below)   # each start also competes as it is
+        alt = self._fine(moved, target, alt)
+        if alt.confidence <= est.confidence:
+            result = self._finish(source, target, est, refined_initial)
+        else:
+            result = _from_start(self._finish(moved, target, alt), start)
+            result.timings_ms.update({k: v for k, v in est.timings.items() if k.startswith('source_')})
+        timings = result.timings_ms
+        timings['restarts'] = float(len(starts))
+        timings['restart_search'] = search_ms   # the one-pass stage over all starts
+        prepared = sum(v for k, v in timings.items() if k.startswith(('source_', 'target_')))
+        timings['total'] = prepared + (time.perf_counter() - t0) * 1e3
+        return result
 
     @torch.no_grad()
     def _fine(self, source: PreparedScan, target: PreparedScan, est: '_Estimate') -> '_Estimate':
@@ -441,36 +473,17 @@ class Registrar:
         if points.ndim != 2 or points.shape[1] < 3:   # before the target, as in one pass
             raise ValueError(f'expected an (N, 3) or (N, 4) array, got shape {points.shape}')
         target_scan = self.prepare(target)
-        candidates = []   # (scan, estimate, turn) of the best few headings
-        network_ms = 0.0
+        turns = []
         for k in range(headings):
             turn = np.eye(4)
             turn[:3, :3] = rotation(2 * np.pi * k / headings)
-            # the raw cloud turned, then preprocessed: turning the already gridded cloud instead costs accuracy
-            # (0.72 instead of under 0.5 deg after GICP on the turned velodyne32 test pair)
-            scan = self.prepare(transform_points(points[:, :3], turn))
-            est = self._estimate(scan, target_scan, None if initial is None else initial @ turn.T)
-            network_ms += sum(v for key, v in est.timings.items() if not key.startswith('target_'))
-            candidates.append((scan, est, turn))
-            candidates = sorted(candidates, key=lambda c: -c[1].confidence)[:RETRY_HEADINGS]
-        # the best heading gets the extra passes; when even then little structure aligns, the runners-up get
-        # theirs too (on global velodyne32 draws the misses aligned 0.32-0.47, the hits 0.74-0.88)
-        best, passes_ms = None, 0.0
-        for scan, est, turn in candidates:
-            est = self._more_passes(scan, target_scan, est)
-            passes_ms += est.timings.get('passes', 0.0)
-            if best is None or est.confidence > best[1].confidence:
-                best = (scan, est, turn)
-            if best[1].confidence >= self.gates.retry_below:
-                break
-        scan, est, turn = best
-        if passes_ms:
-            est.timings['passes'] = passes_ms
-        result = self._finish(scan, target_scan, self._fine(scan, target_scan, est))
-        # back to the source's own frame: T(turned) @ turn maps the original source into the target
-        result.transform = result.transform @ turn
-        result.network_transform = result.network_transform @ turn
-        result.points_source = result.points_source @ turn[:3, :3].astype(np.float32)
+            turns.append(turn)
+        # the raw cloud turned, then preprocessed: turning the already gridded cloud instead costs accuracy
+        # (0.72 instead of under 0.5 deg after GICP on the turned velodyne32 test pair)
+        scan, est, turn, network_ms = self._search(
+            lambda M: self.prepare(transform_points(points[:, :3], M)), target_scan, turns,
+            [None if initial is None else initial @ turn.T for turn in turns], self.gates.retry_below)
+        result = _from_start(self._finish(scan, target_scan, self._fine(scan, target_scan, est)), turn)
         result.timings_ms['headings'] = float(headings)
         result.timings_ms['all_headings'] = network_ms
         timings = result.timings_ms
@@ -478,6 +491,51 @@ class Registrar:
                    if key.startswith('target_') or key in ('passes', 'fine', 'gicp'))
         timings['total'] = network_ms + once   # every heading's source stages, the target's once
         return result
+
+    def _search(self, prepare_moved, target: PreparedScan, starts, priors, enough):
+        """The network from each start (4, 4): prepare_moved(start) is the source moved by it, and priors[k] (4, 4)
+        or None the prior that competes with the network on it (register_prepared's `initial`). The best
+        RETRY_HEADINGS starts by structure alignment get the extra passes, best first, until one aligns `enough`.
+        Returns (moved source, its estimate, its start, ms of the one-pass stage over all starts)."""
+        candidates = []   # (scan, estimate, start) of the best few starts
+        network_ms = 0.0
+        for start, prior in zip(starts, priors):
+            scan = prepare_moved(start)
+            est = self._estimate(scan, target, prior)
+            network_ms += sum(v for key, v in est.timings.items() if not key.startswith('target_'))
+            candidates.append((scan, est, start))
+            candidates = sorted(candidates, key=lambda c: -c[1].confidence)[:RETRY_HEADINGS]
+        # the best start gets the extra passes; when even then little structure aligns, the runners-up get
+        # theirs too (on global velodyne32 draws the misses aligned 0.32-0.47, the hits 0.74-0.88)
+        best, passes_ms = None, 0.0
+        for scan, est, start in candidates:
+            est = self._more_passes(scan, target, est)
+            passes_ms += est.timings.get('passes', 0.0)
+            if best is None or est.confidence > best[1].confidence:
+                best = (scan, est, start)
+            if best[1].confidence >= enough:
+                break
+        scan, est, start = best
+        if passes_ms:
+            est.timings['passes'] = passes_ms
+        return scan, est, start, network_ms
+
+
+def _offset(x, y, yaw_deg) -> np.ndarray:
+    """(4, 4) motion: a turn of yaw_deg about the up axis, then a shift of (x, y, 0) m."""
+    M = np.eye(4)
+    M[:3, :3] = rotation(np.radians(yaw_deg))
+    M[:2, 3] = x, y
+    return M
+
+
+def _from_start(result: RegistrationResult, start: np.ndarray) -> RegistrationResult:
+    """A result computed on the source moved by `start` (4, 4), back in the source's own frame: T(moved) @ start
+    maps the original source into the target."""
+    result.transform = result.transform @ start
+    result.network_transform = result.network_transform @ start
+    result.points_source = transform_points(result.points_source, np.linalg.inv(start)).astype(np.float32)
+    return result
 
 
 def _within(A, B, metres, degrees) -> bool:

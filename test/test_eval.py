@@ -188,3 +188,12 @@ def test_ptt_method_flags_a_scan_too_sparse_to_register(tmp_path):
     sparse = method.step(cloud[:20])
     assert sparse.flagged and np.array_equal(sparse.relative, np.eye(4)) and method._previous is kept
     assert method.step(cloud).relative.shape == (4, 4)
+
+
+def test_eval_ptt_restarts_reach_the_registrar(sim_bag, tmp_path):
+    from ptt_ros.evaluation.methods import make_method
+    assert make_method('ptt', restarts=True).registrar.restarts is True
+    assert make_method('ptt+gicp').registrar.restarts is False
+    bag, _ = sim_bag
+    metrics, _ = _eval(tmp_path, bag, '--method', 'ptt', '--pairs', '5', '--ptt-restarts')
+    assert metrics['methods']['ptt']['pairs'] == 2 and metrics['methods']['ptt']['RR'] == 1.0

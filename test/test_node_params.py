@@ -54,6 +54,8 @@ def test_integers_are_accepted_for_doubles_and_cuda_index_for_device():
     config = validate({'voxel_size': 1, 'device': 'cuda:1'})
     assert config.voxel_size == 1.0 and type(config.voxel_size) is float and config.device == 'cuda:1'
     assert config.registrar_options()['weights'] is None
+    assert config.registrar_options()['restarts'] is False
+    assert validate({'restarts': True}).registrar_options()['restarts'] is True
 
 
 def test_help_lists_every_parameter():

@@ -7,6 +7,7 @@ from ptt_ros import Registrar
 from ptt_ros.data.clouds import read_cloud
 from ptt_ros.errors import UserError
 from ptt_ros.evaluation.pairwise import rre_deg, rte_m
+from ptt_ros.registration import RESTART_OFFSETS
 
 
 @pytest.fixture(scope='module')
@@ -113,6 +114,35 @@ def test_heading_search_retries_runner_up_headings_only_when_little_aligns(velod
     # the retry takes the best of a superset of candidates, and pays for the runners-up's passes
     assert results[1.01].confidence >= results[0.0].confidence
     assert results[1.01].timings_ms['passes'] > results[0.0].timings_ms.get('passes', 0.0)
+
+
+def test_restarts_recover_a_source_beyond_one_start(velodyne_pair):
+    """Moved 13 m back and turned 15 degrees, the source lies outside what one start converges from (network
+    alone: the pose misses and aligns little); the restarts search again around the prior and find the reference.
+    A pose that already aligns well is returned without restarting."""
+    from ptt_ros.training.data import rotation
+    src, tgt, T_ref = velodyne_pair
+    M = np.eye(4)
+    M[:3, :3] = rotation(np.deg2rad(-15.0))
+    M[:3, 3] = [-13.0, 0.0, 0.0]
+    moved = src[:, :3] @ M[:3, :3].T + M[:3, 3]
+    T_expected = T_ref @ np.linalg.inv(M)
+    results = {}
+    for restarts in (False, True):
+        registrar = Registrar.from_pretrained(device='cpu', refine='none', passes=3, restarts=restarts)
+        results[restarts] = registrar.register(moved, tgt)
+    assert rte_m(results[False].transform, T_expected) > 2.0
+    assert results[False].confidence < registrar.gates.restart_below
+    assert 'restarts' not in results[False].timings_ms
+    found = results[True]
+    assert rte_m(found.transform, T_expected) < 0.3 and rre_deg(found.transform, T_expected) < 1.0
+    assert found.confidence > results[False].confidence and found.timings_ms['restarts'] == len(RESTART_OFFSETS)
+    assert found.timings_ms['total'] > found.timings_ms['restart_search'] > 0
+    # the overlap points are reported in the frame of the source as given
+    given = registrar.prepare(moved).scan.first_points.numpy()
+    np.testing.assert_allclose(found.points_source.mean(0), given.mean(0), atol=0.5)
+    easy = registrar.register(src, tgt)
+    assert easy.confidence >= registrar.gates.restart_below and 'restarts' not in easy.timings_ms
 
 
 def test_scans_of_different_places_are_rejected(registrar, velodyne_pair):

@@ -25,6 +25,9 @@ def add_arguments(parser):
     parser.add_argument('--rte-max', type=float, default=2.0, help='success: RTE below this (m, default 2)')
     parser.add_argument('--weights', help='PTT checkpoint (default: the shipped one)')
     parser.add_argument('--device', default='auto', help='PTT device: auto, cpu, cuda (default auto)')
+    parser.add_argument('--ptt-restarts', action='store_true',
+                        help='PTT: when a pose aligns little, restart the network from 26 offsets around the '
+                             'identity (Registrar restarts; for pairs farther apart than one start reaches)')
     parser.add_argument('--out', required=True, metavar='DIR', help='output folder')
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
 
@@ -50,7 +53,7 @@ def evaluate(args, methods=None):
     source = open_source(args.input, args.topic, args.gt_topic, args.gt_poses, args.gt_calib)
     try:
         evaluation = run_methods(source, names, spec, progress=not args.quiet, methods=methods,
-                                 weights=args.weights, device=args.device)
+                                 weights=args.weights, device=args.device, restarts=args.ptt_restarts)
     finally:
         source.close()
     scores = score(evaluation, thresholds)

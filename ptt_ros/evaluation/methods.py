@@ -101,11 +101,12 @@ def parse_methods(text):
     return names
 
 
-def make_method(name, weights=None, device='auto'):
-    """An evaluation method by name (see METHODS)."""
+def make_method(name, weights=None, device='auto', restarts=False):
+    """An evaluation method by name (see METHODS); weights, device and restarts are the PTT methods'."""
     if name == 'gicp':
         return GicpMethod()
     if name == 'kiss-icp':
         return KissIcpMethod()
     from ptt_ros.evaluation.ptt_method import PttMethod
-    return PttMethod(refine='gicp' if name == 'ptt+gicp' else 'none', weights=weights, device=device)
+    return PttMethod(refine='gicp' if name == 'ptt+gicp' else 'none', weights=weights, device=device,
+                     restarts=restarts)

@@ -13,14 +13,14 @@ from ptt_ros.evaluation.methods import Step
 
 
 class PttMethod:
-    def __init__(self, refine='gicp', weights=None, device='auto'):
+    def __init__(self, refine='gicp', weights=None, device='auto', restarts=False):
         try:
             from ptt_ros.registration import Registrar
         except ImportError as err:
             raise UserError(f'methods ptt and ptt+gicp need ptt_ros.registration, which cannot be imported here '
                             f'({err}); evaluate gicp or kiss-icp instead') from None
         self.name = 'ptt+gicp' if refine == 'gicp' else 'ptt'
-        self.registrar = Registrar.from_pretrained(weights=weights, device=device, refine=refine)
+        self.registrar = Registrar.from_pretrained(weights=weights, device=device, refine=refine, restarts=restarts)
         self.reset()
 
     def reset(self):

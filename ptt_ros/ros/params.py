@@ -53,6 +53,9 @@ PARAMETERS = (
     Spec('fine_iterations', -1, "iterations of the weights' fine matcher after the passes (point-level matching below "
                                 "the superpoints); -1: the weights' own count with refine 'none', 0 with 'gicp'",
          minimum=-1),
+    Spec('restarts', False, 'when the estimate aligns little structure, start the network again from 26 offsets '
+                            '(up to 12 m and 20 deg) around the prior and keep the best pose (costs seconds a scan '
+                            'on 2 cores, so off for real-time odometry)'),
     Spec('min_range', 0.0, 'points nearer than this (m) to the sensor are dropped', minimum=0.0),
     Spec('max_range', 100.0, 'points farther than this (m) from the sensor are dropped', minimum=0.0,
          exclusive=True),
@@ -101,6 +104,7 @@ class NodeConfig:
     headings: int
     passes: int
     fine_iterations: int
+    restarts: bool
     min_range: float
     max_range: float
     max_points: int
@@ -121,7 +125,8 @@ class NodeConfig:
                     voxel_size=self.voxel_size, min_range=self.min_range, max_range=self.max_range,
                     max_points=self.max_points, gicp_resolution=self.gicp_resolution, threads=self.gicp_threads,
                     headings=self.headings if self.mode == 'pair' else 0, passes=self.passes,
-                    fine_iterations=None if self.fine_iterations < 0 else self.fine_iterations)
+                    fine_iterations=None if self.fine_iterations < 0 else self.fine_iterations,
+                    restarts=self.restarts)
 
 
 def _type_name(value):
