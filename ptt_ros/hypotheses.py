@@ -78,3 +78,20 @@ def alignment_score(src_points: np.ndarray, target_tree: KDTree, T: np.ndarray, 
     moved = transform_points(src_points, T).astype(np.float32)
     dist, _ = target_tree.query(moved, k=1, distance_upper_bound=radius)
     return float(np.isfinite(dist).mean())
+
+
+def horizontal_observability(points: np.ndarray, tree: KDTree, k: int = 12, max_points: int = 1500):
+    """How well the surfaces of `points` (N, 3) pin down a horizontal shift: the smallest eigenvalue of the mean of
+    n_xy n_xy^T over their local normals n (from each point's k nearest neighbours in `tree`, a KDTree of them;
+    at most `max_points` evenly strided points get a normal), and its direction (3,) (z = 0). A shift along that
+    direction moves the surfaces least. Above-ground structure of the simulated test drives measured 0.10-0.33 in
+    streets and 0.002-0.008 in a featureless corridor."""
+    if len(points) < k:
+        return 0.0, np.array([1.0, 0.0, 0.0])
+    _, idx = tree.query(points[::max(1, -(-len(points) // max_points))], k=k)
+    near = points[idx].astype(np.float64)                       # (N, k, 3)
+    near -= near.mean(axis=1, keepdims=True)
+    normals = np.linalg.eigh(np.einsum('nki,nkj->nij', near, near))[1][:, :, 0]
+    info = np.einsum('ni,nj->ij', normals[:, :2], normals[:, :2]) / len(normals)
+    values, vectors = np.linalg.eigh(info)
+    return float(values[0]), np.array([vectors[0, 0], vectors[1, 0], 0.0])

@@ -17,6 +17,8 @@ class OdometryStep:
     result: the RegistrationResult against the keyframe (None for the first scan after a reset).
     fallback: the pose came from the constant-velocity prediction refined by GICP, not from the network.
     keyframe: this scan became the keyframe later scans register to.
+    key_current: (4, 4) float64 the pose of the scan in the frame of the keyframe it registered to (the result's
+    target), after any fallback.
     """
     pose: np.ndarray
     relative: np.ndarray
@@ -24,6 +26,7 @@ class OdometryStep:
     fallback: bool
     keyframe: bool
     stamp: float
+    key_current: np.ndarray = None
 
 
 def scale_motion(transform, factor):
@@ -126,4 +129,5 @@ class ScanOdometry:
         keyframe = fallback or distance >= self.keyframe_distance or angle >= self.keyframe_angle
         if keyframe:
             self._keyframe, self._keyframe_pose = scan, pose
-        return OdometryStep(pose.copy(), relative, result, fallback=fallback, keyframe=keyframe, stamp=stamp)
+        return OdometryStep(pose.copy(), relative, result, fallback=fallback, keyframe=keyframe, stamp=stamp,
+                            key_current=key_current)

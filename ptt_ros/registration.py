@@ -13,7 +13,8 @@ from pykdtree.kdtree import KDTree
 
 from ptt_ros.data.pairs import transform_points
 from ptt_ros.errors import UserError
-from ptt_ros.hypotheses import alignment_score, mutual_matches, ransac_rigid, structure_points
+from ptt_ros.hypotheses import (alignment_score, horizontal_observability, mutual_matches, ransac_rigid,
+                                structure_points)
 from ptt_ros.model import FirstStage, PointTreeTransformer, first_stage_on, prepare_first_stage, prepare_scan
 from ptt_ros.model.device import resolve_device
 from ptt_ros.model.procrustes import apply_transform, robust_procrustes
@@ -74,6 +75,10 @@ class RegistrationResult:
     fallback: bool = False
     reason: str = ''
     timings_ms: dict = field(default_factory=dict)
+    observability: float = None       # the target's horizontal_observability (hypotheses.py)
+    weak_direction: np.ndarray = None  # (3,) its direction, target frame: a shift along it moves surfaces least
+    degenerate: bool = False          # observability < Gates.min_observability: the shift along weak_direction is
+    #                                   a guess (without a prior the result is rejected)
 
 
 @dataclass
@@ -87,6 +92,7 @@ class PreparedScan:
     _gicp: tuple = None           # (small_gicp.PointCloud, small_gicp.KdTree), built on first use
     _structure: tuple = None      # (above-ground first-stage points, their KDTree), built on first use
     _first_stage: FirstStage = None
+    _observability: tuple = None  # horizontal_observability of the structure, on first use
 
     def first_stage(self, model) -> tuple:
         """(FirstStage, first-stage backbone features) for the fine matcher, built on first use when the scan came
@@ -103,6 +109,13 @@ class PreparedScan:
             pts = structure_points(self.scan.first_points.cpu().numpy())
             self._structure = (pts, KDTree(pts) if len(pts) else None)
         return self._structure
+
+    def observability(self):
+        """(observability, weak direction (3,)) of this scan's above-ground structure (horizontal_observability)."""
+        if self._observability is None:
+            pts, tree = self.structure()
+            self._observability = horizontal_observability(pts, tree) if tree is not None else (0.0, np.eye(3)[0])
+        return self._observability
 
     def gicp_cloud(self, resolution, threads):
         if self._gicp is None:
@@ -189,6 +202,8 @@ class Gates:
     features_below: float = 0.5       # with a prior, the feature-matching hypothesis is tried only below this
     retry_below: float = 0.6          # heading search: below this confidence the runner-up headings get passes too
     restart_below: float = 0.7        # restarts: below this confidence the network starts again (RESTART_OFFSETS)
+    min_observability: float = 0.03   # target's horizontal_observability below this: degenerate (a corridor); the
+    #                                   simulated test drives measured 0.002-0.008 there, 0.10-0.33 elsewhere
     robust_scale: float = 0.0         # m, Cauchy scale of a robust re-solve of the decoder's Procrustes (0: the
     #                                   paper's plain weighted Procrustes)
 
@@ -306,7 +321,7 @@ class Registrar:
         t0 = time.perf_counter()
         est = self._fine(source, target, self._more_passes(source, target, self._estimate(source, target, initial)))
         if not self.restarts or est.confidence >= self.gates.restart_below:
-            return self._finish(source, target, est, refined_initial)
+            return self._finish(source, target, est, refined_initial, initial is not None)
         base = np.eye(4) if initial is None else np.asarray(initial, dtype=np.float64)
         starts = [_offset(*o) @ base for o in RESTART_OFFSETS]
         moved, alt, start, search_ms = self._search(
@@ -314,9 +329,9 @@ class Registrar:
             [np.eye(4)] * len(starts), self.gates.restart_below)   # each start also competes as it is
         alt = self._fine(moved, target, alt)
         if alt.confidence <= est.confidence:
-            result = self._finish(source, target, est, refined_initial)
+            result = self._finish(source, target, est, refined_initial, initial is not None)
         else:
-            result = _from_start(self._finish(moved, target, alt), start)
+            result = _from_start(self._finish(moved, target, alt, prior=initial is not None), start)
             result.timings_ms.update({k: v for k, v in est.timings.items() if k.startswith('source_')})
         timings = result.timings_ms
         timings['restarts'] = float(len(starts))
@@ -413,8 +428,9 @@ class Registrar:
         return alignment_score(src_struct, tgt_tree, T, radius)
 
     def _finish(self, source: PreparedScan, target: PreparedScan, est: '_Estimate',
-                refined_initial=None) -> RegistrationResult:
-        """GICP refinement (when enabled) of the chosen hypothesis, then the quality gates."""
+                refined_initial=None, prior=False) -> RegistrationResult:
+        """GICP refinement (when enabled) of the chosen hypothesis, then the quality gates. prior: the caller gave
+        an initial guess (a degenerate target then only flags the result, instead of rejecting it)."""
         timings, out = est.timings, est.out
         T, confidence, refined, inliers, gicp_ratio = est.transform, est.confidence, False, est.inliers, None
         reuse = False
@@ -431,8 +447,15 @@ class Registrar:
             inliers = int(round(gicp_ratio * len(source.points)))
             confidence = self._score(source, target, T)      # the final pose is what the gates judge
             timings['gicp'] = gicp_ms
+        t3 = time.perf_counter()
+        observability, weak = target.observability()
+        degenerate = observability < self.gates.min_observability
+        timings['observability'] = (time.perf_counter() - t3) * 1e3
         success, reason = True, ''
-        if confidence < self.gates.min_confidence:
+        if degenerate and not prior:
+            success, reason = False, (f'degenerate scene: a shift along ({weak[0]:+.2f}, {weak[1]:+.2f}, 0) is not '
+                                      f'observable (observability {observability:.3f})')
+        elif confidence < self.gates.min_confidence:
             success, reason = False, f'low confidence {confidence:.2f}'
         elif est.inlier_ratio < self.gates.min_inlier_ratio:
             success, reason = False, f'inconsistent correspondences (inlier share {est.inlier_ratio:.2f})'
@@ -448,7 +471,7 @@ class Registrar:
             points_target=target.scan.first_points.cpu().numpy(),
             network_transform=est.transform, hypothesis=est.hypothesis, refined=refined,
             reused_refinement=refined and reuse, fine=est.fine, reason=reason,
-            timings_ms=timings)
+            timings_ms=timings, observability=observability, weak_direction=weak, degenerate=degenerate)
 
     def _feature_hypothesis(self, out):
         """RANSAC on mutual nearest neighbours of the conditioned features, or None."""
@@ -483,12 +506,13 @@ class Registrar:
         scan, est, turn, network_ms = self._search(
             lambda M: self.prepare(transform_points(points[:, :3], M)), target_scan, turns,
             [None if initial is None else initial @ turn.T for turn in turns], self.gates.retry_below)
-        result = _from_start(self._finish(scan, target_scan, self._fine(scan, target_scan, est)), turn)
+        result = _from_start(self._finish(scan, target_scan, self._fine(scan, target_scan, est),
+                                          prior=initial is not None), turn)
         result.timings_ms['headings'] = float(headings)
         result.timings_ms['all_headings'] = network_ms
         timings = result.timings_ms
         once = sum(v for key, v in timings.items()
-                   if key.startswith('target_') or key in ('passes', 'fine', 'gicp'))
+                   if key.startswith('target_') or key in ('passes', 'fine', 'gicp', 'observability'))
         timings['total'] = network_ms + once   # every heading's source stages, the target's once
         return result
 

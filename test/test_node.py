@@ -88,6 +88,7 @@ def test_sequence_mode_follows_a_simulated_drive_and_resets(ros_domain_env, tmp_
         assert values['received'] == str(frames) and values['dropped'] == '0' and values['rejected'] == '0'
         # the early GICP (preparation process only) is used at most once a registered scan, and only there
         assert 0 <= int(values['early_gicp_used']) <= (frames - 1 if prepare_process else 0), values
+        assert values['degenerate'] == '0'   # a street
 
         response = probe.call(Trigger, '/register_node/reset')
         assert response.success and 'reset' in response.message
@@ -100,6 +101,39 @@ def test_sequence_mode_follows_a_simulated_drive_and_resets(ros_domain_env, tmp_
         np.testing.assert_allclose(first, np.eye(4), atol=1e-9)
         truth = sim.relative_pose(4, 5)
         assert np.linalg.norm(second[:3, 3] - truth[:3, 3]) < 0.1
+    finally:
+        assert node.stop() == 0, node.output()[-3000:]
+        probe.close()
+
+
+def test_a_corridor_opens_the_odometry_covariance_along_the_road(ros_domain_env, tmp_path):
+    """Between plain walls the travel is not observable: the node counts the steps degenerate and publishes a
+    covariance that is wide along the road and tight across it."""
+    frames = 5
+    sim = Simulator(seed=3003, sensor='hdl32', frames=frames, styles=('walls',))
+    clouds = [scan[:, :3] for scan, _ in sim.scans()]
+    probe = Probe(ros_domain_env)
+    probe.subscribe(Odometry, '/register_node/odometry')
+    probe.subscribe(DiagnosticArray, '/diagnostics')
+    node = NodeProcess(ros_domain_env, {'weights': str(shipped_or_untrained(tmp_path)), 'device': 'cpu',
+                                        'qos_reliability': 'reliable', 'queue_size': 100,
+                                        'diagnostics_period': 0.5}, tmp_path / 'node.log')
+    try:
+        node.wait_for_line('ready:')
+        probe.wait_connected()
+        run_player(ros_domain_env, tmp_path, clouds,
+                   [dict(cloud=i, topic='/points', stamp=T0 + sim.times[i], frame='velodyne', at=i / RATE_HZ)
+                    for i in range(frames)], 'corridor', 'reliable')
+        probe.wait_for(lambda: len(probe.messages('/register_node/odometry')) >= frames, 90, 'all odometry')
+        probe.wait_for(lambda: probe.latest_diagnostics().get('processed') == str(frames), 5, 'diagnostics')
+        assert probe.latest_diagnostics()['degenerate'] == str(frames - 1)
+        last = probe.messages('/register_node/odometry')[-1]
+        cov = np.reshape(last.pose.covariance, (6, 6))[:3, :3]
+        road = sim.poses[-1][:3, 3] - sim.poses[-2][:3, 3]
+        road /= np.linalg.norm(road)
+        across = np.cross([0.0, 0.0, 1.0], road)
+        across /= np.linalg.norm(across)
+        assert road @ cov @ road > 1.0 > 0.1 > across @ cov @ across
     finally:
         assert node.stop() == 0, node.output()[-3000:]
         probe.close()

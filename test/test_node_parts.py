@@ -79,3 +79,13 @@ def test_covariance_grows_as_confidence_falls():
     assert np.all(np.diag(unsure) > np.diag(sure)) and np.count_nonzero(sure - np.diag(np.diag(sure))) == 0
     np.testing.assert_allclose(covariance(0.9, True), covariance(0.0, False))
     assert np.sqrt(sure[0, 0]) == pytest.approx(0.01)
+
+
+def test_covariance_opens_along_the_weak_direction_of_a_degenerate_step():
+    u = np.array([0.6, 0.8, 0.0])
+    cov = np.reshape(covariance(1.0, False, weak=u), (6, 6))
+    assert u @ cov[:3, :3] @ u == pytest.approx(0.01 ** 2 + 2.0 ** 2)
+    across = np.array([-0.8, 0.6, 0.0])
+    assert across @ cov[:3, :3] @ across == pytest.approx(0.01 ** 2)
+    np.testing.assert_allclose(cov[3:, 3:], np.reshape(covariance(1.0, False), (6, 6))[3:, 3:])
+    np.testing.assert_allclose(cov, cov.T)

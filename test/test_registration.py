@@ -32,7 +32,8 @@ def test_real_velodyne_pair_with_gicp(registrar, velodyne_pair):
     assert result.overlap_source.shape == (len(result.points_source),)
     assert result.overlap_target.shape == (len(result.points_target),)
     assert ((result.overlap_source >= 0) & (result.overlap_source <= 1)).all()
-    assert {'network', 'gicp', 'total', 'source_backbone'} <= set(result.timings_ms)
+    assert {'network', 'gicp', 'total', 'source_backbone', 'observability'} <= set(result.timings_ms)
+    assert not result.degenerate and result.observability > 0.1
 
 
 def test_the_shipped_fine_matcher_sharpens_the_network_pose(velodyne_pair):
@@ -143,6 +144,26 @@ def test_restarts_recover_a_source_beyond_one_start(velodyne_pair):
     np.testing.assert_allclose(found.points_source.mean(0), given.mean(0), atol=0.5)
     easy = registrar.register(src, tgt)
     assert easy.confidence >= registrar.gates.restart_below and 'restarts' not in easy.timings_ms
+
+
+@pytest.mark.parametrize('style', ['walls', 'urban'])
+def test_a_featureless_corridor_is_flagged_degenerate(style):
+    """Between long plain walls nothing pins down a shift along the road: without a prior the result is rejected
+    with the weak direction (the travel), with one it is only flagged. A street is not degenerate."""
+    from ptt_ros.data.sim.simulator import Simulator
+    sim = Simulator(seed=3003, sensor='hdl64', frames=11, styles=(style,))
+    T = np.linalg.inv(sim.poses[0]) @ sim.poses[10]
+    registrar = Registrar.from_pretrained(device='cpu', refine='gicp')
+    alone = registrar.register(sim.scan(10), sim.scan(0))
+    guided = registrar.register(sim.scan(10), sim.scan(0), initial=np.eye(4))
+    if style == 'urban':
+        assert alone.success and not alone.degenerate and alone.observability > 0.05
+        return
+    assert alone.degenerate and not alone.success and 'degenerate scene' in alone.reason
+    assert alone.observability < registrar.gates.min_observability
+    travel = T[:3, 3] / np.linalg.norm(T[:3, 3])
+    assert abs(alone.weak_direction @ travel) > 0.9
+    assert guided.degenerate and guided.success, guided.reason
 
 
 def test_scans_of_different_places_are_rejected(registrar, velodyne_pair):

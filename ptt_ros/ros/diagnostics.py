@@ -5,9 +5,10 @@ from collections import Counter, deque
 import numpy as np
 
 # failures: results the quality gates rejected; fallbacks: of those, sequence steps posed by constant velocity +
-# GICP; prior_wins: accepted steps where the constant-velocity prior aligned more structure than the network.
+# GICP; prior_wins: accepted steps where the constant-velocity prior aligned more structure than the network;
+# degenerate: registrations to a target whose structure does not pin down a horizontal shift (a corridor).
 COUNTERS = ('received', 'processed', 'dropped', 'rejected', 'failures', 'fallbacks', 'prior_wins', 'early_gicp_used',
-            'keyframes', 'unmatched', 'dds_lost', 'stamp_gaps', 'errors')
+            'degenerate', 'keyframes', 'unmatched', 'dds_lost', 'stamp_gaps', 'errors')
 
 
 class GapCounter:

@@ -58,16 +58,24 @@ def declare_parameters(node):
     return params.validate(values)
 
 
-def covariance(confidence, fallback, scale=1.0):
-    """Row-major 6x6 (x, y, z, rot x, rot y, rot z) diagonal covariance of one registration step.
+DEGENERATE_SIGMA = 2.0   # m: standard deviation of a step along the weak direction of a degenerate target
+
+
+def covariance(confidence, fallback, scale=1.0, weak=None):
+    """Row-major 6x6 (x, y, z, rot x, rot y, rot z) covariance of one registration step.
 
     Standard deviations grow from 1 cm / 0.06 deg at confidence 1 to 0.5 m / 3 deg at confidence 0; a fallback
-    step counts as confidence 0. `scale` multiplies the variances (1 / dt^2 for twists).
+    step counts as confidence 0. weak, optional (3,) unit vector in the covariance's frame: the registration could
+    not observe a shift along it (RegistrationResult.degenerate), which adds DEGENERATE_SIGMA along it, so that a
+    fusing filter takes that axis from its other sources. `scale` multiplies the variances (1 / dt^2 for twists).
     """
     c = 0.0 if fallback else float(np.clip(confidence, 0.0, 1.0))
     sigma_t, sigma_r = 0.01 + 0.49 * (1.0 - c), 0.001 + 0.05 * (1.0 - c)
-    diagonal = np.array([sigma_t] * 3 + [sigma_r] * 3) ** 2 * scale
-    return np.diag(diagonal).reshape(-1).tolist()
+    matrix = np.diag(np.array([sigma_t] * 3 + [sigma_r] * 3) ** 2)
+    if weak is not None:
+        u = np.asarray(weak, dtype=np.float64)
+        matrix[:3, :3] += DEGENERATE_SIGMA ** 2 * np.outer(u, u) / max(float(u @ u), 1e-12)
+    return (matrix * scale).reshape(-1).tolist()
 
 
 def set_pose(position, orientation, transform):
@@ -326,6 +334,8 @@ class RegisterNode(Node):
             return
         self.stats.count('processed')
         self.stats.stages(result.timings_ms)
+        if result.degenerate:
+            self.stats.count('degenerate')
         if not result.success:
             self._failed(result)
             return
@@ -388,7 +398,15 @@ class RegisterNode(Node):
         odometry.child_frame_id = child
         set_pose(odometry.pose.pose.position, odometry.pose.pose.orientation, step.pose)
         confidence = 1.0 if step.result is None else step.result.confidence
-        odometry.pose.covariance = covariance(confidence, step.fallback)
+        weak_odom = weak_child = None
+        if step.result is not None and step.result.degenerate:
+            self.stats.count('degenerate')
+            # weak_direction is in the keyframe's frame: the pose covariance is the odom frame's, the twist's the
+            # current scan's
+            key_current = step.key_current[:3, :3]
+            weak_odom = step.pose[:3, :3] @ key_current.T @ step.result.weak_direction
+            weak_child = key_current.T @ step.result.weak_direction
+        odometry.pose.covariance = covariance(confidence, step.fallback, weak=weak_odom)
         dt = None if self._previous_step_stamp is None else stamp - self._previous_step_stamp
         if dt and dt > 0:
             linear = step.relative[:3, 3] / dt
@@ -396,7 +414,7 @@ class RegisterNode(Node):
             twist = odometry.twist.twist
             twist.linear.x, twist.linear.y, twist.linear.z = (float(v) for v in linear)
             twist.angular.x, twist.angular.y, twist.angular.z = (float(v) for v in angular)
-            odometry.twist.covariance = covariance(confidence, step.fallback, scale=1.0 / dt ** 2)
+            odometry.twist.covariance = covariance(confidence, step.fallback, scale=1.0 / dt ** 2, weak=weak_child)
         self._previous_step_stamp = stamp
         self.pub_odometry.publish(odometry)
 
