@@ -2,6 +2,10 @@
 
 scan in -> preprocessing (finite points, range crop, voxel grid, cap) -> backbone (cached per scan) -> tree encoder
 -> decoder -> weighted Procrustes -> optional GICP refinement (small_gicp) -> quality gates -> RegistrationResult.
+
+Around the network: extra passes from its own estimate, the fine matcher (refine 'none'), and two multi-starts, the
+heading search (any relative heading) and the restarts (an estimate that aligns little). The gates also flag a
+target whose structure cannot pin down a horizontal shift (a corridor) as degenerate.
 """
 import time
 from dataclasses import dataclass, field
@@ -27,7 +31,7 @@ REFINE_MODES = ('none', 'gicp')
 # correspondences within 3 m. Measured on 59 scans of a simulated HDL-64E drive, the 12 where the network's pose
 # won lay 0.45 m (at most 0.82 m) / 0.22 deg from the refined prior, and GICP from them ended within 2e-6 m of it
 REUSE_RADIUS = (1.0, 2.0)
-RETRY_HEADINGS = 6   # heading search and restarts: how many of the best starts may get the extra passes
+RETRY_STARTS = 6   # heading search and restarts: how many of the best starts may get the extra passes
 # restarts (Registrar restarts=True): when the estimate aligns less than Gates.restart_below, the network starts
 # again from the source moved by each of these offsets (x m, y m, yaw deg; x forward in the frame of the initial
 # guess): a grid of 6 m and 10 deg up to 12 m and 20 deg, and 6 m sideways. One start converges from a few metres
@@ -519,7 +523,7 @@ class Registrar:
     def _search(self, prepare_moved, target: PreparedScan, starts, priors, enough):
         """The network from each start (4, 4): prepare_moved(start) is the source moved by it, and priors[k] (4, 4)
         or None the prior that competes with the network on it (register_prepared's `initial`). The best
-        RETRY_HEADINGS starts by structure alignment get the extra passes, best first, until one aligns `enough`.
+        RETRY_STARTS starts by structure alignment get the extra passes, best first, until one aligns `enough`.
         Returns (moved source, its estimate, its start, ms of the one-pass stage over all starts)."""
         candidates = []   # (scan, estimate, start) of the best few starts
         network_ms = 0.0
@@ -528,7 +532,7 @@ class Registrar:
             est = self._estimate(scan, target, prior)
             network_ms += sum(v for key, v in est.timings.items() if not key.startswith('target_'))
             candidates.append((scan, est, start))
-            candidates = sorted(candidates, key=lambda c: -c[1].confidence)[:RETRY_HEADINGS]
+            candidates = sorted(candidates, key=lambda c: -c[1].confidence)[:RETRY_STARTS]
         # the best start gets the extra passes; when even then little structure aligns, the runners-up get
         # theirs too (on global velodyne32 draws the misses aligned 0.32-0.47, the hits 0.74-0.88)
         best, passes_ms = None, 0.0
