@@ -73,6 +73,30 @@ def test_accepted_registrations_chain_to_the_keyframe(drive, untrained):
     np.testing.assert_allclose(steps[1].pose @ steps[2].relative, steps[2].pose, atol=1e-9)
 
 
+def test_a_degenerate_step_keeps_the_constant_velocity_guess_along_its_weak_direction(drive):
+    """Once a target that pins down the shift has been seen, a degenerate step takes its translation along the weak
+    direction from the constant-velocity guess and the rest from the registration; from a reset straight into a
+    degenerate scene there is no speed to keep."""
+    scans, sim = drive
+    registrar = Registrar.from_pretrained(device='cpu', refine='gicp')
+    odometry = ScanOdometry(registrar, keyframe_distance=0.0, keyframe_angle=0.0)   # scan to scan
+    first = [odometry.add(scan, stamp) for scan, stamp in zip(scans[:2], sim.times)]
+    assert not any(step.held for step in first) and not first[1].result.degenerate
+    registrar.gates.min_observability = 1.01   # every target degenerate from here on (this test's registrar)
+    step = odometry.add(scans[2], sim.times[2])
+    assert step.result.degenerate and step.result.success and step.held
+    u = step.result.weak_direction
+    guess = first[1].relative[:3, 3]      # the last motion, at the same scan interval
+    assert u @ step.key_current[:3, 3] == pytest.approx(u @ guess, abs=1e-9)
+    across = step.key_current[:3, 3] - u * (u @ step.key_current[:3, 3])
+    registered = step.result.transform[:3, 3]
+    np.testing.assert_allclose(across, registered - u * (u @ registered), atol=1e-9)
+    fresh = ScanOdometry(registrar, keyframe_distance=0.0, keyframe_angle=0.0)
+    steps = [fresh.add(scan, stamp) for scan, stamp in zip(scans[:3], sim.times)]
+    assert all(s.result.degenerate and not s.held for s in steps[1:])
+    np.testing.assert_allclose(steps[2].key_current, steps[2].result.transform)
+
+
 def test_negative_thresholds_are_refused(untrained):
     with pytest.raises(ValueError, match='keyframe'):
         ScanOdometry(object(), keyframe_distance=-1.0)
