@@ -126,7 +126,9 @@ def test_a_corridor_opens_the_odometry_covariance_along_the_road(ros_domain_env,
                     for i in range(frames)], 'corridor', 'reliable')
         probe.wait_for(lambda: len(probe.messages('/register_node/odometry')) >= frames, 90, 'all odometry')
         probe.wait_for(lambda: probe.latest_diagnostics().get('processed') == str(frames), 5, 'diagnostics')
-        assert probe.latest_diagnostics()['degenerate'] == str(frames - 1)
+        values = probe.latest_diagnostics()
+        # from the start in the corridor there is no speed to keep
+        assert values['degenerate'] == str(frames - 1) and values['held'] == '0'
         last = probe.messages('/register_node/odometry')[-1]
         cov = np.reshape(last.pose.covariance, (6, 6))[:3, :3]
         road = sim.poses[-1][:3, 3] - sim.poses[-2][:3, 3]

@@ -6,9 +6,10 @@ import numpy as np
 
 # failures: results the quality gates rejected; fallbacks: of those, sequence steps posed by constant velocity +
 # GICP; prior_wins: accepted steps where the constant-velocity prior aligned more structure than the network;
-# degenerate: registrations to a target whose structure does not pin down a horizontal shift (a corridor).
+# degenerate: registrations to a target whose structure does not pin down a horizontal shift (a corridor); held: of
+# those, sequence steps that kept the constant-velocity guess along the unobservable direction.
 COUNTERS = ('received', 'processed', 'dropped', 'rejected', 'failures', 'fallbacks', 'prior_wins', 'early_gicp_used',
-            'degenerate', 'keyframes', 'unmatched', 'dds_lost', 'stamp_gaps', 'errors')
+            'degenerate', 'held', 'keyframes', 'unmatched', 'dds_lost', 'stamp_gaps', 'errors')
 
 
 class GapCounter:

@@ -399,6 +399,8 @@ class RegisterNode(Node):
         set_pose(odometry.pose.pose.position, odometry.pose.pose.orientation, step.pose)
         confidence = 1.0 if step.result is None else step.result.confidence
         weak_odom = weak_child = None
+        if step.held:
+            self.stats.count('held')
         if step.result is not None and step.result.degenerate:
             self.stats.count('degenerate')
             # weak_direction is in the keyframe's frame: the pose covariance is the odom frame's, the twist's the
