@@ -17,7 +17,9 @@ import numpy as np
 import torch
 
 from ptt_ros.data.sim import Simulator
+from ptt_ros.evaluation.geometry import chain
 from ptt_ros.evaluation.methods import make_method
+from ptt_ros.evaluation.odometry import ate_rmse, path_distances
 from ptt_ros.odometry import ScanOdometry
 from ptt_ros.registration import Registrar
 
@@ -25,7 +27,7 @@ from ptt_ros.registration import Registrar
 def errors(poses, truth):
     """poses, truth (F, 4, 4) -> (final position error m, ATE RMSE m)."""
     final = float(np.linalg.norm(poses[-1][:3, 3] - truth[-1][:3, 3]))
-    return final, float(np.sqrt(np.mean(np.sum((poses[:, :3, 3] - truth[:, :3, 3]) ** 2, axis=1))))
+    return final, ate_rmse(truth, poses, align=False)
 
 
 def run_ptt(registrar, scans, times, hold):
@@ -43,13 +45,9 @@ def run_ptt(registrar, scans, times, hold):
 
 def run_kiss(scans, times):
     method = make_method('kiss-icp')
-    pose, poses, ms = np.eye(4), [], []
-    for scan, stamp in zip(scans, times):
-        step = method.step(scan, stamp)
-        pose = pose @ step.relative
-        poses.append(pose)
-        ms.append(step.latency_ms)
-    return np.array(poses), dict(median_ms=float(np.median(ms)))
+    steps = [method.step(scan, stamp) for scan, stamp in zip(scans, times)]
+    poses = chain([step.relative for step in steps])[1:]   # the first step's relative is the identity
+    return poses, dict(median_ms=float(np.median([step.latency_ms for step in steps])))
 
 
 def main():
@@ -61,7 +59,7 @@ def main():
     torch.set_num_threads(1)
     sim = Simulator(seed=args.seed, sensor='hdl64', frames=args.frames, styles=('urban', 'walls'))
     scans = [scan for scan, _ in sim.scans()]
-    path = float(np.linalg.norm(np.diff(sim.poses[:, :3, 3], axis=0), axis=1).sum())
+    path = float(path_distances(sim.poses)[-1])
     registrar = Registrar.from_pretrained(device='cpu', refine='gicp')
     rows = {}
     for name, hold in (('PTT + GICP, holding the guess', True), ('PTT + GICP, not holding it', False)):

@@ -118,7 +118,7 @@ class PreparedScan:
         """(observability, weak direction (3,)) of this scan's above-ground structure (horizontal_observability)."""
         if self._observability is None:
             pts, tree = self.structure()
-            self._observability = horizontal_observability(pts, tree) if tree is not None else (0.0, np.eye(3)[0])
+            self._observability = horizontal_observability(pts, tree)   # no structure: observability 0
         return self._observability
 
     def gicp_cloud(self, resolution, threads):
@@ -500,11 +500,7 @@ class Registrar:
         if points.ndim != 2 or points.shape[1] < 3:   # before the target, as in one pass
             raise ValueError(f'expected an (N, 3) or (N, 4) array, got shape {points.shape}')
         target_scan = self.prepare(target)
-        turns = []
-        for k in range(headings):
-            turn = np.eye(4)
-            turn[:3, :3] = rotation(2 * np.pi * k / headings)
-            turns.append(turn)
+        turns = [_offset(0.0, 0.0, 360.0 * k / headings) for k in range(headings)]
         # the raw cloud turned, then preprocessed: turning the already gridded cloud instead costs accuracy
         # (0.72 instead of under 0.5 deg after GICP on the turned velodyne32 test pair)
         scan, est, turn, network_ms = self._search(
