@@ -95,3 +95,35 @@ def horizontal_observability(points: np.ndarray, tree: KDTree, k: int = 12, max_
     info = np.einsum('ni,nj->ij', normals[:, :2], normals[:, :2]) / len(normals)
     values, vectors = np.linalg.eigh(info)
     return float(values[0]), np.array([vectors[0, 0], vectors[1, 0], 0.0])
+
+
+def weak_landmarks(points: np.ndarray, tree: KDTree, direction: np.ndarray, radius: float = 0.45,
+                   radius_per_metre: float = 0.02, gap: float = 2.2, max_range: float = 40.0) -> np.ndarray:
+    """The points of `points` (N, 3) (with `tree`, their KDTree) that show where along `direction` (3,) a scan is:
+    those whose surface ends within `gap` radii along it, on either side (poles, wall ends, doorways), in a scene
+    whose other surfaces (walls, ground) run along it. Returns (L, 3).
+
+    The radius grows with range (radius_per_metre) because a spinning sensor samples a surface it sees at a grazing
+    angle sparsely: at a fixed radius, far wall points in a simulated corridor looked like ends of their own, and
+    they move with the sensor. Only points within `max_range` (m, horizontally) count; beyond it the far ground on
+    hills showed the same sampling artefacts."""
+    if len(points) == 0:
+        return points[:0]
+    reach = np.linalg.norm(points[:, :2], axis=1)
+    r = np.maximum(radius, radius_per_metre * reach)
+    step = (gap * r)[:, None] * np.asarray(direction, dtype=np.float64)
+    ahead, _ = tree.query((points + step).astype(np.float32), k=1)
+    behind, _ = tree.query((points - step).astype(np.float32), k=1)
+    return points[((ahead > r) | (behind > r)) & (reach < max_range)]
+
+
+def shift_profile(src: np.ndarray, tgt_tree: KDTree, T: np.ndarray, direction: np.ndarray, shifts: np.ndarray,
+                  tolerance: float = 0.5) -> np.ndarray:
+    """How many points of `src` (L, 3) land within `tolerance` of a point of `tgt_tree` under T (4, 4) followed by
+    a shift of each of `shifts` (K,) m along `direction` (3,) (target frame). Returns (K,) counts."""
+    moved = transform_points(src, T).astype(np.float64)
+    counts = np.zeros(len(shifts), dtype=np.int64)
+    for i, s in enumerate(shifts):
+        dist, _ = tgt_tree.query((moved + s * direction).astype(np.float32), k=1, distance_upper_bound=tolerance)
+        counts[i] = np.isfinite(dist).sum()
+    return counts

@@ -5,7 +5,8 @@ scan in -> preprocessing (finite points, range crop, voxel grid, cap) -> backbon
 
 Around the network: extra passes from its own estimate, the fine matcher (refine 'none'), and two multi-starts, the
 heading search (any relative heading) and the restarts (an estimate that aligns little). The gates also flag a
-target whose structure cannot pin down a horizontal shift (a corridor) as degenerate.
+target whose structure cannot pin down a horizontal shift (a corridor) as degenerate, unless a few landmarks (poles,
+wall ends) show the shift along it (`Registrar._landmark_shift`).
 """
 import time
 from dataclasses import dataclass, field
@@ -18,7 +19,7 @@ from pykdtree.kdtree import KDTree
 from ptt_ros.data.pairs import transform_points
 from ptt_ros.errors import UserError
 from ptt_ros.hypotheses import (alignment_score, horizontal_observability, mutual_matches, ransac_rigid,
-                                structure_points)
+                                shift_profile, structure_points, weak_landmarks)
 from ptt_ros.model import FirstStage, PointTreeTransformer, first_stage_on, prepare_first_stage, prepare_scan
 from ptt_ros.model.device import resolve_device
 from ptt_ros.model.procrustes import apply_transform, robust_procrustes
@@ -44,6 +45,11 @@ RESTART_OFFSETS = tuple((x, 0, yaw) for x in (0, 6, -6, 12, -12) for yaw in (0, 
 # pose can move points across the alignment radius either way. At 0.01 it rejected 6 of 108 corrections on the
 # registration_targets sets, all good ones (0.26-0.84 m -> 0.03-0.09 m) that aligned 0.011-0.015 less
 FINE_TOLERANCE = 0.03
+# landmark search (Registrar._landmark_shift): shifts along the weak direction up to LANDMARK_SPAN m either way, in
+# LANDMARK_STEP m steps; a rival peak lies at least LANDMARK_APART m from the best. The span covers the 13 m a 10-frame
+# pair of a simulated corridor drive moves, and a 20 m/10-frame highway
+LANDMARK_SPAN, LANDMARK_STEP, LANDMARK_APART = 30.0, 0.25, 1.5
+LANDMARK_TOLERANCE = 0.5   # m: a source landmark agrees when it lands this close to a target landmark
 
 
 @dataclass
@@ -83,6 +89,9 @@ class RegistrationResult:
     weak_direction: np.ndarray = None  # (3,) its direction, target frame: a shift along it moves surfaces least
     degenerate: bool = False          # observability < Gates.min_observability: the shift along weak_direction is
     #                                   a guess (without a prior the result is rejected)
+    landmarks: int = 0                # a low-observability target whose shift along weak_direction the landmarks
+    #                                   found (Registrar._landmark_shift): how many landmark points agreed; the result
+    #                                   is then not degenerate
 
 
 @dataclass
@@ -97,6 +106,8 @@ class PreparedScan:
     _structure: tuple = None      # (above-ground first-stage points, their KDTree), built on first use
     _first_stage: FirstStage = None
     _observability: tuple = None  # horizontal_observability of the structure, on first use
+    _dense_structure: tuple = None  # (above-ground preprocessed points, their KDTree), on first use
+    _landmarks: tuple = None      # (landmarks along the weak direction, their KDTree), on first use
 
     def first_stage(self, model) -> tuple:
         """(FirstStage, first-stage backbone features) for the fine matcher, built on first use when the scan came
@@ -120,6 +131,26 @@ class PreparedScan:
             pts, tree = self.structure()
             self._observability = horizontal_observability(pts, tree)   # no structure: observability 0
         return self._observability
+
+    def dense_structure(self):
+        """(above-ground preprocessed points (N, 3), their KDTree or None): the structure at the finest grid."""
+        if self._dense_structure is None:
+            pts = structure_points(self.points)
+            self._dense_structure = (pts, KDTree(pts) if len(pts) else None)
+        return self._dense_structure
+
+    def landmarks(self, direction=None):
+        """(weak_landmarks (L, 3) along `direction` (3,), their KDTree or None). Default direction: this scan's own
+        weak direction (observability), cached."""
+        if direction is None and self._landmarks is not None:
+            return self._landmarks
+        pts, tree = self.dense_structure()
+        found = weak_landmarks(pts, tree, self.observability()[1] if direction is None else direction) \
+            if tree is not None else pts
+        result = (found, KDTree(found) if len(found) else None)
+        if direction is None:
+            self._landmarks = result
+        return result
 
     def gicp_cloud(self, resolution, threads):
         if self._gicp is None:
@@ -208,6 +239,8 @@ class Gates:
     restart_below: float = 0.7        # restarts: below this confidence the network starts again (RESTART_OFFSETS)
     min_observability: float = 0.03   # target's horizontal_observability below this: degenerate (a corridor); the
     #                                   simulated test drives measured 0.002-0.008 there, 0.10-0.33 elsewhere
+    landmark_min: int = 6             # a degenerate target's shift is found when this many landmark points agree on
+    landmark_ratio: float = 2.5       # it, this many times as many as on any shift LANDMARK_APART m away
     robust_scale: float = 0.0         # m, Cauchy scale of a robust re-solve of the decoder's Procrustes (0: the
     #                                   paper's plain weighted Procrustes)
 
@@ -433,9 +466,21 @@ class Registrar:
 
     def _finish(self, source: PreparedScan, target: PreparedScan, est: '_Estimate',
                 refined_initial=None, prior=False) -> RegistrationResult:
-        """GICP refinement (when enabled) of the chosen hypothesis, then the quality gates. prior: the caller gave
-        an initial guess (a degenerate target then only flags the result, instead of rejecting it)."""
+        """The landmark search for a degenerate target (without a prior), GICP refinement (when enabled) of the
+        chosen hypothesis, then the quality gates. prior: the caller gave an initial guess (a degenerate target then
+        only flags the result, instead of rejecting it)."""
         timings, out = est.timings, est.out
+        t3 = time.perf_counter()
+        observability, weak = target.observability()
+        degenerate, landmarks = observability < self.gates.min_observability, 0
+        # with a prior (odometry) the caller's constant-velocity guess does better: on bench/corridor_odometry.py the
+        # landmarks settled 37 of the 90 corridor steps, between scans 1.3-2.6 m apart, and the drive ended 13.2 m
+        # off instead of 0.7 m
+        if degenerate and not prior:
+            shifted, landmarks = self._landmark_shift(source, target, est.transform, weak)
+            if landmarks:
+                est.transform, est.confidence, degenerate = shifted, self._score(source, target, shifted), False
+        timings['observability'] = (time.perf_counter() - t3) * 1e3
         T, confidence, refined, inliers, gicp_ratio = est.transform, est.confidence, False, est.inliers, None
         reuse = False
         if self.refine == 'gicp':
@@ -451,10 +496,6 @@ class Registrar:
             inliers = int(round(gicp_ratio * len(source.points)))
             confidence = self._score(source, target, T)      # the final pose is what the gates judge
             timings['gicp'] = gicp_ms
-        t3 = time.perf_counter()
-        observability, weak = target.observability()
-        degenerate = observability < self.gates.min_observability
-        timings['observability'] = (time.perf_counter() - t3) * 1e3
         success, reason = True, ''
         if degenerate and not prior:
             success, reason = False, (f'degenerate scene: a shift along ({weak[0]:+.2f}, {weak[1]:+.2f}, 0) is not '
@@ -475,7 +516,46 @@ class Registrar:
             points_target=target.scan.first_points.cpu().numpy(),
             network_transform=est.transform, hypothesis=est.hypothesis, refined=refined,
             reused_refinement=refined and reuse, fine=est.fine, reason=reason,
-            timings_ms=timings, observability=observability, weak_direction=weak, degenerate=degenerate)
+            timings_ms=timings, observability=observability, weak_direction=weak, degenerate=degenerate,
+            landmarks=landmarks)
+
+    def _landmark_shift(self, source: PreparedScan, target: PreparedScan, T: np.ndarray, weak: np.ndarray):
+        """For a degenerate target: T (4, 4) shifted along its weak direction `weak` (3,) to where the landmarks of
+        both scans (weak_landmarks) agree, and how many landmark points agree there. (T, 0) when they agree on no one
+        shift: fewer than Gates.landmark_min, or a rival shift LANDMARK_APART m away with more than 1/landmark_ratio
+        of the support (periodic lights in a tunnel). It cannot tell a motion under LANDMARK_APART m along `weak`
+        (there the odometry keeps its speed). On a simulated corridor drive, whose 10-frame pairs the network could
+        not place along it, poles 20-40 m away gave 6-16 agreeing points at the true shift and at most 3 at any
+        other."""
+        tgt_marks, tgt_tree = target.landmarks()
+        src_pts, src_tree = source.dense_structure()
+        if tgt_tree is None or src_tree is None:
+            return T, 0
+        src_marks = weak_landmarks(src_pts, src_tree, T[:3, :3].T @ weak)
+        if len(src_marks) < self.gates.landmark_min:
+            return T, 0
+        shifts = np.arange(-LANDMARK_SPAN, LANDMARK_SPAN + 1e-9, LANDMARK_STEP)
+        counts = shift_profile(src_marks, tgt_tree, T, weak, shifts, LANDMARK_TOLERANCE)
+        best = int(counts.argmax())
+        rival = counts[np.abs(shifts - shifts[best]) >= LANDMARK_APART].max(initial=0)
+        # sampling patterns that move with the sensor (far walls, far ground) agree on no motion at all, so a best
+        # shift that leaves the scans less than LANDMARK_APART m apart along `weak` tells nothing
+        travel = abs(T[:3, 3] @ weak + shifts[best])
+        if (counts[best] < self.gates.landmark_min or counts[best] < self.gates.landmark_ratio * rival
+                or travel < LANDMARK_APART):
+            return T, 0
+        # the grid shift, then centred on the agreeing landmarks (a few rounds of a 1-D ICP along `weak`)
+        moved, shift = transform_points(src_marks, T).astype(np.float64), float(shifts[best])
+        for _ in range(3):
+            dist, idx = tgt_tree.query((moved + shift * weak).astype(np.float32), k=1,
+                                       distance_upper_bound=LANDMARK_TOLERANCE)
+            agree = np.isfinite(dist)
+            if not agree.any():
+                break
+            shift += float(np.mean((tgt_marks[idx[agree]] - moved[agree]) @ weak - shift))
+        M = np.eye(4)
+        M[:3, 3] = shift * weak
+        return M @ T, int(counts[best])
 
     def _feature_hypothesis(self, out):
         """RANSAC on mutual nearest neighbours of the conditioned features, or None."""

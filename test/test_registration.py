@@ -166,6 +166,56 @@ def test_a_featureless_corridor_is_flagged_degenerate(style):
     assert guided.degenerate and guided.success, guided.reason
 
 
+def test_landmarks_settle_the_shift_along_a_corridor(registrar):
+    """A corridor whose poles show how far the vehicle went: the result is accepted, not degenerate, and right; the
+    same pair without the landmark search is rejected as degenerate."""
+    from ptt_ros.data.sim.simulator import Simulator
+    sim = Simulator(seed=3, sensor='hdl64', frames=11, styles=('walls',))
+    T = np.linalg.inv(sim.poses[0]) @ sim.poses[10]
+    result = registrar.register(sim.scan(10), sim.scan(0))
+    assert result.observability < registrar.gates.min_observability   # a corridor all the same
+    assert result.success and not result.degenerate, result.reason
+    assert result.landmarks >= registrar.gates.landmark_min
+    assert rte_m(result.transform, T) < 0.3 and rre_deg(result.transform, T) < 1.0
+    blind = Registrar.from_pretrained(device='cpu', refine='gicp', landmark_min=10 ** 9)
+    without = blind.register(sim.scan(10), sim.scan(0))
+    assert without.degenerate and not without.success and without.landmarks == 0
+
+
+def corridor(poles_x, length=80.0, half_width=6.0):
+    """Points (N, 3) of a straight corridor along x seen from the origin: two walls, the ground 1.7 m below the
+    sensor, and a pole near the left wall at each of `poles_x` (m)."""
+    g = np.arange(-length, length, 0.1)
+    h = np.arange(-1.7, 2.5, 0.1)
+    X, Z = np.meshgrid(g, h)
+    walls = [np.c_[X.ravel(), np.full(X.size, side * half_width), Z.ravel()] for side in (-1, 1)]
+    gx, gy = np.meshgrid(np.arange(-length, length, 0.3), np.arange(-half_width, half_width, 0.3))
+    ground = np.c_[gx.ravel(), gy.ravel(), np.full(gx.size, -1.7)]
+    angle = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    ring = np.c_[0.15 * np.cos(angle), 0.15 * np.sin(angle)]
+    poles = [np.c_[np.tile(ring + [x, half_width - 1.5], (len(h), 1)), np.repeat(h, len(ring))] for x in poles_x]
+    return np.concatenate(walls + [ground] + poles).astype(np.float32)
+
+
+@pytest.mark.parametrize('poles, travel, found', [
+    ([15.0], 8.0, True),                 # one pole: the shift along the corridor is settled
+    ([15.0], 0.8, False),                # under LANDMARK_APART: patterns that move with the sensor agree there too
+    ([5.0, 15.0, 25.0], 8.0, False),     # poles every 10 m: shifts 10 m apart agree almost as well
+])
+def test_the_landmark_search_along_a_corridor(registrar, poles, travel, found):
+    scene = corridor(poles)
+    target = registrar.prepare(scene)
+    source = registrar.prepare(scene - np.float32([travel, 0.0, 0.0]))   # the sensor `travel` m further along
+    observability, weak = target.observability()
+    assert observability < registrar.gates.min_observability and abs(weak[0]) > 0.99
+    T, landmarks = registrar._landmark_shift(source, target, np.eye(4), weak)
+    if found:
+        assert landmarks >= registrar.gates.landmark_min
+        np.testing.assert_allclose(T[:3, 3], [travel, 0.0, 0.0], atol=0.15)
+    else:
+        assert landmarks == 0 and np.array_equal(T, np.eye(4))
+
+
 def test_scans_of_different_places_are_rejected(registrar, velodyne_pair):
     src, _, _ = velodyne_pair
     other = read_cloud(shared_data('balm_realworld') / 'pcd' / 'full30.pcd')
