@@ -523,10 +523,9 @@ class Registrar:
         """For a degenerate target: T (4, 4) shifted along its weak direction `weak` (3,) to where the landmarks of
         both scans (weak_landmarks) agree, and how many landmark points agree there. (T, 0) when they agree on no one
         shift: fewer than Gates.landmark_min, or a rival shift LANDMARK_APART m away with more than 1/landmark_ratio
-        of the support (periodic lights in a tunnel). It cannot tell a motion under LANDMARK_APART m along `weak`
-        (there the odometry keeps its speed). On a simulated corridor drive, whose 10-frame pairs the network could
-        not place along it, poles 20-40 m away gave 6-16 agreeing points at the true shift and at most 3 at any
-        other."""
+        of the support (periodic lights in a tunnel). It cannot tell a motion under LANDMARK_APART m along `weak`.
+        On a simulated corridor drive, whose 10-frame pairs the network could not place along it, poles 20-40 m
+        away gave 6-16 agreeing points at the true shift and at most 3 at any other."""
         tgt_marks, tgt_tree = target.landmarks()
         src_pts, src_tree = source.dense_structure()
         if tgt_tree is None or src_tree is None:
