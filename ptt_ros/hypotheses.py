@@ -117,11 +117,10 @@ def weak_landmarks(points: np.ndarray, tree: KDTree, direction: np.ndarray, radi
     return points[((ahead > r) | (behind > r)) & (reach < max_range)]
 
 
-def shift_profile(src: np.ndarray, tgt_tree: KDTree, T: np.ndarray, direction: np.ndarray, shifts: np.ndarray,
+def shift_profile(moved: np.ndarray, tgt_tree: KDTree, direction: np.ndarray, shifts: np.ndarray,
                   tolerance: float = 0.5) -> np.ndarray:
-    """How many points of `src` (L, 3) land within `tolerance` of a point of `tgt_tree` under T (4, 4) followed by
-    a shift of each of `shifts` (K,) m along `direction` (3,) (target frame). Returns (K,) counts."""
-    moved = transform_points(src, T).astype(np.float64)
+    """How many of the points `moved` (L, 3), already in the target frame, land within `tolerance` of a point of
+    `tgt_tree` once shifted by each of `shifts` (K,) m along `direction` (3,). Returns (K,) counts."""
     counts = np.zeros(len(shifts), dtype=np.int64)
     for i, s in enumerate(shifts):
         dist, _ = tgt_tree.query((moved + s * direction).astype(np.float32), k=1, distance_upper_bound=tolerance)

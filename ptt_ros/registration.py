@@ -139,18 +139,12 @@ class PreparedScan:
             self._dense_structure = (pts, KDTree(pts) if len(pts) else None)
         return self._dense_structure
 
-    def landmarks(self, direction=None):
-        """(weak_landmarks (L, 3) along `direction` (3,), their KDTree or None). Default direction: this scan's own
-        weak direction (observability), cached."""
-        if direction is None and self._landmarks is not None:
-            return self._landmarks
-        pts, tree = self.dense_structure()
-        found = weak_landmarks(pts, tree, self.observability()[1] if direction is None else direction) \
-            if tree is not None else pts
-        result = (found, KDTree(found) if len(found) else None)
-        if direction is None:
-            self._landmarks = result
-        return result
+    def landmarks(self):
+        """(weak_landmarks (L, 3) of the dense structure along this scan's weak direction, their KDTree or None)."""
+        if self._landmarks is None:
+            found = weak_landmarks(*self.dense_structure(), self.observability()[1])   # no structure: none
+            self._landmarks = (found, KDTree(found) if len(found) else None)
+        return self._landmarks
 
     def gicp_cloud(self, resolution, threads):
         if self._gicp is None:
@@ -533,8 +527,9 @@ class Registrar:
         src_marks = weak_landmarks(src_pts, src_tree, T[:3, :3].T @ weak)
         if len(src_marks) < self.gates.landmark_min:
             return T, 0
+        moved = transform_points(src_marks, T).astype(np.float64)
         shifts = np.arange(-LANDMARK_SPAN, LANDMARK_SPAN + 1e-9, LANDMARK_STEP)
-        counts = shift_profile(src_marks, tgt_tree, T, weak, shifts, LANDMARK_TOLERANCE)
+        counts = shift_profile(moved, tgt_tree, weak, shifts, LANDMARK_TOLERANCE)
         best = int(counts.argmax())
         rival = counts[np.abs(shifts - shifts[best]) >= LANDMARK_APART].max(initial=0)
         # sampling patterns that move with the sensor (far walls, far ground) agree on no motion at all, so a best
@@ -544,7 +539,7 @@ class Registrar:
                 or travel < LANDMARK_APART):
             return T, 0
         # the grid shift, then centred on the agreeing landmarks (a few rounds of a 1-D ICP along `weak`)
-        moved, shift = transform_points(src_marks, T).astype(np.float64), float(shifts[best])
+        shift = float(shifts[best])
         for _ in range(3):
             dist, idx = tgt_tree.query((moved + shift * weak).astype(np.float32), k=1,
                                        distance_upper_bound=LANDMARK_TOLERANCE)
