@@ -98,15 +98,18 @@ def horizontal_observability(points: np.ndarray, tree: KDTree, k: int = 12, max_
 
 
 def weak_landmarks(points: np.ndarray, tree: KDTree, direction: np.ndarray, radius: float = 0.45,
-                   radius_per_metre: float = 0.02, gap: float = 2.2, max_range: float = 40.0) -> np.ndarray:
+                   radius_per_metre: float = 0.02, gap: float = 2.2, max_range: float = 60.0,
+                   min_height: float = 0.5) -> np.ndarray:
     """The points of `points` (N, 3) (with `tree`, their KDTree) that show where along `direction` (3,) a scan is:
     those whose surface ends within `gap` radii along it, on either side (poles, wall ends, doorways), in a scene
     whose other surfaces (walls, ground) run along it. Returns (L, 3).
 
     The radius grows with range (radius_per_metre) because a spinning sensor samples a surface it sees at a grazing
     angle sparsely: at a fixed radius, far wall points in a simulated corridor looked like ends of their own, and
-    they move with the sensor. Only points within `max_range` (m, horizontally) count; beyond it the far ground on
-    hills showed the same sampling artefacts."""
+    they move with the sensor. Only points within `max_range` (m, horizontally) count, and only those that stand
+    `min_height` m tall: other such points within their radius reach that much higher or lower. The far ground on
+    hills, sampled ring by ring, showed flat surface ends of its own (on one simulated corridor pair, those 40-50 m
+    out lay within 0.16 m of one height), which made landmarks beyond 40 m mislead."""
     if len(points) == 0:
         return points[:0]
     reach = np.linalg.norm(points[:, :2], axis=1)
@@ -114,7 +117,17 @@ def weak_landmarks(points: np.ndarray, tree: KDTree, direction: np.ndarray, radi
     step = (gap * r)[:, None] * np.asarray(direction, dtype=np.float64)
     ahead, _ = tree.query((points + step).astype(np.float32), k=1)
     behind, _ = tree.query((points - step).astype(np.float32), k=1)
-    return points[((ahead > r) | (behind > r)) & (reach < max_range)]
+    keep = ((ahead > r) | (behind > r)) & (reach < max_range)
+    found, r = points[keep], r[keep]
+    if min_height <= 0:
+        return found
+    if len(found) < 2:   # one point stands no height
+        return found[:0]
+    flat = np.ascontiguousarray(found[:, :2])
+    dist, idx = KDTree(flat).query(flat, k=min(16, len(found)), distance_upper_bound=float(r.max()))
+    near = np.isfinite(dist) & (dist <= r[:, None])
+    z = np.where(near, found[np.minimum(idx, len(found) - 1), 2], np.nan)
+    return found[np.nanmax(z, axis=1) - np.nanmin(z, axis=1) >= min_height]
 
 
 def shift_profile(moved: np.ndarray, tgt_tree: KDTree, direction: np.ndarray, shifts: np.ndarray,

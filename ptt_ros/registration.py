@@ -50,6 +50,10 @@ FINE_TOLERANCE = 0.03
 # pair of a simulated corridor drive moves, and a 20 m/10-frame highway
 LANDMARK_SPAN, LANDMARK_STEP, LANDMARK_APART = 30.0, 0.25, 1.5
 LANDMARK_TOLERANCE = 0.5   # m: a source landmark agrees when it lands this close to a target landmark
+# m: landmarks within the first reach are tried first, the farther ones only when the near ones settle nothing. Far
+# landmarks are sampled sparsely: on the validation corridor (seed 2000) those out to 60 m made a pair that the
+# ones within 40 m settled ambiguous; on the test corridor two pairs had no landmark within 40 m
+LANDMARK_REACHES = (40.0, 60.0)
 
 
 @dataclass
@@ -107,7 +111,7 @@ class PreparedScan:
     _first_stage: FirstStage = None
     _observability: tuple = None  # horizontal_observability of the structure, on first use
     _dense_structure: tuple = None  # (above-ground preprocessed points, their KDTree), on first use
-    _landmarks: tuple = None      # (landmarks along the weak direction, their KDTree), on first use
+    _landmarks: dict = field(default_factory=dict)   # reach -> (landmarks along the weak direction, KDTree)
 
     def first_stage(self, model) -> tuple:
         """(FirstStage, first-stage backbone features) for the fine matcher, built on first use when the scan came
@@ -139,12 +143,13 @@ class PreparedScan:
             self._dense_structure = (pts, KDTree(pts) if len(pts) else None)
         return self._dense_structure
 
-    def landmarks(self):
-        """(weak_landmarks (L, 3) of the dense structure along this scan's weak direction, their KDTree or None)."""
-        if self._landmarks is None:
-            found = weak_landmarks(*self.dense_structure(), self.observability()[1])   # no structure: none
-            self._landmarks = (found, KDTree(found) if len(found) else None)
-        return self._landmarks
+    def landmarks(self, reach: float):
+        """(weak_landmarks (L, 3) of the dense structure within `reach` m along this scan's weak direction, their
+        KDTree or None)."""
+        if reach not in self._landmarks:
+            found = weak_landmarks(*self.dense_structure(), self.observability()[1], max_range=reach)
+            self._landmarks[reach] = (found, KDTree(found) if len(found) else None)   # no structure: none
+        return self._landmarks[reach]
 
     def gicp_cloud(self, resolution, threads):
         if self._gicp is None:
@@ -486,6 +491,11 @@ class Registrar:
             else:
                 T, gicp_ratio = self.refine_gicp(source, target, est.transform)
                 gicp_ms = (time.perf_counter() - t2) * 1e3
+                if landmarks:
+                    # the walls do not hold GICP along `weak` either: it slid a settled simulated HDL-32E corridor
+                    # pair (walls seed 10) 1.9 m along it, so the landmarks keep that part of the translation
+                    T = T.copy()
+                    T[:3, 3] -= ((T[:3, 3] - est.transform[:3, 3]) @ weak) * weak
             refined = True
             inliers = int(round(gicp_ratio * len(source.points)))
             confidence = self._score(source, target, T)      # the final pose is what the gates judge
@@ -518,15 +528,29 @@ class Registrar:
         both scans (weak_landmarks) agree, and how many landmark points agree there. (T, 0) when they agree on no one
         shift: fewer than Gates.landmark_min, or a rival shift LANDMARK_APART m away with more than 1/landmark_ratio
         of the support (periodic lights in a tunnel). It cannot tell a motion under LANDMARK_APART m along `weak`.
-        On a simulated corridor drive, whose 10-frame pairs the network could not place along it, poles 20-40 m
-        away gave 6-16 agreeing points at the true shift and at most 3 at any other."""
-        tgt_marks, tgt_tree = target.landmarks()
+        Landmarks within each of LANDMARK_REACHES are tried in turn, the nearest first.
+        On a simulated corridor drive, whose 10-frame pairs the network could not place along it, poles 20-60 m
+        away gave 6-26 agreeing points at the true shift and at most 3 at any other."""
         src_pts, src_tree = source.dense_structure()
-        if tgt_tree is None or src_tree is None:
+        if src_tree is None:
             return T, 0
-        src_marks = weak_landmarks(src_pts, src_tree, T[:3, :3].T @ weak)
+        for reach in LANDMARK_REACHES:
+            shift, agreeing = self._landmark_shift_within(reach, src_pts, src_tree, target, T, weak)
+            if agreeing:
+                M = np.eye(4)
+                M[:3, 3] = shift * weak
+                return M @ T, agreeing
+        return T, 0
+
+    def _landmark_shift_within(self, reach, src_pts, src_tree, target, T, weak):
+        """(shift (m) along `weak`, agreeing landmark points) from the landmarks within `reach` m of each sensor, or
+        (0, 0) when they settle nothing."""
+        tgt_marks, tgt_tree = target.landmarks(reach)
+        if tgt_tree is None:
+            return 0.0, 0
+        src_marks = weak_landmarks(src_pts, src_tree, T[:3, :3].T @ weak, max_range=reach)
         if len(src_marks) < self.gates.landmark_min:
-            return T, 0
+            return 0.0, 0
         moved = transform_points(src_marks, T).astype(np.float64)
         shifts = np.arange(-LANDMARK_SPAN, LANDMARK_SPAN + 1e-9, LANDMARK_STEP)
         counts = shift_profile(moved, tgt_tree, weak, shifts, LANDMARK_TOLERANCE)
@@ -537,7 +561,7 @@ class Registrar:
         travel = abs(T[:3, 3] @ weak + shifts[best])
         if (counts[best] < self.gates.landmark_min or counts[best] < self.gates.landmark_ratio * rival
                 or travel < LANDMARK_APART):
-            return T, 0
+            return 0.0, 0
         # the grid shift, then centred on the agreeing landmarks (a few rounds of a 1-D ICP along `weak`)
         shift = float(shifts[best])
         for _ in range(3):
@@ -547,9 +571,7 @@ class Registrar:
             if not agree.any():
                 break
             shift += float(np.mean((tgt_marks[idx[agree]] - moved[agree]) @ weak - shift))
-        M = np.eye(4)
-        M[:3, 3] = shift * weak
-        return M @ T, int(counts[best])
+        return shift, int(counts[best])
 
     def _feature_hypothesis(self, out):
         """RANSAC on mutual nearest neighbours of the conditioned features, or None."""

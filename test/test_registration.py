@@ -1,11 +1,13 @@
 """The Registrar on real scans with the shipped weights: accuracy with GICP, quality gates, input handling."""
 import numpy as np
 import pytest
+from pykdtree.kdtree import KDTree
 
 from conftest import shared_data
 from ptt_ros import Registrar
 from ptt_ros.data.clouds import read_cloud
 from ptt_ros.errors import UserError
+from ptt_ros.hypotheses import weak_landmarks
 from ptt_ros.evaluation.pairwise import rre_deg, rte_m
 from ptt_ros.registration import RESTART_OFFSETS
 
@@ -166,17 +168,19 @@ def test_a_featureless_corridor_is_flagged_degenerate(style):
     assert guided.degenerate and guided.success, guided.reason
 
 
-def test_landmarks_settle_the_shift_along_a_corridor(registrar):
-    """A corridor whose poles show how far the vehicle went: the result is accepted, not degenerate, and right; the
-    same pair without the landmark search is rejected as degenerate."""
+@pytest.mark.parametrize('sensor, seed', [('hdl64', 3), ('hdl32', 10)])
+def test_landmarks_settle_the_shift_along_a_corridor(registrar, sensor, seed):
+    """A corridor whose poles show how far the vehicle went: the result is accepted, not degenerate, and right (GICP
+    afterwards slid the HDL-32E pair 1.9 m along the walls); the same pair without the landmark search is rejected
+    as degenerate."""
     from ptt_ros.data.sim.simulator import Simulator
-    sim = Simulator(seed=3, sensor='hdl64', frames=11, styles=('walls',))
+    sim = Simulator(seed=seed, sensor=sensor, frames=11, styles=('walls',))
     T = np.linalg.inv(sim.poses[0]) @ sim.poses[10]
     result = registrar.register(sim.scan(10), sim.scan(0))
     assert result.observability < registrar.gates.min_observability   # a corridor all the same
     assert result.success and not result.degenerate, result.reason
     assert result.landmarks >= registrar.gates.landmark_min
-    assert rte_m(result.transform, T) < 0.3 and rre_deg(result.transform, T) < 1.0
+    assert rte_m(result.transform, T) < 0.15 and rre_deg(result.transform, T) < 0.5
     blind = Registrar.from_pretrained(device='cpu', refine='gicp', landmark_min=10 ** 9)
     without = blind.register(sim.scan(10), sim.scan(0))
     assert without.degenerate and not without.success and without.landmarks == 0
@@ -199,6 +203,7 @@ def corridor(poles_x, length=80.0, half_width=6.0):
 
 @pytest.mark.parametrize('poles, travel, found', [
     ([15.0], 8.0, True),                 # one pole: the shift along the corridor is settled
+    ([50.0], 8.0, True),                 # beyond the first of LANDMARK_REACHES: the farther reach finds it
     ([15.0], 0.8, False),                # under LANDMARK_APART: patterns that move with the sensor agree there too
     ([5.0, 15.0, 25.0], 8.0, False),     # poles every 10 m: shifts 10 m apart agree almost as well
 ])
@@ -214,6 +219,21 @@ def test_the_landmark_search_along_a_corridor(registrar, poles, travel, found):
         np.testing.assert_allclose(T[:3, 3], [travel, 0.0, 0.0], atol=0.15)
     else:
         assert landmarks == 0 and np.array_equal(T, np.eye(4))
+
+
+def test_a_landmark_stands_up():
+    """A surface that ends along the corridor is a landmark only when it stands min_height tall: the end of a flat
+    patch (far ground on a hill, sampled ring by ring, looks like that) is not, a pole is."""
+    gx, gy = np.meshgrid(np.arange(30.0, 38.0, 0.3), np.arange(-4.0, 0.0, 0.3))
+    patch = np.c_[gx.ravel(), gy.ravel(), np.full(gx.size, -0.75)]   # 0.95 m above the ground
+    points = np.concatenate([corridor([15.0], length=40.0), patch]).astype(np.float32)
+    tree = KDTree(points)
+    flat = weak_landmarks(points, tree, np.array([1.0, 0.0, 0.0]), min_height=0.0)
+    marks = weak_landmarks(points, tree, np.array([1.0, 0.0, 0.0]))
+    assert np.isclose(flat[:, 2], -0.75).sum() > 10   # without the height test the patch's ends count
+    assert not np.any(np.isclose(marks[:, 2], -0.75))
+    on_pole = np.linalg.norm(marks[:, :2] - [15.0, 4.5], axis=1) < 0.5
+    assert on_pole.sum() > 20 and np.ptp(marks[on_pole, 2]) > 3.0
 
 
 def test_scans_of_different_places_are_rejected(registrar, velodyne_pair):
