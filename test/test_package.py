@@ -1,4 +1,5 @@
 """The package builds with colcon and installs what `ros2 run ptt_ros ...` finds."""
+import os
 import shutil
 import subprocess
 import sys
@@ -56,3 +57,16 @@ def _env(ws):
     site = next((ws / 'install' / 'ptt_ros' / 'lib').glob('python3*/site-packages'))
     env['PYTHONPATH'] = f"{site}:{env.get('PYTHONPATH', '')}"
     return env
+
+
+@pytest.mark.parametrize('user_setting, expected', [(None, 1), ('2', 2)])
+def test_importing_ptt_ros_puts_numpy_blas_on_one_thread(user_setting, expected):
+    """numpy loaded first (as torch does), then ptt_ros: numpy's OpenBLAS runs on one thread unless the user chose."""
+    code = ('import numpy, ptt_ros; from threadpoolctl import threadpool_info; '
+            'print(min(d["num_threads"] for d in threadpool_info() if d["user_api"] == "blas"))')
+    env = {k: v for k, v in os.environ.items() if k != 'OPENBLAS_NUM_THREADS'}
+    if user_setting:
+        env['OPENBLAS_NUM_THREADS'] = user_setting
+    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert int(out.stdout) == min(expected, os.cpu_count())
