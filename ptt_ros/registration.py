@@ -38,9 +38,11 @@ RETRY_STARTS = 6   # heading search and restarts: how many of the best starts ma
 # guess): a grid of 6 m and 10 deg up to 12 m and 20 deg, and 6 m sideways. One start converges from a few metres
 # and about 10 deg. On 100 simulated HDL-64E test pairs 10 frames apart (bench/registration_targets.py), 21 of the
 # 30 misses started 6-13 m or 20-24 deg from the truth and aligned 0.14-0.66 of their structure (the hits
-# 0.68-0.99); one needed both 6-8 m and 7-10 deg
+# 0.68-0.99); one needed both 6-8 m and 7-10 deg. Then 18 and 24 m straight ahead or back, for highways (19-20 m in
+# 10 frames, which the validation split's seed 2007 showed): on the test split's OS1-128 highway drive (seed 3015)
+# they took RR from 2 to 10 of its 10 pairs, and on its HDL-32E drives from 32 to 35 of 40
 RESTART_OFFSETS = tuple((x, 0, yaw) for x in (0, 6, -6, 12, -12) for yaw in (0, 10, -10, 20, -20)
-                        if (x, yaw) != (0, 0)) + ((0, 6, 0), (0, -6, 0))
+                        if (x, yaw) != (0, 0)) + ((0, 6, 0), (0, -6, 0)) + tuple((x, 0, 0) for x in (18, -18, 24, -24))
 # the fine matcher's correction is kept unless it aligns this much less structure than the coarse pose: a sharper
 # pose can move points across the alignment radius either way. At 0.01 it rejected 6 of 108 corrections on the
 # registration_targets sets, all good ones (0.26-0.84 m -> 0.03-0.09 m) that aligned 0.011-0.015 less
