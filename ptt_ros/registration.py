@@ -237,7 +237,11 @@ class Gates:
     align_radius: float = 0.0         # 0: twice the first backbone voxel
     features_below: float = 0.5       # with a prior, the feature-matching hypothesis is tried only below this
     retry_below: float = 0.6          # heading search: below this confidence the runner-up headings get passes too
-    restart_below: float = 0.7        # restarts: below this confidence the network starts again (RESTART_OFFSETS)
+    # restarts: below this confidence the network starts again (RESTART_OFFSETS). 0.7 until session 10: on the
+    # validation split's highway drive the wrong poses aligned 0.68-0.77, so most did not restart; at 0.85 its RR
+    # went from 2 to 8 of 10 pairs (the split's from 81.2 to 88.8 %), at the cost of restarting 39 instead of 24 of
+    # the 100 simulated test pairs
+    restart_below: float = 0.85
     min_observability: float = 0.03   # target's horizontal_observability below this: degenerate (a corridor); the
     #                                   simulated test drives measured 0.002-0.008 there, 0.10-0.33 elsewhere
     landmark_min: int = 6             # a degenerate target's shift is found when this many landmark points agree on
