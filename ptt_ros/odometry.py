@@ -46,6 +46,14 @@ def motion_size(transform):
     return float(np.linalg.norm(transform[:3, 3])), angle
 
 
+def shift_along_from(transform, reference, direction):
+    """A copy of `transform` (4, 4) whose translation along the unit `direction` (3,) is that of `reference` (4, 4):
+    what a degenerate target cannot tell comes from elsewhere."""
+    out = np.array(transform, dtype=np.float64)
+    out[:3, 3] += direction * float(direction @ (reference[:3, 3] - out[:3, 3]))
+    return out
+
+
 class ScanOdometry:
     """Register each new scan to the last keyframe and chain the poses.
 
@@ -128,9 +136,7 @@ class ScanOdometry:
         if result.degenerate and self.hold_degenerate and self._observed:
             # along the weak direction the scan cannot tell how far it moved: keep the constant-velocity guess there,
             # that is the speed from before the corridor
-            u = result.weak_direction
-            key_current = key_current.copy()
-            key_current[:3, 3] += u * float(u @ (initial[:3, 3] - key_current[:3, 3]))
+            key_current = shift_along_from(key_current, initial, result.weak_direction)
             held = True
         self._observed = self._observed or (result.success and not result.degenerate)
         result.fallback = fallback

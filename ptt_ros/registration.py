@@ -23,7 +23,7 @@ from ptt_ros.hypotheses import (alignment_score, horizontal_observability, mutua
 from ptt_ros.model import FirstStage, PointTreeTransformer, first_stage_on, prepare_first_stage, prepare_scan
 from ptt_ros.model.device import resolve_device
 from ptt_ros.model.procrustes import apply_transform, robust_procrustes
-from ptt_ros.odometry import motion_size
+from ptt_ros.odometry import motion_size, shift_along_from
 from ptt_ros.training.data import rotation
 from ptt_ros.weights import load_weights
 
@@ -500,8 +500,7 @@ class Registrar:
                 if landmarks:
                     # the walls do not hold GICP along `weak` either: it slid a settled simulated HDL-32E corridor
                     # pair (walls seed 10) 1.9 m along it, so the landmarks keep that part of the translation
-                    T = T.copy()
-                    T[:3, 3] -= ((T[:3, 3] - est.transform[:3, 3]) @ weak) * weak
+                    T = shift_along_from(T, est.transform, weak)
             refined = True
             inliers = int(round(gicp_ratio * len(source.points)))
             confidence = self._score(source, target, T)      # the final pose is what the gates judge
