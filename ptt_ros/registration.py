@@ -480,7 +480,7 @@ class Registrar:
         degenerate, landmarks = observability < self.gates.min_observability, 0
         # with a prior (odometry) the caller's constant-velocity guess does better: on bench/corridor_odometry.py the
         # landmarks settled 37 of the 90 corridor steps, between scans 1.3-2.6 m apart, and the drive ended 13.2 m
-        # off instead of 0.7 m
+        # off instead of 0.7 m (11.3 m with session 10's landmarks that stand up and its 60 m reach)
         if degenerate and not prior:
             shifted, landmarks = self._landmark_shift(source, target, est.transform, weak)
             if landmarks:
