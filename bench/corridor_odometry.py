@@ -21,7 +21,7 @@ from ptt_ros.evaluation.geometry import chain
 from ptt_ros.evaluation.methods import make_method
 from ptt_ros.evaluation.odometry import ate_rmse, path_distances
 from ptt_ros.odometry import ScanOdometry
-from ptt_ros.registration import Registrar
+from ptt_ros import Registrar
 
 
 def errors(poses, truth):

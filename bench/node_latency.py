@@ -189,7 +189,7 @@ def main():
     parser.add_argument('--no-prepare-process', dest='prepare_process', action='store_false',
                         help="the node's prepare_process parameter off (the pipeline's first stage on a thread)")
     parser.add_argument('--threads', type=int, default=1, help="the node's threads parameter (torch)")
-    parser.add_argument('--gicp-threads', type=int, default=2, help="the node's gicp_threads parameter")
+    parser.add_argument('--gicp-threads', type=int, default=2, help="the node's network.threads and refine.threads parameters")
     parser.add_argument('--rate', type=float, default=0.0,
                         help="publishing rate (Hz); 0: the sensor's (10 Hz). Slower rates show the per-scan cost "
                              "without one scan's work overlapping the next's")
@@ -212,11 +212,12 @@ def main():
           f'each) in {time.perf_counter() - t0:.1f} s; load average {os.getloadavg()[0]:.2f}', flush=True)
 
     rate = args.rate or sim.sensor.rate_hz
-    common = dict(weights=args.weights or '""', device=args.device, queue_size=1, input_topic='/points',
-                  diagnostics_period=0.2, threads=args.threads, gicp_threads=args.gicp_threads,
-                  pipeline='true' if args.pipeline else 'false',
-                  prepare_process='true' if args.prepare_process else 'false')
-    rows = [run_node(label, dict(common, refine=refine), messages, rate, sim, log_dir)
+    common = {'network.weights': args.weights or '""', 'network.device': args.device, 'queue_size': 1,
+              'input_topic': '/points', 'diagnostics_period': 0.2, 'threads': args.threads,
+              'network.threads': args.gicp_threads, 'refine.threads': args.gicp_threads,
+              'pipeline': 'true' if args.pipeline else 'false',
+              'prepare_process': 'true' if args.prepare_process else 'false'}
+    rows = [run_node(label, {**common, 'refine.method': refine}, messages, rate, sim, log_dir)
             for label, refine in (('PTT', 'none'), ('PTT + GICP', 'gicp'))]
     rows.append(run_kiss_icp(scans, sim))
 

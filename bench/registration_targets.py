@@ -10,10 +10,9 @@
         [--passes 8] [--headings 24] [--robust-scale M] [--fine-iterations N] [--restarts 0|1]
         [--pairs-per-drive 10]
 
-The global sets run the network at `--headings` source headings (Registrar.register(..., headings=N)): it is
-trained for relative headings within a few tens of degrees, and no prior is given. 24 headings (15 deg steps)
-measured better than 12 on both real sets (session 4, step-10,000 weights: velodyne32 100 instead of 90 %, balm
-94.8 instead of 93.1 %), at twice the cost.
+The global sets run the network at `--headings` source headings (Registrar.register(..., headings=N)), without
+restarts (the heading search is a multi-start of its own): the network is trained for relative headings within a
+few tens of degrees, and no prior is given.
 """
 import argparse
 import json
@@ -30,7 +29,7 @@ from ptt_ros.data.clouds import read_balm_poses, read_cloud
 from ptt_ros.data.kitti import KittiSequence
 from ptt_ros.evaluation.pairwise import pair_errors, summarize_pairs
 from ptt_ros.paths import shared_data_dir
-from ptt_ros.registration import Registrar
+from ptt_ros import Registrar
 from ptt_ros.training.data import moved, random_motion
 
 OBSERVABLE_MIN = 0.02   # travel_information below this: the shift along the road is not observable
@@ -118,10 +117,10 @@ def main():
     parser.add_argument('--headings', type=int, default=24,
                         help='global sets: network passes at this many source headings (Registrar.register)')
     parser.add_argument('--robust-scale', type=float, default=None,
-                        help="Gates.robust_scale (m) of the decoder's robust Procrustes; 0: plain")
+                        help="scoring.robust_scale (m) of the decoder's robust Procrustes; 0: plain")
     parser.add_argument('--restarts', type=int, default=1, choices=(0, 1),
-                        help='1: the Registrar restarts the network from RESTART_OFFSETS when a pose aligns little '
-                             '(one-start sets only; the heading search is a multi-start of its own)')
+                        help='1: the Registrar restarts the network from search.restart_offsets when a pose aligns '
+                             'little (one-start sets only; the heading search is a multi-start of its own)')
     parser.add_argument('--pairs-per-drive', type=int, default=10,
                         help='simulated test pairs per HDL-64E test drive (frames 0-10, 10-20, ...)')
     parser.add_argument('--fine-iterations', type=int, default=None,
@@ -143,7 +142,8 @@ def main():
     vel = data / 'velodyne32_pair'
     src, tgt = read_cloud(vel / 'source.ply'), read_cloud(vel / 'target.ply')
     T_ref = np.loadtxt(vel / 'T_target_source.txt')
-    rows['velodyne32_pair_global'] = evaluate(net, moved_pairs(src, tgt, T_ref, draws, seed=1), args.headings)
+    global_net = net.configured(restarts=False)
+    rows['velodyne32_pair_global'] = evaluate(global_net, moved_pairs(src, tgt, T_ref, draws, seed=1), args.headings)
     balm = data / 'balm_realworld'
     poses, _ = read_balm_poses(balm / 'alidarPose.csv')
     frames = sorted(int(p.stem[4:]) for p in (balm / 'pcd').glob('full*.pcd'))
@@ -155,17 +155,17 @@ def main():
             continue
         s, t = read_cloud(balm / 'pcd' / f'full{b}.pcd'), read_cloud(balm / 'pcd' / f'full{a}.pcd')
         pairs += moved_pairs(s, t, np.linalg.inv(poses[a]) @ poses[b], 1 if args.quick else 2, seed=b)
-    rows['balm_consecutive_global'] = evaluate(net, pairs, args.headings)
+    rows['balm_consecutive_global'] = evaluate(global_net, pairs, args.headings)
     # cost: a KITTI-size pair, network alone
-    net.restarts = False   # the cost of one start; a restart's is in the sets' seconds_per_pair
     kitti = KittiSequence(data / 'kitti07_first4')
     a, b = kitti.scan(3), kitti.scan(0)
     for passes in sorted({1, args.passes}):
-        net.passes = passes
+        # the cost of one start; a restart's is in the sets' seconds_per_pair
+        cost_net = net.configured(restarts=False, passes=passes)
         times = []
         for _ in range(2 if args.quick else 7):
             t = time.perf_counter()
-            net.register(a, b)
+            cost_net.register(a, b)
             times.append((time.perf_counter() - t) * 1e3)
         rows[f'cost_kitti_pair_{passes}_passes'] = {
             'points': [len(a), len(b)], 'passes': passes, 'median_ms': statistics.median(times[1:]),

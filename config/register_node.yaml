@@ -1,9 +1,9 @@
-# register_node parameters (ros__parameters format): `ros2 run ptt_ros register_node --ros-args --params-file
-# <share>/ptt_ros/config/register_node.yaml`. Values here are the defaults; `register_node --help` lists them too.
+# register_node parameters (ros__parameters format), generated from ptt_ros/ros/params.py by
+# `python -m ptt_ros.ros.params`; the values are the defaults, `register_node --help` lists them too.
 register_node:
   ros__parameters:
-    # 'sequence': odometry from input_topic; 'pair': register each source_topic cloud to the target_topic cloud with
-    # the nearest stamp
+    # 'sequence': odometry from input_topic; 'pair': register each source_topic cloud to the target_topic cloud
+    # with the nearest stamp
     mode: "sequence"
     # sequence mode: the LiDAR PointCloud2 topic
     input_topic: "/points"
@@ -17,63 +17,114 @@ register_node:
     odom_frame: "odom"
     # sequence mode: child frame of the odometry; '' uses the clouds' frame_id (the pose is the LiDAR's)
     base_frame: ""
-    # checkpoint file; '' uses the shipped default in share/ptt_ros/weights
-    weights: ""
-    # inference device: 'cpu', 'cuda' (or 'cuda:N'), or 'auto' (cuda when available)
-    device: "auto"
-    # refinement after the network: 'gicp' (small_gicp) or 'none'
-    refine: "gicp"
-    # voxel grid size (m) applied before the network
-    voxel_size: 0.3
-    # voxel grid (m) of the GICP refinement, at least voxel_size (coarser is faster)
-    gicp_resolution: 0.5
-    # torch threads for the network, per worker stage (on 2 busy cores, 2 threads made the node slower: its small
-    # operations pay more in thread hand-offs than they gain)
+    # torch threads for the network, per worker stage (on a small busy machine more threads pay more in
+    # hand-offs than they gain)
     threads: 1
-    # threads of GICP (small_gicp) and of the backbone pyramid (neighbour search, kernel weights); measured on 2
-    # cores, 2 instead of 1 thread: GICP 13 -> 7 ms, pyramid 25.5 -> 15 ms a simulated 117k-point HDL-64E scan
-    gicp_threads: 2
-    # pair mode: for clouds at any relative heading, also run the network on the source turned in 360/headings
-    # degree steps and keep the best pose (costs that many passes; 0: one pass)
-    headings: 0
-    # network passes per registration, each on the source moved by the previous estimate (kept when it aligns more
-    # structure)
-    passes: 1
-    # iterations of the weights' fine matcher after the passes (point-level matching below the superpoints); -1: the
-    # weights' own count with refine 'none', 0 with 'gicp'
-    fine_iterations: -1
-    # when the estimate aligns little structure, start the network again from 26 offsets (up to 12 m and 20 deg)
-    # around the prior and keep the best pose (costs seconds a scan on 2 cores, so off for real-time odometry)
-    restarts: false
-    # points nearer than this (m) to the sensor are dropped
-    min_range: 0.0
-    # points farther than this (m) from the sensor are dropped
-    max_range: 100.0
-    # cap on points per scan after the voxel grid (random subset, fixed seed)
-    max_points: 60000
     # scans with fewer finite points are skipped (counted as 'too_few_points')
     min_points: 100
-    # sequence mode: a scan this far (m) from the keyframe becomes the keyframe; 0 with keyframe_angle 0 registers
-    # scan to scan
+    # sequence mode: a scan this far (m) from the keyframe becomes the keyframe; 0 with keyframe_angle 0
+    # registers scan to scan
     keyframe_distance: 1.0
     # sequence mode: a scan rotated this much (rad) from the keyframe becomes the keyframe
-    keyframe_angle: 0.1745
+    keyframe_angle: 0.17453292519943295
     # input QoS: 'best_effort' (sensor data, what drivers publish) or 'reliable'
     qos_reliability: "best_effort"
     # input QoS history depth
     qos_depth: 10
-    # scans waiting for each worker stage; when full the oldest waiting one is dropped and counted (1: the newest
-    # scan wins)
+    # scans waiting for each worker stage; when full the oldest waiting one is dropped and counted (1: the
+    # newest scan wins)
     queue_size: 1
-    # sequence mode: prepare the next scan (preprocessing, backbone) while the current one is registered, so that a
-    # scan costs the slower stage, not both
+    # sequence mode: prepare the next scan (preprocessing, backbone) while the current one is registered, so
+    # that a scan costs the slower stage, not both
     pipeline: true
     # with pipeline on the CPU: the preparing stage runs in a child process, so the two stages do not share one
-    # interpreter lock (false: a second thread). The node then grids half of each scan itself and runs GICP from
+    # interpreter lock (false: a second thread); the node then grids half of each scan itself and runs GICP from
     # the prior while the child runs the backbone
     prepare_process: true
-    # sequence mode: broadcast odom_frame -> base_frame on /tf (needs tf2_msgs); turn off where another node owns
-    # that transform
+    # sequence mode: broadcast odom_frame -> base_frame on /tf (needs tf2_msgs); turn off where another node
+    # owns that transform
     publish_tf: true
     # seconds between /diagnostics messages
     diagnostics_period: 1.0
+    preprocess:
+      # voxel grid (m) applied before the network; 0 disables it
+      voxel_size: 0.3
+      # points nearer than this (m) to the sensor are dropped
+      min_range: 0.0
+      # points farther than this (m) from the sensor are dropped
+      max_range: 100.0
+      # cap on points per scan after the voxel grid (random subset, fixed seed)
+      max_points: 60000
+    network:
+      # checkpoint file with its .json card; '' uses the shipped weights/ptt_cpu.pt
+      weights: ""
+      # inference device: 'cpu', 'cuda' (or 'cuda:N'), or 'auto' (cuda when available)
+      device: "auto"
+      # threads of the backbone pyramid (neighbour search, kernel weights)
+      threads: 2
+    search:
+      # network passes, each on the source moved by the previous estimate (kept when it aligns more structure)
+      passes: 1
+      # global registration: the network also runs on the source turned in 360/headings degree steps, and the
+      # pose that aligns the most structure wins (0 or 1: one start)
+      headings: 0
+      # when the pose aligns under restart_below of the structure, start the network again from each of
+      # restart_offsets around the prior (seconds a scan on 2 cores)
+      restarts: false
+      # restarts run below this share of structure aligned
+      restart_below: 0.85
+      # how many of the best starts (headings, restarts) may get the extra passes
+      retry_starts: 6
+      # the next best start gets its passes while the best aligns under this
+      retry_below: 0.6
+      # iterations of the weights' fine matcher after the passes; -1: the weights' own count without GICP, 0
+      # with it
+      fine_iterations: -1
+    refine:
+      # refinement after the network: 'gicp' (small_gicp) or 'none'
+      method: "gicp"
+      # GICP's voxel grid (m), at least preprocess.voxel_size (coarser is faster)
+      resolution: 0.5
+      # threads of GICP
+      threads: 2
+      # GICP iterations per round
+      max_iterations: 30
+      # a pose this close (m) to a GICP result computed beforehand reuses it (GICP gathers correspondences
+      # within the first round distance)
+      reuse_m: 1.0
+      # the same in degrees
+      reuse_deg: 2.0
+    scoring:
+      # a source structure point aligns within this (m) of the target; 0: twice the first backbone voxel
+      align_radius: 0.0
+      # decoder correspondences within this (m) of the pose are inliers; 0: the superpoint voxel
+      inlier_radius: 0.0
+      # with a prior, the feature-matching hypothesis is tried only while the others align under this
+      features_below: 0.5
+      # Cauchy scale (m) of a robust re-solve of the decoder's Procrustes (0: the paper's weighted Procrustes)
+      robust_scale: 0.0
+      # the fine matcher's correction is kept unless it aligns this much less (a sharper pose moves points
+      # across the radius either way)
+      fine_tolerance: 0.03
+    landmarks:
+      # a degenerate target's shift is settled when this many landmark points agree
+      min_points: 6
+      # and this many times as many as on any shift `apart` m away
+      ratio: 2.5
+      # shifts (m) searched along the weak direction, either way
+      span: 30.0
+      # shift step (m)
+      step: 0.25
+      # a rival shift lies this far (m) from the best; less travel tells nothing
+      apart: 1.5
+      # a source landmark agrees within this (m) of a target landmark
+      tolerance: 0.5
+    gates:
+      # share of above-ground structure that must align
+      min_confidence: 0.25
+      # share of overlap-weighted decoder correspondences that must agree (0: not gated)
+      min_inlier_ratio: 0.0
+      # share of source points GICP must pair
+      min_gicp_inlier_ratio: 0.3
+      # target's horizontal observability below this: degenerate (a corridor)
+      min_observability: 0.03

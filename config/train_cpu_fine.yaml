@@ -10,7 +10,7 @@ model:
   decoder: matching
   lambda_match: 0.5
   fine: true
-init_weights: training_state/ptt_cpu_coarse.pt   # session 5's coarse-only file (sha256 259ee694...); the fine
+init_weights: training_state/ptt_cpu_coarse.pt   # the coarse network alone (sha256 259ee694...); the fine
 #                                                  matcher starts fresh
 train_only: fine
 data:

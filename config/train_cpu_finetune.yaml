@@ -1,18 +1,13 @@
 # The shipped CPU model (weights/ptt_cpu.pt), last stage: config/train_cpu.yaml's matching run at step 10,000,
 # fine-tuned on pairs farther apart. `ptt train --config config/train_cpu_finetune.yaml [--resume]`.
-# Session 5: on held-out simulated HDL-64E pairs 10 frames apart the step-10,000 model failed mostly where the
-# vehicle moved 8-13 m (training pairs: 1-12 frames, mostly under 8 m); and InfoNCE's positive radius (m = 4.8 m)
-# does not separate "the same place" from "the same place relative to my sensor" at small offsets.
 name: ptt_cpu
 out_dir: runs/ptt_cpu_far
 model_profile: cpu
 model:
-  # Session 2: the decoder matches superpoints (softmax-weighted mean of the other cloud's superpoints). The
-  # paper's coordinate regression ('coords', then 'offsets' from step 3200) stayed near identity-level translation
-  # error for 5,474 steps on 2 cores; that run's backbone and encoder start this one.
+  # the decoder matches superpoints (a softmax-weighted mean of the other cloud's): on 2 cores the paper's
+  # coordinate regression stayed near an identity guess's translation error (weights/MODEL_CARD.md)
   decoder: matching
-  # Session 3, from step ~16,500: InfoNCE on the decoder's own matching logits (bench/matching_bias.py showed its
-  # matches leaning about 10 % of the sensor displacement toward "the same place relative to my sensor")
+  # InfoNCE on the decoder's own matching logits, against matches that lean toward the sensor's own position
   lambda_match: 0.5
 init_weights: training_state/ptt_cpu_match_step10000.pt   # the matching run's step-10,000 export
 data:
@@ -27,27 +22,18 @@ data:
   val:     # seeds from the val split
     - sim: {sensor: hdl64, seeds: [2000], frames: 80}
     - sim: {sensor: hdl32, seeds: [2008], frames: 80}
-  # Session 5: 4-20 frames apart (about 2-26 m) instead of 1-12
+  # 4-20 frames apart (about 2-26 m): the held-out pairs that failed had moved farther than most 1-12 frame pairs
   min_offset: 4
   max_offset: 20
-  # Offsets run, from step 2000: mostly odometry-like pairs in the vehicle frame (x forward); full yaw invariance
-  # did not progress in 2000 steps on 2 cores. Matching run, from step 2000: the "global" pairs turn at most 20 deg
-  # (with up to 10 m and 5 deg tilt), because Registrar's heading search (30 deg steps) covers any heading.
-  # Session 3, from step ~14,500: 0.4 instead of 0.15. Moving an aligned test pair by dx along the road, the
-  # step-10,000 model answered about -0.8 dx (shrinkage toward "no motion"): more pairs with a random offset
-  # should stop it trusting equal absolute positions.
-  # Session 4, from step 22,280: 1.0. The encoder adds a sinusoidal encoding of each cloud's own coordinates
-  # (the paper's PE), so with sensor-frame pairs "same absolute place" is a usable cue; offsetting every pair
-  # leaves geometry as the only one. Measured to step 28,323: simulated validation RR up (83 %), velodyne32 RR down
-  # (55 % at step 27,500 against the shipped step 10,000's 100 %); see weights/MODEL_CARD.md before resuming.
-  # Session 5 (this fine-tune): 0.15, the matching run's value up to step 10,000
+  # share of pairs whose source moves by a random motion (up to 10 m, 5 deg tilt, yaw_deg): the "global" pairs
+  # turn at most 20 deg, because the Registrar's heading search covers any heading
   global_prob: 0.15
   yaw_deg: 20.0
   pair_yaw_deg: 0.0
   val_offset: 10
   val_pairs: 24
 steps: 200000
-lr: 0.0001   # the paper's value; 3e-4 from step 800 of the offsets run to step ~7,200 of the matching run, then 1e-4
+lr: 0.0001   # the paper's value
 weight_decay: 0.0001
 halve_every: 40000
 checkpoint_minutes: 4

@@ -5,10 +5,13 @@ gates reject is replaced by a constant-velocity prediction refined by GICP, and 
 In a degenerate scene (a corridor) the translation along the unobservable direction keeps the constant-velocity
 prediction (`hold_degenerate`), and the step is flagged `held`.
 """
+import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+
+from ptt_ros.geometry import motion_size, scale_motion, shift_along_from
+from ptt_ros.registrar.scan import PreparedScan
 
 
 @dataclass
@@ -32,26 +35,8 @@ class OdometryStep:
     held: bool = False   # a degenerate step: the translation along the weak direction is the constant-velocity guess
 
 
-def scale_motion(transform, factor):
-    """The rigid motion `transform` (4, 4) stretched to `factor` times its size (rotation vector and translation)."""
-    scaled = np.eye(4)
-    scaled[:3, :3] = Rotation.from_rotvec(Rotation.from_matrix(transform[:3, :3]).as_rotvec() * factor).as_matrix()
-    scaled[:3, 3] = transform[:3, 3] * factor
-    return scaled
-
-
-def motion_size(transform):
-    """(translation metres, rotation angle radians) of a rigid motion (4, 4)."""
-    angle = float(np.linalg.norm(Rotation.from_matrix(transform[:3, :3]).as_rotvec()))
-    return float(np.linalg.norm(transform[:3, 3])), angle
-
-
-def shift_along_from(transform, reference, direction):
-    """A copy of `transform` (4, 4) whose translation along the unit `direction` (3,) is that of `reference` (4, 4):
-    what a degenerate target cannot tell comes from elsewhere."""
-    out = np.array(transform, dtype=np.float64)
-    out[:3, 3] += direction * float(direction @ (reference[:3, 3] - out[:3, 3]))
-    return out
+KEYFRAME_DISTANCE = 1.0              # m
+KEYFRAME_ANGLE = math.radians(10.0)  # rad
 
 
 class ScanOdometry:
@@ -62,11 +47,11 @@ class ScanOdometry:
     keyframe, since the old one no longer registers.
     hold_degenerate: a step whose keyframe is degenerate (RegistrationResult.degenerate: a corridor) takes its
     translation along the weak direction from the constant-velocity guess, i.e. keeps the speed from before the
-    corridor; only once a step since the reset has registered to a target that was not degenerate. On
-    bench/corridor_odometry.py's drive into a corridor: 0.16 % instead of 12.2 % final drift.
+    corridor; only once a step since the reset has registered to a target that was not degenerate.
     """
 
-    def __init__(self, registrar, keyframe_distance=1.0, keyframe_angle=np.deg2rad(10.0), hold_degenerate=True):
+    def __init__(self, registrar, keyframe_distance=KEYFRAME_DISTANCE, keyframe_angle=KEYFRAME_ANGLE,
+                 hold_degenerate=True):
         if keyframe_distance < 0 or keyframe_angle < 0:
             raise ValueError('keyframe_distance and keyframe_angle must be >= 0')
         self.registrar = registrar
@@ -112,7 +97,6 @@ class ScanOdometry:
         Raises ValueError (from Registrar.prepare) when too few points remain after preprocessing; the odometry
         state is then unchanged.
         """
-        from ptt_ros.registration import PreparedScan   # here: importing this module needs no torch
         scan = points if isinstance(points, PreparedScan) else self.registrar.prepare(points)
         if self._keyframe is None:
             self._keyframe, self._keyframe_pose, self._pose, self._stamp = scan, np.eye(4), np.eye(4), stamp

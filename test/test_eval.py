@@ -176,7 +176,7 @@ def test_ptt_methods_are_wired(tmp_path):
 def test_ptt_method_flags_a_scan_too_sparse_to_register(tmp_path):
     """A scan with too few points is flagged (identity) and the last good scan stays the next target."""
     torch = pytest.importorskip('torch')
-    from ptt_ros.evaluation.ptt_method import PttMethod
+    from ptt_ros.evaluation.methods import PttMethod
     from ptt_ros.model import PointTreeTransformer, PTTConfig
     from ptt_ros.weights import save_weights
     torch.manual_seed(0)
@@ -192,8 +192,8 @@ def test_ptt_method_flags_a_scan_too_sparse_to_register(tmp_path):
 
 def test_eval_ptt_restarts_reach_the_registrar(sim_bag, tmp_path):
     from ptt_ros.evaluation.methods import make_method
-    assert make_method('ptt', restarts=True).registrar.restarts is True
-    assert make_method('ptt+gicp').registrar.restarts is False
+    assert make_method('ptt', restarts=True).registrar.config.search.restarts is True
+    assert make_method('ptt+gicp').registrar.config.search.restarts is False
     bag, _ = sim_bag
     metrics, _ = _eval(tmp_path, bag, '--method', 'ptt', '--pairs', '5', '--ptt-restarts')
     assert metrics['methods']['ptt']['pairs'] == 2 and metrics['methods']['ptt']['RR'] == 1.0

@@ -59,7 +59,7 @@ def test_sequence_mode_follows_a_simulated_drive_and_resets(ros_domain_env, tmp_
         probe.subscribe(msg_type, topic)
     # Every scan must get its odometry: reliable QoS (best effort is the reception test's), and queue_size 100 so
     # that each scan is registered even when the node is slower than 10 Hz on a busy machine.
-    node = NodeProcess(ros_domain_env, {'weights': str(weights), 'device': 'cpu', 'qos_reliability': 'reliable',
+    node = NodeProcess(ros_domain_env, {'network.weights': str(weights), 'network.device': 'cpu', 'qos_reliability': 'reliable',
                                         'queue_size': 100, 'diagnostics_period': 0.5, 'pipeline': pipeline,
                                         'prepare_process': prepare_process},
                        tmp_path / 'node.log')
@@ -115,7 +115,7 @@ def test_a_corridor_opens_the_odometry_covariance_along_the_road(ros_domain_env,
     probe = Probe(ros_domain_env)
     probe.subscribe(Odometry, '/register_node/odometry')
     probe.subscribe(DiagnosticArray, '/diagnostics')
-    node = NodeProcess(ros_domain_env, {'weights': str(shipped_or_untrained(tmp_path)), 'device': 'cpu',
+    node = NodeProcess(ros_domain_env, {'network.weights': str(shipped_or_untrained(tmp_path)), 'network.device': 'cpu',
                                         'qos_reliability': 'reliable', 'queue_size': 100,
                                         'diagnostics_period': 0.5}, tmp_path / 'node.log')
     try:
@@ -148,7 +148,7 @@ def test_stopping_in_the_middle_of_a_drive_is_clean(ros_domain_env, tmp_path):
     clouds = [scan[:, :3] for scan, _ in sim.scans()]
     probe = Probe(ros_domain_env)
     probe.subscribe(Odometry, '/register_node/odometry')
-    node = NodeProcess(ros_domain_env, {'weights': str(shipped_or_untrained(tmp_path)), 'device': 'cpu',
+    node = NodeProcess(ros_domain_env, {'network.weights': str(shipped_or_untrained(tmp_path)), 'network.device': 'cpu',
                                         'qos_reliability': 'reliable', 'queue_size': 100}, tmp_path / 'node.log')
     playlist = tmp_path / 'long.npz'
     write_playlist(playlist, clouds, [dict(cloud=i % 4, topic='/points', stamp=T0 + i / RATE_HZ, frame='velodyne',
@@ -194,7 +194,7 @@ def test_pair_mode_matches_jittered_stamps_to_the_ground_truth(ros_domain_env, t
     probe = Probe(ros_domain_env)
     probe.subscribe(TransformStamped, '/register_node/transform')
     probe.subscribe(DiagnosticArray, '/diagnostics')
-    node = NodeProcess(ros_domain_env, {'mode': 'pair', 'weights': str(weights), 'device': 'cpu',
+    node = NodeProcess(ros_domain_env, {'mode': 'pair', 'network.weights': str(weights), 'network.device': 'cpu',
                                         'max_time_diff': 0.05, 'queue_size': 10, 'diagnostics_period': 0.5},
                        tmp_path / 'node.log')
     try:
@@ -246,7 +246,7 @@ def test_fuzzed_messages_never_stop_the_node_and_good_scans_still_get_answers(ro
     probe.subscribe(Odometry, '/register_node/odometry')
     probe.subscribe(DiagnosticArray, '/diagnostics')
     publisher = probe.node.create_publisher(PointCloud2, '/points', input_qos('reliable', depth=1000))
-    node = NodeProcess(ros_domain_env, {'weights': str(weights), 'device': 'cpu',
+    node = NodeProcess(ros_domain_env, {'network.weights': str(weights), 'network.device': 'cpu',
                                         'qos_reliability': 'reliable', 'qos_depth': 1000, 'queue_size': 1000,
                                         'diagnostics_period': 0.5}, tmp_path / 'node.log')
     sent = []

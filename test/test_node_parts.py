@@ -6,7 +6,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 
 from ptt_ros.ros.diagnostics import GapCounter, NodeStats, diagnostic_status
-from ptt_ros.ros.node import covariance
+from ptt_ros.ros.messages import covariance
 from ptt_ros.ros.pairing import PairMatcher
 from ptt_ros.ros.worker import DropOldestQueue
 

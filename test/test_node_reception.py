@@ -23,8 +23,8 @@ def test_120k_point_clouds_at_10_hz_arrive_under_the_shipped_profile(ros_domain_
     weights = random_weights(tmp_path)
     probe = Probe(ros_domain_env)
     probe.subscribe(DiagnosticArray, '/diagnostics')
-    node = NodeProcess(ros_domain_env, {'input_topic': '/points', 'diagnostics_period': 0.5, 'device': 'cpu',
-                                        'weights': str(weights)}, tmp_path / 'node.log')
+    node = NodeProcess(ros_domain_env, {'input_topic': '/points', 'diagnostics_period': 0.5, 'network.device': 'cpu',
+                                        'network.weights': str(weights)}, tmp_path / 'node.log')
     try:
         node.wait_for_line('ready:')
         probe.wait_connected()

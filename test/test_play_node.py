@@ -23,7 +23,7 @@ def test_player_drives_register_node_from_a_bag(ros_domain_env, tmp_path):
     probe.subscribe(Odometry, '/register_node/odometry')
     # reliable on both ends: this test is about the bag driving the node, and a best-effort 1 MB scan can be lost
     # on 2 busy cores (seen once in CI: 9 of 10 arrived); best-effort reception has its own test
-    node = NodeProcess(ros_domain_env, {'weights': str(shipped_weights()), 'device': 'cpu',
+    node = NodeProcess(ros_domain_env, {'network.weights': str(shipped_weights()), 'network.device': 'cpu',
                                         'input_topic': '/velodyne_points', 'queue_size': 100,
                                         'qos_reliability': 'reliable'},
                        tmp_path / 'node.log')

@@ -1,4 +1,4 @@
-"""The preparation process (ptt_ros/preparation.py): a child interpreter runs Registrar.prepare."""
+"""The preparation process (ptt_ros/ros/preparation.py): a child interpreter runs Registrar.prepare."""
 from pathlib import Path
 
 import numpy as np
@@ -8,7 +8,8 @@ import torch
 from ptt_ros import Registrar
 from ptt_ros.data.sim import Simulator
 from ptt_ros.odometry import ScanOdometry
-from ptt_ros.preparation import PreparationError, PreparationProcess
+from ptt_ros.registrar.config import RegistrarConfig
+from ptt_ros.ros.preparation import PreparationError, PreparationProcess
 
 
 @pytest.fixture(scope='module')
@@ -18,7 +19,7 @@ def scans():
 
 @pytest.fixture(scope='module')
 def child():
-    process = PreparationProcess(dict(device='cpu', refine='gicp'))
+    process = PreparationProcess(RegistrarConfig().with_values(dict(device='cpu', refine='gicp')))
     yield process
     process.close()
 
@@ -46,7 +47,7 @@ def test_scans_from_the_child_feed_the_fine_matcher(scans):
     neighbourhoods: the child sends only its points, so they are rebuilt here, the same as a local preparation's."""
     registrar = Registrar.from_pretrained(device='cpu', refine='none')
     assert registrar.fine_iterations > 0
-    process = PreparationProcess(dict(device='cpu', refine='none'))
+    process = PreparationProcess(RegistrarConfig().with_values(dict(device='cpu', refine='none')))
     try:
         there = [process.prepare(scan) for scan in scans[:2]]
     finally:
@@ -92,12 +93,12 @@ def child_processes():
 def test_a_child_that_cannot_start_is_a_clear_error_and_exits(tmp_path):
     before = child_processes()
     with pytest.raises(PreparationError, match='preparation process'):
-        PreparationProcess(dict(weights=str(tmp_path / 'missing.pt')))
+        PreparationProcess(RegistrarConfig().with_values(dict(weights=str(tmp_path / 'missing.pt'))))
     assert child_processes() <= before   # closed and reaped, not left waiting for work
 
 
 def test_a_child_that_dies_is_a_clear_error(scans):
-    process = PreparationProcess(dict(device='cpu'))
+    process = PreparationProcess(RegistrarConfig().with_values(dict(device='cpu')))
     try:
         process._process.kill()
         process._process.wait()

@@ -7,9 +7,9 @@ from conftest import shared_data
 from ptt_ros import Registrar
 from ptt_ros.data.clouds import read_cloud
 from ptt_ros.errors import UserError
-from ptt_ros.hypotheses import weak_landmarks
+from ptt_ros.registrar.landmarks import landmark_shift, weak_landmarks
 from ptt_ros.evaluation.pairwise import rre_deg, rte_m
-from ptt_ros.registration import RESTART_OFFSETS
+from ptt_ros.registrar.config import RefineConfig, SearchConfig
 
 
 @pytest.fixture(scope='module')
@@ -56,17 +56,16 @@ def test_the_shipped_fine_matcher_sharpens_the_network_pose(velodyne_pair):
 def test_a_refinement_done_beforehand_is_used_only_near_the_chosen_pose(registrar, velodyne_pair):
     """register_prepared(refined_initial=...): used (no second GICP) when the chosen hypothesis lies within
     REUSE_RADIUS of it, refined again otherwise."""
-    from ptt_ros.registration import REUSE_RADIUS
     src, tgt, T_ref = velodyne_pair
     source, target = registrar.prepare(src), registrar.prepare(tgt)
     plain = registrar.register_prepared(source, target)
     assert plain.success and not plain.reused_refinement
     near = plain.network_transform.copy()
-    near[0, 3] += 0.5 * REUSE_RADIUS[0]
+    near[0, 3] += 0.5 * RefineConfig().reuse_m
     reused = registrar.register_prepared(source, target, refined_initial=(near, 0.9, 1.0))
     assert reused.reused_refinement and np.array_equal(reused.transform, near)
     far = plain.network_transform.copy()
-    far[0, 3] += 2 * REUSE_RADIUS[0]
+    far[0, 3] += 2 * RefineConfig().reuse_m
     again = registrar.register_prepared(source, target, refined_initial=(far, 0.9, 1.0))
     assert not again.reused_refinement
     np.testing.assert_allclose(again.transform, plain.transform, atol=1e-9)
@@ -75,7 +74,7 @@ def test_a_refinement_done_beforehand_is_used_only_near_the_chosen_pose(registra
 def test_heading_search_registers_a_pair_turned_half_way_round(registrar, velodyne_pair):
     """With no prior and the source turned 150 degrees (and shifted 6 m), one network pass has nothing to go on;
     the heading search runs it at 12 headings and the pose it keeps refines to the reference."""
-    from ptt_ros.training.data import rotation
+    from ptt_ros.geometry import rotation
     src, tgt, T_ref = velodyne_pair
     M = np.eye(4)
     M[:3, :3] = rotation(np.deg2rad(150.0))
@@ -103,7 +102,7 @@ def test_more_network_passes_never_align_less(velodyne_pair):
 
 
 def test_heading_search_retries_runner_up_headings_only_when_little_aligns(velodyne_pair):
-    from ptt_ros.training.data import rotation
+    from ptt_ros.geometry import rotation
     src, tgt, _ = velodyne_pair
     M = np.eye(4)
     M[:3, :3] = rotation(np.deg2rad(-100.0))
@@ -123,7 +122,7 @@ def test_restarts_recover_a_source_beyond_one_start(velodyne_pair):
     """Moved 13 m back and turned 15 degrees, the source lies outside what one start converges from (network
     alone: the pose misses and aligns little); the restarts search again around the prior and find the reference.
     A pose that already aligns well is returned without restarting."""
-    from ptt_ros.training.data import rotation
+    from ptt_ros.geometry import rotation
     src, tgt, T_ref = velodyne_pair
     M = np.eye(4)
     M[:3, :3] = rotation(np.deg2rad(-15.0))
@@ -135,17 +134,17 @@ def test_restarts_recover_a_source_beyond_one_start(velodyne_pair):
         registrar = Registrar.from_pretrained(device='cpu', refine='none', passes=3, restarts=restarts)
         results[restarts] = registrar.register(moved, tgt)
     assert rte_m(results[False].transform, T_expected) > 2.0
-    assert results[False].confidence < registrar.gates.restart_below
+    assert results[False].confidence < registrar.config.search.restart_below
     assert 'restarts' not in results[False].timings_ms
     found = results[True]
     assert rte_m(found.transform, T_expected) < 0.3 and rre_deg(found.transform, T_expected) < 1.0
-    assert found.confidence > results[False].confidence and found.timings_ms['restarts'] == len(RESTART_OFFSETS)
+    assert found.confidence > results[False].confidence and found.timings_ms['restarts'] == len(SearchConfig().restart_offsets)
     assert found.timings_ms['total'] > found.timings_ms['restart_search'] > 0
     # the overlap points are reported in the frame of the source as given
     given = registrar.prepare(moved).scan.first_points.numpy()
     np.testing.assert_allclose(found.points_source.mean(0), given.mean(0), atol=0.5)
     easy = registrar.register(src, tgt)
-    assert easy.confidence >= registrar.gates.restart_below and 'restarts' not in easy.timings_ms
+    assert easy.confidence >= registrar.config.search.restart_below and 'restarts' not in easy.timings_ms
 
 
 @pytest.mark.parametrize('style', ['walls', 'urban'])
@@ -162,7 +161,7 @@ def test_a_featureless_corridor_is_flagged_degenerate(style):
         assert alone.success and not alone.degenerate and alone.observability > 0.05
         return
     assert alone.degenerate and not alone.success and 'degenerate scene' in alone.reason
-    assert alone.observability < registrar.gates.min_observability
+    assert alone.observability < registrar.config.gates.min_observability
     travel = T[:3, 3] / np.linalg.norm(T[:3, 3])
     assert abs(alone.weak_direction @ travel) > 0.9
     assert guided.degenerate and guided.success, guided.reason
@@ -177,9 +176,9 @@ def test_landmarks_settle_the_shift_along_a_corridor(registrar, sensor, seed):
     sim = Simulator(seed=seed, sensor=sensor, frames=11, styles=('walls',))
     T = np.linalg.inv(sim.poses[0]) @ sim.poses[10]
     result = registrar.register(sim.scan(10), sim.scan(0))
-    assert result.observability < registrar.gates.min_observability   # a corridor all the same
+    assert result.observability < registrar.config.gates.min_observability   # a corridor all the same
     assert result.success and not result.degenerate, result.reason
-    assert result.landmarks >= registrar.gates.landmark_min
+    assert result.landmarks >= registrar.config.landmarks.min_points
     assert rte_m(result.transform, T) < 0.15 and rre_deg(result.transform, T) < 0.5
     blind = Registrar.from_pretrained(device='cpu', refine='gicp', landmark_min=10 ** 9)
     without = blind.register(sim.scan(10), sim.scan(0))
@@ -212,10 +211,10 @@ def test_the_landmark_search_along_a_corridor(registrar, poles, travel, found):
     target = registrar.prepare(scene)
     source = registrar.prepare(scene - np.float32([travel, 0.0, 0.0]))   # the sensor `travel` m further along
     observability, weak = target.observability()
-    assert observability < registrar.gates.min_observability and abs(weak[0]) > 0.99
-    T, landmarks = registrar._landmark_shift(source, target, np.eye(4), weak)
+    assert observability < registrar.config.gates.min_observability and abs(weak[0]) > 0.99
+    T, landmarks = landmark_shift(source, target, np.eye(4), weak, registrar.config.landmarks)
     if found:
-        assert landmarks >= registrar.gates.landmark_min
+        assert landmarks >= registrar.config.landmarks.min_points
         np.testing.assert_allclose(T[:3, 3], [travel, 0.0, 0.0], atol=0.15)
     else:
         assert landmarks == 0 and np.array_equal(T, np.eye(4))
@@ -252,7 +251,7 @@ def test_preprocessing_drops_nonfinite_and_out_of_range_points(registrar):
     pts[20:30, :3] = 500.0
     out = registrar.preprocess(pts)
     assert np.isfinite(out).all()
-    assert np.linalg.norm(out, axis=1).max() <= registrar.pre.max_range
+    assert np.linalg.norm(out, axis=1).max() <= registrar.config.preprocess.max_range
     assert out.shape[1] == 3 and len(out) <= 5000 - 30
 
 
@@ -266,7 +265,7 @@ def test_the_two_halves_grid_the_scan_as_one_grid(registrar):
     pts[3000:3100, 0] = 0.0
     pts[3100:3200, 0] = -0.0
     out = registrar.preprocess(pts)
-    whole = small_gicp.voxelgrid_sampling(pts.astype(np.float64), registrar.pre.voxel_size, num_threads=1)
+    whole = small_gicp.voxelgrid_sampling(pts.astype(np.float64), registrar.config.preprocess.voxel_size, num_threads=1)
     whole = whole.points()[:, :3].astype(np.float32)
     assert out.shape == whole.shape
     np.testing.assert_array_equal(out[np.lexsort(out.T)], whole[np.lexsort(whole.T)])
@@ -279,5 +278,5 @@ def test_bad_input_is_a_clear_error(registrar):
         registrar.register(np.zeros((50, 3)), np.zeros((50, 3)))
     with pytest.raises(UserError, match='does not exist'):
         Registrar.from_pretrained('/nonexistent/w.pt')
-    with pytest.raises(UserError, match='unknown refine'):
+    with pytest.raises(UserError, match="refine.method: 'icp' is not one of"):
         Registrar.from_pretrained(refine='icp')

@@ -162,7 +162,7 @@ def test_prealigned_pairs_are_the_ground_truth_up_to_a_small_error():
     (translation <= prealign_m, yaw <= prealign_deg), and T still maps it onto the target."""
     import numpy as np
     from scipy.spatial.transform import Rotation
-    from ptt_ros.data.pairs import transform_points
+    from ptt_ros.geometry import transform_points
     from ptt_ros.model.config import PTTConfig
     from ptt_ros.training.config import DataConfig
     from ptt_ros.training.data import TrainPairs, resolve_sources

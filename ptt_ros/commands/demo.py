@@ -19,14 +19,14 @@ def add_arguments(parser):
     parser.add_argument('--sensor', default='hdl64', help='simulated sensor (default %(default)s)')
     parser.add_argument('--method', default=DEFAULT_METHODS, help='methods to compare (default %(default)s)')
     parser.add_argument('--weights', help='PTT checkpoint (default: the shipped one)')
-    parser.add_argument('--device', default='auto', help='PTT device (default auto)')
+    parser.add_argument('--device', help='PTT device: auto, cpu, cuda (default auto)')
     parser.add_argument('--quiet', action='store_true', help='no progress bars')
 
 
 def ptt_unavailable(weights):
     """Why the PTT methods cannot run here (a one-line reason), or None when they can."""
     try:
-        import ptt_ros.registration  # noqa: F401
+        import ptt_ros.registrar.registrar  # noqa: F401
     except ImportError as err:
         return f'the Registrar cannot be imported ({err})'
     from ptt_ros.weights import default_weights_path

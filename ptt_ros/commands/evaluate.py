@@ -23,11 +23,14 @@ def add_arguments(parser):
                         help='KITTI calib.txt: --gt-poses are cam0-frame poses, converted with its Tr')
     parser.add_argument('--rre-max', type=float, default=5.0, help='success: RRE below this (deg, default 5)')
     parser.add_argument('--rte-max', type=float, default=2.0, help='success: RTE below this (m, default 2)')
-    parser.add_argument('--weights', help='PTT checkpoint (default: the shipped one)')
-    parser.add_argument('--device', default='auto', help='PTT device: auto, cpu, cuda (default auto)')
-    parser.add_argument('--ptt-restarts', action='store_true',
-                        help='PTT: when a pose aligns little, restart the network from 26 offsets around the '
-                             'identity (Registrar restarts; for pairs farther apart than one start reaches)')
+    parser.add_argument('--config', metavar='YAML',
+                        help='PTT: a RegistrarConfig file (sections preprocess, network, search, refine, scoring, '
+                             'landmarks, gates; see RegistrarConfig.to_yaml); the flags below override it')
+    parser.add_argument('--weights', help='PTT checkpoint (default: the config\'s, else the shipped one)')
+    parser.add_argument('--device', help='PTT device: auto, cpu, cuda (default: the config\'s, auto)')
+    parser.add_argument('--ptt-restarts', action='store_true', default=None,
+                        help='PTT: when a pose aligns little, restart the network from the search.restart_offsets '
+                             'around the identity (for pairs farther apart than one start reaches)')
     parser.add_argument('--out', required=True, metavar='DIR', help='output folder')
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
 
@@ -50,10 +53,15 @@ def evaluate(args, methods=None):
     if args.gt_calib and not args.gt_poses:
         raise UserError('--gt-calib needs --gt-poses')
     thresholds = Thresholds(args.rre_max, args.rte_max)
+    config = None
+    if getattr(args, 'config', None):
+        from ptt_ros.registrar.config import RegistrarConfig
+        config = RegistrarConfig.from_yaml(args.config)
     source = open_source(args.input, args.topic, args.gt_topic, args.gt_poses, args.gt_calib)
     try:
         evaluation = run_methods(source, names, spec, progress=not args.quiet, methods=methods,
-                                 weights=args.weights, device=args.device, restarts=args.ptt_restarts)
+                                 weights=args.weights, device=args.device, restarts=args.ptt_restarts,
+                                 config=config)
     finally:
         source.close()
     scores = score(evaluation, thresholds)

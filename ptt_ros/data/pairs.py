@@ -11,6 +11,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ptt_ros.errors import UserError
+from ptt_ros.geometry import transform_points
 
 
 @dataclass(frozen=True)
@@ -71,17 +72,9 @@ def distance_pairs(sequence, min_distance=10.0, max_gap=100):
 
 
 def refine_gicp(tgt_xyz, src_xyz, T, voxel=0.25, max_distance=1.0, threads=2):
-    """GT refinement: small_gicp GICP from T -> refined T_target_source (4, 4)."""
-    import small_gicp
-    result = small_gicp.align(np.asarray(tgt_xyz, np.float64), np.asarray(src_xyz, np.float64),
-                              init_T_target_source=T, registration_type='GICP', downsampling_resolution=voxel,
-                              max_correspondence_distance=max_distance, num_threads=threads, max_iterations=50)
-    return np.asarray(result.T_target_source)
-
-
-def transform_points(xyz, T):
-    """(N, >=3) points -> (N, 3) float64 T @ p. (einsum: numpy's BLAS call for this shape is slow beside open3d.)"""
-    return np.einsum('ij,kj->ik', np.asarray(xyz, np.float64)[:, :3], T[:3, :3]) + T[:3, 3]
+    """Reference refinement: GICP from T -> refined T_target_source (4, 4)."""
+    from ptt_ros.registrar.refine import refine_points
+    return refine_points(tgt_xyz, src_xyz, T, voxel, max_distance, threads)[0]
 
 
 def overlap_labels(src_xyz, tgt_xyz, T, radius):

@@ -1,2 +1,2 @@
 """Scoring registration: pairwise metrics (pairwise), trajectory metrics (odometry), inputs (sources), frame
-chains (pairs), methods (methods, ptt_method), the eval run (runner), outputs (report, plots, trajectory)."""
+chains (pairs), methods (methods), the eval run (runner), outputs (report, plots, trajectory)."""

@@ -1,6 +1,8 @@
-"""Small SE(3) helpers for evaluation: rotation angles, relative motions, rigid alignment (Umeyama, no scale)."""
+"""SE(3) helpers for evaluation (ptt_ros.geometry has the general ones): rotation angles, relative motions, rigid alignment (Umeyama, no scale)."""
 import numpy as np
 from scipy.spatial.transform import Rotation
+
+from ptt_ros.geometry import invert  # noqa: F401  (re-exported: evaluation code takes it from here)
 
 
 def rotation_angle(rotation):
@@ -12,17 +14,6 @@ def rotation_angle(rotation):
     rotation = np.asarray(rotation, dtype=np.float64)
     angles = Rotation.from_matrix(rotation.reshape(-1, 3, 3)).magnitude()
     return angles.reshape(rotation.shape[:-2]) if rotation.ndim > 2 else float(angles[0])
-
-
-def invert(transforms):
-    """Inverse of rigid transforms (..., 4, 4) without a general matrix inverse."""
-    transforms = np.asarray(transforms, dtype=np.float64)
-    out = np.zeros_like(transforms)
-    rot_t = np.swapaxes(transforms[..., :3, :3], -1, -2)
-    out[..., :3, :3] = rot_t
-    out[..., :3, 3] = -np.einsum('...ij,...j->...i', rot_t, transforms[..., :3, 3])
-    out[..., 3, 3] = 1.0
-    return out
 
 
 def relative(poses, i, j):

@@ -6,8 +6,9 @@ method itself reported a failure, and `latency_ms` is the wall time of the step 
 
 - gicp: scan-to-scan small_gicp GICP; initial guess = the previous relative motion (constant velocity).
 - kiss-icp: the KISS-ICP pipeline (scan-to-local-map, adaptive threshold), no deskewing; it never flags.
-- ptt / ptt+gicp: the Point Tree Transformer through `ptt_ros.registration.Registrar`, without / with GICP
-  refinement; no initial guess; flagged when the Registrar's quality gates reject the result.
+- ptt / ptt+gicp: the Point Tree Transformer through the Registrar, without / with GICP refinement; no initial
+  guess; each scan prepared once (backbone features cached); flagged when the Registrar's gates reject the result
+  or the scan has too few points.
 """
 import time
 from dataclasses import dataclass
@@ -38,8 +39,6 @@ class GicpMethod:
     name = 'gicp'
 
     def __init__(self, voxel=0.5, max_correspondence=2.0, neighbors=20, threads=2, max_iterations=50):
-        import small_gicp
-        self._gicp = small_gicp
         self.voxel, self.max_correspondence = voxel, max_correspondence
         self.neighbors, self.threads, self.max_iterations = neighbors, threads, max_iterations
         self.reset()
@@ -49,18 +48,16 @@ class GicpMethod:
         self._motion = np.eye(4)
 
     def step(self, points, stamp_s=None):
+        from ptt_ros.registrar.refine import align, gicp_cloud
         start = time.perf_counter()
-        current = self._gicp.preprocess_points(np.asarray(points[:, :3], dtype=np.float64), self.voxel,
-                                               num_neighbors=self.neighbors, num_threads=self.threads)
+        current = gicp_cloud(points, self.voxel, self.threads, neighbors=self.neighbors)
         if self._previous is None:
             self._previous = current
             return Step(np.eye(4), False, (time.perf_counter() - start) * 1e3)
-        result = self._gicp.align(self._previous[0], current[0], self._previous[1], self._motion,
-                                  registration_type='GICP', max_correspondence_distance=self.max_correspondence,
-                                  num_threads=self.threads, max_iterations=self.max_iterations)
+        self._motion, _, converged = align(current, self._previous, self._motion, self.threads,
+                                           (self.max_correspondence,), self.max_iterations)
         self._previous = current
-        self._motion = np.asarray(result.T_target_source, dtype=np.float64)
-        return Step(self._motion.copy(), not result.converged, (time.perf_counter() - start) * 1e3)
+        return Step(self._motion.copy(), not converged, (time.perf_counter() - start) * 1e3)
 
 
 class KissIcpMethod:
@@ -90,6 +87,36 @@ class KissIcpMethod:
         return Step(relative, False, (time.perf_counter() - start) * 1e3)
 
 
+class PttMethod:
+    """The Point Tree Transformer (`ptt`, `ptt+gicp`): scan to previous scan, no initial guess."""
+
+    def __init__(self, refine='gicp', weights=None, device=None, restarts=None, config=None):
+        """weights, device, restarts: None keeps the config's (RegistrarConfig, None: the defaults)."""
+        from ptt_ros.registrar.registrar import Registrar
+        self.name = 'ptt+gicp' if refine == 'gicp' else 'ptt'
+        options = dict(weights=None if weights is None else str(weights), device=device, restarts=restarts)
+        self.registrar = Registrar.from_config(config, refine=refine,
+                                               **{k: v for k, v in options.items() if v is not None})
+        self.reset()
+
+    def reset(self):
+        self._previous = None
+
+    def step(self, points, stamp_s=None):
+        start = time.perf_counter()
+        try:
+            current = self.registrar.prepare(points)
+        except ValueError:  # too few points: flagged; identity keeps this frame at the last good pose, and the
+            # next scan registers to the last good scan, so the chain stays right
+            return Step(np.eye(4), True, (time.perf_counter() - start) * 1e3)
+        previous, self._previous = self._previous, current
+        if previous is None:
+            return Step(np.eye(4), False, (time.perf_counter() - start) * 1e3)
+        result = self.registrar.register_prepared(current, previous)
+        return Step(np.asarray(result.transform, dtype=np.float64), not bool(result.success),
+                    (time.perf_counter() - start) * 1e3)
+
+
 def parse_methods(text):
     """'ptt+gicp,kiss-icp' -> ['ptt+gicp', 'kiss-icp'] (known names, no repeats)."""
     names = [n.strip() for n in str(text).split(',') if n.strip()]
@@ -101,12 +128,12 @@ def parse_methods(text):
     return names
 
 
-def make_method(name, weights=None, device='auto', restarts=False):
-    """An evaluation method by name (see METHODS); weights, device and restarts are the PTT methods'."""
+def make_method(name, weights=None, device=None, restarts=None, config=None):
+    """An evaluation method by name (see METHODS); weights, device, restarts and config (a RegistrarConfig, or None
+    for the defaults) are the PTT methods'."""
     if name == 'gicp':
         return GicpMethod()
     if name == 'kiss-icp':
         return KissIcpMethod()
-    from ptt_ros.evaluation.ptt_method import PttMethod
     return PttMethod(refine='gicp' if name == 'ptt+gicp' else 'none', weights=weights, device=device,
-                     restarts=restarts)
+                     restarts=restarts, config=config)

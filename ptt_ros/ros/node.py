@@ -6,13 +6,11 @@ imports and publish_tf is true, /tf. Callbacks only check and queue; a worker th
 publishes, the newest scan winning when scans arrive faster than they are processed.
 """
 import argparse
-import os
 import sys
 import threading
 import time
 import traceback
 
-import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TransformStamped
@@ -21,30 +19,22 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import PointCloud2
 from std_srvs.srv import Trigger
 
 from ptt_ros.errors import UserError
 from ptt_ros.odometry import ScanOdometry
-from ptt_ros.preparation import PreparationError, PreparationProcess
 from ptt_ros.ros import params, qos
 from ptt_ros.ros.diagnostics import GapCounter, NodeStats, diagnostic_status
+from ptt_ros.ros.messages import stamp_seconds
 from ptt_ros.ros.pairing import PairMatcher
 from ptt_ros.ros.pointcloud import MalformedCloud, from_pointcloud2, to_pointcloud2
+from ptt_ros.ros.preparation import PreparationError, PreparationProcess
+from ptt_ros.ros.pair_mode import PairStages
+from ptt_ros.ros.sequence import TFMessage, SequenceStages
 from ptt_ros.ros.worker import DropOldestQueue
 
-try:
-    from tf2_msgs.msg import TFMessage
-except ImportError:  # not on PyPI: /tf stays off
-    TFMessage = None
-
 NODE_NAME = 'register_node'
-
-
-def stamp_seconds(stamp):
-    """builtin_interfaces/Time -> float seconds."""
-    return stamp.sec + stamp.nanosec * 1e-9
 
 
 def declare_parameters(node):
@@ -58,34 +48,7 @@ def declare_parameters(node):
     return params.validate(values)
 
 
-DEGENERATE_SIGMA = 2.0   # m: standard deviation of a step along the weak direction of a degenerate target
-
-
-def covariance(confidence, fallback, scale=1.0, weak=None):
-    """Row-major 6x6 (x, y, z, rot x, rot y, rot z) covariance of one registration step.
-
-    Standard deviations grow from 1 cm / 0.06 deg at confidence 1 to 0.5 m / 3 deg at confidence 0; a fallback
-    step counts as confidence 0. weak, optional (3,) unit vector in the covariance's frame: the registration could
-    not observe a shift along it (RegistrationResult.degenerate), which adds DEGENERATE_SIGMA along it, so that a
-    fusing filter takes that axis from its other sources. `scale` multiplies the variances (1 / dt^2 for twists).
-    """
-    c = 0.0 if fallback else float(np.clip(confidence, 0.0, 1.0))
-    sigma_t, sigma_r = 0.01 + 0.49 * (1.0 - c), 0.001 + 0.05 * (1.0 - c)
-    matrix = np.diag(np.array([sigma_t] * 3 + [sigma_r] * 3) ** 2)
-    if weak is not None:
-        u = np.asarray(weak, dtype=np.float64)
-        matrix[:3, :3] += DEGENERATE_SIGMA ** 2 * np.outer(u, u) / max(float(u @ u), 1e-12)
-    return (matrix * scale).reshape(-1).tolist()
-
-
-def set_pose(position, orientation, transform):
-    """Write a (4, 4) rigid transform into a geometry_msgs Point/Vector3 and Quaternion."""
-    position.x, position.y, position.z = (float(v) for v in transform[:3, 3])
-    orientation.x, orientation.y, orientation.z, orientation.w = (
-        float(v) for v in Rotation.from_matrix(transform[:3, :3]).as_quat())
-
-
-class RegisterNode(Node):
+class RegisterNode(SequenceStages, PairStages, Node):
     """See the module docstring; parameters in ptt_ros.ros.params."""
 
     def __init__(self):
@@ -94,9 +57,9 @@ class RegisterNode(Node):
         self._warn_unknown_parameters()
         import torch
         from ptt_ros import Registrar
-        torch.set_num_threads(self.config.threads)
-        self.registrar = Registrar.from_pretrained(**self.config.registrar_options())
-        cfg = self.config
+        cfg = self.config.node
+        torch.set_num_threads(cfg.threads)
+        self.registrar = Registrar.from_config(self.config.registrar)
         self.stats = NodeStats()
         self._previous_snapshot = None
         self._queue = DropOldestQueue(cfg.queue_size)
@@ -109,6 +72,18 @@ class RegisterNode(Node):
         self._odometry_generation = 0
         self._previous_step_stamp = None
 
+        self._create_publishers()
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_timer(cfg.diagnostics_period, self._publish_diagnostics)
+
+        self._start_workers()
+        topics = self._subscribe()
+        self.get_logger().info(
+            f'ready: mode {cfg.mode} on {", ".join(self.resolve_topic_name(t) for t in topics)}, device '
+            f'{self.registrar.device}, refine {self.config.registrar.refine.method}, qos {cfg.qos_reliability}')
+
+    def _create_publishers(self):
+        cfg = self.config.node
         out = qos.output_qos()
         self.pub_transform = self.create_publisher(TransformStamped, '~/transform', out)
         self.pub_overlap = self.create_publisher(PointCloud2, '~/overlap', qos.output_qos(depth=2))
@@ -120,17 +95,17 @@ class RegisterNode(Node):
                 self.get_logger().info('tf2_msgs is not importable: /tf is not published')
             else:
                 self.pub_tf = self.create_publisher(TFMessage, '/tf', qos.output_qos(depth=100))
-        self.create_service(Trigger, '~/reset', self._on_reset)
-        self.create_timer(cfg.diagnostics_period, self._publish_diagnostics)
 
-        # sequence mode runs two stages on two threads: while one scan is registered, the next is already being
-        # prepared (preprocessing, pyramid, backbone), so a scan costs the slower stage, not both
+    def _start_workers(self):
+        """The worker threads: pair mode one; sequence mode two stages (while one scan is registered, the next is
+        being prepared, so a scan costs the slower stage, not both) or, without the pipeline, one."""
+        cfg = self.config.node
         self._prepared = DropOldestQueue(cfg.queue_size)
         self._preparer = None
         self._stopping = False
         if cfg.mode == 'sequence' and cfg.pipeline and cfg.prepare_process and self.registrar.device.type == 'cpu':
             try:
-                self._preparer = PreparationProcess(cfg.registrar_options(), cfg.threads)
+                self._preparer = PreparationProcess(self.config.registrar, cfg.threads)
             except PreparationError as error:
                 self.get_logger().warning(f'{error}; the pipeline prepares scans on a second thread instead')
         stages = [(self._work, self._queue, self._process)]
@@ -143,6 +118,10 @@ class RegisterNode(Node):
                                           daemon=True) for i, (work, queue, handle) in enumerate(stages)]
         for worker in self._workers:
             worker.start()
+
+    def _subscribe(self):
+        """Subscribes to the input topics; returns their names."""
+        cfg = self.config.node
         topics = [cfg.input_topic] if cfg.mode == 'sequence' else [cfg.source_topic, cfg.target_topic]
         in_qos = qos.input_qos(cfg.qos_reliability, cfg.qos_depth)
         self._subscriptions_by_topic = {}
@@ -152,9 +131,7 @@ class RegisterNode(Node):
             self._subscriptions_by_topic[topic] = self.create_subscription(
                 PointCloud2, topic, lambda msg, s=side, t=topic: self._on_cloud(msg, s, t), in_qos,
                 event_callbacks=events)
-        self.get_logger().info(
-            f'ready: mode {cfg.mode} on {", ".join(self.resolve_topic_name(t) for t in topics)}, device '
-            f'{self.registrar.device}, refine {cfg.refine}, qos {cfg.qos_reliability}')
+        return topics
 
     # ----- callbacks (never block) -----
     def _warn_unknown_parameters(self):
@@ -185,7 +162,7 @@ class RegisterNode(Node):
         self._last_stamp[topic] = stamp
         self.stats.count('stamp_gaps', self._gaps[topic].add(stamp))
         item = (msg, received, self._generation)
-        if self.config.mode == 'pair':
+        if self.config.node.mode == 'pair':
             pair, unmatched = self._matcher.add(side, stamp, item)
             self.stats.count('unmatched', unmatched)
             if pair is None:
@@ -208,7 +185,7 @@ class RegisterNode(Node):
     def _publish_diagnostics(self):
         values = self.stats.snapshot()
         device = str(self.registrar.device)
-        extra = [('mode', self.config.mode), ('device', device), ('refine', self.config.refine),
+        extra = [('mode', self.config.node.mode), ('device', device), ('refine', self.config.registrar.refine.method),
                  ('queue', str(len(self._queue) + len(self._prepared)))]
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
@@ -238,202 +215,19 @@ class RegisterNode(Node):
         except MalformedCloud as error:
             self._reject(error.kind, str(error))
             return None
-        if len(cloud.xyz) < self.config.min_points:
+        if len(cloud.xyz) < self.config.node.min_points:
             self._reject('too_few_points', f'{len(cloud.xyz)} finite points of {cloud.total}, fewer than '
-                                           f'min_points {self.config.min_points}')
+                                           f'min_points {self.config.node.min_points}')
             return None
         return cloud.xyz
 
-    def _process(self, payload, received, generation):
-        """Pair mode: one matched (source, target) pair."""
-        if generation != self._generation:
-            return
-        self._process_pair(*payload, received)
-
-    def _prepare_scan(self, msg, received, generation):
-        """Sequence mode, first stage: the scan's preprocessing and backbone. Returns the second stage's
-        arguments, or None when the scan was skipped."""
-        if generation != self._generation:
-            return None
-        start = time.monotonic()
-        points = self._cloud(msg)
-        if points is None:
-            return None
-        # where a scan's time goes outside the registrar's own stages (diagnostics stage_ms_node_*)
-        node_ms = dict(node_queued=(start - received) * 1e3, node_convert=(time.monotonic() - start) * 1e3)
-        early = {}
-        on_points = None
-        if self._preparer is not None and self.config.refine == 'gicp':
-            on_points = lambda xyz: self._early_gicp(xyz, stamp_seconds(msg.header.stamp), early)  # noqa: E731
-        try:
-            scan = self._prepare(points, on_points)
-        except ValueError as error:  # too few points left after preprocessing
-            self._reject('too_few_points', str(error))
-            return None
-        if 'cloud' in early and np.array_equal(early['points'], scan.points):
-            scan._gicp = early['cloud']   # what PreparedScan.gicp_cloud would build from these points
-        prepared = time.monotonic()
-        # the first stage as this thread waited for it: the registrar's source_* stages plus any hand-over
-        node_ms['node_prepare'] = (prepared - start) * 1e3 - node_ms['node_convert']
-        return msg, scan, received, generation, node_ms, prepared, early.get('refined')
-
-    def _early_gicp(self, points, stamp, early):
-        """First stage, while the preparation process runs the backbone on `points` (the preprocessed scan): GICP
-        from the odometry's constant-velocity prior to the keyframe, into `early`. The second stage uses it instead
-        of refining again when the prior wins or the network's pose lies near it (registration.REUSE_RADIUS),
-        which takes GICP off the scan's critical path. Skipped while the second stage is busy: the prior is not
-        known until it is done. A failure here only costs the shortcut: the second stage refines as usual."""
-        if not self._odometry_lock.acquire(blocking=False):
-            return
-        try:
-            prior = self._odometry.prior(stamp)
-        finally:
-            self._odometry_lock.release()
-        if prior is None:
-            return
-        keyframe, initial, version = prior
-        begun = time.perf_counter()
-        try:
-            cloud = self.registrar.gicp_cloud(points)
-            T, ratio = self.registrar.refine_cloud(cloud, keyframe, initial)
-        except Exception:  # a bug must not cost the scan
-            self.stats.count('errors')
-            self.get_logger().error('early GICP failed:\n' + traceback.format_exc())
-            return
-        early.update(points=points, cloud=cloud, refined=(version, T, ratio, (time.perf_counter() - begun) * 1e3))
-
-    def _prepare(self, points, on_points=None):
-        """Registrar.prepare, in the preparation process when there is one; if that process fails, here from
-        then on."""
-        if self._preparer is not None:
-            try:
-                return self._preparer.prepare(points, on_points)
-            except PreparationError as error:
-                if self._stopping:   # stop() closed the process under this scan
-                    raise
-                self.stats.count('errors')
-                self.get_logger().error(f'{error}; preparing scans in this process from now on')
-                self._preparer = None
-        return self.registrar.prepare(points)
-
-    def _prepare_and_hand_on(self, msg, received, generation):
-        """Sequence mode with the pipeline: the first stage, queued for the second stage's thread."""
-        item = self._prepare_scan(msg, received, generation)
-        if item is not None:
-            self.stats.count('dropped', self._prepared.put(item))
-
-    def _process_pair(self, source_item, target_item, received):
-        source_msg, target_msg = source_item[0], target_item[0]
-        source, target = self._cloud(source_msg), self._cloud(target_msg)
-        if source is None or target is None:
-            return
-        try:
-            result = self.registrar.register(source, target)
-        except ValueError as error:  # too few points left after preprocessing
-            self._reject('too_few_points', str(error))
-            return
-        self.stats.count('processed')
-        self.stats.stages(result.timings_ms)
-        if result.degenerate:
-            self.stats.count('degenerate')
-        if not result.success:
-            self._failed(result)
-            return
-        transform = TransformStamped()
-        transform.header.stamp = source_msg.header.stamp
-        transform.header.frame_id = target_msg.header.frame_id
-        transform.child_frame_id = source_msg.header.frame_id
-        set_pose(transform.transform.translation, transform.transform.rotation, result.transform)
-        self.pub_transform.publish(transform)
-        self._publish_overlap(source_msg.header, result)
-        self.stats.latency((time.monotonic() - received) * 1e3)
-
     def _failed(self, result):
         self.stats.count('failures')
-        what = ('pose from the constant-velocity prediction refined by GICP' if self.config.mode == 'sequence'
+        what = ('pose from the constant-velocity prediction refined by GICP' if self.config.node.mode == 'sequence'
                 else 'no transform published')
         reason = result.reason or f'confidence {result.confidence:.2f}'
         self.get_logger().warning(f'registration rejected by the quality gates ({reason}): {what}',
                                   throttle_duration_sec=5.0)
-
-    def _prepare_and_process_scan(self, msg, received, generation):
-        """Sequence mode without the pipeline: both stages on one thread."""
-        item = self._prepare_scan(msg, received, generation)
-        if item is not None:
-            self._process_scan(*item)
-
-    def _process_scan(self, msg, scan, received, generation, node_ms, prepared, refined_prior=None):
-        """Sequence mode, second stage: registration to the keyframe, then the outputs. refined_prior: the first
-        stage's early GICP (see _early_gicp), or None."""
-        if generation != self._generation:
-            return
-        node_ms['node_handoff'] = (time.monotonic() - prepared) * 1e3
-        stamp = stamp_seconds(msg.header.stamp)
-        begun = time.monotonic()
-        with self._odometry_lock:
-            if self._odometry_generation != generation:
-                self._odometry.reset()
-                self._odometry_generation = generation
-                self._previous_step_stamp = None
-            step = self._odometry.add(scan, stamp, refined_prior)
-        node_ms['node_register'] = (time.monotonic() - begun) * 1e3
-        if step.result is not None and step.result.reused_refinement:
-            self.stats.count('early_gicp_used')
-        if generation != self._generation:  # ~/reset came while this scan was registered
-            return
-        self.stats.count('processed')
-        registered = time.monotonic()
-        if step.keyframe:
-            self.stats.count('keyframes')
-        if step.fallback:
-            self.stats.count('fallbacks')
-            self._failed(step.result)
-        elif step.result is not None and getattr(step.result, 'hypothesis', '') == 'prior':
-            self.stats.count('prior_wins')
-        cfg = self.config
-        child = cfg.base_frame or msg.header.frame_id
-        odometry = Odometry()
-        odometry.header.stamp = msg.header.stamp
-        odometry.header.frame_id = cfg.odom_frame
-        odometry.child_frame_id = child
-        set_pose(odometry.pose.pose.position, odometry.pose.pose.orientation, step.pose)
-        confidence = 1.0 if step.result is None else step.result.confidence
-        weak_odom = weak_child = None
-        if step.held:
-            self.stats.count('held')
-        if step.result is not None and step.result.degenerate:
-            self.stats.count('degenerate')
-            # weak_direction is in the keyframe's frame: the pose covariance is the odom frame's, the twist's the
-            # current scan's
-            key_current = step.key_current[:3, :3]
-            weak_odom = step.pose[:3, :3] @ key_current.T @ step.result.weak_direction
-            weak_child = key_current.T @ step.result.weak_direction
-        odometry.pose.covariance = covariance(confidence, step.fallback, weak=weak_odom)
-        dt = None if self._previous_step_stamp is None else stamp - self._previous_step_stamp
-        if dt and dt > 0:
-            linear = step.relative[:3, 3] / dt
-            angular = Rotation.from_matrix(step.relative[:3, :3]).as_rotvec() / dt
-            twist = odometry.twist.twist
-            twist.linear.x, twist.linear.y, twist.linear.z = (float(v) for v in linear)
-            twist.angular.x, twist.angular.y, twist.angular.z = (float(v) for v in angular)
-            odometry.twist.covariance = covariance(confidence, step.fallback, scale=1.0 / dt ** 2, weak=weak_child)
-        self._previous_step_stamp = stamp
-        self.pub_odometry.publish(odometry)
-
-        transform = TransformStamped()
-        transform.header = odometry.header
-        transform.child_frame_id = child
-        set_pose(transform.transform.translation, transform.transform.rotation, step.pose)
-        self.pub_transform.publish(transform)
-        if self.pub_tf is not None:
-            self.pub_tf.publish(TFMessage(transforms=[transform]))
-        if step.result is not None:
-            self._publish_overlap(msg.header, step.result)
-        done = time.monotonic()
-        if step.result is not None:
-            node_ms['node_publish'] = (done - registered) * 1e3
-            self.stats.stages({**step.result.timings_ms, **node_ms})
-        self.stats.latency((done - received) * 1e3)
 
     def _publish_overlap(self, header, result):
         """The preprocessed source points the network saw, with their overlap scores (only when subscribed)."""
@@ -472,11 +266,6 @@ def main(argv=None):
     else:
         plain = argv[1:]
     build_parser().parse_args(plain)  # --help exits here, before ROS starts
-    # OpenMP threads that spin while waiting starve everything else on a shared CPU: measured here on 2 busy cores,
-    # one network pass took 2.6-3.3 s with the default policy and 73-114 ms with PASSIVE. It must be set before
-    # torch loads (Registrar import); a value the user exported wins.
-    os.environ.setdefault('OMP_WAIT_POLICY', 'PASSIVE')
-
     rclpy.init(args=argv)
     node = None
     try:

@@ -1,12 +1,53 @@
-"""The parameters of `register_node`: names, defaults, descriptions and validation (pure Python, no rclpy).
+"""The parameters of `register_node` (pure Python, no rclpy): the node's own settings (NodeSettings) and every
+scalar setting of RegistrarConfig under its nested name (`refine.method`, `search.passes`, ...).
 
-`PARAMETERS` is the single list the node declares, `--help` prints and `config/register_node.yaml` mirrors.
-`validate(values)` turns a {name: value} dict into a `NodeConfig` or raises UserError in one line.
+`PARAMETERS` is the single list the node declares, `--help` prints and `config/register_node.yaml` holds (see
+`yaml_text`). `validate(values)` turns a {name: value} dict into a NodeConfig or raises UserError in one line.
 """
-import math
-from dataclasses import dataclass
+from dataclasses import MISSING, dataclass, fields
 
 from ptt_ros.errors import UserError
+from ptt_ros.odometry import KEYFRAME_ANGLE, KEYFRAME_DISTANCE
+from ptt_ros.registrar.config import SECTIONS, RegistrarConfig, check_value, setting
+
+
+@dataclass(frozen=True)
+class NodeSettings:
+    mode: str = setting('sequence', "'sequence': odometry from input_topic; 'pair': register each source_topic "
+                                    "cloud to the target_topic cloud with the nearest stamp",
+                        choices=('sequence', 'pair'))
+    input_topic: str = setting('/points', 'sequence mode: the LiDAR PointCloud2 topic')
+    source_topic: str = setting('/source/points', 'pair mode: PointCloud2 topic of the clouds to align')
+    target_topic: str = setting('/target/points', 'pair mode: PointCloud2 topic of the clouds to align to')
+    max_time_diff: float = setting(0.05, 'pair mode: largest stamp difference (s) between a matched source and '
+                                         'target', minimum=0.0, exclusive=True)
+    odom_frame: str = setting('odom', 'sequence mode: world frame of the odometry (the first scan, or the scan '
+                                      'after ~/reset)')
+    base_frame: str = setting('', "sequence mode: child frame of the odometry; '' uses the clouds' frame_id (the "
+                                  "pose is the LiDAR's)")
+    threads: int = setting(1, 'torch threads for the network, per worker stage (on a small busy machine more '
+                              'threads pay more in hand-offs than they gain)', minimum=1)
+    min_points: int = setting(100, "scans with fewer finite points are skipped (counted as 'too_few_points')",
+                              minimum=1)
+    keyframe_distance: float = setting(KEYFRAME_DISTANCE, 'sequence mode: a scan this far (m) from the keyframe '
+                                                          'becomes the keyframe; 0 with keyframe_angle 0 registers '
+                                                          'scan to scan', minimum=0.0)
+    keyframe_angle: float = setting(KEYFRAME_ANGLE, 'sequence mode: a scan rotated this much (rad) from the '
+                                                    'keyframe becomes the keyframe', minimum=0.0)
+    qos_reliability: str = setting('best_effort', "input QoS: 'best_effort' (sensor data, what drivers publish) "
+                                                  "or 'reliable'", choices=('best_effort', 'reliable'))
+    qos_depth: int = setting(10, 'input QoS history depth', minimum=1)
+    queue_size: int = setting(1, 'scans waiting for each worker stage; when full the oldest waiting one is dropped '
+                                 'and counted (1: the newest scan wins)', minimum=1)
+    pipeline: bool = setting(True, 'sequence mode: prepare the next scan (preprocessing, backbone) while the '
+                                   'current one is registered, so that a scan costs the slower stage, not both')
+    prepare_process: bool = setting(True, 'with pipeline on the CPU: the preparing stage runs in a child process, '
+                                          'so the two stages do not share one interpreter lock (false: a second '
+                                          'thread); the node then grids half of each scan itself and runs GICP '
+                                          'from the prior while the child runs the backbone')
+    publish_tf: bool = setting(True, 'sequence mode: broadcast odom_frame -> base_frame on /tf (needs tf2_msgs); '
+                                     'turn off where another node owns that transform')
+    diagnostics_period: float = setting(1.0, 'seconds between /diagnostics messages', minimum=0.0, exclusive=True)
 
 
 @dataclass(frozen=True)
@@ -19,140 +60,34 @@ class Spec:
     minimum: float = None      # inclusive unless `exclusive`
     exclusive: bool = False
 
+    @classmethod
+    def of(cls, name, f):
+        meta = f.metadata
+        return cls(name, f.default, meta['help'], meta.get('choices'), meta.get('minimum'), meta.get('exclusive'))
 
-PARAMETERS = (
-    Spec('mode', 'sequence', "'sequence': odometry from input_topic; 'pair': register each source_topic cloud to "
-                             "the target_topic cloud with the nearest stamp", choices=('sequence', 'pair')),
-    Spec('input_topic', '/points', 'sequence mode: the LiDAR PointCloud2 topic'),
-    Spec('source_topic', '/source/points', 'pair mode: PointCloud2 topic of the clouds to align'),
-    Spec('target_topic', '/target/points', 'pair mode: PointCloud2 topic of the clouds to align to'),
-    Spec('max_time_diff', 0.05, 'pair mode: largest stamp difference (s) between a matched source and target',
-         minimum=0.0, exclusive=True),
-    Spec('odom_frame', 'odom', 'sequence mode: world frame of the odometry (the first scan, or the scan after '
-                               '~/reset)'),
-    Spec('base_frame', '', "sequence mode: child frame of the odometry; '' uses the clouds' frame_id (the pose is "
-                           "the LiDAR's)"),
-    Spec('weights', '', "checkpoint file; '' uses the shipped default in share/ptt_ros/weights"),
-    Spec('device', 'auto', "inference device: 'cpu', 'cuda' (or 'cuda:N'), or 'auto' (cuda when available)",
-         choices=('cpu', 'cuda', 'auto')),
-    Spec('refine', 'gicp', "refinement after the network: 'gicp' (small_gicp) or 'none'", choices=('gicp', 'none')),
-    Spec('voxel_size', 0.3, 'voxel grid size (m) applied before the network', minimum=0.0, exclusive=True),
-    Spec('gicp_resolution', 0.5, 'voxel grid (m) of the GICP refinement, at least voxel_size (coarser is faster)',
-         minimum=0.0, exclusive=True),
-    Spec('threads', 1, 'torch threads for the network, per worker stage (on 2 busy cores, 2 threads made the node '
-                       'slower: its small operations pay more in thread hand-offs than they gain)', minimum=1),
-    Spec('gicp_threads', 2, 'threads of GICP (small_gicp) and of the backbone pyramid (neighbour search, kernel '
-                            'weights); measured on 2 cores, 2 instead of 1 thread: GICP 13 -> 7 ms, pyramid 25.5 -> '
-                            '15 ms a simulated 117k-point HDL-64E scan',
-         minimum=1),
-    Spec('headings', 0, 'pair mode: for clouds at any relative heading, also run the network on the source turned '
-                        'in 360/headings degree steps and keep the best pose (costs that many passes; 0: one pass)',
-         minimum=0),
-    Spec('passes', 1, 'network passes per registration, each on the source moved by the previous estimate (kept '
-                      'when it aligns more structure)', minimum=1),
-    Spec('fine_iterations', -1, "iterations of the weights' fine matcher after the passes (point-level matching below "
-                                "the superpoints); -1: the weights' own count with refine 'none', 0 with 'gicp'",
-         minimum=-1),
-    Spec('restarts', False, 'when the estimate aligns little structure, start the network again from 26 offsets '
-                            '(up to 12 m and 20 deg) around the prior and keep the best pose (costs seconds a scan '
-                            'on 2 cores, so off for real-time odometry)'),
-    Spec('min_range', 0.0, 'points nearer than this (m) to the sensor are dropped', minimum=0.0),
-    Spec('max_range', 100.0, 'points farther than this (m) from the sensor are dropped', minimum=0.0,
-         exclusive=True),
-    Spec('max_points', 60000, 'cap on points per scan after the voxel grid (random subset, fixed seed)',
-         minimum=100),
-    Spec('min_points', 100, "scans with fewer finite points are skipped (counted as 'too_few_points')", minimum=1),
-    Spec('keyframe_distance', 1.0, 'sequence mode: a scan this far (m) from the keyframe becomes the keyframe; '
-                                   '0 with keyframe_angle 0 registers scan to scan', minimum=0.0),
-    Spec('keyframe_angle', 0.1745, 'sequence mode: a scan rotated this much (rad) from the keyframe becomes the '
-                                   'keyframe', minimum=0.0),
-    Spec('qos_reliability', 'best_effort', "input QoS: 'best_effort' (sensor data, what drivers publish) or "
-                                           "'reliable'", choices=('best_effort', 'reliable')),
-    Spec('qos_depth', 10, 'input QoS history depth', minimum=1),
-    Spec('queue_size', 1, 'scans waiting for each worker stage; when full the oldest waiting one is dropped and '
-                          'counted (1: the newest scan wins)', minimum=1),
-    Spec('pipeline', True, 'sequence mode: prepare the next scan (preprocessing, backbone) while the current one is '
-                           'registered, so that a scan costs the slower stage, not both'),
-    Spec('prepare_process', True, 'with pipeline on the CPU: the preparing stage runs in a child process, so the two '
-                                  'stages do not share one interpreter lock (false: a second thread). The node then '
-                                  'grids half of each scan itself and runs GICP from the prior while the child runs '
-                                  'the backbone'),
-    Spec('publish_tf', True, 'sequence mode: broadcast odom_frame -> base_frame on /tf (needs tf2_msgs); turn off '
-                             'where another node owns that transform'),
-    Spec('diagnostics_period', 1.0, 'seconds between /diagnostics messages', minimum=0.0, exclusive=True),
-)
+
+def _registrar_specs():
+    """Every scalar RegistrarConfig field as a Spec named 'section.field' (lists stay config-file settings)."""
+    return tuple(Spec.of(f'{section}.{f.name}', f) for section, cls in SECTIONS.items() for f in fields(cls)
+                 if f.default is not MISSING and not isinstance(f.default, tuple))
+
+
+PARAMETERS = tuple(Spec.of(f.name, f) for f in fields(NodeSettings)) + _registrar_specs()
 SPECS = {spec.name: spec for spec in PARAMETERS}
 
 
 @dataclass(frozen=True)
 class NodeConfig:
-    """Validated parameter values (see PARAMETERS for meanings)."""
-    mode: str
-    input_topic: str
-    source_topic: str
-    target_topic: str
-    max_time_diff: float
-    odom_frame: str
-    base_frame: str
-    weights: str
-    device: str
-    refine: str
-    voxel_size: float
-    gicp_resolution: float
-    threads: int
-    gicp_threads: int
-    headings: int
-    passes: int
-    fine_iterations: int
-    restarts: bool
-    min_range: float
-    max_range: float
-    max_points: int
-    min_points: int
-    keyframe_distance: float
-    keyframe_angle: float
-    qos_reliability: str
-    qos_depth: int
-    queue_size: int
-    pipeline: bool
-    prepare_process: bool
-    publish_tf: bool
-    diagnostics_period: float
+    """Validated parameter values: the node's own settings and the Registrar's configuration."""
+    node: NodeSettings
+    registrar: RegistrarConfig
 
-    def registrar_options(self):
-        """Keyword arguments for Registrar.from_pretrained."""
-        return dict(weights=self.weights or None, device=self.device, refine=self.refine,
-                    voxel_size=self.voxel_size, min_range=self.min_range, max_range=self.max_range,
-                    max_points=self.max_points, gicp_resolution=self.gicp_resolution, threads=self.gicp_threads,
-                    headings=self.headings if self.mode == 'pair' else 0, passes=self.passes,
-                    fine_iterations=None if self.fine_iterations < 0 else self.fine_iterations,
-                    restarts=self.restarts)
-
-
-def _type_name(value):
-    return {bool: 'a bool', int: 'an integer', float: 'a double', str: 'a string'}.get(type(value), type(value).__name__)
-
-
-def _check(spec, value):
-    """`value` converted to the spec's type, or UserError."""
-    kind = type(spec.default)
-    if kind is float and type(value) is int:
-        value = float(value)
-    if type(value) is not kind:
-        raise UserError(f'parameter {spec.name}: expected {_type_name(spec.default)}, got {value!r}')
-    if kind is float and not math.isfinite(value):
-        raise UserError(f'parameter {spec.name}: {value!r} is not a finite number')
-    cuda_index = spec.name == 'device' and value.startswith('cuda:') and value[5:].isdigit()
-    if spec.choices is not None and value not in spec.choices and not cuda_index:
-        raise UserError(f'parameter {spec.name}: {value!r} is not one of {", ".join(spec.choices)}')
-    if spec.minimum is not None:
-        low = value <= spec.minimum if spec.exclusive else value < spec.minimum
-        if low:
-            bound = '>' if spec.exclusive else '>='
-            raise UserError(f'parameter {spec.name}: {value!r} must be {bound} {spec.minimum:g}')
-    if spec.name.endswith('_topic') and not value.strip():
-        raise UserError(f'parameter {spec.name}: empty topic name')
-    return value
+    def value(self, name):
+        """A parameter's value by its name in PARAMETERS."""
+        if '.' in name:
+            section, field = name.split('.', 1)
+            return getattr(getattr(self.registrar, section), field)
+        return getattr(self.node, name)
 
 
 def validate(values):
@@ -160,20 +95,63 @@ def validate(values):
     unknown = sorted(set(values) - set(SPECS))
     if unknown:
         raise UserError(f'unknown parameter {unknown[0]}')
-    checked = {spec.name: _check(spec, values.get(spec.name, spec.default)) for spec in PARAMETERS}
-    if checked['min_range'] >= checked['max_range']:
-        raise UserError(f"parameter min_range: {checked['min_range']:g} must be below max_range "
-                        f"{checked['max_range']:g}")
-    if checked['mode'] == 'pair' and checked['source_topic'] == checked['target_topic']:
-        raise UserError(f"parameters source_topic and target_topic are both {checked['source_topic']!r}")
-    return NodeConfig(**checked)
+    checked = {}
+    for spec in PARAMETERS:
+        value = values.get(spec.name, spec.default)
+        try:
+            checked[spec.name] = check_value(spec.name, value, spec.default, vars(spec))
+        except UserError as error:
+            raise UserError(f'parameter {error}') from None
+        if spec.name.endswith('_topic') and not checked[spec.name].strip():
+            raise UserError(f'parameter {spec.name}: empty topic name')
+    node = NodeSettings(**{k: v for k, v in checked.items() if '.' not in k})
+    if node.mode == 'pair' and node.source_topic == node.target_topic:
+        raise UserError(f"parameters source_topic and target_topic are both {node.source_topic!r}")
+    registrar_values = {k: v for k, v in checked.items() if '.' in k}
+    if node.mode == 'sequence':   # odometry registers one start per scan: the heading search is pair mode's
+        registrar_values['search.headings'] = 0
+    try:
+        registrar = RegistrarConfig().with_values(registrar_values)
+    except UserError as error:
+        raise UserError(f'parameter {error}') from None
+    return NodeConfig(node, registrar)
 
 
 def help_text():
     """The parameter table printed by `register_node --help`."""
     lines = ['parameters (--ros-args -p name:=value, or --params-file config/register_node.yaml):']
     for spec in PARAMETERS:
-        default = repr(spec.default) if isinstance(spec.default, str) else str(spec.default).lower() \
-            if isinstance(spec.default, bool) else spec.default
-        lines.append(f'  {spec.name} (default {default}): {spec.description}')
+        lines.append(f'  {spec.name} (default {_yaml_value(spec.default)}): {spec.description}')
     return '\n'.join(lines)
+
+
+def _yaml_value(value):
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, str):
+        return f'"{value}"'
+    return repr(value)
+
+
+def yaml_text():
+    """config/register_node.yaml: every parameter at its default, nested by section, each after its description."""
+    import textwrap
+    lines = ['# register_node parameters (ros__parameters format), generated from ptt_ros/ros/params.py by',
+             '# `python -m ptt_ros.ros.params`; the values are the defaults, `register_node --help` lists them too.',
+             'register_node:', '  ros__parameters:']
+    section = None
+    for spec in PARAMETERS:
+        head, _, name = spec.name.rpartition('.')
+        indent = '    ' + ('  ' if head else '')
+        if head and head != section:
+            lines.append(f'    {head}:')
+        section = head
+        lines += textwrap.wrap(spec.description, 116 - len(indent), break_on_hyphens=False,
+                               initial_indent=indent + '# ',
+                               subsequent_indent=indent + '# ')
+        lines.append(f'{indent}{name}: {_yaml_value(spec.default)}')
+    return '\n'.join(lines) + '\n'
+
+
+if __name__ == '__main__':
+    print(yaml_text(), end='')

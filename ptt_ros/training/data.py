@@ -9,7 +9,7 @@ import numpy as np
 import torch
 
 from ptt_ros.data.kitti import KittiSequence
-from ptt_ros.data.pairs import transform_points
+from ptt_ros.geometry import rotation, transform_points
 from ptt_ros.errors import UserError
 from ptt_ros.model import prepare_scan
 from ptt_ros.training.config import DataConfig
@@ -33,15 +33,6 @@ def resolve_sources(sources: list, cache_dir) -> list:
         else:
             raise UserError(f'data source {source!r}: expected a "kitti" or "sim" key')
     return sequences
-
-
-def rotation(yaw, pitch=0.0, roll=0.0) -> np.ndarray:
-    """Rz(yaw) @ Ry(pitch) @ Rx(roll) as (3, 3)."""
-    cy, sy, cp, sp, cr, sr = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
-    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    return rz @ ry @ rx
 
 
 def random_motion(rng, yaw_deg, tilt_deg, translation_m) -> np.ndarray:

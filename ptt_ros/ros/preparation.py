@@ -1,4 +1,4 @@
-"""`Registrar.prepare` in a child process: the scan being prepared and the scan being registered then run on two
+"""register_node's pipelining: `Registrar.prepare` in a child process: the scan being prepared and the scan being registered then run on two
 cores without sharing one interpreter lock.
 
 Why a process and not a thread: the network's forward pass is thousands of small torch calls, and small_gicp
@@ -6,9 +6,12 @@ holds the interpreter lock while it works, so two Python threads mostly wait for
 cores, 40 simulated HDL-64E scans at 10 Hz, prepare and register on two threads, no ROS): the network stage took
 70-91 ms a scan instead of 38-46 ms alone, and latency grew to 185-580 ms.
 
-The child is `python -m ptt_ros.preparation READ_FD WRITE_FD` (a fresh interpreter, so it neither re-runs the
+The child is `python -m ptt_ros.ros.preparation READ_FD WRITE_FD` (a fresh interpreter, so it neither re-runs the
 caller's main module nor inherits its threads). It sends back only what registration needs (the superpoint tree,
-backbone features, first-stage points), never the backbone pyramid, as plain numpy arrays.
+backbone features, first-stage points), never the backbone pyramid, as plain numpy arrays. The two processes
+share each scan's preprocessing: the child grids the half with x >= 0 while the caller grids the other
+(registrar.preprocess.split_halves), and the child sends the preprocessed points back before it runs the backbone,
+so that the caller can start GICP from its prior meanwhile.
 """
 import os
 import signal
@@ -20,23 +23,24 @@ from multiprocessing.connection import Connection
 
 import numpy as np
 
+from ptt_ros.registrar.preprocess import grid_half, merge_halves, split_halves
+
 
 class PreparationError(RuntimeError):
     """The child process failed or is gone."""
 
 
 class PreparationProcess:
-    """One child process that runs `Registrar.prepare` with registrar options `options` (the keyword arguments
-    of Registrar.from_pretrained; the child loads the same weights, on the CPU). `prepare(points)` blocks the
+    """One child process that runs `Registrar.prepare` under RegistrarConfig `config` (the child loads the same
+    weights, on the CPU). `prepare(points)` blocks the
     calling thread, not the interpreter. Raises ValueError as Registrar.prepare does (too few points), and
     PreparationError when the child fails.
     """
 
-    def __init__(self, options: dict, torch_threads: int = 1, device='cpu'):
-        from ptt_ros.registration import Preprocessing   # no torch at import time (see _rebuild)
+    def __init__(self, config, torch_threads: int = 1, device='cpu'):
         self._device = device
         self._lock = threading.Lock()
-        self._pre = Preprocessing.from_options(options)
+        self._pre = config.preprocess
         to_child_r, to_child_w = os.pipe()
         from_child_r, from_child_w = os.pipe()
         for fd in (to_child_w, from_child_w):
@@ -45,7 +49,7 @@ class PreparationProcess:
         package_root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [package_root, os.environ.get('PYTHONPATH')])))
         self._process = subprocess.Popen(
-            [sys.executable, '-m', 'ptt_ros.preparation', str(to_child_r), str(from_child_w)],
+            [sys.executable, '-m', 'ptt_ros.ros.preparation', str(to_child_r), str(from_child_w)],
             pass_fds=(to_child_r, from_child_w), stdin=subprocess.DEVNULL, env=env,
             start_new_session=True)   # Ctrl-C in a terminal is the parent's to handle: it closes the child
         os.close(to_child_r)
@@ -53,7 +57,7 @@ class PreparationProcess:
         self._send = Connection(to_child_w, readable=False)
         self._receive = Connection(from_child_r, writable=False)
         try:
-            self._call('start', (dict(options, device='cpu'), torch_threads))
+            self._call('start', (config.to_dict(), torch_threads))
         except PreparationError:
             self.close()
             raise
@@ -92,9 +96,10 @@ class PreparationProcess:
     def prepare(self, points: np.ndarray, on_points=None):
         """points (N, >=3) float -> PreparedScan, as Registrar.prepare (without the backbone pyramid); on_points is
         called in this thread with the preprocessed points while the child goes on with the backbone."""
-        # the child grids the half with x >= 0 while this thread grids the other (Preprocessing.split)
-        west, east = self._pre.split(points)
-        return _rebuild(self._call('prepare', east, on_points, then=lambda: self._pre.half(west)), self._device)
+        # the child grids the half with x >= 0 while this thread grids the other
+        west, east = split_halves(points)
+        return _rebuild(self._call('prepare', east, on_points, then=lambda: grid_half(west, self._pre)),
+                        self._device)
 
     def close(self):
         for connection in (self._send, self._receive):
@@ -135,7 +140,7 @@ def _rebuild(arrays, device):
     from ptt_ros.model.network import ScanInput
     from ptt_ros.model.pyramid import Pyramid
     from ptt_ros.model.tree import Tree
-    from ptt_ros.registration import PreparedScan
+    from ptt_ros.registrar.scan import PreparedScan
     tensor = lambda x: None if x is None else torch.from_numpy(x).to(device)  # noqa: E731
     listed = lambda xs: [tensor(x) for x in xs]  # noqa: E731
     tree = Tree(listed(arrays['coords']), listed(arrays['parent']), listed(arrays['children']),
@@ -146,7 +151,7 @@ def _rebuild(arrays, device):
 
 
 def _serve(read_fd: int, write_fd: int):
-    """The child's loop: ('start', (options, threads)) once, then ('prepare', east half of a scan) and ('half',
+    """The child's loop: ('start', (RegistrarConfig.to_dict(), torch threads)) once, then ('prepare', east half of a scan) and ('half',
     the caller's grid of the west half) until the pipe closes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     receive, send = Connection(read_fd, writable=False), Connection(write_fd, readable=False)
@@ -159,22 +164,24 @@ def _serve(read_fd: int, write_fd: int):
         try:
             if kind == 'start':
                 import torch
-                from ptt_ros.registration import Registrar
-                options, threads = payload
+                from ptt_ros.registrar.config import RegistrarConfig
+                from ptt_ros.registrar.registrar import Registrar
+                config, threads = payload
                 torch.set_num_threads(threads)
-                registrar = Registrar.from_pretrained(**options)
+                registrar = Registrar.from_config(RegistrarConfig.from_dict(config), device='cpu')
                 reply = ('ok', None)
             else:   # 'prepare': payload is the half of the scan with x >= 0; the caller's grid of the other follows
                 started = time.perf_counter()
                 try:
-                    east = registrar.pre.half(payload)
+                    east = grid_half(payload, registrar.config.preprocess)
                 finally:   # read whatever happened, so that the next request is a request
                     _, west = receive.recv()
                 if west is None:
                     raise RuntimeError('the caller could not preprocess its half of the scan')
-                early = lambda xyz: send.send(('points', xyz))  # noqa: E731
-                xyz = registrar.pre.merge(west, east)
-                reply = ('ok', _arrays(registrar.prepare_preprocessed(xyz, on_points=early, started=started)))
+                xyz = merge_halves(west, east, registrar.config.preprocess)
+                scan, timings = registrar.network_input(xyz, started)
+                send.send(('points', xyz))   # the caller's early GICP runs while this process runs the backbone
+                reply = ('ok', _arrays(registrar.embed(xyz, scan, timings)))
         except ValueError as error:
             reply = ('ValueError', str(error))
         except Exception as error:  # the parent decides; this process only reports

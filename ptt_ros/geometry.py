@@ -1,0 +1,64 @@
+"""SE(3) helpers on numpy arrays, torch-free: (4, 4) float64 rigid motions, (N, 3) points."""
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+
+def transform_points(xyz, T):
+    """(N, >=3) points -> (N, 3) float64 T @ p. (einsum: numpy's BLAS call for this shape is slow beside open3d.)"""
+    return np.einsum('ij,kj->ik', np.asarray(xyz, np.float64)[:, :3], T[:3, :3]) + T[:3, 3]
+
+
+def rotation(yaw, pitch=0.0, roll=0.0) -> np.ndarray:
+    """Rz(yaw) @ Ry(pitch) @ Rx(roll) as (3, 3)."""
+    cy, sy, cp, sp, cr, sr = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
+    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    return rz @ ry @ rx
+
+
+def planar_offset(x, y, yaw_deg) -> np.ndarray:
+    """(4, 4) motion: a turn of yaw_deg about the up axis, then a shift of (x, y, 0) m."""
+    M = np.eye(4)
+    M[:3, :3] = rotation(np.radians(yaw_deg))
+    M[:2, 3] = x, y
+    return M
+
+
+def motion_size(transform):
+    """(translation metres, rotation angle radians) of a rigid motion (4, 4)."""
+    angle = float(np.linalg.norm(Rotation.from_matrix(transform[:3, :3]).as_rotvec()))
+    return float(np.linalg.norm(transform[:3, 3])), angle
+
+
+def within(A, B, metres, degrees) -> bool:
+    """Whether rigid motions A and B (4, 4) differ by less than `metres` and `degrees`."""
+    distance, angle = motion_size(np.linalg.inv(A) @ B)
+    return distance < metres and np.degrees(angle) < degrees
+
+
+def scale_motion(transform, factor):
+    """The rigid motion `transform` (4, 4) stretched to `factor` times its size (rotation vector and translation)."""
+    scaled = np.eye(4)
+    scaled[:3, :3] = Rotation.from_rotvec(Rotation.from_matrix(transform[:3, :3]).as_rotvec() * factor).as_matrix()
+    scaled[:3, 3] = transform[:3, 3] * factor
+    return scaled
+
+
+def shift_along_from(transform, reference, direction):
+    """A copy of `transform` (4, 4) whose translation along the unit `direction` (3,) is that of `reference` (4, 4):
+    what a degenerate target cannot tell comes from elsewhere."""
+    out = np.array(transform, dtype=np.float64)
+    out[:3, 3] += direction * float(direction @ (reference[:3, 3] - out[:3, 3]))
+    return out
+
+
+def invert(transforms):
+    """Inverse of rigid transforms (..., 4, 4) without a general matrix inverse."""
+    transforms = np.asarray(transforms, dtype=np.float64)
+    out = np.zeros_like(transforms)
+    rot_t = np.swapaxes(transforms[..., :3, :3], -1, -2)
+    out[..., :3, :3] = rot_t
+    out[..., :3, 3] = -np.einsum('...ij,...j->...i', rot_t, transforms[..., :3, 3])
+    out[..., 3, 3] = 1.0
+    return out

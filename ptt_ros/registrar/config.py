@@ -1,0 +1,256 @@
+"""RegistrarConfig: every setting of the registration runtime, the only place where its defaults are written.
+
+Sections: preprocess, network, search, refine, scoring, landmarks, gates. Each field carries its help text (and,
+for the node, its allowed values or minimum) in its metadata: `register_node`'s parameters (`refine.method`, ...),
+`config/register_node.yaml`, `register_node --help` and `ptt eval --config` are all generated from these fields.
+"""
+from dataclasses import MISSING, asdict, dataclass, field, fields, replace
+
+from ptt_ros.errors import UserError
+
+
+def setting(default, help, choices=None, minimum=None, exclusive=False):
+    """A config field: default, one-line help, allowed values or (inclusive unless `exclusive`) minimum."""
+    return field(default=default, metadata=dict(help=help, choices=choices, minimum=minimum, exclusive=exclusive))
+
+
+def _offsets():
+    """Restart offsets (x m, y m, yaw deg), x forward: a grid of 6 m and 10 deg up to 12 m and 20 deg, 6 m sideways,
+    and 18 and 24 m straight ahead or back for highways; one start converges from a few metres and about 10 deg."""
+    grid = tuple((float(x), 0.0, float(yaw)) for x in (0, 6, -6, 12, -12) for yaw in (0, 10, -10, 20, -20)
+                 if (x, yaw) != (0, 0))
+    return grid + ((0.0, 6.0, 0.0), (0.0, -6.0, 0.0)) + tuple((float(x), 0.0, 0.0) for x in (18, -18, 24, -24))
+
+
+@dataclass(frozen=True)
+class PreprocessConfig:
+    voxel_size: float = setting(0.3, 'voxel grid (m) applied before the network; 0 disables it', minimum=0.0)
+    min_range: float = setting(0.0, 'points nearer than this (m) to the sensor are dropped', minimum=0.0)
+    max_range: float = setting(100.0, 'points farther than this (m) from the sensor are dropped', minimum=0.0,
+                               exclusive=True)
+    max_points: int = setting(60000, 'cap on points per scan after the voxel grid (random subset, fixed seed)',
+                              minimum=100)
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    weights: str = setting('', "checkpoint file with its .json card; '' uses the shipped weights/ptt_cpu.pt")
+    device: str = setting('auto', "inference device: 'cpu', 'cuda' (or 'cuda:N'), or 'auto' (cuda when available)",
+                          choices=('cpu', 'cuda', 'auto'))
+    threads: int = setting(2, 'threads of the backbone pyramid (neighbour search, kernel weights)', minimum=1)
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    passes: int = setting(1, 'network passes, each on the source moved by the previous estimate (kept when it '
+                             'aligns more structure)', minimum=1)
+    headings: int = setting(0, 'global registration: the network also runs on the source turned in 360/headings '
+                               'degree steps, and the pose that aligns the most structure wins (0 or 1: one start)',
+                            minimum=0)
+    restarts: bool = setting(False, 'when the pose aligns under restart_below of the structure, start the network '
+                                    'again from each of restart_offsets around the prior (seconds a scan on 2 cores)')
+    restart_below: float = setting(0.85, 'restarts run below this share of structure aligned', minimum=0.0)
+    restart_offsets: tuple = setting(_offsets(), 'restart starts (x m, y m, yaw deg) around the prior, x forward')
+    retry_starts: int = setting(6, 'how many of the best starts (headings, restarts) may get the extra passes',
+                                minimum=1)
+    retry_below: float = setting(0.6, 'the next best start gets its passes while the best aligns under this',
+                                 minimum=0.0)
+    fine_iterations: int = setting(-1, "iterations of the weights' fine matcher after the passes; -1: the weights' "
+                                       "own count without GICP, 0 with it", minimum=-1)
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    method: str = setting('gicp', "refinement after the network: 'gicp' (small_gicp) or 'none'",
+                          choices=('gicp', 'none'))
+    resolution: float = setting(0.5, "GICP's voxel grid (m), at least preprocess.voxel_size (coarser is faster)",
+                                minimum=0.0, exclusive=True)
+    threads: int = setting(2, 'threads of GICP', minimum=1)
+    distances: tuple = setting((3.0, 0.75), 'GICP rounds: max correspondence distance (m) of each, wide first')
+    max_iterations: int = setting(30, 'GICP iterations per round', minimum=1)
+    reuse_m: float = setting(1.0, 'a pose this close (m) to a GICP result computed beforehand reuses it (GICP '
+                                  'gathers correspondences within the first round distance)', minimum=0.0)
+    reuse_deg: float = setting(2.0, 'the same in degrees', minimum=0.0)
+
+
+@dataclass(frozen=True)
+class ScoringConfig:
+    align_radius: float = setting(0.0, 'a source structure point aligns within this (m) of the target; 0: twice '
+                                       'the first backbone voxel', minimum=0.0)
+    inlier_radius: float = setting(0.0, 'decoder correspondences within this (m) of the pose are inliers; 0: the '
+                                        'superpoint voxel', minimum=0.0)
+    features_below: float = setting(0.5, 'with a prior, the feature-matching hypothesis is tried only while the '
+                                         'others align under this', minimum=0.0)
+    robust_scale: float = setting(0.0, "Cauchy scale (m) of a robust re-solve of the decoder's Procrustes (0: the "
+                                       "paper's weighted Procrustes)", minimum=0.0)
+    fine_tolerance: float = setting(0.03, "the fine matcher's correction is kept unless it aligns this much less "
+                                          "(a sharper pose moves points across the radius either way)", minimum=0.0)
+
+
+@dataclass(frozen=True)
+class LandmarkConfig:
+    min_points: int = setting(6, "a degenerate target's shift is settled when this many landmark points agree",
+                              minimum=1)
+    ratio: float = setting(2.5, 'and this many times as many as on any shift `apart` m away', minimum=1.0)
+    span: float = setting(30.0, 'shifts (m) searched along the weak direction, either way', minimum=0.0,
+                          exclusive=True)
+    step: float = setting(0.25, 'shift step (m)', minimum=0.0, exclusive=True)
+    apart: float = setting(1.5, 'a rival shift lies this far (m) from the best; less travel tells nothing',
+                           minimum=0.0)
+    tolerance: float = setting(0.5, 'a source landmark agrees within this (m) of a target landmark', minimum=0.0,
+                               exclusive=True)
+    reaches: tuple = setting((40.0, 60.0), 'landmarks within each reach (m) are tried in turn, nearest first')
+
+
+@dataclass(frozen=True)
+class GatesConfig:
+    min_confidence: float = setting(0.25, 'share of above-ground structure that must align', minimum=0.0)
+    min_inlier_ratio: float = setting(0.0, 'share of overlap-weighted decoder correspondences that must agree '
+                                           '(0: not gated)', minimum=0.0)
+    min_gicp_inlier_ratio: float = setting(0.3, 'share of source points GICP must pair', minimum=0.0)
+    min_observability: float = setting(0.03, "target's horizontal observability below this: degenerate (a "
+                                             "corridor)", minimum=0.0)
+
+
+SECTIONS = dict(preprocess=PreprocessConfig, network=NetworkConfig, search=SearchConfig, refine=RefineConfig,
+                scoring=ScoringConfig, landmarks=LandmarkConfig, gates=GatesConfig)
+
+# Registrar.from_pretrained's keyword names -> (section, field)
+FLAT_NAMES = dict(
+    weights=('network', 'weights'), device=('network', 'device'), refine=('refine', 'method'),
+    voxel_size=('preprocess', 'voxel_size'), min_range=('preprocess', 'min_range'),
+    max_range=('preprocess', 'max_range'), max_points=('preprocess', 'max_points'),
+    gicp_resolution=('refine', 'resolution'), headings=('search', 'headings'), passes=('search', 'passes'),
+    fine_iterations=('search', 'fine_iterations'), restarts=('search', 'restarts'),
+    retry_below=('search', 'retry_below'), restart_below=('search', 'restart_below'),
+    min_confidence=('gates', 'min_confidence'), min_inlier_ratio=('gates', 'min_inlier_ratio'),
+    min_gicp_inlier_ratio=('gates', 'min_gicp_inlier_ratio'), min_observability=('gates', 'min_observability'),
+    inlier_radius=('scoring', 'inlier_radius'), align_radius=('scoring', 'align_radius'),
+    features_below=('scoring', 'features_below'), robust_scale=('scoring', 'robust_scale'),
+    landmark_min=('landmarks', 'min_points'), landmark_ratio=('landmarks', 'ratio'))
+
+
+@dataclass(frozen=True)
+class RegistrarConfig:
+    preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    search: SearchConfig = field(default_factory=SearchConfig)
+    refine: RefineConfig = field(default_factory=RefineConfig)
+    scoring: ScoringConfig = field(default_factory=ScoringConfig)
+    landmarks: LandmarkConfig = field(default_factory=LandmarkConfig)
+    gates: GatesConfig = field(default_factory=GatesConfig)
+
+    def __post_init__(self):
+        validate(self)
+
+    def to_dict(self) -> dict:
+        """{section: {field: value}} with lists for tuples (YAML-ready)."""
+        def plain(value):
+            return [plain(v) for v in value] if isinstance(value, (tuple, list)) else value
+        return {name: {k: plain(v) for k, v in asdict(getattr(self, name)).items()} for name in SECTIONS}
+
+    @classmethod
+    def from_dict(cls, values: dict) -> 'RegistrarConfig':
+        """The inverse of to_dict(); missing sections or fields take their defaults, unknown ones are a UserError."""
+        values = values or {}
+        unknown = sorted(set(values) - set(SECTIONS))
+        if unknown:
+            raise UserError(f'unknown registrar config section {unknown[0]!r} (expected {", ".join(SECTIONS)})')
+        return cls(**{name: _section(name, values.get(name) or {}) for name in SECTIONS})
+
+    def with_values(self, values: dict) -> 'RegistrarConfig':
+        """A copy with {'section.field': value} (or from_pretrained's flat names, FLAT_NAMES) replaced."""
+        changes = {}
+        for key, value in values.items():
+            section, name = FLAT_NAMES.get(key) or (key.split('.', 1) + [''])[:2]
+            if section not in SECTIONS or name not in {f.name for f in fields(SECTIONS[section])}:
+                raise UserError(f'unknown registrar setting {key!r}')
+            changes.setdefault(section, {})[name] = _converted(SECTIONS[section], name, value)
+        return replace(self, **{s: replace(getattr(self, s), **c) for s, c in changes.items()})
+
+    def to_yaml(self, path):
+        import yaml
+        with open(path, 'w') as handle:
+            yaml.safe_dump(self.to_dict(), handle, sort_keys=False)
+
+    @classmethod
+    def from_yaml(cls, path) -> 'RegistrarConfig':
+        import yaml
+        try:
+            with open(path) as handle:
+                values = yaml.safe_load(handle)
+        except OSError as error:
+            raise UserError(f'cannot read registrar config {path}: {error.strerror}') from None
+        except yaml.YAMLError as error:
+            raise UserError(f'registrar config {path} is not valid YAML: {str(error).splitlines()[0]}') from None
+        if values is not None and not isinstance(values, dict):
+            raise UserError(f'registrar config {path}: expected a mapping of sections')
+        return cls.from_dict(values)
+
+
+def _converted(section_cls, name, value):
+    """`value` for field `name`: lists become tuples (of tuples), ints become floats where the default is a float."""
+    default = next(f for f in fields(section_cls) if f.name == name).default
+    if isinstance(default, tuple):
+        return tuple(tuple(v) if isinstance(v, (list, tuple)) else v for v in value)
+    if isinstance(default, float) and type(value) is int:
+        return float(value)
+    return value
+
+
+def _section(name, values: dict):
+    cls = SECTIONS[name]
+    if not isinstance(values, dict):
+        raise UserError(f'registrar config section {name!r}: expected a mapping')
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise UserError(f'unknown registrar setting {name}.{unknown[0]}')
+    return cls(**{k: _converted(cls, k, v) for k, v in values.items()})
+
+
+def check_value(name, value, default, meta):
+    """`value` for setting `name` checked against its default's type and its metadata; UserError in one line."""
+    kind = type(default)
+    if kind is float and type(value) is int:
+        value = float(value)
+    if kind is tuple and isinstance(value, list):
+        value = tuple(value)
+    if type(value) is not kind:
+        raise UserError(f'{name}: expected {_type_name(default)}, got {value!r}')
+    if kind is float and value != value or kind is float and value in (float('inf'), float('-inf')):
+        raise UserError(f'{name}: {value!r} is not a finite number')
+    choices = meta.get('choices')
+    cuda_index = name.endswith('device') and isinstance(value, str) and value.startswith('cuda:') and \
+        value[5:].isdigit()
+    if choices is not None and value not in choices and not cuda_index:
+        raise UserError(f'{name}: {value!r} is not one of {", ".join(choices)}')
+    minimum = meta.get('minimum')
+    if minimum is not None and (value <= minimum if meta.get('exclusive') else value < minimum):
+        raise UserError(f"{name}: {value!r} must be {'>' if meta.get('exclusive') else '>='} {minimum:g}")
+    return value
+
+
+def _type_name(value):
+    return {bool: 'a bool', int: 'an integer', float: 'a double', str: 'a string', tuple: 'a list'}.get(
+        type(value), type(value).__name__)
+
+
+def validate(config: RegistrarConfig):
+    """UserError in one line for a value out of range or settings that cannot combine."""
+    for name in SECTIONS:
+        section = getattr(config, name)
+        for f in fields(section):
+            default = f.default if f.default is not MISSING else f.default_factory()
+            check_value(f'{name}.{f.name}', getattr(section, f.name), default, f.metadata)
+    pre = config.preprocess
+    if pre.min_range >= pre.max_range:
+        raise UserError(f'preprocess.min_range {pre.min_range:g} must be below preprocess.max_range '
+                        f'{pre.max_range:g}')
+    if config.search.headings > 1 and config.search.restarts:
+        raise UserError('search.headings > 1 and search.restarts cannot combine: the heading search already '
+                        'starts from every heading; turn one of them off')
+    if not config.refine.distances or min(config.refine.distances) <= 0:
+        raise UserError('refine.distances: need at least one positive distance')
+    if any(len(o) != 3 for o in config.search.restart_offsets):
+        raise UserError('search.restart_offsets: each offset is (x m, y m, yaw deg)')

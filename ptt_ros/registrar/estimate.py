@@ -1,0 +1,65 @@
+"""One network pass -> the pose hypotheses (decoder, learned-feature RANSAC, the caller's prior), the one that aligns
+the most structure, and how many decoder correspondences agree with it."""
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ptt_ros.model import PointTreeTransformer
+from ptt_ros.model.procrustes import apply_transform, robust_procrustes
+from ptt_ros.registrar.config import ScoringConfig
+from ptt_ros.registrar.hypotheses import feature_hypothesis
+
+
+@dataclass
+class Estimate:
+    """The chosen pose for one source/target pair, before refinement and gates."""
+    out: dict                 # the network's output (model.PointTreeTransformer.forward)
+    transform: np.ndarray     # (4, 4) T_target_source
+    confidence: float         # its structure alignment (scoring.Scorer)
+    hypothesis: str           # 'decoder', 'features' or 'prior'
+    inlier_ratio: float       # overlap-weighted share of decoder correspondences within the inlier radius
+    inliers: int
+    timings: dict
+    fine: bool = False        # the fine matcher's correction was kept
+
+
+def decoder_transform(out: dict, cfg: ScoringConfig):
+    """The decoder's weighted Procrustes (out['transform']) (4, 4), re-solved robustly when cfg.robust_scale > 0."""
+    if not cfg.robust_scale > 0:
+        return out['transform']
+    src, dst, w = PointTreeTransformer.correspondences(out)
+    return robust_procrustes(src, dst, w, out['transform'], scale=cfg.robust_scale)
+
+
+@torch.no_grad()
+def estimate(model, source, target, initial, score, cfg: ScoringConfig) -> Estimate:
+    """The network on PreparedScans source and target; `initial` (4, 4) or None competes as the 'prior'
+    hypothesis; score(source, target, T) -> structure alignment."""
+    timings = {f'source_{k}': v for k, v in source.timings_ms.items()}
+    timings.update({f'target_{k}': v for k, v in target.timings_ms.items()})
+    t0 = time.perf_counter()
+    out = model(source.scan, target.scan, source.feats, target.feats)
+    T_net = decoder_transform(out, cfg).double().cpu().numpy()
+    t1 = time.perf_counter()
+    timings['network'] = (t1 - t0) * 1e3
+    confidence, hypothesis = score(source, target, T_net), 'decoder'
+    if initial is not None:
+        prior = score(source, target, np.asarray(initial, dtype=np.float64))
+        if prior > confidence:
+            T_net, confidence, hypothesis = np.asarray(initial, dtype=np.float64), prior, 'prior'
+    if initial is None or confidence < cfg.features_below:
+        # about 12 ms: always without a prior, with one only while nothing aligns well
+        T_feat = feature_hypothesis(out, model.feat_proj.detach().cpu().numpy(), model.cfg.m)
+        if T_feat is not None:
+            other = score(source, target, T_feat)
+            if other > confidence:
+                T_net, confidence, hypothesis = T_feat, other, 'features'
+    radius = cfg.inlier_radius or model.cfg.m
+    T_t = torch.as_tensor(T_net, dtype=out['src_xyz'].dtype, device=out['src_xyz'].device)
+    src, dst, w = PointTreeTransformer.correspondences(out)
+    inlier = (apply_transform(T_t, src) - dst).norm(dim=1) < radius
+    inlier_ratio = float((w * inlier).sum() / w.sum().clamp(min=1e-6))
+    timings['hypotheses'] = (time.perf_counter() - t1) * 1e3
+    return Estimate(out, T_net, confidence, hypothesis, inlier_ratio, int(inlier.sum()), timings)

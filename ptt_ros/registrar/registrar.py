@@ -1,0 +1,261 @@
+"""Registrar: the one entry point every tool uses.
+
+points -> preprocess -> prepared scan (backbone features, cached per scan) -> network estimate (decoder, feature and
+prior hypotheses, scored by structure alignment) -> search (extra passes; restarts or headings) -> fine correction
+-> degeneracy and landmarks -> GICP refinement -> gates -> RegistrationResult.
+"""
+import time
+
+import numpy as np
+import torch
+
+from ptt_ros.errors import UserError
+from ptt_ros.geometry import shift_along_from, transform_points, within
+from ptt_ros.model import prepare_scan
+from ptt_ros.model.device import resolve_device
+from ptt_ros.registrar import refine, search
+from ptt_ros.registrar.config import RegistrarConfig
+from ptt_ros.registrar.estimate import estimate
+from ptt_ros.registrar.fine import fine_correction
+from ptt_ros.registrar.gates import judge
+from ptt_ros.registrar.landmarks import landmark_shift
+from ptt_ros.registrar.preprocess import preprocess
+from ptt_ros.registrar.result import RegistrationResult, from_start
+from ptt_ros.registrar.scan import PreparedScan
+from ptt_ros.registrar.scoring import Scorer
+
+
+class Registrar:
+    """Registers LiDAR scans with a PointTreeTransformer `model` under a RegistrarConfig.
+
+    Registrar(model, config, **options): options are settings by from_pretrained's names (refine='none',
+    passes=8, ...) or as 'section.field', applied on top of `config`."""
+
+    def __init__(self, model, config: RegistrarConfig = None, **options):
+        config = (config or RegistrarConfig()).with_values(_expand(options))
+        self.config = config
+        self.device = resolve_device(config.network.device)
+        self.model = model.to(self.device).eval()
+        has_fine = getattr(self.model, 'fine', None) is not None
+        iterations = config.search.fine_iterations
+        if iterations < 0:   # GICP, when it runs, needs no sharper start
+            iterations = self.model.cfg.fine_iterations if has_fine and config.refine.method == 'none' else 0
+        if iterations > 0 and not has_fine:
+            raise UserError(f'fine_iterations {iterations}: needs 0, or weights with a fine matcher')
+        self.fine_iterations = iterations
+        self.score = Scorer(config.scoring.align_radius or 2 * self.model.cfg.backbone.first_voxel)
+
+    @classmethod
+    def from_config(cls, config: RegistrarConfig = None, **options) -> 'Registrar':
+        """A Registrar with the weights that config.network.weights names ('' : the shipped default)."""
+        from ptt_ros.weights import load_weights
+        config = (config or RegistrarConfig()).with_values(_expand(options))
+        return cls(load_weights(config.network.weights or None, device='cpu'), config)
+
+    @classmethod
+    def from_pretrained(cls, weights=None, **options) -> 'Registrar':
+        """weights: path of a `.pt` with its `.json` card; None = the shipped default in weights/. options: device,
+        refine, voxel_size, min_range, max_range, max_points, gicp_resolution, threads, headings, passes,
+        fine_iterations (None: the weights' own count without GICP, 0 with it), restarts and the gates' and
+        scoring's settings (config.FLAT_NAMES), or 'section.field' names."""
+        return cls.from_config(weights='' if weights is None else str(weights), **options)
+
+    def configured(self, **options) -> 'Registrar':
+        """A Registrar on the same model with some settings changed."""
+        return Registrar(self.model, self.config, **options)
+
+    # ---- preparation ------------------------------------------------------------------------------------
+    def preprocess(self, points) -> np.ndarray:
+        """(N, >=3) array -> (K, 3) float32: finite, in range, on the voxel grid, at most max_points."""
+        return preprocess(points, self.config.preprocess)
+
+    def prepare(self, points) -> PreparedScan:
+        """points (N, >=3) -> PreparedScan; ValueError when fewer than 100 points remain."""
+        started = time.perf_counter()
+        return self.prepare_preprocessed(self.preprocess(points), started)
+
+    def prepare_preprocessed(self, xyz: np.ndarray, started=None) -> PreparedScan:
+        """prepare() from preprocess()'s points (K, 3); `started` (perf_counter) is when preprocessing began."""
+        scan, timings = self.network_input(xyz, started)
+        return self.embed(xyz, scan, timings)
+
+    @torch.no_grad()
+    def network_input(self, xyz: np.ndarray, started=None):
+        """Preprocessed points (K, 3) -> (model.ScanInput on the device, timings): the pyramid and the tree."""
+        t0 = time.perf_counter() if started is None else started
+        if len(xyz) < 100:
+            raise ValueError(f'too few points after preprocessing: {len(xyz)} (need 100)')
+        t1 = time.perf_counter()
+        scan = prepare_scan(xyz, self.model.cfg, threads=self.config.network.threads).to(self.device)
+        return scan, dict(preprocess=(t1 - t0) * 1e3, pyramid=(time.perf_counter() - t1) * 1e3)
+
+    @torch.no_grad()
+    def embed(self, xyz: np.ndarray, scan, timings: dict) -> PreparedScan:
+        """The backbone on network_input()'s ScanInput -> PreparedScan."""
+        t0, first = time.perf_counter(), None
+        if self.fine_iterations:
+            feats, first = self.model.embed_with_first(scan)
+        else:
+            feats = self.model.embed(scan)
+        return PreparedScan(xyz, scan, feats, dict(timings, backbone=(time.perf_counter() - t0) * 1e3), first)
+
+    # ---- GICP -------------------------------------------------------------------------------------------
+    def gicp_cloud(self, points: np.ndarray):
+        """Preprocessed points (N, 3) -> the (small_gicp.PointCloud, KdTree) that PreparedScan.gicp_cloud builds."""
+        return refine.gicp_cloud(points, self._gicp_resolution(), self.config.refine.threads)
+
+    def refine_cloud(self, source_cloud: tuple, target: PreparedScan, initial: np.ndarray):
+        """GICP of a source given as its gicp_cloud() onto `target` from `initial`: (T (4, 4), inlier ratio)."""
+        cfg = self.config.refine
+        T, ratio, _ = refine.align(source_cloud, target.gicp_cloud(self._gicp_resolution(), cfg.threads), initial,
+                                   cfg.threads, cfg.distances, cfg.max_iterations)
+        return T, ratio
+
+    def refine_gicp(self, source: PreparedScan, target: PreparedScan, initial: np.ndarray):
+        """GICP from `initial`, wide then fine. Returns (T_target_source (4, 4), inlier ratio of the source)."""
+        return self.refine_cloud(source.gicp_cloud(self._gicp_resolution(), self.config.refine.threads), target,
+                                 initial)
+
+    def _gicp_resolution(self) -> float:
+        return max(self.config.preprocess.voxel_size, self.config.refine.resolution)
+
+    # ---- registration -----------------------------------------------------------------------------------
+    def estimate(self, source: PreparedScan, target: PreparedScan, initial=None):
+        """One network pass: estimate.Estimate of the hypothesis that aligns the most structure."""
+        return estimate(self.model, source, target, initial, self.score, self.config.scoring)
+
+    def register(self, source, target, initial=None, headings=None) -> RegistrationResult:
+        """source, target: (N, 3) or (N, 4) float arrays; initial (4, 4), optional: a prior pose. Returns
+        T_target_source and its diagnostics. headings: global registration at any relative heading (None: the
+        config's search.headings; 0 or 1: one start)."""
+        t0 = time.perf_counter()
+        headings = self.config.search.headings if headings is None else int(headings)
+        if headings <= 1:
+            result = self.register_prepared(self.prepare(source), self.prepare(target), initial)
+        else:
+            result = self._register_headings(source, target, initial, headings)
+        result.timings_ms['total'] = (time.perf_counter() - t0) * 1e3
+        return result
+
+    @torch.no_grad()
+    def register_prepared(self, source: PreparedScan, target: PreparedScan, initial=None,
+                          refined_initial=None) -> RegistrationResult:
+        """Registers prepared scans. `initial` (4, 4), optional: a prior pose that competes with the network's
+        hypotheses; the network itself needs no guess. refined_initial, optional: refine_cloud()'s (T, inlier
+        ratio, ms) of the source from `initial`, computed beforehand; used instead of refining again when the
+        prior wins or the chosen pose lies within refine.reuse_m / reuse_deg of its T."""
+        t0 = time.perf_counter()
+        est = self._estimate_with_passes(source, target, initial)
+        found = self._restart(source, target, initial, est)
+        if found is None:
+            result = self._finish(source, target, est, initial is not None, refined_initial)
+        else:
+            moved, alt, start, search_ms = found
+            if alt.confidence <= est.confidence:
+                result = self._finish(source, target, est, initial is not None, refined_initial)
+            else:
+                result = from_start(self._finish(moved, target, alt, initial is not None), start)
+                result.timings_ms.update({k: v for k, v in est.timings.items() if k.startswith('source_')})
+            result.timings_ms.update(restarts=float(len(self.config.search.restart_offsets)),
+                                     restart_search=search_ms)   # the one-pass stage over all starts
+        timings = result.timings_ms
+        prepared = sum(v for k, v in timings.items() if k.startswith(('source_', 'target_')))
+        timings['total'] = prepared + (time.perf_counter() - t0) * 1e3
+        return result
+
+    def _estimate_with_passes(self, source, target, initial):
+        est = self.estimate(source, target, initial)
+        est = search.more_passes(self, source, target, est, self.config.search.passes)
+        return self._fine(source, target, est)
+
+    def _fine(self, source, target, est):
+        return fine_correction(self.model, source, target, est, self.score, self.fine_iterations,
+                               self.config.scoring.fine_tolerance, self.device)
+
+    def _restart(self, source, target, initial, est):
+        """With search.restarts and an estimate that aligns under restart_below: the search from the restart
+        offsets around the prior, (moved source, its estimate after the fine correction, start, ms); else None."""
+        cfg = self.config.search
+        if not cfg.restarts or est.confidence >= cfg.restart_below:
+            return None
+        starts = search.restart_starts(cfg.restart_offsets, initial)
+        moved, alt, start, search_ms = search.multi_start(
+            self, lambda M: self.prepare_preprocessed(transform_points(source.points, M)), target, starts,
+            [np.eye(4)] * len(starts), cfg.restart_below)   # each start also competes as it is
+        return moved, self._fine(moved, target, alt), start, search_ms
+
+    @torch.no_grad()
+    def _register_headings(self, source, target, initial, headings):
+        if self.config.search.restarts:
+            raise UserError('headings > 1 and search.restarts cannot combine: the heading search already starts '
+                            'from every heading; use a Registrar without restarts')
+        points = np.asarray(source)
+        if points.ndim != 2 or points.shape[1] < 3:   # before the target, as in one pass
+            raise ValueError(f'expected an (N, 3) or (N, 4) array, got shape {points.shape}')
+        target_scan = self.prepare(target)
+        turns = search.heading_starts(headings)
+        # the raw cloud turned, then preprocessed: turning the already gridded cloud costs accuracy
+        scan, est, turn, network_ms = search.multi_start(
+            self, lambda M: self.prepare(transform_points(points[:, :3], M)), target_scan, turns,
+            [None if initial is None else initial @ turn.T for turn in turns], self.config.search.retry_below)
+        result = from_start(self._finish(scan, target_scan, self._fine(scan, target_scan, est),
+                                         initial is not None), turn)
+        result.timings_ms.update(headings=float(headings), all_headings=network_ms)
+        return result
+
+    def _finish(self, source, target, est, prior: bool, refined_initial=None) -> RegistrationResult:
+        """Landmarks for a degenerate target (without a prior), GICP refinement, the gates, the result. prior: the
+        caller gave an initial guess (a degenerate target then only flags the result, instead of rejecting it)."""
+        timings, t0 = est.timings, time.perf_counter()
+        observability, weak = target.observability()
+        degenerate, landmarks = observability < self.config.gates.min_observability, 0
+        # with a prior (odometry) the caller's constant-velocity guess places a corridor step better than landmarks
+        if degenerate and not prior:
+            shifted, landmarks = landmark_shift(source, target, est.transform, weak, self.config.landmarks)
+            if landmarks:
+                est.transform, est.confidence, degenerate = shifted, self.score(source, target, shifted), False
+        timings['observability'] = (time.perf_counter() - t0) * 1e3
+        T, confidence, inliers, gicp_ratio, reused = est.transform, est.confidence, est.inliers, None, False
+        if self.config.refine.method == 'gicp':
+            T, gicp_ratio, reused = self._refine(source, target, est, refined_initial, weak if landmarks else None)
+            inliers = int(round(gicp_ratio * len(source.points)))
+            confidence = self.score(source, target, T)      # the final pose is what the gates judge
+        success, reason = judge(self.config.gates, confidence, est.inlier_ratio, gicp_ratio,
+                                degenerate and not prior, observability, weak)
+        out = est.out
+        ov_x, ov_y = out['src_overlap'].sigmoid(), out['tgt_overlap'].sigmoid()
+        return RegistrationResult(
+            transform=T, success=success, confidence=confidence, inliers=inliers,
+            overlap_source=ov_x[source.scan.dense_of_first].cpu().numpy(),
+            overlap_target=ov_y[target.scan.dense_of_first].cpu().numpy(),
+            points_source=source.scan.first_points.cpu().numpy(), points_target=target.scan.first_points.cpu().numpy(),
+            network_transform=est.transform, hypothesis=est.hypothesis, refined=gicp_ratio is not None,
+            reused_refinement=reused, fine=est.fine, reason=reason, timings_ms=timings, observability=observability,
+            weak_direction=weak, degenerate=degenerate, landmarks=landmarks)
+
+    def _refine(self, source, target, est, refined_initial, held_direction):
+        """GICP of the chosen pose: (T (4, 4), inlier ratio, whether refined_initial was reused). held_direction
+        (3,) or None: the landmarks settled the shift along it, which GICP on walls cannot hold, so it is kept."""
+        t0, cfg = time.perf_counter(), self.config.refine
+        reuse = refined_initial is not None and (
+            est.hypothesis == 'prior' or within(est.transform, refined_initial[0], cfg.reuse_m, cfg.reuse_deg))
+        if reuse:
+            T, ratio, est.timings['gicp'] = refined_initial
+            return T, ratio, True
+        T, ratio = self.refine_gicp(source, target, est.transform)
+        est.timings['gicp'] = (time.perf_counter() - t0) * 1e3
+        if held_direction is not None:
+            T = shift_along_from(T, est.transform, held_direction)
+        return T, ratio, False
+
+
+def _expand(options: dict) -> dict:
+    """from_pretrained's options as config settings: `threads` sets the pyramid's and GICP's, None leaves the
+    default (fine_iterations None: -1)."""
+    options = dict(options)
+    if 'threads' in options:
+        threads = options.pop('threads')
+        options.update({'network.threads': threads, 'refine.threads': threads})
+    if options.get('fine_iterations', 0) is None:
+        options['fine_iterations'] = -1
+    return {k: v for k, v in options.items() if v is not None}

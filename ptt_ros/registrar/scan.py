@@ -1,0 +1,78 @@
+"""PreparedScan: one scan after preprocessing and the backbone, with what later stages derive from it, built on first
+use and cached, because in odometry each scan is the source once and the target once. Importing it needs no torch."""
+from dataclasses import dataclass, field
+
+import numpy as np
+from pykdtree.kdtree import KDTree
+
+from ptt_ros.registrar.landmarks import horizontal_observability, weak_landmarks
+from ptt_ros.registrar.refine import gicp_cloud
+from ptt_ros.registrar.scoring import structure_points
+
+
+@dataclass
+class PreparedScan:
+    points: np.ndarray            # (N, 3) float32 preprocessed points
+    scan: object                  # model.ScanInput on the registrar's device
+    feats: object                 # (M, D) torch.Tensor, backbone features of the superpoints
+    timings_ms: dict
+    first_feats: object = None    # (N_0, C) torch.Tensor, first-stage backbone features, for the fine matcher
+    _gicp: tuple = None           # (small_gicp.PointCloud, small_gicp.KdTree)
+    _structure: tuple = None      # (above-ground first-stage points, their KDTree)
+    _first_stage: object = None   # model.FirstStage
+    _observability: tuple = None  # horizontal_observability of the structure
+    _dense_structure: tuple = None  # (above-ground preprocessed points, their KDTree)
+    _landmarks: dict = field(default_factory=dict)   # reach -> (landmarks along the weak direction, KDTree)
+
+    def first_stage(self, model) -> tuple:
+        """(FirstStage, first-stage backbone features) for the fine matcher; rebuilt from the first-stage points when
+        the scan came without them (from register_node's preparation process)."""
+        if self._first_stage is None:
+            from ptt_ros.model import first_stage_on
+            self._first_stage = (self.scan.first_stage if self.scan.pyramid.conv_nbr
+                                 else first_stage_on(self.scan.first_points, model.cfg))
+        if self.first_feats is None:
+            self.first_feats = model.backbone.first_stage(self._first_stage.conv_nbr, self._first_stage.conv_w)
+        return self._first_stage, self.first_feats
+
+    def structure(self):
+        """(above-ground first-stage points (S, 3), their KDTree or None)."""
+        if self._structure is None:
+            pts = structure_points(self.scan.first_points.cpu().numpy())
+            self._structure = (pts, KDTree(pts) if len(pts) else None)
+        return self._structure
+
+    def observability(self):
+        """(observability, weak direction (3,)) of this scan's above-ground structure (horizontal_observability)."""
+        if self._observability is None:
+            pts, tree = self.structure()
+            self._observability = horizontal_observability(pts, tree)   # no structure: observability 0
+        return self._observability
+
+    def dense_structure(self):
+        """(above-ground preprocessed points (N, 3), their KDTree or None): the structure at the finest grid."""
+        if self._dense_structure is None:
+            pts = structure_points(self.points)
+            self._dense_structure = (pts, KDTree(pts) if len(pts) else None)
+        return self._dense_structure
+
+    def landmarks(self, reach: float):
+        """(weak_landmarks (L, 3) within `reach` m along this scan's weak direction, their KDTree or None)."""
+        if reach not in self._landmarks:
+            found = weak_landmarks(*self.dense_structure(), self.observability()[1], max_range=reach)
+            self._landmarks[reach] = (found, KDTree(found) if len(found) else None)
+        return self._landmarks[reach]
+
+    def gicp_cloud(self, resolution, threads):
+        """(small_gicp.PointCloud, KdTree) of the points on GICP's grid."""
+        if self._gicp is None:
+            self._gicp = gicp_cloud(self.points, resolution, threads)
+        return self._gicp
+
+    def attach_gicp_cloud(self, points: np.ndarray, cloud: tuple):
+        """Use `cloud`, gicp_cloud() of `points` built beforehand, when `points` are this scan's; returns whether it
+        was attached."""
+        if self._gicp is None and np.array_equal(points, self.points):
+            self._gicp = cloud
+            return True
+        return False
