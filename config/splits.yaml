@@ -25,3 +25,10 @@ pairs:
   train: {offsets: [1, 2, 3, 5, 10]}
   val: {min_distance: 10.0}
   test: {min_distance: 10.0}
+# Real recordings (../shared/data/real, labelled with `ptt label`; see real_splits in ptt_ros/data/splits.py):
+# the last third of each sequence validates, the scans up to 5 m of path before it train, the gap between is
+# unused. balm_realworld and velodyne32_pair are validation data whole. Scan ranges are inclusive: [first, last].
+real:
+  hdl64_city: {train: [0, 55], val: [68, 101]}
+  lidar128_drive: {train: [0, 53], val: [59, 87]}
+  hdl32_campus: {train: [0, 52], val: [65, 96]}

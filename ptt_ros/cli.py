@@ -14,6 +14,7 @@ COMMANDS = {
     'sim': ('sim', 'simulate a LiDAR drive and write it in the KITTI odometry layout'),
     'bag': ('bag', 'convert recordings to rosbag2 (from-kitti) and inspect bags'),
     'eval': ('evaluate', 'replay a bag or KITTI folder, score methods against ground truth, write a report'),
+    'label': ('label', 'pseudo ground truth for a recording without any: KISS-ICP odometry, GICP-refined and checked pairs'),
     'play': ('play', 'publish a bag over DDS with its original timing'),
     'train': ('train', 'train the Point Tree Transformer from a YAML config'),
     'average': ('average', 'average several weights exports of one run into one weights file'),

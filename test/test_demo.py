@@ -3,6 +3,9 @@ import json
 
 from ptt_ros.bag.reader import BagReader
 from ptt_ros.cli import main
+import pytest
+
+pytestmark = pytest.mark.slow   # `pytest -m "not slow"` leaves this module out
 
 
 def _demo(tmp_path, capsys, *args):

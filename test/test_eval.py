@@ -13,6 +13,8 @@ from ptt_ros.bag.from_kitti import sequence_to_bag
 from ptt_ros.cli import main
 from ptt_ros.data.sim.simulator import Simulator
 
+pytestmark = pytest.mark.slow   # `pytest -m "not slow"` leaves this module out
+
 METHOD_KEYS = {'pairs', 'RR', 'RRE_deg', 'RTE_m', 'RRE_deg_median', 'RTE_m_median', 'latency_ms_median',
                'failures_flagged', 't_rel_pct', 'r_rel_deg_per_100m', 'ate_rmse_m'}
 FRAMES = 12
@@ -197,3 +199,12 @@ def test_eval_ptt_restarts_reach_the_registrar(sim_bag, tmp_path):
     bag, _ = sim_bag
     metrics, _ = _eval(tmp_path, bag, '--method', 'ptt', '--pairs', '5', '--ptt-restarts')
     assert metrics['methods']['ptt']['pairs'] == 2 and metrics['methods']['ptt']['RR'] == 1.0
+
+
+def test_eval_global_baselines_on_real_scans_without_an_initial_guess(tmp_path):
+    """fpfh and kiss-matcher register real KITTI scans to the previous one, from no guess at all."""
+    metrics, _ = _eval(tmp_path, shared_data('kitti07_first4'), '--method', 'fpfh,kiss-matcher', '--pairs', '3')
+    for name in ('fpfh', 'kiss-matcher'):
+        entry = metrics['methods'][name]
+        assert entry['pairs'] == 1 and entry['RR'] == 1.0, (name, entry)
+        assert entry['RTE_m'] < 0.3 and entry['failures_flagged'] == 0

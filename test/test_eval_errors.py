@@ -34,6 +34,7 @@ def _fails(tmp_path, capsys, *args, out=None):
     return err
 
 
+@pytest.mark.slow
 def test_missing_topic_lists_topics(sim, tmp_path, capsys):
     root, _ = sim
     err = _fails(tmp_path, capsys, root / 'with_gt', '--method', 'kiss-icp', '--topic', '/points')
@@ -118,6 +119,7 @@ def test_kitti_folder_rejects_bag_options(sim, tmp_path, capsys):
     assert 'apply to bags' in _fails(tmp_path, capsys, root / 'kitti', '--topic', '/x', '--method', 'kiss-icp')
 
 
+@pytest.mark.slow
 def test_no_staging_left_after_success(sim, tmp_path):
     root, _ = sim
     out = tmp_path / 'deep' / 'er' / 'eval'

@@ -14,6 +14,8 @@ from ptt_ros.training.config import load_train_config
 from ptt_ros.training.data import moved, random_motion
 from ptt_ros.training.trainer import Trainer
 
+pytestmark = pytest.mark.slow   # `pytest -m "not slow"` leaves this module out
+
 TINY = dict(d_model=32, num_heads=2, num_layers=1, max_points=3000, decoder='matching', fine=True, fine_dim=16,
             fine_iterations=2)
 TINY_BACKBONE = dict(first_voxel=1.0, num_stages=3, widths=[16, 32, 32], max_neighbors=12)

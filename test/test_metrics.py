@@ -40,6 +40,7 @@ def test_ate_matches_evo(seq00):
     assert ate_rmse(gt, est) == pytest.approx(expected, rel=1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('delta', [1, 10])
 def test_rpe_matches_evo(seq00, delta):
     gt, est = seq00

@@ -200,6 +200,7 @@ def scan_pair(n=20000, seed=0):
     return src, tgt, torch.tensor(T)
 
 
+@pytest.mark.slow
 def test_forward_backward_on_20k_point_scans():
     torch.manual_seed(0)
     model = PointTreeTransformer(PTTConfig.cpu())
@@ -235,6 +236,7 @@ def test_matching_loss_rewards_logits_that_pick_the_true_partner():
     assert float(right) < 0.01 < 5.0 < float(off)
 
 
+@pytest.mark.slow
 def test_match_loss_enters_the_total_when_enabled():
     torch.manual_seed(0)
     cfg = PTTConfig.cpu()
@@ -249,6 +251,7 @@ def test_match_loss_enters_the_total_when_enabled():
     assert 'match' not in PointTreeTransformer(PTTConfig.cpu()).loss(model(a, b), a, b, T)
 
 
+@pytest.mark.slow
 def test_model_is_deterministic_for_a_seed():
     src, tgt, _ = scan_pair(6000, seed=3)
     outs = []

@@ -19,6 +19,8 @@ from ptt_ros.data.sim import Simulator
 from ptt_ros.ros.pointcloud import to_pointcloud2
 from ptt_ros.ros.qos import input_qos
 
+pytestmark = pytest.mark.slow   # `pytest -m "not slow"` leaves this module out
+
 RATE_HZ = 10.0
 T0 = 1000.0  # stamp of the first scan
 

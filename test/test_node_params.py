@@ -84,6 +84,7 @@ def test_help_lists_every_parameter():
     assert all(f'  {spec.name} (default' in text for spec in PARAMETERS)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('command', [node_command(), [sys.executable, '-m', 'ptt_ros.ros.node']])
 def test_help_prints_usage_and_exits_zero(command):
     result = subprocess.run(command + ['--help'], capture_output=True, text=True, timeout=60)
@@ -97,6 +98,7 @@ def test_help_prints_usage_and_exits_zero(command):
     ({'network.weights': '/nonexistent/ptt.pt'}, 'weights file /nonexistent/ptt.pt does not exist'),
     ({'preprocess.voxel_size': 'abc'}, "parameter preprocess.voxel_size: expected a double, got 'abc'"),
 ])
+@pytest.mark.slow
 def test_bad_parameters_end_the_node_with_one_line(parameters, words, ros_domain_env):
     result = subprocess.run(node_command() + ros_args(parameters), capture_output=True, text=True, timeout=120,
                             env=large_data_env(ros_domain_env), cwd=ROOT)

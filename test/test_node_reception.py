@@ -3,6 +3,9 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 
 from node_harness import NodeProcess, Probe, random_weights, start_player, write_playlist
+import pytest
+
+pytestmark = pytest.mark.slow   # `pytest -m "not slow"` leaves this module out
 
 RATE_HZ, SECONDS, POINTS = 10.0, 30.0, 120_000
 

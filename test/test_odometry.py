@@ -9,6 +9,8 @@ from ptt_ros.data.sim import Simulator
 from ptt_ros.geometry import motion_size, scale_motion
 from ptt_ros.odometry import ScanOdometry
 
+pytestmark = pytest.mark.slow   # `pytest -m "not slow"` leaves this module out
+
 FRAMES = 4
 
 

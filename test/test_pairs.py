@@ -17,6 +17,7 @@ def sim():
     return Simulator(seed=21, sensor='hdl64', frames=60, styles=['urban', 'suburban'])
 
 
+@pytest.mark.slow
 def test_consecutive_pairs_and_ground_truth(sim):
     ds = PairDataset([sim], offsets=(1, 3))
     assert len(ds) == (60 - 1) + (60 - 3)
@@ -43,6 +44,7 @@ def test_distance_protocol_pairs_are_at_least_10m_apart(sim):
     assert len(PairDataset([sim], min_distance=10.0)) == len(pairs)
 
 
+@pytest.mark.slow
 def test_augmented_pairs_keep_the_transform_right(sim):
     ds = PairDataset([sim], offsets=(2,), augment=Augment(yaw_deg=180.0, tilt_deg=3.0), seed=3)
     item = ds[10]
@@ -88,6 +90,7 @@ def test_overlap_labels_on_a_known_motion():
     assert tgt_ok.sum() >= 1500
 
 
+@pytest.mark.slow
 def test_real_and_simulated_mixed_with_gicp_refined_ground_truth(sim):
     kitti = KittiSequence(shared_data('kitti07_first4'))
     ds = PairDataset([kitti, sim], offsets=(3,), refine='gicp')

@@ -14,6 +14,8 @@ from ptt_ros.bag.from_kitti import sequence_to_bag
 from ptt_ros.bag.reader import BagReader
 from ptt_ros.cli import main
 
+pytestmark = pytest.mark.slow   # `pytest -m "not slow"` leaves this module out
+
 rclpy = pytest.importorskip('rclpy')
 from nav_msgs.msg import Odometry  # noqa: E402
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402

@@ -10,6 +10,9 @@ from node_harness import NodeProcess, Probe, large_data_env, shipped_weights
 from ptt_ros.bag.from_kitti import sequence_to_bag
 from ptt_ros.data.sim import Simulator
 from test_node import pose_of, seconds
+import pytest
+
+pytestmark = pytest.mark.slow   # `pytest -m "not slow"` leaves this module out
 
 PTT = Path(sys.executable).parent / 'ptt'
 

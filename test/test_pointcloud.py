@@ -59,6 +59,7 @@ coordinates = st.one_of(st.floats(-1e4, 1e4, width=32), st.just(float('nan')), s
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(layout=layouts(), data=st.data())
+@pytest.mark.slow
 def test_any_layout_reads_back_with_non_finite_points_dropped(layout, data):
     height = layout[5]
     count = height * data.draw(st.integers(1, 12))

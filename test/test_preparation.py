@@ -11,6 +11,8 @@ from ptt_ros.odometry import ScanOdometry
 from ptt_ros.registrar.config import RegistrarConfig
 from ptt_ros.ros.preparation import PreparationError, PreparationProcess
 
+pytestmark = pytest.mark.slow   # `pytest -m "not slow"` leaves this module out
+
 
 @pytest.fixture(scope='module')
 def scans():

@@ -11,6 +11,8 @@ from ptt_ros.registrar.landmarks import landmark_shift, weak_landmarks
 from ptt_ros.evaluation.pairwise import rre_deg, rte_m
 from ptt_ros.registrar.config import RefineConfig, SearchConfig
 
+pytestmark = pytest.mark.slow   # `pytest -m "not slow"` leaves this module out
+
 
 @pytest.fixture(scope='module')
 def registrar():

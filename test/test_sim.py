@@ -38,6 +38,7 @@ def _point_to_plane(src_in_tgt, tgt):
     return np.abs(np.einsum('ij,ij->i', sample - pts[nearest], normals[nearest]))
 
 
+@pytest.mark.slow
 def test_same_seed_bit_identical_and_other_seed_differs(sim):
     again = Simulator(seed=11, sensor='hdl64', frames=8, styles=['urban', 'suburban'])
     for i in (0, 7):
@@ -61,6 +62,7 @@ def test_scan_looks_like_an_hdl64_scan(sim):
     assert 0.3 < np.mean(points[:, 2] < -1.4) < 0.85  # ground share (KITTI seq 07: 0.48)
 
 
+@pytest.mark.slow
 def test_scans_lie_on_the_scene_at_their_world_pose(sim):
     for i in (0, 6):
         world = _transform(sim.scan(i), sim.world_poses[i])
@@ -69,6 +71,7 @@ def test_scans_lie_on_the_scene_at_their_world_pose(sim):
         assert np.mean(dist < 0.1) > 0.9
 
 
+@pytest.mark.slow
 def test_ground_truth_relative_pose_aligns_static_surfaces(sim):
     tgt, src = sim.scan(1), sim.scan(7)
     T = sim.relative_pose(1, 7)
@@ -134,6 +137,7 @@ def test_styles_vary_by_seed_and_can_be_restricted():
         Simulator(seed=1, frames=1, styles=['mall'])
 
 
+@pytest.mark.slow
 def test_simulated_folder_round_trips_through_the_reader(tmp_path):
     out = simulate_sequence(tmp_path / 'seq', sensor='vlp16', frames=3, seed=4)
     seq = KittiSequence(out)
@@ -147,6 +151,7 @@ def test_simulated_folder_round_trips_through_the_reader(tmp_path):
     assert (out / 'calib.txt').read_text().startswith('Tr: ')
 
 
+@pytest.mark.slow
 def test_cli_writes_refuses_overwrite_and_reports_bad_args(tmp_path, capsys):
     out = tmp_path / 'drive'
     assert main(['sim', '--sensor', 'vlp16', '--frames', '2', '--seed', '3', '--out', str(out), '--quiet']) == 0

@@ -14,6 +14,8 @@ from ptt_ros.training.config import load_train_config
 from ptt_ros.training.trainer import Trainer
 from ptt_ros.weights import load_weights, save_weights
 
+pytestmark = pytest.mark.slow   # `pytest -m "not slow"` leaves this module out
+
 TINY_MODEL = {'d_model': 32, 'num_heads': 2, 'num_layers': 1, 'max_points': 3000,
               'backbone': {'first_voxel': 1.0, 'num_stages': 3, 'widths': [16, 32, 32], 'max_neighbors': 12}}
 
@@ -178,3 +180,48 @@ def test_prealigned_pairs_are_the_ground_truth_up_to_a_small_error():
         assert np.degrees(np.linalg.norm(Rotation.from_matrix(T[:3, :3]).as_rotvec())) <= 2.0 + 0.6
         # both samples put the same raw points at the same place in the target frame
         np.testing.assert_allclose(transform_points(src[:, :3], T), transform_points(src0[:, :3], T0), atol=1e-3)
+
+
+def labelled_copy(tmp_path, pairs):
+    """kitti07_first4 copied with a pairs.csv of `pairs` [(i, j)] whose T is the folder's own relative pose."""
+    import shutil
+    from ptt_ros.data.kitti import KittiSequence
+    from ptt_ros.data.labelled_pairs import LabelledPair, write_pairs
+    folder = tmp_path / 'labelled'
+    shutil.copytree(shared_data('kitti07_first4'), folder)
+    seq = KittiSequence(folder)
+    quality = dict(inlier_ratio=0.9, chain_rre_deg=0.0, chain_rte_m=0.0, fwd_bwd_rre_deg=0.0, fwd_bwd_rte_m=0.0)
+    write_pairs(folder / 'pairs.csv', [LabelledPair(i, j, seq.relative_pose(i, j), 12.0, quality) for i, j in pairs])
+    return folder
+
+
+def test_labelled_sources_give_their_pairs_within_their_scans_and_weights_mix_sources(tmp_path):
+    import numpy as np
+    import pytest
+    from ptt_ros.errors import UserError
+    from ptt_ros.model.config import PTTConfig
+    from ptt_ros.training.config import DataConfig
+    from ptt_ros.training.data import TrainPairs, resolve_sources, source_weights, validation_pairs
+    folder = labelled_copy(tmp_path, [(0, 3), (0, 1), (2, 3)])
+    plain = DataConfig(max_offset=3, global_prob=0.0, dropout=0.0, jitter_m=0.0, small_yaw_deg=0.0, pair_yaw_deg=0.0)
+    sources = resolve_sources([{'kitti': str(folder), 'scans': [0, 2]}], 'unused')
+    assert [(p.i, p.j) for p in sources[0].pairs] == [(0, 1)]          # (0, 3) and (2, 3) leave the scans
+    seen = set()
+    for k in range(12):
+        src, tgt, T, info = TrainPairs(sources, plain, PTTConfig.cpu(), seed=0, augment=False).sample(k)
+        seen.add((info['i'], info['j']))
+        np.testing.assert_allclose(T, sources[0].sequence.relative_pose(info['i'], info['j']), atol=1e-3)
+    assert seen == {(0, 1), (1, 0)}                                     # either way round
+    # an explicit weight shares the sampling between sources; without any, length decides
+    mixed = resolve_sources([{'kitti': str(folder), 'weight': 3.0},
+                             {'kitti': str(shared_data('kitti07_first4'))}], 'unused')
+    np.testing.assert_allclose(source_weights(mixed, 1), [0.75, 0.25])
+    assert mixed[1].pairs is None
+    np.testing.assert_allclose(source_weights(resolve_sources([{'kitti': str(folder)}] * 2, 'unused'), 1), [0.5, 0.5])
+    # validation takes a labelled source's pairs at least 10 m apart
+    val = validation_pairs(resolve_sources([{'kitti': str(folder)}], 'unused'), DataConfig(val_pairs=10))
+    assert len(val) == 3
+    with pytest.raises(UserError, match='weight must be positive'):
+        resolve_sources([{'kitti': str(folder), 'weight': 0}], 'unused')
+    with pytest.raises(UserError, match='outside'):
+        resolve_sources([{'kitti': str(folder), 'scans': [0, 9]}], 'unused')

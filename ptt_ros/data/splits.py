@@ -67,3 +67,43 @@ def pair_protocol(split, path=None):
     if 'offsets' in options:
         options['offsets'] = tuple(options['offsets'])
     return options
+
+
+REAL_GAP_M = 5.0   # path left unused between a real sequence's training and validation parts
+
+
+@dataclass(frozen=True)
+class RealSplit:
+    """The parts of one real sequence: scans train[0]..train[1] train, val[0]..val[1] validate (inclusive)."""
+    name: str
+    train: tuple
+    val: tuple
+
+
+def real_splits(path=None) -> dict:
+    """{sequence name: RealSplit} from the `real:` section of the recipe."""
+    path = Path(path or default_splits_path())
+    recipe = yaml.safe_load(path.read_text())
+    out = {}
+    for name, parts in (recipe.get('real') or {}).items():
+        try:
+            train, val = tuple(int(v) for v in parts['train']), tuple(int(v) for v in parts['val'])
+        except (KeyError, TypeError, ValueError):
+            raise UserError(f'{path}: real sequence {name}: needs train: [first, last] and val: [first, last]') \
+                from None
+        if not (0 <= train[0] <= train[1] < val[0] <= val[1]):
+            raise UserError(f'{path}: real sequence {name}: the training scans must come before the validation ones')
+        out[name] = RealSplit(name, train, val)
+    return out
+
+
+def split_by_path(poses, gap_m=REAL_GAP_M):
+    """RealSplit ranges for a sequence with poses (N, 4, 4): the last third of the scans validate, and the scans up
+    to `gap_m` of path before them train. Returns (train (first, last), val (first, last))."""
+    import numpy as np
+    positions = np.asarray(poses)[:, :3, 3]
+    path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(positions, axis=0), axis=1))])
+    n = len(positions)
+    val_first = n - n // 3
+    train_last = int(np.flatnonzero(path <= path[val_first] - gap_m).max())
+    return (0, train_last), (val_first, n - 1)

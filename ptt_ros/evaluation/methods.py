@@ -6,6 +6,8 @@ method itself reported a failure, and `latency_ms` is the wall time of the step 
 
 - gicp: scan-to-scan small_gicp GICP; initial guess = the previous relative motion (constant velocity).
 - kiss-icp: the KISS-ICP pipeline (scan-to-local-map, adaptive threshold), no deskewing; it never flags.
+- fpfh / kiss-matcher: the classical global registrations (evaluation/global_methods.py), scan to previous scan,
+  no initial guess; flagged when the method reports a failure.
 - ptt / ptt+gicp: the Point Tree Transformer through the Registrar, without / with GICP refinement; no initial
   guess; each scan prepared once (backbone features cached); flagged when the Registrar's gates reject the result
   or the scan has too few points.
@@ -17,12 +19,14 @@ import numpy as np
 
 from ptt_ros.errors import UserError
 
-METHODS = ('ptt', 'ptt+gicp', 'gicp', 'kiss-icp')
+METHODS = ('ptt', 'ptt+gicp', 'gicp', 'kiss-icp', 'fpfh', 'kiss-matcher')
 DESCRIPTIONS = {
     'ptt': 'Point Tree Transformer (Registrar, no refinement), scan to previous scan, no initial guess',
     'ptt+gicp': 'Point Tree Transformer + small_gicp GICP refinement (Registrar), scan to previous scan',
     'gicp': 'small_gicp GICP scan to previous scan, initial guess = previous relative motion',
     'kiss-icp': 'KISS-ICP pipeline (scan to local map, adaptive threshold, no deskew); never flags failures',
+    'fpfh': 'Open3D FPFH + RANSAC + point-to-plane ICP, scan to previous scan, no initial guess',
+    'kiss-matcher': 'KISS-Matcher global registration, scan to previous scan, no initial guess',
 }
 
 
@@ -87,6 +91,25 @@ class KissIcpMethod:
         return Step(relative, False, (time.perf_counter() - start) * 1e3)
 
 
+class GlobalMethod:
+    """A global registration (global_methods.FpfhRansac or KissMatcher) between consecutive evaluated frames."""
+
+    def __init__(self, registration):
+        self.registration, self.name = registration, registration.name
+        self.reset()
+
+    def reset(self):
+        self._previous = None
+
+    def step(self, points, stamp_s=None):
+        start = time.perf_counter()
+        previous, self._previous = self._previous, np.asarray(points[:, :3])
+        if previous is None:
+            return Step(np.eye(4), False, (time.perf_counter() - start) * 1e3)
+        result = self.registration.register(self._previous, previous)
+        return Step(result.transform, not result.success, (time.perf_counter() - start) * 1e3)
+
+
 class PttMethod:
     """The Point Tree Transformer (`ptt`, `ptt+gicp`): scan to previous scan, no initial guess."""
 
@@ -135,5 +158,8 @@ def make_method(name, weights=None, device=None, restarts=None, config=None):
         return GicpMethod()
     if name == 'kiss-icp':
         return KissIcpMethod()
+    if name in ('fpfh', 'kiss-matcher'):
+        from ptt_ros.evaluation.global_methods import FpfhRansac, KissMatcher
+        return GlobalMethod(FpfhRansac() if name == 'fpfh' else KissMatcher())
     return PttMethod(refine='gicp' if name == 'ptt+gicp' else 'none', weights=weights, device=device,
                      restarts=restarts, config=config)

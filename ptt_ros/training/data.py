@@ -3,6 +3,7 @@
 Pair k is a pure function of (seed, k): sampling needs no state beyond the step, so resuming is exact and the
 data loader's workers need no coordination.
 """
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -15,24 +16,93 @@ from ptt_ros.model import prepare_scan
 from ptt_ros.training.config import DataConfig
 
 
+@dataclass
+class Source:
+    """One training or validation sequence: pairs come from `pairs` (labelled, checked pairs of `ptt label`) or, when
+    None, from frame offsets; only scans first..last (inclusive) are used. weight: its share of the sampling, or
+    None to weigh it by its length."""
+    sequence: KittiSequence
+    first: int
+    last: int
+    pairs: list = None
+    weight: float = None
+
+    @property
+    def name(self):
+        return self.sequence.name
+
+    def span(self) -> int:
+        return self.last - self.first + 1
+
+
 def resolve_sources(sources: list, cache_dir) -> list:
-    """[{'kitti': PATH} | {'sim': {sensor, seeds, frames}}] -> [KittiSequence], simulating missing ones."""
-    sequences = []
+    """[{'kitti': PATH, 'scans': [first, last], 'weight': W} | {'sim': {sensor, seeds, frames}, 'weight': W}] ->
+    [Source], simulating missing drives. A KITTI folder with a pairs.csv (`ptt label`) gives its labelled pairs
+    (those with both scans in `scans`); `labels: false` samples it by frame offsets instead."""
+    out = []
     for source in sources:
+        weight = source.get('weight')
+        if weight is not None and not float(weight) > 0:
+            raise UserError(f'data source {source!r}: weight must be positive')
+        unknown = set(source) - {'kitti', 'sim', 'scans', 'weight', 'labels'}
+        if unknown:
+            raise UserError(f'data source {source!r}: unknown keys {sorted(unknown)}')
         if 'kitti' in source:
-            sequences.append(KittiSequence(source['kitti']))
+            out.append(_kitti_source(source, weight))
         elif 'sim' in source:
             spec = dict(source['sim'])
             sensor, frames = spec.get('sensor', 'hdl64'), int(spec.get('frames', 100))
-            for seed in spec.get('seeds', [0]):
+            seeds = spec.get('seeds', [0])
+            for seed in seeds:
                 folder = Path(cache_dir) / f'sim_{sensor}_s{seed}_f{frames}'
                 if not (folder / 'poses.txt').is_file():
                     from ptt_ros.data.sim import simulate_sequence
                     simulate_sequence(folder, sensor=sensor, frames=frames, seed=int(seed), force=True)
-                sequences.append(KittiSequence(folder))
+                seq = KittiSequence(folder)
+                out.append(Source(seq, 0, len(seq) - 1, weight=None if weight is None else weight / len(seeds)))
         else:
             raise UserError(f'data source {source!r}: expected a "kitti" or "sim" key')
-    return sequences
+    return out
+
+
+def _kitti_source(source: dict, weight):
+    from ptt_ros.data.labelled_pairs import PAIRS_FILE, read_pairs
+    seq = KittiSequence(source['kitti'])
+    first, last = source.get('scans', [0, len(seq) - 1])
+    if not 0 <= first < last < len(seq):
+        raise UserError(f"data source {source['kitti']}: scans {[first, last]} outside 0..{len(seq) - 1}")
+    pairs = None
+    if source.get('labels', True) and (Path(source['kitti']) / PAIRS_FILE).is_file():
+        pairs = [p for p in read_pairs(source['kitti']) if first <= min(p.i, p.j) and max(p.i, p.j) <= last]
+        if not pairs:
+            raise UserError(f"data source {source['kitti']}: no labelled pair within scans {[first, last]}")
+    return Source(seq, int(first), int(last), pairs, weight)
+
+
+def source_weights(sources, min_offset) -> np.ndarray:
+    """Sampling probability of each Source: by length, unless some source has a weight (then the others weigh 1,
+    shared by length among a source's sequences)."""
+    lengths = np.array([s.span() - min_offset for s in sources], dtype=np.float64)
+    if all(s.weight is None for s in sources):
+        return lengths / lengths.sum()
+    weights = np.array([1.0 if s.weight is None else s.weight for s in sources])
+    return weights / weights.sum()
+
+
+def pick_pair(source: Source, rng, d: DataConfig):
+    """(target scan i, source scan j, T_target_source (4, 4)) of one sampled pair of `source`."""
+    if source.pairs is not None:
+        pair = source.pairs[int(rng.integers(len(source.pairs)))]
+        i, j, T = pair.i, pair.j, pair.T
+        if rng.random() < 0.5:
+            i, j, T = j, i, np.linalg.inv(T)
+        return i, j, T
+    offset = int(rng.integers(d.min_offset, min(d.max_offset, source.span() - 1) + 1))
+    i = source.first + int(rng.integers(0, source.span() - offset))
+    j = i + offset
+    if rng.random() < 0.5:
+        i, j = j, i                                   # target later than source half of the time
+    return i, j, source.sequence.relative_pose(i, j)
 
 
 def random_motion(rng, yaw_deg, tilt_deg, translation_m) -> np.ndarray:
@@ -64,13 +134,12 @@ def degrade(points, rng, jitter_m, dropout) -> np.ndarray:
 class TrainPairs(torch.utils.data.Dataset):
     """Item k -> (source ScanInput, target ScanInput, T_target_source (4, 4) float64 tensor, info dict)."""
 
-    def __init__(self, sequences, data: DataConfig, model_cfg, seed: int, augment: bool = True):
-        self.sequences = [s for s in sequences if len(s) > data.min_offset]
-        if not self.sequences:
+    def __init__(self, sources, data: DataConfig, model_cfg, seed: int, augment: bool = True):
+        self.sources = [s for s in sources if s.pairs is not None or s.span() > data.min_offset]
+        if not self.sources:
             raise UserError('no training sequence is longer than min_offset frames')
         self.data, self.model_cfg, self.seed, self.augment = data, model_cfg, seed, augment
-        lengths = np.array([len(s) - data.min_offset for s in self.sequences], dtype=np.float64)
-        self.weights = lengths / lengths.sum()
+        self.weights = source_weights(self.sources, data.min_offset)
 
     def __len__(self):
         return 1 << 40  # an endless, seeded stream; the sampler decides which items
@@ -79,15 +148,10 @@ class TrainPairs(torch.utils.data.Dataset):
         """(points_src, points_tgt, T_target_source, info) of item k, before preparation."""
         d = self.data
         rng = np.random.default_rng([self.seed, k])
-        s = rng.choice(len(self.sequences), p=self.weights)
-        seq = self.sequences[s]
-        offset = int(rng.integers(d.min_offset, min(d.max_offset, len(seq) - 1) + 1))
-        i = int(rng.integers(0, len(seq) - offset))
-        j = i + offset
-        if rng.random() < 0.5:
-            i, j = j, i                                   # target later than source half of the time
+        source = self.sources[rng.choice(len(self.sources), p=self.weights)]
+        seq = source.sequence
+        i, j, T = pick_pair(source, rng, d)               # T maps the source (scan j) into the target (scan i)
         tgt, src = seq.scan(i), seq.scan(j)
-        T = seq.relative_pose(i, j)                       # maps source (scan j) into target (scan i)
         is_global = False
         if self.augment:
             src = degrade(src, rng, d.jitter_m, d.dropout)
@@ -117,21 +181,28 @@ class TrainPairs(torch.utils.data.Dataset):
                 torch.from_numpy(T), info)
 
 
-def validation_pairs(sequences, data: DataConfig, seed: int = 12345):
-    """Fixed pairs `val_offset` frames apart, alternately plain and with the global random motion.
+def validation_pairs(sources, data: DataConfig, seed: int = 12345):
+    """Fixed pairs, alternately plain and with the global random motion: `val_offset` frames apart, or for a labelled
+    source its pairs at least 10 m apart (the KITTI protocol).
 
     Returns [(src (N, 4), tgt (M, 4), T_target_source (4, 4), is_global)]."""
     rng = np.random.default_rng(seed)
-    candidates = [(s, i) for s, seq in enumerate(sequences) for i in range(0, len(seq) - data.val_offset, 5)]
+    candidates = []   # (source, target scan, source scan, T or None)
+    for source in sources:
+        if source.pairs is not None:
+            candidates += [(source, p.i, p.j, p.T) for p in source.pairs if p.distance >= 10.0]
+        else:
+            candidates += [(source, i, i + data.val_offset, None)
+                           for i in range(source.first, source.last + 1 - data.val_offset, 5)]
     if not candidates:
         raise UserError(f'no validation sequence has more than val_offset={data.val_offset} frames')
     picks = rng.choice(len(candidates), min(data.val_pairs, len(candidates)), replace=False)
     pairs = []
     for n, p in enumerate(sorted(picks)):
-        s, i = candidates[p]
-        seq = sequences[s]
-        j = i + data.val_offset
-        src, tgt, T = seq.scan(j), seq.scan(i), seq.relative_pose(i, j)
+        source, i, j, T = candidates[p]
+        seq = source.sequence
+        src, tgt = seq.scan(j), seq.scan(i)
+        T = seq.relative_pose(i, j) if T is None else T
         is_global = n % 2 == 1
         if is_global:
             M = random_motion(rng, data.yaw_deg, data.tilt_deg, data.translation_m)

@@ -77,8 +77,8 @@ class Trainer:
             self._load_checkpoint()
         elif cfg.init_weights:
             self._warm_start(cfg.init_weights)
-        self.train_sequences = resolve_sources(cfg.data.train, cfg.data.cache_dir)
-        self.val_sequences = resolve_sources(cfg.data.val, cfg.data.cache_dir) if cfg.data.val else []
+        self.train_sources = resolve_sources(cfg.data.train, cfg.data.cache_dir)
+        self.val_sources = resolve_sources(cfg.data.val, cfg.data.cache_dir) if cfg.data.val else []
 
     # ---- checkpoints -------------------------------------------------------------------------------------
     def _save_checkpoint(self):
@@ -125,12 +125,12 @@ class Trainer:
     # ---- validation --------------------------------------------------------------------------------------
     @torch.no_grad()
     def validate(self) -> dict:
-        if not self.val_sequences:
+        if not self.val_sources:
             return {}
         if self.fine_only:
             return self.validate_fine()
         self.model.eval()
-        pairs = validation_pairs(self.val_sequences, self.cfg.data)
+        pairs = validation_pairs(self.val_sources, self.cfg.data)
         est, gt, kinds = [], [], []
         for src, tgt, T, is_global in pairs:
             a = prepare_scan(src, self.model_cfg).to(self.device)
@@ -156,7 +156,7 @@ class Trainer:
         rng = np.random.default_rng(54321)
         d = self.cfg.data
         truth, after = [], []
-        for src, tgt, T, is_global in validation_pairs(self.val_sequences, d):
+        for src, tgt, T, is_global in validation_pairs(self.val_sources, d):
             if is_global:
                 continue
             M = random_motion(rng, d.prealign_deg, 0.5, d.prealign_m) @ T
@@ -176,7 +176,7 @@ class Trainer:
     def run(self, max_steps=None, max_minutes=None):
         cfg = self.cfg
         end = min(cfg.steps, self.step + max_steps) if max_steps else cfg.steps
-        dataset = TrainPairs(self.train_sequences, cfg.data, self.model_cfg, seed=cfg.seed)
+        dataset = TrainPairs(self.train_sources, cfg.data, self.model_cfg, seed=cfg.seed)
         indices = range(self.step * self.world + self.rank, end * self.world, self.world)
         loader = torch.utils.data.DataLoader(dataset, batch_size=None, sampler=indices, num_workers=cfg.workers,
                                              persistent_workers=False, prefetch_factor=2 if cfg.workers else None)
