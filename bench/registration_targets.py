@@ -5,10 +5,13 @@
 2. Real scans never seen in training, the source moved by a seeded random rigid motion (yaw +-180 deg, tilt <= 5
    deg, translation <= 10 m; 20 draws a pair): ../shared/data/velodyne32_pair, consecutive balm_realworld pairs.
 3. Cost of one KITTI-size pair (120k points each): median latency on 2 threads, peak RSS.
+4. The real validation sets (bench/real_sets.py): the validation parts of the real recordings, per sensor and
+   distance band, the network alone and with GICP next to GICP from identity, FPFH + RANSAC + ICP and KISS-Matcher
+   on the same pairs, and a global set of their pairs under 10 m moved by random motions.
 
     .venv/bin/python bench/registration_targets.py [--weights weights/ptt_cpu.pt] [--json out.json] [--quick]
         [--passes 8] [--headings 24] [--robust-scale M] [--fine-iterations N] [--restarts 0|1]
-        [--pairs-per-drive 10]
+        [--pairs-per-drive 10] [--sets sim,global,cost,real] [--labels runs/labels] [--per-band 10]
 
 The global sets run the network at `--headings` source headings (Registrar.register(..., headings=N)), without
 restarts (the heading search is a multi-start of its own): the network is trained for relative headings within a
@@ -126,7 +129,13 @@ def main():
     parser.add_argument('--fine-iterations', type=int, default=None,
                         help="iterations of the weights' fine matcher after the passes (default: the weights' own; "
                              "0: the coarse network alone)")
+    parser.add_argument('--sets', default='sim,global,cost,real',
+                        help='which sets to run: sim, global, cost, real (comma-separated)')
+    parser.add_argument('--labels', default='runs/labels',
+                        help='folder of the real recordings labelled by `ptt label` (labelled there when missing)')
+    parser.add_argument('--per-band', type=int, default=10, help='real sets: pairs per distance band and sensor')
     args = parser.parse_args()
+    sets = set(args.sets.split(','))
     torch.set_num_threads(2)
     data = shared_data_dir()
     gates = {} if args.robust_scale is None else dict(robust_scale=args.robust_scale)
@@ -136,13 +145,35 @@ def main():
     draws = 4 if args.quick else 20
 
     t0 = time.time()
-    sim_pairs = sim_test_pairs(1 if args.quick else args.pairs_per_drive)
-    observable = [travel_information(tgt, T) >= OBSERVABLE_MIN for _, tgt, T in sim_pairs]
-    rows['sim_test_hdl64_10frames'] = evaluate(net, sim_pairs, observable=observable)
+    global_net = net.configured(restarts=False)
+    if 'sim' in sets:
+        sim_pairs = sim_test_pairs(1 if args.quick else args.pairs_per_drive)
+        observable = [travel_information(tgt, T) >= OBSERVABLE_MIN for _, tgt, T in sim_pairs]
+        rows['sim_test_hdl64_10frames'] = evaluate(net, sim_pairs, observable=observable)
+    if 'global' in sets:
+        global_sets(rows, global_net, data, draws, args)
+    if 'cost' in sets:
+        cost(rows, net, data, args)
+    real = {}
+    if 'real' in sets:
+        from real_sets import print_rows, real_rows   # bench/ is on sys.path when run as a script
+        real = real_rows(net, net.configured(refine='gicp'), global_net, data, args.labels,
+                         2 if args.quick else args.per_band, args.headings)
+    report(rows, net, args, time.time() - t0)
+    if real:
+        print_rows(real)
+    if args.json:
+        Path(args.json).write_text(json.dumps(dict(rows, real=real, headings=args.headings, passes=args.passes,
+                                                   fine_iterations=net.fine_iterations,
+                                                   restarts=bool(args.restarts)), indent=2))
+    return 0
+
+
+def global_sets(rows, global_net, data, draws, args):
+    """The real pairs close together under random global motions (velodyne32_pair, balm_realworld)."""
     vel = data / 'velodyne32_pair'
     src, tgt = read_cloud(vel / 'source.ply'), read_cloud(vel / 'target.ply')
     T_ref = np.loadtxt(vel / 'T_target_source.txt')
-    global_net = net.configured(restarts=False)
     rows['velodyne32_pair_global'] = evaluate(global_net, moved_pairs(src, tgt, T_ref, draws, seed=1), args.headings)
     balm = data / 'balm_realworld'
     poses, _ = read_balm_poses(balm / 'alidarPose.csv')
@@ -156,7 +187,10 @@ def main():
         s, t = read_cloud(balm / 'pcd' / f'full{b}.pcd'), read_cloud(balm / 'pcd' / f'full{a}.pcd')
         pairs += moved_pairs(s, t, np.linalg.inv(poses[a]) @ poses[b], 1 if args.quick else 2, seed=b)
     rows['balm_consecutive_global'] = evaluate(global_net, pairs, args.headings)
-    # cost: a KITTI-size pair, network alone
+
+
+def cost(rows, net, data, args):
+    """A KITTI-size pair, network alone: median latency and peak RSS, at one pass and at the bench's passes."""
     kitti = KittiSequence(data / 'kitti07_first4')
     a, b = kitti.scan(3), kitti.scan(0)
     for passes in sorted({1, args.passes}):
@@ -170,10 +204,13 @@ def main():
         rows[f'cost_kitti_pair_{passes}_passes'] = {
             'points': [len(a), len(b)], 'passes': passes, 'median_ms': statistics.median(times[1:]),
             'peak_rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+
+
+def report(rows, net, args, seconds):
     print(f'weights: {args.weights or "default"}   (network alone, no ICP; {args.passes} passes; '
           f'{net.fine_iterations} fine-matcher iterations; restarts {"on" if args.restarts else "off"}; '
           f'global sets at {args.headings} headings; '
-          f'{time.time() - t0:.0f} s)')
+          f'{seconds:.0f} s)')
     print(f"{'set':<28} {'pairs':>5} {'RR':>6} {'RRE_deg':>8} {'RTE_m':>7} {'fine':>5} {'restarted':>9} "
           f"{'flagged':>7} {'degenerate':>10} {'landmarks':>9} {'s/pair':>6} {'hypotheses'}")
     for name, r in rows.items():
@@ -191,11 +228,6 @@ def main():
         if name.startswith('cost'):
             print(f"KITTI pair {c['points']}, {c['passes']} pass(es): median {c['median_ms']:.0f} ms, peak RSS "
                   f"{c['peak_rss_mb']:.0f} MB")
-    if args.json:
-        Path(args.json).write_text(json.dumps(dict(rows, headings=args.headings, passes=args.passes,
-                                                   fine_iterations=net.fine_iterations,
-                                                   restarts=bool(args.restarts)), indent=2))
-    return 0
 
 
 if __name__ == '__main__':

@@ -208,3 +208,17 @@ def test_eval_global_baselines_on_real_scans_without_an_initial_guess(tmp_path):
         entry = metrics['methods'][name]
         assert entry['pairs'] == 1 and entry['RR'] == 1.0, (name, entry)
         assert entry['RTE_m'] < 0.3 and entry['failures_flagged'] == 0
+
+
+def test_eval_config_file_reaches_the_ptt_methods(sim_bag, tmp_path, capsys):
+    from ptt_ros.evaluation.methods import make_method
+    from ptt_ros.registrar.config import RegistrarConfig
+    config = RegistrarConfig().with_values({'search.passes': 2, 'gates.min_confidence': 0.3})
+    assert make_method('ptt', config=config).registrar.config.search.passes == 2
+    assert make_method('ptt+gicp', config=config, restarts=True).registrar.config.search.restarts is True
+    path = tmp_path / 'registrar.yaml'
+    path.write_text('search: {passes: two}\n')
+    bag, _ = sim_bag
+    assert main(['eval', str(bag), '--method', 'ptt', '--config', str(path), '--out', str(tmp_path / 'e')]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith('ptt eval: error: search.passes') and '\n' not in err

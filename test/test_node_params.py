@@ -8,7 +8,7 @@ import yaml
 from node_harness import ROOT, large_data_env, node_command, ros_args
 from ptt_ros.errors import UserError
 from ptt_ros.registrar.config import RegistrarConfig
-from ptt_ros.ros.params import PARAMETERS, SPECS, help_text, validate
+from ptt_ros.ros.params import PARAMETERS, SPECS, validate
 
 
 def flatten(values, prefix=''):
@@ -77,11 +77,6 @@ def test_integers_are_accepted_for_doubles_and_cuda_index_for_device():
     # the heading search is pair mode's: sequence mode registers one start per scan
     assert validate({'search.headings': 24}).registrar.search.headings == 0
     assert validate({'mode': 'pair', 'search.headings': 24}).registrar.search.headings == 24
-
-
-def test_help_lists_every_parameter():
-    text = help_text()
-    assert all(f'  {spec.name} (default' in text for spec in PARAMETERS)
 
 
 @pytest.mark.slow

@@ -6,7 +6,7 @@ import torch
 from pykdtree.kdtree import KDTree
 from torch import nn
 
-from ptt_ros.model import losses
+import ptt_ros.model.losses as losses
 from ptt_ros.model.config import PTTConfig
 from ptt_ros.model.decoder import Decoder
 from ptt_ros.model.encoder import TreeEncoder

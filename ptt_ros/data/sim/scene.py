@@ -9,7 +9,7 @@ from collections import defaultdict
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ptt_ros.data.sim import mesh
+import ptt_ros.data.sim.mesh as mesh
 from ptt_ros.data.sim.route import STYLE_NAMES
 
 

@@ -1,0 +1,137 @@
+"""The real validation sets of bench/registration_targets.py: the validation parts of the real recordings
+(config/splits.yaml `real:`), labelled with `ptt label`, per sensor and per distance band, every method on the same
+pairs in the same run.
+
+Pairs: the labelled pairs with both scans in the validation part. Band 'd10+' follows the KITTI registration
+protocol (each scan with the first labelled scan at least 10 m further along); bands 'd0-5' and 'd5-10' take, for
+each scan, the labelled partner nearest the band's middle. At most `per_band` pairs a band, evenly spread.
+Columns per method: RR (RRE < 5 deg and RTE < 2 m), mean RRE / RTE of the registered pairs, `flagged` (the method
+itself reported a failure), `wrong` (a wrong pose reported as a success), seconds a pair.
+"""
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ptt_ros.data.kitti import KittiSequence
+from ptt_ros.data.labelled_pairs import read_pairs
+from ptt_ros.data.splits import real_splits
+from ptt_ros.evaluation.global_methods import FpfhRansac, KissMatcher
+from ptt_ros.evaluation.pairwise import pair_errors, summarize_pairs
+from ptt_ros.registrar.refine import align, gicp_cloud
+from ptt_ros.training.data import moved, random_motion
+
+BANDS = {'d0-5': (0.0, 5.0), 'd5-10': (5.0, 10.0), 'd10+': (10.0, float('inf'))}
+
+
+def labelled(name, labels_dir, shared):
+    """The labelled folder of real sequence `name`, labelled now (`ptt label`) when it is missing."""
+    folder = Path(labels_dir) / name
+    if not (folder / 'pairs.csv').is_file():
+        from ptt_ros.data.label import label
+        label(shared / 'real' / name, folder, progress=False)
+    return folder
+
+
+def band_pairs(folder, scans, per_band):
+    """{band: [(i, j, T_i_j)]} of the labelled pairs with both scans in `scans` (first, last)."""
+    first, last = scans
+    pairs = [p for p in read_pairs(folder) if first <= p.i <= last and first <= p.j <= last]
+    out = {}
+    for band, (low, high) in BANDS.items():
+        chosen = []
+        for i in sorted({p.i for p in pairs}):
+            inside = [p for p in pairs if p.i == i and low <= p.distance < high]
+            if not inside:
+                continue
+            key = (lambda p: p.distance) if band == 'd10+' else (lambda p: abs(p.distance - (low + high) / 2))
+            chosen.append(min(inside, key=key))
+        picks = np.linspace(0, len(chosen) - 1, min(per_band, len(chosen))).round().astype(int) if chosen else []
+        out[band] = [(chosen[k].i, chosen[k].j, chosen[k].T) for k in sorted(set(picks))]
+    return out
+
+
+class PttMethod:
+    """A Registrar as a pair method: (T, success)."""
+
+    def __init__(self, name, registrar, headings=0):
+        self.name, self.registrar, self.headings = name, registrar, headings
+
+    def register(self, source, target):
+        result = self.registrar.register(source, target, headings=self.headings)
+        return result.transform, result.success
+
+
+class GicpFromIdentity:
+    """The GICP baseline of `ptt eval` (0.5 m grid, 20 neighbours, 2 m correspondences), started at identity."""
+
+    name = 'gicp'
+
+    def register(self, source, target):
+        T, _, converged = align(gicp_cloud(source, 0.5, 2, neighbors=20), gicp_cloud(target, 0.5, 2, neighbors=20),
+                                np.eye(4), 2, distances=(2.0,), max_iterations=50)
+        return T, converged
+
+
+class Classical:
+    """FpfhRansac / KissMatcher as a pair method."""
+
+    def __init__(self, registration):
+        self.registration, self.name = registration, registration.name
+
+    def register(self, source, target):
+        result = self.registration.register(source, target)
+        return result.transform, result.success
+
+
+def score(method, pairs):
+    """Every pair through `method`: the summary with flagged / wrong counts and seconds a pair."""
+    est, gt, accepted = [], [], []
+    t0 = time.perf_counter()
+    for src, tgt, T in pairs:
+        transform, success = method.register(src, tgt)
+        est.append(transform)
+        gt.append(T)
+        accepted.append(bool(success))
+    rre, rte, ok = pair_errors(np.array(est), np.array(gt))
+    out = summarize_pairs(rre, rte, ok)
+    accepted = np.array(accepted)
+    out.update(flagged=int((~accepted).sum()), wrong=int((accepted & ~ok).sum()),
+               accepted_right=int((accepted & ok).sum()),
+               seconds_per_pair=(time.perf_counter() - t0) / max(len(pairs), 1))
+    return out
+
+
+def real_rows(net, gicp_net, global_net, shared, labels_dir, per_band, headings, seed=7):
+    """{set name: {method: summary}} for every real sequence's validation part, per band, plus a global set (its
+    pairs under 10 m, the source moved by a random motion: yaw +-180 deg, tilt <= 5 deg, shift <= 10 m)."""
+    local = [PttMethod('ptt', net), PttMethod('ptt+gicp', gicp_net), GicpFromIdentity(),
+             Classical(FpfhRansac()), Classical(KissMatcher())]
+    global_methods = [PttMethod('ptt', global_net, headings), Classical(FpfhRansac()), Classical(KissMatcher())]
+    rows = {}
+    rng = np.random.default_rng(seed)
+    for name, split in real_splits().items():
+        folder = labelled(name, labels_dir, shared)
+        seq = KittiSequence(folder)
+        near = []
+        for band, triples in band_pairs(folder, split.val, per_band).items():
+            pairs = [(seq.scan(j), seq.scan(i), T) for i, j, T in triples]
+            rows[f'{name}_val_{band}'] = {m.name: score(m, pairs) for m in local}
+            if band != 'd10+':
+                near += pairs
+        moved_pairs = []
+        for src, tgt, T in near:
+            M = random_motion(rng, 180.0, 5.0, 10.0)
+            moved_pairs.append((moved(M, src), tgt, T @ np.linalg.inv(M)))
+        rows[f'{name}_val_global'] = {m.name: score(m, moved_pairs) for m in global_methods}
+    return rows
+
+
+def print_rows(rows):
+    print(f"\n{'real set':<30} {'method':<13} {'pairs':>5} {'RR':>6} {'RRE_deg':>8} {'RTE_m':>7} {'flagged':>7} "
+          f"{'wrong':>5} {'s/pair':>6}")
+    f = lambda v: f'{v:.3f}' if v is not None else '-'  # noqa: E731
+    for name, methods in rows.items():
+        for method, r in methods.items():
+            print(f"{name:<30} {method:<13} {r['pairs']:>5} {f(r['RR']):>6} {f(r['RRE_deg']):>8} "
+                  f"{f(r['RTE_m']):>7} {r['flagged']:>7} {r['wrong']:>5} {r['seconds_per_pair']:>6.2f}")
