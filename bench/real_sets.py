@@ -117,6 +117,7 @@ def real_rows(net, gicp_net, global_net, shared, labels_dir, per_band, headings,
         for band, triples in band_pairs(folder, split.val, per_band).items():
             pairs = [(seq.scan(j), seq.scan(i), T) for i, j, T in triples]
             rows[f'{name}_val_{band}'] = {m.name: score(m, pairs) for m in local}
+            print_rows({f'{name}_val_{band}': rows[f'{name}_val_{band}']}, header=False)
             if band != 'd10+':
                 near += pairs
         moved_pairs = []
@@ -124,14 +125,44 @@ def real_rows(net, gicp_net, global_net, shared, labels_dir, per_band, headings,
             M = random_motion(rng, 180.0, 5.0, 10.0)
             moved_pairs.append((moved(M, src), tgt, T @ np.linalg.inv(M)))
         rows[f'{name}_val_global'] = {m.name: score(m, moved_pairs) for m in global_methods}
+        print_rows({f'{name}_val_global': rows[f'{name}_val_global']}, header=False)
     return rows
 
 
-def print_rows(rows):
-    print(f"\n{'real set':<30} {'method':<13} {'pairs':>5} {'RR':>6} {'RRE_deg':>8} {'RTE_m':>7} {'flagged':>7} "
-          f"{'wrong':>5} {'s/pair':>6}")
+def print_rows(rows, header=True):
+    if header:
+        print(f"\n{'real set':<30} {'method':<13} {'pairs':>5} {'RR':>6} {'RRE_deg':>8} {'RTE_m':>7} {'flagged':>7} "
+              f"{'wrong':>5} {'s/pair':>6}")
     f = lambda v: f'{v:.3f}' if v is not None else '-'  # noqa: E731
     for name, methods in rows.items():
         for method, r in methods.items():
             print(f"{name:<30} {method:<13} {r['pairs']:>5} {f(r['RR']):>6} {f(r['RRE_deg']):>8} "
-                  f"{f(r['RTE_m']):>7} {r['flagged']:>7} {r['wrong']:>5} {r['seconds_per_pair']:>6.2f}")
+                  f"{f(r['RTE_m']):>7} {r['flagged']:>7} {r['wrong']:>5} {r['seconds_per_pair']:>6.2f}", flush=True)
+
+
+def ablation_rows(net, global_net, shared, labels_dir, per_band, headings, seed=7):
+    """The network alone with each search heuristic taken away, on the same real validation pairs: its gain is the
+    full pipeline's RR minus the variant's, its cost the difference in seconds a pair."""
+    variants = {'all': net, 'no restarts': net.configured(restarts=False), 'one pass': net.configured(passes=1),
+                'no fine matcher': net.configured(fine_iterations=0),
+                'no landmarks': net.configured(landmark_min=10 ** 9)}
+    global_variants = {f'{headings} headings': (global_net, headings), f'{headings // 2} headings':
+                       (global_net, headings // 2), 'one heading': (global_net, 1)}
+    rows, rng = {}, np.random.default_rng(seed)
+    for name, split in real_splits().items():
+        folder = labelled(name, labels_dir, shared)
+        seq = KittiSequence(folder)
+        near = []
+        for band, triples in band_pairs(folder, split.val, per_band).items():
+            pairs = [(seq.scan(j), seq.scan(i), T) for i, j, T in triples]
+            rows[f'{name}_val_{band}'] = {v: score(PttMethod(v, r), pairs) for v, r in variants.items()}
+            print_rows({f'{name}_val_{band}': rows[f'{name}_val_{band}']}, header=False)
+            near += pairs if band != 'd10+' else []
+        moved_pairs = []
+        for src, tgt, T in near:
+            M = random_motion(rng, 180.0, 5.0, 10.0)
+            moved_pairs.append((moved(M, src), tgt, T @ np.linalg.inv(M)))
+        rows[f'{name}_val_global'] = {v: score(PttMethod(v, r, h), moved_pairs) for v, (r, h) in
+                                      global_variants.items()}
+        print_rows({f'{name}_val_global': rows[f'{name}_val_global']}, header=False)
+    return rows

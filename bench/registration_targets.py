@@ -134,6 +134,9 @@ def main():
     parser.add_argument('--labels', default='runs/labels',
                         help='folder of the real recordings labelled by `ptt label` (labelled there when missing)')
     parser.add_argument('--per-band', type=int, default=10, help='real sets: pairs per distance band and sensor')
+    parser.add_argument('--ablate', action='store_true',
+                        help='real sets: the network alone with each search heuristic taken away, instead of the '
+                             'method comparison')
     args = parser.parse_args()
     sets = set(args.sets.split(','))
     torch.set_num_threads(2)
@@ -156,9 +159,13 @@ def main():
         cost(rows, net, data, args)
     real = {}
     if 'real' in sets:
-        from real_sets import print_rows, real_rows   # bench/ is on sys.path when run as a script
-        real = real_rows(net, net.configured(refine='gicp'), global_net, data, args.labels,
-                         2 if args.quick else args.per_band, args.headings)
+        from real_sets import ablation_rows, print_rows, real_rows   # bench/ is on sys.path as a script
+        per_band = 2 if args.quick else args.per_band
+        if args.ablate:
+            real = ablation_rows(net, global_net, data, args.labels, per_band, args.headings)
+        else:
+            real = real_rows(net, net.configured(refine='gicp'), global_net, data, args.labels, per_band,
+                             args.headings)
     report(rows, net, args, time.time() - t0)
     if real:
         print_rows(real)
