@@ -16,7 +16,8 @@ from ptt_ros.data.sim.simulator import Simulator
 pytestmark = pytest.mark.slow   # `pytest -m "not slow"` leaves this module out
 
 METHOD_KEYS = {'pairs', 'RR', 'RRE_deg', 'RTE_m', 'RRE_deg_median', 'RTE_m_median', 'latency_ms_median',
-               'failures_flagged', 't_rel_pct', 'r_rel_deg_per_100m', 'ate_rmse_m'}
+               'failures_flagged', 't_rel_pct', 'r_rel_deg_per_100m', 'ate_rmse_m', 'accepted_right',
+               'accepted_wrong', 'rejected'}
 FRAMES = 12
 
 
@@ -48,6 +49,9 @@ def test_eval_simulated_mcap(sim_bag, tmp_path, capsys):
         assert entry['RR'] >= 0.9, (name, entry)        # easy consecutive pairs of a clean simulation
         assert entry['RTE_m'] < 0.3 and entry['RRE_deg'] < 1.0
         assert entry['latency_ms_median'] > 0
+        assert entry['accepted_right'] + entry['accepted_wrong'] + entry['rejected'] == entry['pairs']
+        assert entry['rejected'] == entry['failures_flagged']
+        assert entry['accepted_right'] <= round(entry['RR'] * entry['pairs'])
         assert entry['t_rel_pct'] is None and entry['r_rel_deg_per_100m'] is None  # ~10 m drive
     assert any('null' in note for note in metrics['notes'])
     expected = {'metrics.json', 'pairs.csv', 'report.md', 'trajectories.png', 'errors.png', 'gt_kitti.txt',

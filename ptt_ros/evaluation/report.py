@@ -28,6 +28,8 @@ TABLE_ROWS = (
     ('rpe_trans_rmse_m', 'RPE trans RMSE (m)', '{:.3f}'),
     ('latency_ms_median', 'latency median (ms)', '{:.1f}'),
     ('failures_flagged', 'failures flagged', '{:d}'),
+    ('accepted_right', 'accepted, right', '{:d}'),
+    ('accepted_wrong', 'accepted, wrong', '{:d}'),
 )
 
 

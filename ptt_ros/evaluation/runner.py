@@ -90,9 +90,13 @@ def score(evaluation, thresholds=Thresholds()):
         t_rel, r_rel = kitti_metrics(gt, trajectory)
         rpe_t, rpe_r = rpe(gt, trajectory)
         entry = summarize_pairs(rre, rte, success)
+        accepted = ~np.asarray(run.flagged, dtype=bool)
         entry.update({
             'latency_ms_median': _median(run.latency_ms),
             'failures_flagged': int(np.sum(run.flagged)),
+            'accepted_right': int(np.sum(accepted & success)),   # what a SLAM stack acting on the flag keeps
+            'accepted_wrong': int(np.sum(accepted & ~success)),  # a wrong pose reported as a success
+            'rejected': int(np.sum(~accepted)),
             't_rel_pct': t_rel,
             'r_rel_deg_per_100m': r_rel,
             'ate_rmse_m': ate_rmse(gt, trajectory) if len(gt) >= 3 else None,
