@@ -89,3 +89,11 @@ def test_covariance_opens_along_the_weak_direction_of_a_degenerate_step():
     assert across @ cov[:3, :3] @ across == pytest.approx(0.01 ** 2)
     np.testing.assert_allclose(cov[3:, 3:], np.reshape(covariance(1.0, False), (6, 6))[3:, 3:])
     np.testing.assert_allclose(cov, cov.T)
+
+
+def test_failures_are_counted_per_reason():
+    stats = NodeStats()
+    for rejection in ('low_confidence', 'low_confidence', 'degenerate'):
+        stats.failure(rejection)
+    values = stats.snapshot()
+    assert values['failures'] == 3 and values['failures_low_confidence'] == 2 and values['failures_degenerate'] == 1

@@ -10,6 +10,7 @@ from ptt_ros.errors import UserError
 from ptt_ros.registrar.landmarks import landmark_shift, weak_landmarks
 from ptt_ros.evaluation.pairwise import rre_deg, rte_m
 from ptt_ros.registrar.config import RefineConfig, SearchConfig
+from ptt_ros.registrar.gates import REJECTIONS
 
 pytestmark = pytest.mark.slow   # `pytest -m "not slow"` leaves this module out
 
@@ -242,7 +243,7 @@ def test_scans_of_different_places_are_rejected(registrar, velodyne_pair):
     other = read_cloud(shared_data('balm_realworld') / 'pcd' / 'full30.pcd')
     result = registrar.register(src, other)
     assert not result.success
-    assert result.reason
+    assert result.reason and result.rejection in REJECTIONS
 
 
 def test_preprocessing_drops_nonfinite_and_out_of_range_points(registrar):

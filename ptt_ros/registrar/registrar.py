@@ -220,17 +220,18 @@ class Registrar:
             T, gicp_ratio, reused = self._refine(source, target, est, refined_initial, weak if landmarks else None)
             inliers = int(round(gicp_ratio * len(source.points)))
             confidence = self.score(source, target, T)      # the final pose is what the gates judge
-        success, reason = judge(self.config.gates, confidence, est.inlier_ratio, gicp_ratio,
-                                degenerate and not prior, observability, weak)
+        rejection, reason = judge(self.config.gates, confidence, est.inlier_ratio, gicp_ratio,
+                                  degenerate and not prior, observability, weak)
         out = est.out
         ov_x, ov_y = out['src_overlap'].sigmoid(), out['tgt_overlap'].sigmoid()
         return RegistrationResult(
-            transform=T, success=success, confidence=confidence, inliers=inliers,
+            transform=T, success=not rejection, confidence=confidence, inliers=inliers,
             overlap_source=ov_x[source.scan.dense_of_first].cpu().numpy(),
             overlap_target=ov_y[target.scan.dense_of_first].cpu().numpy(),
             points_source=source.scan.first_points.cpu().numpy(), points_target=target.scan.first_points.cpu().numpy(),
             network_transform=est.transform, hypothesis=est.hypothesis, refined=gicp_ratio is not None,
-            reused_refinement=reused, fine=est.fine, reason=reason, timings_ms=timings, observability=observability,
+            reused_refinement=reused, fine=est.fine, reason=reason, rejection=rejection, timings_ms=timings,
+            observability=observability,
             weak_direction=weak, degenerate=degenerate, landmarks=landmarks)
 
     def _refine(self, source, target, est, refined_initial, held_direction):

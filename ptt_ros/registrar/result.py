@@ -35,7 +35,8 @@ class RegistrationResult:
     reused_refinement: bool = False   # the GICP result came from register_prepared's `refined_initial`
     fine: bool = False                # the fine matcher corrected the hypothesis
     fallback: bool = False            # set by ScanOdometry: the pose came from its constant-velocity fallback
-    reason: str = ''
+    reason: str = ''                  # why the gates rejected it, one line ('' when accepted)
+    rejection: str = ''               # the same as one word of gates.REJECTIONS, for counters
     timings_ms: dict = field(default_factory=dict)
     observability: float = None       # the target's horizontal_observability (registrar/landmarks.py)
     weak_direction: np.ndarray = None  # (3,) its direction, target frame: a shift along it moves surfaces least

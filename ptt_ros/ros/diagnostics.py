@@ -48,6 +48,7 @@ class NodeStats:
         self._lock = threading.Lock()
         self._counts = Counter()
         self._rejected = Counter()
+        self._failures = Counter()    # gates.REJECTIONS word -> results the gates rejected for it
         self._latencies = deque(maxlen=latency_window)
         self._last_latency = None
         self._stage_window = stage_window
@@ -65,6 +66,12 @@ class NodeStats:
             self._rejected[kind] += 1
             return self._rejected[kind] == 1
 
+    def failure(self, rejection):
+        """Count one result the quality gates rejected, and its reason (gates.REJECTIONS)."""
+        with self._lock:
+            self._counts['failures'] += 1
+            self._failures[rejection or 'unknown'] += 1
+
     def latency(self, ms):
         with self._lock:
             self._latencies.append(ms)
@@ -77,11 +84,12 @@ class NodeStats:
                 self._stages.setdefault(stage, deque(maxlen=self._stage_window)).append(ms)
 
     def snapshot(self):
-        """{counter: int, 'rejected_<kind>': int, 'latency_ms_median'/'_p95'/'_last': float or None,
+        """{counter: int, 'rejected_<kind>': int, 'failures_<rejection>': int, 'latency_ms_median'/'_p95'/'_last': float or None,
         'stage_ms_<stage>': median over the last stage_window registrations that had that stage}."""
         with self._lock:
             values = {name: self._counts[name] for name in COUNTERS}
             values.update({f'rejected_{kind}': n for kind, n in sorted(self._rejected.items())})
+            values.update({f'failures_{why}': n for why, n in sorted(self._failures.items())})
             latencies = np.array(self._latencies)
             last = self._last_latency
             stages = {f'stage_ms_{k}': float(np.median(v)) for k, v in self._stages.items()}

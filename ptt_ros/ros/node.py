@@ -222,7 +222,7 @@ class RegisterNode(SequenceStages, PairStages, Node):
         return cloud.xyz
 
     def _failed(self, result):
-        self.stats.count('failures')
+        self.stats.failure(result.rejection)
         what = ('pose from the constant-velocity prediction refined by GICP' if self.config.node.mode == 'sequence'
                 else 'no transform published')
         reason = result.reason or f'confidence {result.confidence:.2f}'
