@@ -29,7 +29,11 @@ data:
     - {kitti: runs/labels/hdl32_campus, scans: [65, 96]}
   min_offset: 1
   max_offset: 20
-  global_prob: 0.15   # the source moved by a random motion (up to 10 m, 5 deg tilt, 20 deg yaw)
+  # half the sources moved by a random motion (up to 10 m, 5 deg tilt, 20 deg yaw), and 30 % of the others moved
+  # into the target's frame up to a small error: where the sensors stand must not tell the network how they moved
+  # (on real pairs 10 m apart it matched patterns fixed to the sensor, such as the ground rings)
+  global_prob: 0.5
+  prealign_prob: 0.3
   yaw_deg: 20.0
   pair_yaw_deg: 0.0
   val_pairs: 24

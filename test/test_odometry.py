@@ -108,7 +108,7 @@ def test_negative_thresholds_are_refused(untrained):
 
 def test_a_refined_prior_computed_beforehand_gives_the_same_poses(drive, untrained):
     """What register_node does while a scan is prepared: GICP from prior() handed to add(). The poses equal those
-    of plain add() (to GICP's convergence, where the network's pose lay within REUSE_RADIUS of the refined prior);
+    of plain add() (to GICP's convergence, where the network's pose lay within refine.reuse_m / reuse_deg of the refined prior);
     a refinement from an older state (another scan came in between) is ignored."""
     scans, sim = drive
     registrar = Registrar.from_pretrained(untrained, device='cpu')

@@ -58,7 +58,7 @@ def test_the_shipped_fine_matcher_sharpens_the_network_pose(velodyne_pair):
 
 def test_a_refinement_done_beforehand_is_used_only_near_the_chosen_pose(registrar, velodyne_pair):
     """register_prepared(refined_initial=...): used (no second GICP) when the chosen hypothesis lies within
-    REUSE_RADIUS of it, refined again otherwise."""
+    refine.reuse_m / reuse_deg of it, refined again otherwise."""
     src, tgt, T_ref = velodyne_pair
     source, target = registrar.prepare(src), registrar.prepare(tgt)
     plain = registrar.register_prepared(source, target)
@@ -205,8 +205,8 @@ def corridor(poles_x, length=80.0, half_width=6.0):
 
 @pytest.mark.parametrize('poles, travel, found', [
     ([15.0], 8.0, True),                 # one pole: the shift along the corridor is settled
-    ([50.0], 8.0, True),                 # beyond the first of LANDMARK_REACHES: the farther reach finds it
-    ([15.0], 0.8, False),                # under LANDMARK_APART: patterns that move with the sensor agree there too
+    ([50.0], 8.0, True),                 # beyond the first of landmarks.reaches: the farther reach finds it
+    ([15.0], 0.8, False),                # under landmarks.apart: patterns that move with the sensor agree there too
     ([5.0, 15.0, 25.0], 8.0, False),     # poles every 10 m: shifts 10 m apart agree almost as well
 ])
 def test_the_landmark_search_along_a_corridor(registrar, poles, travel, found):
