@@ -75,11 +75,11 @@ class MultiHeadAttention(nn.Module):
         where not allowed. Equals attend_grouped on the same key sets; quadratic, so only for small layers."""
         qh, kh, vh = q.transpose(0, 1), k.transpose(0, 1), v.transpose(0, 1)
         if not need_map:
-            # the fused kernel with a boolean mask: measured 0.65 -> 0.45 ms on (4 heads, 210, 222) against the
-            # product, mask and softmax below
+            # the fused kernel with a boolean mask: 0.45 ms on (4 heads, 210, 222), the product, mask and softmax
+            # below 0.65 ms
             out = F.scaled_dot_product_attention(qh[None], kh[None], vh[None], attn_mask=allowed)[0]
             return out.transpose(0, 1).flatten(1), None
-        # scale, product and mask in one call (baddbmm adds the -inf bias): 0.65 -> 0.40 ms on the same sizes
+        # scale, product and mask in one call (baddbmm adds the -inf bias): 0.40 ms on the same sizes, 0.65 apart
         bias = torch.zeros(allowed.shape, dtype=q.dtype, device=q.device).masked_fill_(~allowed, float('-inf'))
         attn = torch.baddbmm(bias, qh, kh.transpose(1, 2), alpha=1.0 / math.sqrt(self.dh)).softmax(dim=-1)
         out = (attn @ vh).transpose(0, 1).flatten(1)

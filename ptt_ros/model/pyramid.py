@@ -99,8 +99,8 @@ def build_pyramid(points: np.ndarray, cfg: BackboneConfig, threads: int = 1) -> 
     """points: (N, 3) float, already on the first voxel grid. Returns a CPU Pyramid of torch tensors.
 
     threads > 1 computes the stages' neighbourhoods and kernel weights (independent once the grids are known) on
-    that many threads: pykdtree and torch release the interpreter lock. Measured here on simulated HDL-64E scans
-    (3.8k first-stage points), 2 threads: 25.5 -> 15 ms. The result does not depend on `threads`."""
+    that many threads: pykdtree and torch release the interpreter lock (simulated HDL-64E scans, 3.8k first-stage
+    points: 15 ms on 2 threads, 25.5 ms on one). The result does not depend on `threads`."""
     pts = [np.ascontiguousarray(points, dtype=np.float32)]
     cells = [None]
     for s in range(1, cfg.num_stages):

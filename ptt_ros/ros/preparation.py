@@ -2,9 +2,9 @@
 cores without sharing one interpreter lock.
 
 Why a process and not a thread: the network's forward pass is thousands of small torch calls, and small_gicp
-holds the interpreter lock while it works, so two Python threads mostly wait for each other. Measured here (2
-cores, 40 simulated HDL-64E scans at 10 Hz, prepare and register on two threads, no ROS): the network stage took
-70-91 ms a scan instead of 38-46 ms alone, and latency grew to 185-580 ms.
+holds the interpreter lock while it works, so two Python threads mostly wait for each other (2 cores, 40
+simulated HDL-64E scans at 10 Hz, prepare and register on two threads, no ROS: the network stage took 70-91 ms a
+scan against 38-46 ms alone, and latency 185-580 ms).
 
 The child is `python -m ptt_ros.ros.preparation READ_FD WRITE_FD` (a fresh interpreter, so it neither re-runs the
 caller's main module nor inherits its threads). It sends back only what registration needs (the superpoint tree,
@@ -113,8 +113,8 @@ class PreparationProcess:
 
 def _widen_pipe(fd):
     """Lets a pipe hold up to 1 MB (Linux; the largest size unprivileged processes may set by default): a scan's
-    1.4 MB of points then crosses in two writes instead of 22 hand-overs of 64 KB (measured: the hand-over before
-    the child's early reply fell from 3.7 to 2.1 ms a simulated HDL-64E scan)."""
+    1.4 MB of points then crosses in two writes, not 22 hand-overs of 64 KB (the hand-over before the child's early
+    reply: 2.1 ms a simulated HDL-64E scan, 3.7 ms with the default size)."""
     try:
         import fcntl
         fcntl.fcntl(fd, getattr(fcntl, 'F_SETPIPE_SZ', 1031), 1 << 20)
