@@ -102,13 +102,10 @@ def score(method, pairs):
     return out
 
 
-def real_rows(net, gicp_net, global_net, shared, labels_dir, per_band, headings, seed=7):
-    """{set name: {method: summary}} for every real sequence's validation part, per band, plus a global set (its
-    pairs under 10 m, the source moved by a random motion: yaw +-180 deg, tilt <= 5 deg, shift <= 10 m)."""
-    local = [PttMethod('ptt', net), PttMethod('ptt+gicp', gicp_net), GicpFromIdentity(),
-             Classical(FpfhRansac()), Classical(KissMatcher())]
-    global_methods = [PttMethod('ptt', global_net, headings), Classical(FpfhRansac()), Classical(KissMatcher())]
-    rows = {}
+def real_sets(shared, labels_dir, per_band, seed=7):
+    """Yields (set name, [(source, target, T_target_source)]) for every real sequence's validation part, per band,
+    then its global set: its pairs under 10 m with the source moved by a random motion (yaw +-180 deg, tilt <= 5
+    deg, shift <= 10 m)."""
     rng = np.random.default_rng(seed)
     for name, split in real_splits().items():
         folder = labelled(name, labels_dir, shared)
@@ -116,16 +113,26 @@ def real_rows(net, gicp_net, global_net, shared, labels_dir, per_band, headings,
         near = []
         for band, triples in band_pairs(folder, split.val, per_band).items():
             pairs = [(seq.scan(j), seq.scan(i), T) for i, j, T in triples]
-            rows[f'{name}_val_{band}'] = {m.name: score(m, pairs) for m in local}
-            print_rows({f'{name}_val_{band}': rows[f'{name}_val_{band}']}, header=False)
-            if band != 'd10+':
-                near += pairs
+            yield f'{name}_val_{band}', pairs
+            near += pairs if band != 'd10+' else []
         moved_pairs = []
         for src, tgt, T in near:
             M = random_motion(rng, 180.0, 5.0, 10.0)
             moved_pairs.append((moved(M, src), tgt, T @ np.linalg.inv(M)))
-        rows[f'{name}_val_global'] = {m.name: score(m, moved_pairs) for m in global_methods}
-        print_rows({f'{name}_val_global': rows[f'{name}_val_global']}, header=False)
+        yield f'{name}_val_global', moved_pairs
+
+
+def real_rows(net, gicp_net, global_net, shared, labels_dir, per_band, headings):
+    """{set name: {method: summary}} of real_sets(): the network alone and with GICP next to GICP from identity,
+    FPFH + RANSAC + ICP and KISS-Matcher; the global sets without GICP (the network at `headings` headings)."""
+    local = [PttMethod('ptt', net), PttMethod('ptt+gicp', gicp_net), GicpFromIdentity(),
+             Classical(FpfhRansac()), Classical(KissMatcher())]
+    global_methods = [PttMethod('ptt', global_net, headings), Classical(FpfhRansac()), Classical(KissMatcher())]
+    rows = {}
+    for name, pairs in real_sets(shared, labels_dir, per_band):
+        methods = global_methods if name.endswith('_global') else local
+        rows[name] = {m.name: score(m, pairs) for m in methods}
+        print_rows({name: rows[name]}, header=False)
     return rows
 
 
@@ -140,29 +147,19 @@ def print_rows(rows, header=True):
                   f"{f(r['RTE_m']):>7} {r['flagged']:>7} {r['wrong']:>5} {r['seconds_per_pair']:>6.2f}", flush=True)
 
 
-def ablation_rows(net, global_net, shared, labels_dir, per_band, headings, seed=7):
+def ablation_rows(net, global_net, shared, labels_dir, per_band, headings):
     """The network alone with each search heuristic taken away, on the same real validation pairs: its gain is the
     full pipeline's RR minus the variant's, its cost the difference in seconds a pair."""
     variants = {'all': net, 'no restarts': net.configured(restarts=False), 'one pass': net.configured(passes=1),
                 'no fine matcher': net.configured(fine_iterations=0),
                 'no landmarks': net.configured(landmark_min=10 ** 9)}
-    global_variants = {f'{headings} headings': (global_net, headings), f'{headings // 2} headings':
-                       (global_net, headings // 2), 'one heading': (global_net, 1)}
-    rows, rng = {}, np.random.default_rng(seed)
-    for name, split in real_splits().items():
-        folder = labelled(name, labels_dir, shared)
-        seq = KittiSequence(folder)
-        near = []
-        for band, triples in band_pairs(folder, split.val, per_band).items():
-            pairs = [(seq.scan(j), seq.scan(i), T) for i, j, T in triples]
-            rows[f'{name}_val_{band}'] = {v: score(PttMethod(v, r), pairs) for v, r in variants.items()}
-            print_rows({f'{name}_val_{band}': rows[f'{name}_val_{band}']}, header=False)
-            near += pairs if band != 'd10+' else []
-        moved_pairs = []
-        for src, tgt, T in near:
-            M = random_motion(rng, 180.0, 5.0, 10.0)
-            moved_pairs.append((moved(M, src), tgt, T @ np.linalg.inv(M)))
-        rows[f'{name}_val_global'] = {v: score(PttMethod(v, r, h), moved_pairs) for v, (r, h) in
-                                      global_variants.items()}
-        print_rows({f'{name}_val_global': rows[f'{name}_val_global']}, header=False)
+    global_variants = {f'{headings} headings': headings, f'{headings // 2} headings': headings // 2,
+                       'one heading': 1}
+    rows = {}
+    for name, pairs in real_sets(shared, labels_dir, per_band):
+        if name.endswith('_global'):
+            rows[name] = {v: score(PttMethod(v, global_net, h), pairs) for v, h in global_variants.items()}
+        else:
+            rows[name] = {v: score(PttMethod(v, r), pairs) for v, r in variants.items()}
+        print_rows({name: rows[name]}, header=False)
     return rows
