@@ -17,8 +17,8 @@ from ptt_ros.data.kitti import KittiSequence
 from ptt_ros.data.labelled_pairs import read_pairs
 from ptt_ros.data.splits import real_splits
 from ptt_ros.evaluation.global_methods import FpfhRansac, KissMatcher
+from ptt_ros.evaluation.methods import GicpMethod
 from ptt_ros.evaluation.pairwise import pair_errors, summarize_pairs
-from ptt_ros.registrar.refine import align, gicp_cloud
 from ptt_ros.training.data import moved, random_motion
 
 BANDS = {'d0-5': (0.0, 5.0), 'd5-10': (5.0, 10.0), 'd10+': (10.0, float('inf'))}
@@ -63,14 +63,18 @@ class PttMethod:
 
 
 class GicpFromIdentity:
-    """The GICP baseline of `ptt eval` (0.5 m grid, 20 neighbours, 2 m correspondences), started at identity."""
+    """The GICP baseline of `ptt eval` (evaluation.methods.GicpMethod), started at identity."""
 
     name = 'gicp'
 
+    def __init__(self):
+        self.method = GicpMethod()
+
     def register(self, source, target):
-        T, _, converged = align(gicp_cloud(source, 0.5, 2, neighbors=20), gicp_cloud(target, 0.5, 2, neighbors=20),
-                                np.eye(4), 2, distances=(2.0,), max_iterations=50)
-        return T, converged
+        self.method.reset()                # the motion guess starts at identity
+        self.method.step(target)
+        step = self.method.step(source)    # source into the target, the previous frame
+        return step.relative, not step.flagged
 
 
 class Classical:

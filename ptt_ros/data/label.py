@@ -109,16 +109,12 @@ def kiss_icp_poses(scans, velodyne, config, progress=True):
     """Run KISS-ICP over `scans` (a ScanInput), writing each scan to `velodyne/%06d.bin` on the way.
 
     Returns (poses (M, 4, 4) float64 LiDAR frame, first identity; stamps (M,) int64 ns)."""
-    from kiss_icp.config import load_config
     from kiss_icp.kiss_icp import KissICP
     from tqdm import tqdm
 
     from ptt_ros.data.kitti import write_scan
-    kiss = load_config(None)
-    kiss.data.deskew = False
-    kiss.data.max_range, kiss.data.min_range = config.max_range, 0.0
-    kiss.mapping.voxel_size = config.max_range / 100.0
-    odometry = KissICP(kiss)
+    from ptt_ros.evaluation.methods import kiss_icp_config
+    odometry = KissICP(kiss_icp_config(config.max_range))
     velodyne.mkdir(parents=True)
     poses, stamps = [], []
     for stamp, points in tqdm(scans.frames(), total=scans.count, desc='label: odometry', unit='scan',

@@ -64,17 +64,24 @@ class GicpMethod:
         return Step(self._motion.copy(), not converged, (time.perf_counter() - start) * 1e3)
 
 
+def kiss_icp_config(max_range=100.0, min_range=0.0):
+    """KISS-ICP's default config without deskewing, cropped to [min_range, max_range] m, voxel max_range / 100
+    (KISS-ICP's own rule)."""
+    from kiss_icp.config import load_config
+    config = load_config(None)
+    config.data.deskew = False
+    config.data.max_range, config.data.min_range = max_range, min_range
+    config.mapping.voxel_size = max_range / 100.0
+    return config
+
+
 class KissIcpMethod:
     """The KISS-ICP odometry pipeline (`KissICP.register_frame`) on the evaluated frames."""
 
     name = 'kiss-icp'
 
     def __init__(self, max_range=100.0, min_range=0.0):
-        from kiss_icp.config import load_config
-        self.config = load_config(None)
-        self.config.data.deskew = False
-        self.config.data.max_range, self.config.data.min_range = max_range, min_range
-        self.config.mapping.voxel_size = max_range / 100.0  # KISS-ICP's own default rule
+        self.config = kiss_icp_config(max_range, min_range)
         self.reset()
 
     def reset(self):
