@@ -106,24 +106,26 @@ def score(method, pairs):
     return out
 
 
-def real_sets(shared, labels_dir, per_band, seed=7):
-    """Yields (set name, [(source, target, T_target_source)]) for every real sequence's validation part, per band,
-    then its global set: its pairs under 10 m with the source moved by a random motion (yaw +-180 deg, tilt <= 5
-    deg, shift <= 10 m)."""
+def real_sets(shared, labels_dir, per_band, seed=7, part='val'):
+    """Yields (set name, [(source, target, T_target_source)]) for every real sequence's validation part (or another
+    `part` of config/splits.yaml `real:`), per band, then its global set: its pairs under 10 m with the source moved
+    by a random motion (yaw +-180 deg, tilt <= 5 deg, shift <= 10 m)."""
     rng = np.random.default_rng(seed)
     for name, split in real_splits().items():
         folder = labelled(name, labels_dir, shared)
         seq = KittiSequence(folder)
         near = []
-        for band, triples in band_pairs(folder, split.val, per_band).items():
+        for band, triples in band_pairs(folder, getattr(split, part), per_band).items():
             pairs = [(seq.scan(j), seq.scan(i), T) for i, j, T in triples]
-            yield f'{name}_val_{band}', pairs
+            if not pairs:
+                continue
+            yield f'{name}_{part}_{band}', pairs
             near += pairs if band != 'd10+' else []
         moved_pairs = []
         for src, tgt, T in near:
             M = random_motion(rng, 180.0, 5.0, 10.0)
             moved_pairs.append((moved(M, src), tgt, T @ np.linalg.inv(M)))
-        yield f'{name}_val_global', moved_pairs
+        yield f'{name}_{part}_global', moved_pairs
 
 
 def real_rows(net, gicp_net, global_net, shared, labels_dir, per_band, headings):

@@ -120,8 +120,9 @@ register_node:
       # a source landmark agrees within this (m) of a target landmark
       tolerance: 0.5
     gates:
-      # share of above-ground structure that must align
-      min_confidence: 0.25
+      # confidence a pose needs to succeed; 0: the threshold chosen with the weights' calibration (without
+      # one: 0.25 of structure alignment)
+      min_confidence: 0.0
       # share of overlap-weighted decoder correspondences that must agree (0: not gated)
       min_inlier_ratio: 0.0
       # share of source points GICP must pair

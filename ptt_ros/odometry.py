@@ -12,6 +12,7 @@ import numpy as np
 
 from ptt_ros.geometry import motion_size, scale_motion, shift_along_from
 from ptt_ros.registrar.scan import PreparedScan
+from ptt_ros.uncertainty import chain_covariance, step_covariance
 
 
 @dataclass
@@ -33,6 +34,8 @@ class OdometryStep:
     stamp: float
     key_current: np.ndarray = None
     held: bool = False   # a degenerate step: the translation along the weak direction is the constant-velocity guess
+    pose_covariance: np.ndarray = None   # (6, 6) of `pose`, world frame (uncertainty.py): the keyframe's, grown by
+    #                                      this step's, which widens as the confidence falls
 
 
 KEYFRAME_DISTANCE = 1.0              # m
@@ -70,6 +73,7 @@ class ScanOdometry:
         self._last_motion = np.eye(4)  # previous scan <- last scan
         self._last_dt = None
         self._observed = False         # a step since the reset registered to a target that was not degenerate
+        self._keyframe_covariance = np.zeros((6, 6))   # of the keyframe's pose, world frame
         self._version += 1
 
     def _predict(self, stamp):
@@ -101,7 +105,8 @@ class ScanOdometry:
         if self._keyframe is None:
             self._keyframe, self._keyframe_pose, self._pose, self._stamp = scan, np.eye(4), np.eye(4), stamp
             self._version += 1
-            return OdometryStep(np.eye(4), np.eye(4), None, fallback=False, keyframe=True, stamp=stamp)
+            return OdometryStep(np.eye(4), np.eye(4), None, fallback=False, keyframe=True, stamp=stamp,
+                                pose_covariance=np.zeros((6, 6)))
 
         predicted = self._predict(stamp)
         initial = np.linalg.inv(self._keyframe_pose) @ predicted  # keyframe <- current
@@ -133,9 +138,13 @@ class ScanOdometry:
             self._last_dt = None
         self._last_motion, self._pose, self._stamp = relative, pose, stamp
 
+        # the weak direction is the keyframe's (the target's); the step's covariance is in the scan's frame
+        weak = key_current[:3, :3].T @ result.weak_direction if result.degenerate else None
+        covariance = chain_covariance(self._keyframe_covariance, self._keyframe_pose, pose,
+                                      step_covariance(result.confidence, fallback, weak))
         distance, angle = motion_size(key_current)
         keyframe = fallback or distance >= self.keyframe_distance or angle >= self.keyframe_angle
         if keyframe:
-            self._keyframe, self._keyframe_pose = scan, pose
+            self._keyframe, self._keyframe_pose, self._keyframe_covariance = scan, pose, covariance
         return OdometryStep(pose.copy(), relative, result, fallback=fallback, keyframe=keyframe, stamp=stamp,
-                            key_current=key_current, held=held)
+                            key_current=key_current, held=held, pose_covariance=covariance)

@@ -226,3 +226,22 @@ def test_eval_config_file_reaches_the_ptt_methods(sim_bag, tmp_path, capsys):
     assert main(['eval', str(bag), '--method', 'ptt', '--config', str(path), '--out', str(tmp_path / 'e')]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith('ptt eval: error: search.passes') and '\n' not in err
+
+
+def test_eval_negatives_scores_scans_far_apart_and_needs_them(tmp_path, capsys):
+    """--negatives N registers N pairs of evaluated scans more than 100 m apart; ptt rejects them, the table shows
+    the counts; a drive without such scans is a one-line error."""
+    from ptt_ros.data.sim.simulator import simulate_sequence
+    folder = simulate_sequence(tmp_path / 'seq', sensor='vlp16', frames=150, seed=4)
+    metrics, out = _eval(tmp_path, folder, '--method', 'ptt,kiss-icp', '--pairs', '30', '--negatives', '4')
+    for name in ('ptt', 'kiss-icp'):
+        assert metrics['methods'][name]['negatives'] == 4
+    assert metrics['methods']['ptt']['negatives_rejected'] == 4
+    assert metrics['methods']['kiss-icp']['negatives_rejected'] == 0      # it never flags a step
+    assert '| negatives rejected | 4 | 0 |' in (out / 'report.md').read_text()
+    short = simulate_sequence(tmp_path / 'short_seq', sensor='vlp16', frames=8, seed=4)
+    capsys.readouterr()
+    assert main(['eval', str(short), '--method', 'gicp', '--negatives', '3', '--quiet',
+                 '--out', str(tmp_path / 'e')]) == 2
+    err = capsys.readouterr().err.strip()
+    assert 'no two evaluated scans lie more than 100 m apart' in err and '\n' not in err

@@ -6,9 +6,9 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 
 from ptt_ros.ros.diagnostics import GapCounter, NodeStats, diagnostic_status
-from ptt_ros.ros.messages import covariance
 from ptt_ros.ros.pairing import PairMatcher
 from ptt_ros.ros.worker import DropOldestQueue
+from ptt_ros.uncertainty import chain_covariance, step_covariance
 
 
 def test_pairs_take_the_nearest_stamp_within_tolerance_and_count_the_rest():
@@ -75,20 +75,38 @@ def test_diagnostics_warn_when_drops_grow_and_report_every_counter():
 
 
 def test_covariance_grows_as_confidence_falls():
-    sure, unsure = np.reshape(covariance(1.0, False), (6, 6)), np.reshape(covariance(0.2, False), (6, 6))
+    sure, unsure = step_covariance(1.0, False), step_covariance(0.2, False)
     assert np.all(np.diag(unsure) > np.diag(sure)) and np.count_nonzero(sure - np.diag(np.diag(sure))) == 0
-    np.testing.assert_allclose(covariance(0.9, True), covariance(0.0, False))
+    np.testing.assert_allclose(step_covariance(0.9, True), step_covariance(0.0, False))
     assert np.sqrt(sure[0, 0]) == pytest.approx(0.01)
 
 
 def test_covariance_opens_along_the_weak_direction_of_a_degenerate_step():
     u = np.array([0.6, 0.8, 0.0])
-    cov = np.reshape(covariance(1.0, False, weak=u), (6, 6))
+    cov = step_covariance(1.0, False, weak=u)
     assert u @ cov[:3, :3] @ u == pytest.approx(0.01 ** 2 + 2.0 ** 2)
     across = np.array([-0.8, 0.6, 0.0])
     assert across @ cov[:3, :3] @ across == pytest.approx(0.01 ** 2)
-    np.testing.assert_allclose(cov[3:, 3:], np.reshape(covariance(1.0, False), (6, 6))[3:, 3:])
+    np.testing.assert_allclose(cov[3:, 3:], step_covariance(1.0, False)[3:, 3:])
     np.testing.assert_allclose(cov, cov.T)
+
+
+def test_the_pose_covariance_accumulates_and_a_rotation_error_swings_a_far_pose():
+    """Chaining steps adds their covariances in the world frame; the base's heading error moves a pose 10 m ahead
+    sideways by 10 m times the angle."""
+    step = step_covariance(1.0, False)
+    base = np.zeros((6, 6))
+    turn = np.eye(4)
+    turn[:3, :3] = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]          # the scan faces +y
+    once = chain_covariance(base, np.eye(4), turn, step_covariance(0.0, False, weak=[1, 0, 0]))
+    assert once[1, 1] == pytest.approx(0.5 ** 2 + 2.0 ** 2) and once[0, 0] == pytest.approx(0.5 ** 2)
+    ahead = np.eye(4)
+    ahead[0, 3] = 10.0
+    base = np.diag([0.0, 0.0, 0.0, 0.0, 0.0, 0.01 ** 2])        # 0.01 rad of heading error
+    grown = chain_covariance(base, np.eye(4), ahead, step)
+    assert grown[1, 1] == pytest.approx((10 * 0.01) ** 2 + step[1, 1])
+    assert grown[0, 0] == pytest.approx(step[0, 0]) and grown[5, 5] == pytest.approx(0.01 ** 2 + step[5, 5])
+    assert np.all(np.linalg.eigvalsh(grown) > 0)
 
 
 def test_failures_are_counted_per_reason():

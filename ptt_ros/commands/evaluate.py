@@ -31,6 +31,9 @@ def add_arguments(parser):
     parser.add_argument('--ptt-restarts', action='store_true', default=None,
                         help='PTT: when a pose aligns little, restart the network from the search.restart_offsets '
                              'around the identity (for pairs farther apart than one start reaches)')
+    parser.add_argument('--negatives', type=int, default=0, metavar='N',
+                        help='also register N pairs of evaluated scans more than 100 m apart (they share nothing) '
+                             'and report how many each method rejects')
     parser.add_argument('--out', required=True, metavar='DIR', help='output folder')
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
 
@@ -38,7 +41,8 @@ def add_arguments(parser):
 def evaluate(args, methods=None):
     """Run the evaluation described by parsed `args`; returns (metrics dict, output folder)."""
     from ptt_ros.errors import UserError
-    from ptt_ros.evaluation.methods import DESCRIPTIONS, parse_methods
+    from ptt_ros.evaluation.methods import DESCRIPTIONS, make_method, parse_methods
+    from ptt_ros.evaluation.negatives import run_negatives
     from ptt_ros.evaluation.pairs import parse_pairs
     from ptt_ros.evaluation.pairwise import Thresholds
     from ptt_ros.evaluation.report import check_output_dir, staged_output_dir, write_outputs
@@ -57,14 +61,22 @@ def evaluate(args, methods=None):
     if getattr(args, 'config', None):
         from ptt_ros.registrar.config import RegistrarConfig
         config = RegistrarConfig.from_yaml(args.config)
+    negatives = getattr(args, 'negatives', 0) or 0
+    if negatives < 0:
+        raise UserError('--negatives must be 0 or more')
     source = open_source(args.input, args.topic, args.gt_topic, args.gt_poses, args.gt_calib)
     try:
-        evaluation = run_methods(source, names, spec, progress=not args.quiet, methods=methods,
-                                 weights=args.weights, device=args.device, restarts=args.ptt_restarts,
-                                 config=config)
+        methods = methods if methods is not None else [
+            make_method(n, weights=args.weights, device=args.device, restarts=args.ptt_restarts, config=config)
+            for n in names]
+        evaluation = run_methods(source, names, spec, progress=not args.quiet, methods=methods)
+        rejected = run_negatives(source, evaluation, methods, negatives, progress=not args.quiet) if negatives \
+            else {}
     finally:
         source.close()
     scores = score(evaluation, thresholds)
+    for name, (pairs, count) in rejected.items():
+        scores.methods[name].update(negatives=pairs, negatives_rejected=count)
     info = {'input': source.description, 'pairs': spec.text, 'pairs_description': spec.describe(),
             'thresholds': {'rre_max_deg': thresholds.rre_max_deg, 'rte_max_m': thresholds.rte_max_m}}
     with staged_output_dir(out) as staging:

@@ -30,7 +30,10 @@ TABLE_ROWS = (
     ('failures_flagged', 'failures flagged', '{:d}'),
     ('accepted_right', 'accepted, right', '{:d}'),
     ('accepted_wrong', 'accepted, wrong', '{:d}'),
+    ('negatives', 'negative pairs (--negatives)', '{:d}'),
+    ('negatives_rejected', 'negatives rejected', '{:d}'),
 )
+OPTIONAL_ROWS = ('negatives', 'negatives_rejected')   # shown only when some method has them
 
 
 def check_output_dir(path):
@@ -73,6 +76,8 @@ def format_table(methods):
     names = list(methods)
     lines = ['| metric | ' + ' | '.join(names) + ' |', '|---|' + '---:|' * len(names)]
     for key, label, fmt in TABLE_ROWS:
+        if key in OPTIONAL_ROWS and all(methods[n].get(key) is None for n in names):
+            continue
         lines.append(f'| {label} | ' + ' | '.join(_cell(methods[n].get(key), fmt) for n in names) + ' |')
     return '\n'.join(lines)
 

@@ -104,7 +104,9 @@ class LandmarkConfig:
 
 @dataclass(frozen=True)
 class GatesConfig:
-    min_confidence: float = setting(0.25, 'share of above-ground structure that must align', minimum=0.0)
+    min_confidence: float = setting(0.0, "confidence a pose needs to succeed; 0: the threshold chosen with the "
+                                         "weights' calibration (without one: 0.25 of structure alignment)",
+                                    minimum=0.0)
     min_inlier_ratio: float = setting(0.0, 'share of overlap-weighted decoder correspondences that must agree '
                                            '(0: not gated)', minimum=0.0)
     min_gicp_inlier_ratio: float = setting(0.3, 'share of source points GICP must pair', minimum=0.0)

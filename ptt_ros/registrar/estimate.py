@@ -23,6 +23,7 @@ class Estimate:
     inliers: int
     timings: dict
     fine: bool = False        # the fine matcher's correction was kept
+    rivals: list = None       # every hypothesis of the pass as (T (4, 4), its structure alignment)
 
 
 def decoder_transform(out: dict, cfg: ScoringConfig):
@@ -45,8 +46,10 @@ def estimate(model, source, target, initial, score, cfg: ScoringConfig) -> Estim
     t1 = time.perf_counter()
     timings['network'] = (t1 - t0) * 1e3
     confidence, hypothesis = score(source, target, T_net), 'decoder'
+    rivals = [(T_net, confidence)]
     if initial is not None:
         prior = score(source, target, np.asarray(initial, dtype=np.float64))
+        rivals.append((np.asarray(initial, dtype=np.float64), prior))
         if prior > confidence:
             T_net, confidence, hypothesis = np.asarray(initial, dtype=np.float64), prior, 'prior'
     if initial is None or confidence < cfg.features_below:
@@ -54,6 +57,7 @@ def estimate(model, source, target, initial, score, cfg: ScoringConfig) -> Estim
         T_feat = feature_hypothesis(out, model.feat_proj.detach().cpu().numpy(), model.cfg.m)
         if T_feat is not None:
             other = score(source, target, T_feat)
+            rivals.append((T_feat, other))
             if other > confidence:
                 T_net, confidence, hypothesis = T_feat, other, 'features'
     radius = cfg.inlier_radius or model.cfg.m
@@ -62,4 +66,5 @@ def estimate(model, source, target, initial, score, cfg: ScoringConfig) -> Estim
     inlier = (apply_transform(T_t, src) - dst).norm(dim=1) < radius
     inlier_ratio = float((w * inlier).sum() / w.sum().clamp(min=1e-6))
     timings['hypotheses'] = (time.perf_counter() - t1) * 1e3
-    return Estimate(out, T_net, confidence, hypothesis, inlier_ratio, int(inlier.sum()), timings)
+    return Estimate(out, T_net, confidence, hypothesis, inlier_ratio, int(inlier.sum()), timings,
+                    rivals=rivals)

@@ -13,7 +13,8 @@ from ptt_ros.errors import UserError
 from ptt_ros.geometry import shift_along_from, transform_points, within
 from ptt_ros.model import prepare_scan
 from ptt_ros.model.device import resolve_device
-from ptt_ros.registrar import refine, search
+from ptt_ros.registrar import evidence, refine, search
+from ptt_ros.registrar.calibration import Uncalibrated, calibration_path, load_calibrations
 from ptt_ros.registrar.config import RegistrarConfig
 from ptt_ros.registrar.estimate import estimate
 from ptt_ros.registrar.fine import fine_correction
@@ -31,9 +32,12 @@ class Registrar:
     Registrar(model, config, **options): options are settings by from_pretrained's names (refine='none',
     passes=8, ...) or as 'section.field', applied on top of `config`."""
 
-    def __init__(self, model, config: RegistrarConfig = None, **options):
+    def __init__(self, model, config: RegistrarConfig = None, calibrations: dict = None, **options):
         config = (config or RegistrarConfig()).with_values(_expand(options))
         self.config = config
+        # {refine method: Calibration} (registrar/calibration.py); the one for this refinement makes the confidence
+        self.calibrations = calibrations or {}
+        self.calibration = self.calibrations.get(config.refine.method) or Uncalibrated()
         self.device = resolve_device(config.network.device)
         self.model = model.to(self.device).eval()
         has_fine = getattr(self.model, 'fine', None) is not None
@@ -44,13 +48,15 @@ class Registrar:
             raise UserError(f'fine_iterations {iterations}: needs 0, or weights with a fine matcher')
         self.fine_iterations = iterations
         self.score = Scorer(config.scoring.align_radius or 2 * self.model.cfg.backbone.first_voxel)
+        self.overlap_radius = 2 * self.model.cfg.backbone.first_voxel   # a point overlaps within this (m)
 
     @classmethod
     def from_config(cls, config: RegistrarConfig = None, **options) -> 'Registrar':
         """A Registrar with the weights that config.network.weights names ('' : the shipped default)."""
-        from ptt_ros.weights import load_weights
+        from ptt_ros.weights import default_weights_path, load_weights
         config = (config or RegistrarConfig()).with_values(_expand(options))
-        return cls(load_weights(config.network.weights or None, device='cpu'), config)
+        weights = config.network.weights or default_weights_path()
+        return cls(load_weights(weights, device='cpu'), config, load_calibrations(calibration_path(weights)))
 
     @classmethod
     def from_pretrained(cls, weights=None, **options) -> 'Registrar':
@@ -62,7 +68,7 @@ class Registrar:
 
     def configured(self, **options) -> 'Registrar':
         """A Registrar on the same model with some settings changed."""
-        return Registrar(self.model, self.config, **options)
+        return Registrar(self.model, self.config, self.calibrations, **options)
 
     # ---- preparation ------------------------------------------------------------------------------------
     def preprocess(self, points) -> np.ndarray:
@@ -215,19 +221,26 @@ class Registrar:
             if landmarks:
                 est.transform, est.confidence, degenerate = shifted, self.score(source, target, shifted), False
         timings['observability'] = (time.perf_counter() - t0) * 1e3
-        T, confidence, inliers, gicp_ratio, reused = est.transform, est.confidence, est.inliers, None, False
+        T, alignment, inliers, gicp_ratio, reused = est.transform, est.confidence, est.inliers, None, False
         if self.config.refine.method == 'gicp':
             T, gicp_ratio, reused = self._refine(source, target, est, refined_initial, weak if landmarks else None)
             inliers = int(round(gicp_ratio * len(source.points)))
-            confidence = self.score(source, target, T)      # the final pose is what the gates judge
-        rejection, reason = judge(self.config.gates, confidence, est.inlier_ratio, gicp_ratio,
-                                  degenerate and not prior, observability, weak)
+            alignment = self.score(source, target, T)      # the final pose is what the gates judge
         out = est.out
-        ov_x, ov_y = out['src_overlap'].sigmoid(), out['tgt_overlap'].sigmoid()
+        ov_x = out['src_overlap'].sigmoid()[source.scan.dense_of_first].cpu().numpy()
+        t1 = time.perf_counter()
+        found = evidence.gather(alignment, evidence.pose_overlap(source.scan.first_points.cpu().numpy(),
+                                                                 target.first_tree(), T, self.overlap_radius),
+                                ov_x, est.inlier_ratio, evidence.margin(T, alignment, est.rivals or []), gicp_ratio,
+                                T, est.transform)
+        confidence = self.calibration.probability(found)
+        rejection, reason = judge(self.config.gates, confidence, self.calibration.threshold, est.inlier_ratio,
+                                  gicp_ratio, degenerate and not prior, observability, weak)
+        timings['evidence'] = (time.perf_counter() - t1) * 1e3
         return RegistrationResult(
-            transform=T, success=not rejection, confidence=confidence, inliers=inliers,
-            overlap_source=ov_x[source.scan.dense_of_first].cpu().numpy(),
-            overlap_target=ov_y[target.scan.dense_of_first].cpu().numpy(),
+            transform=T, success=not rejection, confidence=confidence, inliers=inliers, alignment=alignment,
+            evidence=found, overlap_source=ov_x,
+            overlap_target=out['tgt_overlap'].sigmoid()[target.scan.dense_of_first].cpu().numpy(),
             points_source=source.scan.first_points.cpu().numpy(), points_target=target.scan.first_points.cpu().numpy(),
             network_transform=est.transform, hypothesis=est.hypothesis, refined=gicp_ratio is not None,
             reused_refinement=reused, fine=est.fine, reason=reason, rejection=rejection, timings_ms=timings,

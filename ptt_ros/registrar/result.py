@@ -12,8 +12,9 @@ class RegistrationResult:
 
     overlap_source / overlap_target: overlap score (0..1) of each first-stage point (`points_source`,
     `points_target`: the clouds on the first backbone grid), from the superpoint that holds it.
-    confidence: 0..1, the share of the source's above-ground structure that lands on target structure under the
-    returned pose. inliers: decoder correspondences within the inlier radius of the chosen hypothesis (GICP inliers
+    confidence: 0..1, the calibrated probability that the pose is right (RRE < 5 deg, RTE < 2 m) from the
+    `evidence` (registrar/evidence.py; registrar/calibration.py); without a calibration it is the `alignment`.
+    alignment: the share of the source's above-ground structure that lands on target structure under the pose. inliers: decoder correspondences within the inlier radius of the chosen hypothesis (GICP inliers
     after refinement). hypothesis: 'decoder' (the paper's weighted Procrustes), 'features' (RANSAC on mutual
     feature matches) or 'prior' (the caller's initial guess), whichever aligns the most structure.
     network_transform: the chosen hypothesis before refinement (after the fine matcher, when it ran).
@@ -38,6 +39,8 @@ class RegistrationResult:
     reason: str = ''                  # why the gates rejected it, one line ('' when accepted)
     rejection: str = ''               # the same as one word of gates.REJECTIONS, for counters
     timings_ms: dict = field(default_factory=dict)
+    alignment: float = 0.0
+    evidence: dict = field(default_factory=dict)   # {evidence.FEATURES name: value}
     observability: float = None       # the target's horizontal_observability (registrar/landmarks.py)
     weak_direction: np.ndarray = None  # (3,) its direction, target frame: a shift along it moves surfaces least
     degenerate: bool = False          # observability under gates.min_observability: the shift along

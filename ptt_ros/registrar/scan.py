@@ -23,6 +23,7 @@ class PreparedScan:
     _observability: tuple = None  # horizontal_observability of the structure
     _dense_structure: tuple = None  # (above-ground preprocessed points, their KDTree)
     _landmarks: dict = field(default_factory=dict)   # reach -> (landmarks along the weak direction, KDTree)
+    _first_tree: object = None    # KDTree of the first-stage points
 
     def first_stage(self, model) -> tuple:
         """(FirstStage, first-stage backbone features) for the fine matcher; rebuilt from the first-stage points when
@@ -41,6 +42,12 @@ class PreparedScan:
             pts = structure_points(self.scan.first_points.cpu().numpy())
             self._structure = (pts, KDTree(pts) if len(pts) else None)
         return self._structure
+
+    def first_tree(self) -> KDTree:
+        """KDTree of the first-stage points (N_0, 3): where the other scan's points find their overlap."""
+        if self._first_tree is None:
+            self._first_tree = KDTree(np.ascontiguousarray(self.scan.first_points.cpu().numpy()))
+        return self._first_tree
 
     def observability(self):
         """(observability, weak direction (3,)) of this scan's above-ground structure (horizontal_observability)."""

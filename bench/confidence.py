@@ -1,0 +1,251 @@
+"""Does the success flag hold on real data? The calibrated confidence (ptt_ros/registrar/calibration.py), its
+negatives and the overlap scores, on the real recordings' parts of config/splits.yaml `real:`.
+
+Three steps, each reading what the one before wrote under --work (runs/confidence):
+- collect: every pair of every set through the network alone ('ptt') and with GICP ('ptt+gicp'), their evidence,
+  errors against the `ptt label` reference and the overlap scores' AUC; FPFH + RANSAC + ICP and KISS-Matcher on
+  the same validation pairs. Sets per sequence and part: the distance bands 0-5, 5-10 and >= 10 m, the global set
+  (pairs under 10 m, the source moved by yaw +-180 deg, tilt <= 5 deg, shift <= 10 m; 24 headings) and negatives:
+  scans of two different recordings, which share nothing. Resumes set by set.
+- fit (--fit FILE): the calibration of each method on the *training* parts (scans the shipped weights never saw,
+  and which the figures below do not use), threshold chosen there: wrong poses accepted on at most 1 % of pairs.
+- report: the validation parts under that calibration: accepted right / wrong, negatives rejected, the reliability
+  table (confidence decile against the share of right poses; PNG), ROC AUC of the confidence and of the
+  baselines' own scores (FPFH fitness, KISS-Matcher inliers), overlap precision / recall / AUC, and the evidence's
+  share of a registration's time.
+
+    .venv/bin/python bench/confidence.py --fit weights/ptt_cpu.calibration.json --json bench/results/confidence.json
+"""
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ptt_ros import Registrar
+from ptt_ros.data.kitti import KittiSequence
+from ptt_ros.data.splits import real_splits
+from ptt_ros.evaluation.confidence import accept_counts, overlap_scores, reliability, roc_auc, true_overlap
+from ptt_ros.evaluation.global_methods import FpfhRansac, KissMatcher
+from ptt_ros.evaluation.pairwise import pair_errors
+from ptt_ros.paths import shared_data_dir
+from ptt_ros.registrar.calibration import calibration_path, choose_threshold, fit, save_calibrations
+from ptt_ros.weights import default_weights_path
+from real_sets import labelled, real_sets
+
+METHODS = {'ptt': 'none', 'ptt+gicp': 'gicp'}   # our methods -> the refinement their calibration belongs to
+
+
+def negative_pairs(shared, labels_dir, part, count, seed):
+    """`count` pairs of scans from two different recordings' `part`: (source, target, None)."""
+    rng = np.random.default_rng(seed)
+    seqs = {name: (KittiSequence(labelled(name, labels_dir, shared)), getattr(split, part))
+            for name, split in real_splits().items()}
+    names = sorted(seqs)
+    pairs = []
+    for _ in range(count):
+        a, b = rng.choice(len(names), 2, replace=False)
+        (sa, (fa, la)), (sb, (fb, lb)) = seqs[names[a]], seqs[names[b]]
+        pairs.append((sa.scan(int(rng.integers(fa, la + 1))), sb.scan(int(rng.integers(fb, lb + 1))), None))
+    return pairs
+
+
+def ptt_row(registrar, src, tgt, T_ref, headings):
+    result = registrar.register(src, tgt, headings=headings)
+    row = dict(success=bool(result.success), rejection=result.rejection, confidence=result.confidence,
+               evidence=result.evidence, ms=result.timings_ms['total'],
+               evidence_ms=result.timings_ms.get('evidence', 0.0))
+    if T_ref is not None:
+        radius = registrar.overlap_radius
+        truth = np.concatenate([true_overlap(result.points_source, result.points_target, T_ref, radius),
+                                true_overlap(result.points_target, result.points_source, np.linalg.inv(T_ref),
+                                             radius)])
+        row['overlap'] = overlap_scores(np.concatenate([result.overlap_source, result.overlap_target]), truth)
+    return result.transform, row
+
+
+def baseline_row(method, src, tgt):
+    result = method.register(src, tgt)
+    return result.transform, dict(success=bool(result.success), score=result.score, ms=result.ms)
+
+
+def collect_set(name, pairs, methods, out):
+    """Every pair through every method: rows appended to the JSON-lines file `out`."""
+    negative = name.endswith('_negatives')
+    with open(out, 'a') as f:
+        for method, run in methods.items():
+            est, rows = [], []
+            for src, tgt, T in pairs:
+                transform, row = run(src, tgt, T)
+                est.append(transform)
+                rows.append(row)
+            if negative:
+                right = np.zeros(len(rows), dtype=bool)
+                rre = rte = np.full(len(rows), np.nan)
+            else:
+                rre, rte, right = pair_errors(np.array(est), np.array([T for _, _, T in pairs]))
+            for k, row in enumerate(rows):
+                row.update(set=name, method=method, pair=k, right=bool(right[k]), rre=float(rre[k]),
+                           rte=float(rte[k]))
+                f.write(json.dumps(row) + '\n')
+            print(f'{name:<32} {method:<13} pairs {len(rows):>4}  right {int(right.sum()):>4}  accepted '
+                  f'{sum(r["success"] for r in rows):>4}  ms/pair {np.mean([r["ms"] for r in rows]):.0f}',
+                  flush=True)
+
+
+def collect(args, part, shared):
+    out = Path(args.work) / f'{part}.jsonl'
+    done = {json.loads(line)['set'] for line in out.read_text().splitlines()} if out.exists() else set()
+    weights = args.weights
+    net = Registrar.from_pretrained(weights, refine='none')
+    gicp = Registrar.from_pretrained(weights, refine='gicp')
+    global_net, global_gicp = net.configured(restarts=False), gicp.configured(restarts=False)
+    baselines = {}
+    if part == 'val':
+        fpfh, kiss = FpfhRansac(), KissMatcher()
+        baselines = {'fpfh': lambda s, t, T: baseline_row(fpfh, s, t), 'kiss-matcher': lambda s, t, T:
+                     baseline_row(kiss, s, t)}
+    sets = list(real_sets(shared, args.labels, args.per_band, part=part))
+    sets.append((f'real_{part}_negatives', negative_pairs(shared, args.labels, part, args.negatives if part == 'val'
+                                                          else args.negatives // 2, seed=11)))
+    for name, pairs in sets:
+        if name in done:
+            continue
+        glob = name.endswith('_global')
+        methods = {'ptt': lambda s, t, T, r=global_net if glob else net: ptt_row(r, s, t, T, args.headings * glob),
+                   'ptt+gicp': lambda s, t, T, r=global_gicp if glob else gicp: ptt_row(r, s, t, T,
+                                                                                        args.headings * glob)}
+        collect_set(name, pairs, {**methods, **baselines}, out)
+
+
+def read_rows(work, part):
+    path = Path(work) / f'{part}.jsonl'
+    return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
+
+
+def fit_calibrations(rows, out):
+    calibrations = {}
+    for method, refine in METHODS.items():
+        mine = [r for r in rows if r['method'] == method]
+        right = np.array([r['right'] for r in mine])
+        cal = fit([r['evidence'] for r in mine], right)
+        cal.threshold = choose_threshold(cal.probabilities([r['evidence'] for r in mine]), right)
+        cal.fitted_on.update(sets=sorted({r['set'] for r in mine}))
+        calibrations[refine] = cal
+        print(f'calibration {refine}: {len(mine)} pairs, {int(right.sum())} right, threshold {cal.threshold:.3f}')
+    save_calibrations(out, calibrations, note='fitted by bench/confidence.py on the training parts of '
+                                              'config/splits.yaml real: (scans the shipped weights never saw)')
+    return calibrations
+
+
+def accepted_under(rows, calibration):
+    """Whether each of our rows is accepted under `calibration`: its probability clears the threshold and no
+    other gate (degenerate, few GICP inliers) rejected it."""
+    return np.array([calibration.probability(r['evidence']) >= calibration.threshold
+                     and r['rejection'] in ('', 'low_confidence') for r in rows])
+
+
+def summary(rows, calibration=None):
+    right = np.array([r['right'] for r in rows])
+    if calibration is None:       # a baseline: its own flag and score
+        accepted, score = np.array([r['success'] for r in rows]), [r['score'] for r in rows]
+    else:
+        accepted, score = accepted_under(rows, calibration), calibration.probabilities([r['evidence'] for r in rows])
+    out = accept_counts(accepted, right)
+    out.update(score_auc=roc_auc(score, right), ms_median=float(np.median([r['ms'] for r in rows])))
+    overlaps = [r['overlap'] for r in rows if r.get('overlap')]
+    if overlaps:
+        out['overlap'] = {k: float(np.mean([o[k] for o in overlaps if o[k] is not None])) for k in overlaps[0]}
+    return out
+
+
+def report(rows, calibrations):
+    """{'sets': {set: {method: summary}}, 'pooled': {method: summary + reliability}, 'cost': ...}."""
+    sets, pooled = {}, {}
+    for name in dict.fromkeys(r['set'] for r in rows):
+        sets[name] = {}
+        for method in dict.fromkeys(r['method'] for r in rows if r['set'] == name):
+            mine = [r for r in rows if r['set'] == name and r['method'] == method]
+            sets[name][method] = summary(mine, calibrations.get(METHODS.get(method)) if method in METHODS else None)
+    for method, refine in METHODS.items():
+        mine = [r for r in rows if r['method'] == method]
+        cal = calibrations[refine]
+        pooled[method] = summary(mine, cal)
+        pooled[method]['reliability'] = reliability(cal.probabilities([r['evidence'] for r in mine]),
+                                                    [r['right'] for r in mine])
+        positives = [r for r in mine if not r['set'].endswith('_negatives')]
+        pooled[method]['evidence_share_of_median_ms'] = float(
+            np.median([r['evidence_ms'] for r in positives]) / np.median([r['ms'] for r in positives]))
+    return dict(sets=sets, pooled=pooled)
+
+
+def print_report(rep):
+    f = lambda v: '-' if v is None else f'{v:.3f}'  # noqa: E731
+    print(f"\n{'set':<32} {'method':<13} {'pairs':>5} {'right':>5} {'acc_R':>5} {'acc_W':>5} {'right_acc':>9} "
+          f"{'wrong_acc':>9} {'AUC':>6} {'ovl_AUC':>7} {'ms':>6}")
+    for name, methods in list(rep['sets'].items()) + [('pooled', rep['pooled'])]:
+        for method, s in methods.items():
+            print(f"{name:<32} {method:<13} {s['pairs']:>5} {s['right']:>5} {s['accepted_right']:>5} "
+                  f"{s['accepted_wrong']:>5} {f(s['right_accepted_share']):>9} {f(s['wrong_accepted_share']):>9} "
+                  f"{f(s['score_auc']):>6} {f(s.get('overlap', {}).get('auc')):>7} {s['ms_median']:>6.0f}")
+    for method, s in rep['pooled'].items():
+        print(f'\nreliability, {method} (decile, pairs, mean confidence, share right); the evidence costs '
+              f"{100 * s['evidence_share_of_median_ms']:.1f} % of the median registration")
+        for low, high, n, mean, share in s['reliability']:
+            print(f'  {low:.1f}-{high:.1f} {n:>5} {f(mean):>6} {f(share):>6}')
+
+
+def plot(rep, path):
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(5, 5))
+    ax.plot([0, 1], [0, 1], 'k:', label='perfect')
+    for method, s in rep['pooled'].items():
+        pts = [(mean, share, n) for _, _, n, mean, share in s['reliability'] if n]
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], 'o-', label=method)
+        for x, y, n in pts:
+            ax.annotate(str(n), (x, y), fontsize=7, textcoords='offset points', xytext=(3, -8))
+    ax.set(xlabel='confidence (decile mean)', ylabel='share of right poses', xlim=(0, 1), ylim=(0, 1),
+           title='real validation pairs (counts by each point)')
+    ax.legend()
+    fig.savefig(path, dpi=100, bbox_inches='tight')
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--weights', default=None, help='checkpoint (default: the shipped one)')
+    parser.add_argument('--labels', default='runs/labels', help='`ptt label` folders of the real recordings')
+    parser.add_argument('--work', default='runs/confidence', help='collected rows (resumed set by set)')
+    parser.add_argument('--parts', default='train,val', help='which parts to collect')
+    parser.add_argument('--per-band', type=int, default=15, help='pairs per distance band and recording')
+    parser.add_argument('--negatives', type=int, default=300, help='negative pairs in the validation part '
+                                                                   '(half as many in the training part)')
+    parser.add_argument('--headings', type=int, default=24, help='global sets: headings of the network')
+    parser.add_argument('--fit', metavar='FILE', help='fit the calibration on the training part, write it here')
+    parser.add_argument('--json', default=None, help='write the report here')
+    parser.add_argument('--png', default='bench/results/confidence_reliability.png')
+    args = parser.parse_args()
+    torch.set_num_threads(2)
+    Path(args.work).mkdir(parents=True, exist_ok=True)
+    shared = shared_data_dir()
+    for part in args.parts.split(','):
+        collect(args, part, shared)
+    if args.fit:
+        calibrations = fit_calibrations(read_rows(args.work, 'train'), args.fit)
+    else:
+        from ptt_ros.registrar.calibration import load_calibrations
+        calibrations = load_calibrations(calibration_path(args.weights or default_weights_path()))
+    if not calibrations:
+        sys.exit('no calibration: run with --fit FILE')
+    rep = report(read_rows(args.work, 'val'), calibrations)
+    print_report(rep)
+    plot(rep, args.png)
+    if args.json:
+        Path(args.json).write_text(json.dumps(rep, indent=1) + '\n')
+
+
+if __name__ == '__main__':
+    main()

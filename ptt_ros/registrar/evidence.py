@@ -1,0 +1,40 @@
+"""The evidence that a pose is right: quantities measured on the pair under the pose, which the calibration
+(registrar/calibration.py) turns into the confidence.
+
+Each one separates right from wrong poses in its own way: a wrong pose aligns little above-ground structure
+(`structure`), makes few points overlap (`overlap_share`), disagrees with the overlap the network predicted
+(`overlap_agreement`) and with its correspondences (`inlier_ratio`), has a rival hypothesis elsewhere that aligns
+nearly as well (`margin`), and leaves GICP few pairs (`gicp_ratio`) or far to travel (`refine_shift`).
+"""
+import numpy as np
+
+from ptt_ros.geometry import transform_points, within
+
+# every feature, in the order a calibration lists them; the GICP ones are 0 without refinement
+FEATURES = ('structure', 'overlap_share', 'overlap_agreement', 'inlier_ratio', 'margin', 'gicp_ratio',
+            'refine_shift')
+RIVAL_APART = (2.0, 5.0)   # a hypothesis this far (m, deg) from the pose is a rival, not the same pose
+
+
+def pose_overlap(source_points: np.ndarray, target_tree, T: np.ndarray, radius: float) -> np.ndarray:
+    """(N,) bool: the source points (N, 3) with a target point within `radius` under T (4, 4)."""
+    dist, _ = target_tree.query(transform_points(source_points, T).astype(np.float32), k=1,
+                                distance_upper_bound=radius)
+    return np.isfinite(dist)
+
+
+def margin(T: np.ndarray, score: float, rivals) -> float:
+    """`score` minus the best score of the rivals ((T, score) pairs) lying RIVAL_APART or more from T."""
+    apart = [s for R, s in rivals if not within(R, T, *RIVAL_APART)]
+    return float(score - max(apart, default=0.0))
+
+
+def gather(structure: float, overlap: np.ndarray, predicted: np.ndarray, inlier_ratio: float, margin_: float,
+           gicp_ratio=None, T=None, T_net=None) -> dict:
+    """The evidence as {FEATURES name: float}. overlap (N,) bool: the source's first-stage points that overlap under
+    the pose; predicted (N,): the network's overlap score of each; T, T_net (4, 4): the pose after and before GICP."""
+    shift = 0.0 if T is None else float(np.linalg.norm(T[:3, 3] - T_net[:3, 3]))
+    return dict(structure=float(structure), overlap_share=float(overlap.mean()) if len(overlap) else 0.0,
+                overlap_agreement=float(1.0 - np.abs(predicted - overlap).mean()) if len(overlap) else 0.0,
+                inlier_ratio=float(inlier_ratio), margin=float(margin_),
+                gicp_ratio=0.0 if gicp_ratio is None else float(gicp_ratio), refine_shift=shift)

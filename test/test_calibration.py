@@ -1,0 +1,104 @@
+"""The calibrated confidence: the logistic fit, its threshold and file, the evidence a registration reports, the
+scores that judge it, and the shipped calibration on real scans that share nothing."""
+import numpy as np
+import pytest
+
+from conftest import shared_data
+from ptt_ros.errors import UserError
+from ptt_ros.evaluation.confidence import accept_counts, overlap_scores, reliability, roc_auc, true_overlap
+from ptt_ros.registrar.calibration import (Uncalibrated, calibration_path, choose_threshold, fit,
+                                           load_calibrations, save_calibrations)
+from ptt_ros.registrar.evidence import FEATURES, margin
+from ptt_ros.weights import default_weights_path
+
+
+def evidence_rows(n, seed=0):
+    """Synthetic evidence where right poses align more structure and GICP pairs more points."""
+    rng = np.random.default_rng(seed)
+    right = rng.random(n) < 0.5
+    rows = [{f: float(rng.normal()) for f in FEATURES} for _ in range(n)]
+    for row, ok in zip(rows, right):
+        row['structure'] = float(rng.normal(0.7 if ok else 0.2, 0.1))
+        row['gicp_ratio'] = float(rng.normal(0.8 if ok else 0.4, 0.15))
+    return rows, right
+
+
+def test_the_fit_separates_right_from_wrong_and_its_threshold_keeps_wrong_poses_out(tmp_path):
+    rows, right = evidence_rows(400)
+    cal = fit(rows, right)
+    p = cal.probabilities(rows)
+    assert roc_auc(p, right) > 0.97
+    assert p[right].mean() > 0.8 > 0.2 > p[~right].mean()
+    cal.threshold = choose_threshold(p, right, max_wrong_share=0.01)
+    accepted = p >= cal.threshold
+    assert (accepted & ~right).sum() <= 4 and (accepted & right).sum() > 0.8 * right.sum()
+    save_calibrations(tmp_path / 'w.calibration.json', {'gicp': cal})
+    again = load_calibrations(tmp_path / 'w.calibration.json')['gicp']
+    assert again.threshold == cal.threshold
+    assert np.allclose(again.probabilities(rows), p)
+
+
+def test_a_fit_without_both_kinds_of_pose_and_a_broken_file_are_user_errors(tmp_path):
+    rows, _ = evidence_rows(20)
+    with pytest.raises(UserError, match='right and wrong'):
+        fit(rows, np.ones(20, dtype=bool))
+    (tmp_path / 'bad.json').write_text('{"methods": {"gicp": {"features": 3}}}')
+    with pytest.raises(UserError, match='not a calibration file'):
+        load_calibrations(tmp_path / 'bad.json')
+    assert load_calibrations(tmp_path / 'missing.json') == {}
+    assert calibration_path('weights/ptt_cpu.pt').name == 'ptt_cpu.calibration.json'
+
+
+def test_uncalibrated_confidence_is_the_structure_alignment():
+    assert Uncalibrated().probability({'structure': 0.42}) == 0.42
+    assert Uncalibrated().threshold == 0.25
+
+
+def test_a_rival_hypothesis_far_away_lowers_the_margin():
+    T = np.eye(4)
+    far = np.eye(4)
+    far[0, 3] = 5.0
+    near = np.eye(4)
+    near[0, 3] = 0.5
+    assert margin(T, 0.8, [(T, 0.8), (near, 0.79)]) == pytest.approx(0.8)
+    assert margin(T, 0.8, [(T, 0.8), (near, 0.79), (far, 0.7)]) == pytest.approx(0.1)
+
+
+def test_roc_auc_reliability_and_accept_counts():
+    assert roc_auc([0.1, 0.2, 0.8, 0.9], [False, False, True, True]) == 1.0
+    assert roc_auc([0.9, 0.8, 0.2, 0.1], [False, False, True, True]) == 0.0
+    assert roc_auc([0.5, 0.5], [False, True]) == 0.5
+    assert roc_auc([0.1, 0.2], [True, True]) is None
+    table = reliability([0.05, 0.07, 0.95, 0.91], [False, False, True, False])
+    assert table[0][2] == 2 and table[0][4] == 0.0
+    assert table[9][2] == 2 and table[9][4] == 0.5 and table[9][3] == pytest.approx(0.93)
+    assert table[5][2] == 0 and table[5][3] is None
+    counts = accept_counts([True, True, False, False], [True, False, True, False])
+    assert counts == dict(pairs=4, right=2, accepted_right=1, accepted_wrong=1, rejected=2,
+                          right_accepted_share=0.5, wrong_accepted_share=0.25)
+
+
+def test_true_overlap_and_overlap_scores():
+    pts = np.array([[0, 0, 0], [10, 0, 0], [20, 0, 0]], dtype=np.float32)
+    other = np.array([[1, 0, 0], [11.2, 0, 0]], dtype=np.float32)
+    T = np.eye(4)
+    T[0, 3] = 1.0
+    truth = true_overlap(pts, other, T, radius=0.5)
+    assert truth.tolist() == [True, True, False]
+    s = overlap_scores(np.array([0.9, 0.2, 0.1]), truth)
+    assert s['precision'] == 1.0 and s['recall'] == 0.5 and s['auc'] == 1.0
+
+
+def test_the_shipped_calibration_rejects_real_scans_that_share_nothing():
+    """Two real scans of different recordings: both the network alone and with GICP reject the pair, and the
+    result carries the evidence it was judged on."""
+    from ptt_ros import Registrar
+    from ptt_ros.data.kitti import KittiSequence
+    assert load_calibrations(calibration_path(default_weights_path())), 'the shipped weights have no calibration'
+    city = KittiSequence(shared_data('real/hdl64_city')).scan(90)
+    campus = KittiSequence(shared_data('real/hdl32_campus')).scan(80)
+    for refine in ('none', 'gicp'):
+        result = Registrar.from_pretrained(refine=refine).register(city, campus)
+        assert set(result.evidence) == set(FEATURES)
+        assert 0.0 <= result.confidence <= 1.0
+        assert not result.success and result.rejection, (refine, result.confidence, result.evidence)
