@@ -27,6 +27,12 @@ register_node:
     keyframe_distance: 1.0
     # sequence mode: a scan rotated this much (rad) from the keyframe becomes the keyframe
     keyframe_angle: 0.17453292519943295
+    # sequence mode: older keyframes held for a scan that does not register to the last one (tried from the
+    # prediction, then globally)
+    recovery_keyframes: 4
+    # sequence mode: such a scan then tries the network's global mode at this many headings against each
+    # keyframe, before it falls back (0: off)
+    recovery_headings: 12
     # input QoS: 'best_effort' (sensor data, what drivers publish) or 'reliable'
     qos_reliability: "best_effort"
     # input QoS history depth

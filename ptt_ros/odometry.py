@@ -6,6 +6,7 @@ In a degenerate scene (a corridor) the translation along the unobservable direct
 prediction (`hold_degenerate`), and the step is flagged `held`.
 """
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,12 +35,17 @@ class OdometryStep:
     stamp: float
     key_current: np.ndarray = None
     held: bool = False   # a degenerate step: the translation along the weak direction is the constant-velocity guess
+    recovered: str = ''  # how a step that did not register to the last keyframe was saved: 'older_keyframe',
+    #                      'global' (the network at many headings) or '' (it was not needed, or it failed)
     pose_covariance: np.ndarray = None   # (6, 6) of `pose`, world frame (uncertainty.py): the keyframe's, grown by
     #                                      this step's, which widens as the confidence falls
 
 
 KEYFRAME_DISTANCE = 1.0              # m
 KEYFRAME_ANGLE = math.radians(10.0)  # rad
+RECOVERY_KEYFRAMES = 4               # older keyframes held for a step that does not register to the last one
+RECOVERY_HEADINGS = 12               # headings of the global registration tried before falling back (0: off)
+LOST_SCANS = 3                       # after a fallback, this many scans try to re-anchor on the keyframes before it
 
 
 class ScanOdometry:
@@ -54,10 +60,11 @@ class ScanOdometry:
     """
 
     def __init__(self, registrar, keyframe_distance=KEYFRAME_DISTANCE, keyframe_angle=KEYFRAME_ANGLE,
-                 hold_degenerate=True):
-        if keyframe_distance < 0 or keyframe_angle < 0:
-            raise ValueError('keyframe_distance and keyframe_angle must be >= 0')
+                 hold_degenerate=True, recovery_keyframes=RECOVERY_KEYFRAMES, recovery_headings=RECOVERY_HEADINGS):
+        if keyframe_distance < 0 or keyframe_angle < 0 or recovery_keyframes < 0 or recovery_headings < 0:
+            raise ValueError('keyframe_distance, keyframe_angle, recovery_keyframes and recovery_headings must be >= 0')
         self.registrar = registrar
+        self.recovery_keyframes, self.recovery_headings = int(recovery_keyframes), int(recovery_headings)
         self.keyframe_distance = float(keyframe_distance)
         self.keyframe_angle = float(keyframe_angle)
         self.hold_degenerate = bool(hold_degenerate)
@@ -74,7 +81,16 @@ class ScanOdometry:
         self._last_dt = None
         self._observed = False         # a step since the reset registered to a target that was not degenerate
         self._keyframe_covariance = np.zeros((6, 6))   # of the keyframe's pose, world frame
+        self._older = deque(maxlen=self.recovery_keyframes)   # (scan, pose, covariance) of earlier keyframes
+        self._relocalize = False       # relocalize(): the next scan registers globally against the keyframes
+        self._lost = 0                 # scans left to re-anchor on the trusted keyframes after a fallback
+        self._trusted = True           # the keyframe's pose did not come from a fallback
         self._version += 1
+
+    def relocalize(self):
+        """The next scan skips the constant-velocity prior: it registers globally (recovery_headings) against the
+        keyframes held, newest first, as after a relocation."""
+        self._relocalize = True
 
     def _predict(self, stamp):
         """Constant-velocity guess of world <- current from the last motion, scaled to the time since the last scan."""
@@ -109,42 +125,84 @@ class ScanOdometry:
                                 pose_covariance=np.zeros((6, 6)))
 
         predicted = self._predict(stamp)
-        initial = np.linalg.inv(self._keyframe_pose) @ predicted  # keyframe <- current
+        current = (self._keyframe, self._keyframe_pose, self._keyframe_covariance)
+        initial = np.linalg.inv(current[1]) @ predicted  # keyframe <- current
         refined = None
         if refined_prior is not None and refined_prior[0] == self._version:
             refined = tuple(refined_prior[1:])
-        result = self.registrar.register_prepared(scan, self._keyframe, initial=initial, refined_initial=refined)
+        result, key, recovered = None, current, ''
+        if self._relocalize or self._lost:
+            # the keyframe may be wrong (after a fallback) or the robot elsewhere: the trusted keyframes, globally
+            result, key, recovered = self._recover(scan, predicted, prior=False)
+            self._lost = max(self._lost - 1, 0) if not recovered else 0
+            if not self._lost and not recovered:
+                self._trusted = True     # the chain since the fallback is all there is now
+        if not recovered:
+            result = self.registrar.register_prepared(scan, current[0], initial=initial, refined_initial=refined)
+            key = current
+            if not result.success and not self._lost and not self._relocalize:
+                result, key, recovered = self._recover(scan, predicted, prior=True, failed=(result, current))
         self._version += 1
+        self._relocalize = False
         fallback = not result.success
         if fallback:
-            key_current = refined[0] if refined is not None else \
-                self.registrar.refine_gicp(scan, self._keyframe, initial)[0]
+            key = current
+            key_current = refined[0] if refined is not None else self.registrar.refine_gicp(scan, key[0], initial)[0]
         else:
             key_current = np.asarray(result.transform, dtype=np.float64)
         held = False
         if result.degenerate and self.hold_degenerate and self._observed:
             # along the weak direction the scan cannot tell how far it moved: keep the constant-velocity guess there,
             # that is the speed from before the corridor
-            key_current = shift_along_from(key_current, initial, result.weak_direction)
+            key_current = shift_along_from(key_current, np.linalg.inv(key[1]) @ predicted, result.weak_direction)
             held = True
         self._observed = self._observed or (result.success and not result.degenerate)
         result.fallback = fallback
+        return self._advance(scan, stamp, key, key_current, result, fallback, held, recovered)
 
-        pose = self._keyframe_pose @ key_current
+    def _recover(self, scan, predicted, prior, failed=None):
+        """A step that did not register to the last keyframe, a scan while lost, or after relocalize(): the
+        trusted keyframes from the prediction (with `prior`: the older ones, the last one has failed), then the
+        global mode against each, newest first. Returns (result, its keyframe (scan, pose, covariance), how): the
+        first success, else `failed` (or the last try) and ''."""
+        keys = ([(self._keyframe, self._keyframe_pose, self._keyframe_covariance)] if self._trusted else []) + \
+            list(reversed(self._older))
+        last = failed
+        if prior:
+            for key in keys[1:]:
+                result = self.registrar.register_prepared(scan, key[0], initial=np.linalg.inv(key[1]) @ predicted)
+                if result.success:
+                    return result, key, 'older_keyframe'
+        if self.recovery_headings:
+            for key in keys:
+                result = self.registrar.register_global(scan, key[0], self.recovery_headings)
+                if result.success:
+                    return result, key, 'global'
+                last = last or (result, key)
+        if last is None:
+            return None, None, ''
+        return last[0], last[1], ''
+
+    def _advance(self, scan, stamp, key, key_current, result, fallback, held, recovered):
+        """Chain the step onto keyframe `key` (scan, pose, covariance), move the keyframe on, return the step."""
+        pose = key[1] @ key_current
         relative = np.linalg.inv(self._pose) @ pose
         if stamp is not None and self._stamp is not None and stamp > self._stamp:
             self._last_dt = stamp - self._stamp
         else:
             self._last_dt = None
         self._last_motion, self._pose, self._stamp = relative, pose, stamp
-
         # the weak direction is the keyframe's (the target's); the step's covariance is in the scan's frame
         weak = key_current[:3, :3].T @ result.weak_direction if result.degenerate else None
-        covariance = chain_covariance(self._keyframe_covariance, self._keyframe_pose, pose,
-                                      step_covariance(result.confidence, fallback, weak))
+        covariance = chain_covariance(key[2], key[1], pose, step_covariance(result.confidence, fallback, weak))
         distance, angle = motion_size(key_current)
-        keyframe = fallback or distance >= self.keyframe_distance or angle >= self.keyframe_angle
+        keyframe = fallback or bool(recovered) or distance >= self.keyframe_distance or angle >= self.keyframe_angle
         if keyframe:
+            if self.recovery_keyframes and self._trusted:   # a keyframe chained from a fallback is no anchor
+                self._older.append((self._keyframe, self._keyframe_pose, self._keyframe_covariance))
             self._keyframe, self._keyframe_pose, self._keyframe_covariance = scan, pose, covariance
+            self._trusted = not (fallback or self._lost)
+        if fallback and (self.recovery_keyframes or self.recovery_headings):
+            self._lost = LOST_SCANS
         return OdometryStep(pose.copy(), relative, result, fallback=fallback, keyframe=keyframe, stamp=stamp,
-                            key_current=key_current, held=held, pose_covariance=covariance)
+                            key_current=key_current, held=held, pose_covariance=covariance, recovered=recovered)

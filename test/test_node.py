@@ -285,3 +285,39 @@ def test_fuzzed_messages_never_stop_the_node_and_good_scans_still_get_answers(ro
     finally:
         assert node.stop() == 0, node.output()[-3000:]
         probe.close()
+
+
+def test_a_scan_from_elsewhere_is_flagged_per_scan_and_the_node_re_anchors(ros_domain_env, tmp_path):
+    """A cloud of another place in the middle of a drive: its ~/step_status is ERROR (a fallback), the next scan's
+    WARN (re-anchored globally on the keyframes) and its pose back on the drive; ~/relocalize makes the next scan
+    register globally; /diagnostics counts both."""
+    sim = Simulator(seed=5, sensor='hdl32', frames=6)
+    clouds = [scan[:, :3] for scan, _ in sim.scans()] + [Simulator(seed=77, sensor='hdl32', frames=1).scan(0)[:, :3]]
+    order = [0, 1, 2, 6, 3]            # scan 6 is the other place
+    probe = Probe(ros_domain_env)
+    for msg_type, topic in ((Odometry, '/register_node/odometry'), (DiagnosticArray, '/register_node/step_status'),
+                            (DiagnosticArray, '/diagnostics')):
+        probe.subscribe(msg_type, topic)
+    node = NodeProcess(ros_domain_env, {'network.device': 'cpu', 'qos_reliability': 'reliable', 'queue_size': 100,
+                                        'diagnostics_period': 0.5}, tmp_path / 'node.log')
+    try:
+        node.wait_for_line('ready:')
+        probe.wait_connected()
+        run_player(ros_domain_env, tmp_path, clouds,
+                   [dict(cloud=c, topic='/points', stamp=T0 + 0.1 * k, frame='velodyne', at=k / RATE_HZ)
+                    for k, c in enumerate(order)], 'glitch', 'reliable')
+        probe.wait_for(lambda: len(probe.messages('/register_node/step_status')) >= 5, 120, 'step status')
+        levels = [m.status[0].level for m in probe.messages('/register_node/step_status')]
+        assert levels == [b'\x00', b'\x00', b'\x00', b'\x02', b'\x01'] or levels == [0, 0, 0, 2, 1], levels
+        last = pose_of(probe.messages('/register_node/odometry')[4].pose.pose)
+        assert np.linalg.norm(last[:3, 3] - sim.poses[3][:3, 3]) < 0.3
+        assert probe.call(Trigger, '/register_node/relocalize').success
+        run_player(ros_domain_env, tmp_path, clouds,
+                   [dict(cloud=4, topic='/points', stamp=T0 + 0.5, frame='velodyne', at=0.0)], 'after', 'reliable')
+        probe.wait_for(lambda: probe.latest_diagnostics().get('processed') == '6', 60, 'diagnostics')
+        values = probe.latest_diagnostics()
+        assert values['recovered_global'] == '2' and values['relocalize_requests'] == '1', values
+        assert values['fallbacks'] == '1' and values['failures'] == '1'
+    finally:
+        assert node.stop() == 0, node.output()[-3000:]
+        probe.close()

@@ -132,3 +132,24 @@ def test_a_refined_prior_computed_beforehand_gives_the_same_poses(drive, untrain
     bogus = (stale[2], np.eye(4) * 2, 1.0, 1.0)      # a wrong "refinement" of a state that is gone
     step = early.add(scans[1], stamp=sim.times[-1] + 0.2, refined_prior=bogus)
     assert not step.result.reused_refinement and np.isfinite(step.pose).all()
+
+
+def test_a_scan_from_elsewhere_is_flagged_and_the_next_scan_re_anchors_on_the_keyframes():
+    """A scan of another place (a glitch, a wrong cloud) is rejected and falls back; the scan after it registers
+    globally to the keyframes held from before, so the odometry is back on the drive, not chained onto the glitch.
+    relocalize() makes the next scan register globally too."""
+    sim = Simulator(seed=5, sensor='hdl32', frames=6)
+    scans = [scan for scan, _ in sim.scans()]
+    elsewhere = Simulator(seed=77, sensor='hdl32', frames=1).scan(0)
+    odometry = ScanOdometry(Registrar.from_pretrained(refine='gicp'))
+    for i in range(3):
+        assert not odometry.add(scans[i], stamp=0.1 * i).fallback
+    glitch = odometry.add(elsewhere, stamp=0.3)
+    assert glitch.fallback and not glitch.result.success
+    back = odometry.add(scans[3], stamp=0.4)
+    assert back.recovered == 'global' and not back.fallback
+    assert np.linalg.norm(back.pose[:3, 3] - sim.poses[3][:3, 3]) < 0.3
+    odometry.relocalize()
+    again = odometry.add(scans[4], stamp=0.5)
+    assert again.recovered == 'global' and np.linalg.norm(again.pose[:3, 3] - sim.poses[4][:3, 3]) < 0.3
+    assert odometry.add(scans[5], stamp=0.6).recovered == ''

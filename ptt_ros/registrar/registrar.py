@@ -139,7 +139,10 @@ class Registrar:
         if headings <= 1:
             result = self.register_prepared(self.prepare(source), self.prepare(target), initial)
         else:
-            result = self._register_headings(source, target, initial, headings)
+            points = np.asarray(source)
+            if points.ndim != 2 or points.shape[1] < 3:   # before the target, as in one pass
+                raise ValueError(f'expected an (N, 3) or (N, 4) array, got shape {points.shape}')
+            result = self._register_headings(points, self.prepare(target), initial, headings)
         result.timings_ms['total'] = (time.perf_counter() - t0) * 1e3
         return result
 
@@ -190,15 +193,22 @@ class Registrar:
             [np.eye(4)] * len(starts), cfg.restart_below)   # each start also competes as it is
         return moved, self._fine(moved, target, alt), start, search_ms
 
+    def register_global(self, source: PreparedScan, target: PreparedScan, headings: int) -> RegistrationResult:
+        """Global registration of prepared scans at `headings` relative headings, no prior (the search's restarts
+        left out: the headings are starts of their own). The source's preprocessed points are turned and gridded
+        again."""
+        t0 = time.perf_counter()
+        registrar = self.configured(restarts=False) if self.config.search.restarts else self
+        result = registrar._register_headings(source.points, target, None, max(int(headings), 2))
+        result.timings_ms['total'] = (time.perf_counter() - t0) * 1e3
+        return result
+
     @torch.no_grad()
-    def _register_headings(self, source, target, initial, headings):
+    def _register_headings(self, points, target_scan, initial, headings):
+        """points (N, >=3) turned to each heading, then prepared; target_scan: a PreparedScan."""
         if self.config.search.restarts:
             raise UserError('headings > 1 and search.restarts cannot combine: the heading search already starts '
                             'from every heading; use a Registrar without restarts')
-        points = np.asarray(source)
-        if points.ndim != 2 or points.shape[1] < 3:   # before the target, as in one pass
-            raise ValueError(f'expected an (N, 3) or (N, 4) array, got shape {points.shape}')
-        target_scan = self.prepare(target)
         turns = search.heading_starts(headings)
         # the raw cloud turned, then preprocessed: turning the already gridded cloud costs accuracy
         scan, est, turn, network_ms = search.multi_start(

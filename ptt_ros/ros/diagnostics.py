@@ -9,7 +9,8 @@ import numpy as np
 # degenerate: registrations to a target whose structure does not pin down a horizontal shift (a corridor); held: of
 # those, sequence steps that kept the constant-velocity guess along the unobservable direction.
 COUNTERS = ('received', 'processed', 'dropped', 'rejected', 'failures', 'fallbacks', 'prior_wins', 'early_gicp_used',
-            'degenerate', 'held', 'keyframes', 'unmatched', 'dds_lost', 'stamp_gaps', 'errors')
+            'degenerate', 'held', 'keyframes', 'unmatched', 'dds_lost', 'stamp_gaps', 'errors',
+            'recovered_older_keyframe', 'recovered_global', 'relocalize_requests')
 
 
 class GapCounter:

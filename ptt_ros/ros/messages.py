@@ -1,5 +1,6 @@
 """Registration results as ROS messages: stamps, poses, covariances, the odometry message of one step."""
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 from scipy.spatial.transform import Rotation
 
@@ -39,3 +40,25 @@ def odometry_message(step, header, odom_frame, child, dt):
         twist.angular.x, twist.angular.y, twist.angular.z = (float(v) for v in angular)
         odometry.twist.covariance = (step_covariance(confidence, step.fallback, weak) / dt ** 2).reshape(-1).tolist()
     return odometry
+
+
+RECOVERY_TEXT = {'older_keyframe': 'to an older keyframe', 'global': "globally (the network's heading search) "
+                                                                     'to a keyframe'}
+
+
+def step_status(step, header) -> DiagnosticArray:
+    """~/step_status of one odometry.OdometryStep, stamped like its scan: level OK (registered to the keyframe),
+    WARN (recovered: an older keyframe or the global mode) or ERROR (rejected; the pose is the constant-velocity
+    fallback), the reason, and the step's confidence, keyframe and recovery."""
+    status = DiagnosticStatus(name='register_node: step', hardware_id='register_node')
+    result = step.result
+    if step.fallback:
+        status.level, status.message = DiagnosticStatus.ERROR, f'fallback: {result.reason or "rejected"}'
+    elif step.recovered:
+        status.level, status.message = DiagnosticStatus.WARN, f'recovered {RECOVERY_TEXT[step.recovered]}'
+    else:
+        status.level, status.message = DiagnosticStatus.OK, 'registered' if result is not None else 'first scan'
+    values = dict(confidence=f'{result.confidence:.4f}' if result is not None else '1.0', fallback=step.fallback,
+                  recovered=step.recovered, keyframe=step.keyframe, rejection=result.rejection if result else '')
+    status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+    return DiagnosticArray(header=header, status=[status])

@@ -67,13 +67,16 @@ class RegisterNode(SequenceStages, PairStages, Node):
         self._last_stamp = {}             # topic -> last accepted stamp (s)
         self._gaps = {}                   # topic -> GapCounter
         self._matcher = PairMatcher(cfg.max_time_diff)
-        self._odometry = ScanOdometry(self.registrar, cfg.keyframe_distance, cfg.keyframe_angle)
+        self._odometry = ScanOdometry(self.registrar, cfg.keyframe_distance, cfg.keyframe_angle,
+                                      recovery_keyframes=cfg.recovery_keyframes,
+                                      recovery_headings=cfg.recovery_headings)
         self._odometry_lock = threading.Lock()   # held by the second stage while it registers
         self._odometry_generation = 0
         self._previous_step_stamp = None
 
         self._create_publishers()
         self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_service(Trigger, '~/relocalize', self._on_relocalize)
         self.create_timer(cfg.diagnostics_period, self._publish_diagnostics)
 
         self._start_workers()
@@ -89,6 +92,8 @@ class RegisterNode(SequenceStages, PairStages, Node):
         self.pub_overlap = self.create_publisher(PointCloud2, '~/overlap', qos.output_qos(depth=2))
         self.pub_odometry = self.create_publisher(Odometry, '~/odometry', out) if cfg.mode == 'sequence' else None
         self.pub_diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', out)
+        self.pub_step = self.create_publisher(DiagnosticArray, '~/step_status', out) \
+            if cfg.mode == 'sequence' else None
         self.pub_tf = None
         if cfg.mode == 'sequence' and cfg.publish_tf:
             if TFMessage is None:
@@ -179,6 +184,18 @@ class RegisterNode(SequenceStages, PairStages, Node):
             gaps.reset()
         response.success = True
         response.message = f'reset: buffer, keyframes and pose cleared ({dropped} waiting scans dropped)'
+        self.get_logger().info(response.message)
+        return response
+
+    def _on_relocalize(self, request, response):
+        if self.config.node.mode != 'sequence':
+            response.success, response.message = False, 'relocalize: only in sequence mode'
+            return response
+        with self._odometry_lock:
+            self._odometry.relocalize()
+        self.stats.count('relocalize_requests')
+        response.success = True
+        response.message = 'relocalize: the next scan registers globally against the keyframes held'
         self.get_logger().info(response.message)
         return response
 

@@ -7,7 +7,7 @@ scalar setting of RegistrarConfig under its nested name (`refine.method`, `searc
 from dataclasses import MISSING, dataclass, fields
 
 from ptt_ros.errors import UserError
-from ptt_ros.odometry import KEYFRAME_ANGLE, KEYFRAME_DISTANCE
+from ptt_ros.odometry import KEYFRAME_ANGLE, KEYFRAME_DISTANCE, RECOVERY_HEADINGS, RECOVERY_KEYFRAMES
 from ptt_ros.registrar.config import SECTIONS, RegistrarConfig, check_value, setting
 
 
@@ -34,6 +34,12 @@ class NodeSettings:
                                                           'scan to scan', minimum=0.0)
     keyframe_angle: float = setting(KEYFRAME_ANGLE, 'sequence mode: a scan rotated this much (rad) from the '
                                                     'keyframe becomes the keyframe', minimum=0.0)
+    recovery_keyframes: int = setting(RECOVERY_KEYFRAMES, 'sequence mode: older keyframes held for a scan that does '
+                                                          'not register to the last one (tried from the prediction, '
+                                                          'then globally)', minimum=0)
+    recovery_headings: int = setting(RECOVERY_HEADINGS, "sequence mode: such a scan then tries the network's global "
+                                                        'mode at this many headings against each keyframe, before '
+                                                        'it falls back (0: off)', minimum=0)
     qos_reliability: str = setting('best_effort', "input QoS: 'best_effort' (sensor data, what drivers publish) "
                                                   "or 'reliable'", choices=('best_effort', 'reliable'))
     qos_depth: int = setting(10, 'input QoS history depth', minimum=1)

@@ -6,7 +6,7 @@ import traceback
 
 from geometry_msgs.msg import TransformStamped
 
-from ptt_ros.ros.messages import odometry_message, set_pose, stamp_seconds
+from ptt_ros.ros.messages import RECOVERY_TEXT, odometry_message, set_pose, stamp_seconds, step_status
 from ptt_ros.ros.preparation import PreparationError
 
 try:
@@ -124,6 +124,9 @@ class SequenceStages:
             self.stats.count('prior_wins')
         if step.held:
             self.stats.count('held')
+        if step.recovered:
+            self.stats.count(f'recovered_{step.recovered}')
+            self.get_logger().info(f'recovered: the scan registered {RECOVERY_TEXT[step.recovered]}')
         if step.result is not None and step.result.degenerate:
             self.stats.count('degenerate')
         child = self.config.node.base_frame or msg.header.frame_id
@@ -131,6 +134,7 @@ class SequenceStages:
         odometry = odometry_message(step, msg.header, self.config.node.odom_frame, child, dt)
         self._previous_step_stamp = stamp
         self.pub_odometry.publish(odometry)
+        self.pub_step.publish(step_status(step, msg.header))
 
         transform = TransformStamped()
         transform.header = odometry.header
