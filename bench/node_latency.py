@@ -1,13 +1,21 @@
-"""register_node end-to-end latency (PointCloud2 published -> Odometry received) on a simulated drive at 10 Hz.
+"""register_node end to end (PointCloud2 published -> Odometry received) on a real recording or a simulated drive.
 
-Runs the installed node twice in a subprocess (PTT alone, then PTT + GICP) with the shipped Fast DDS large-data
-profile and the real-time queue (queue_size 1: the newest scan wins), publishing a simulated HDL-64E drive (about
-120k points a scan) at the sensor rate; then times KISS-ICP on the same scans in this process. Reports per-scan
-median and p95, drops, the node's peak RSS, and the final position drift against the simulator's ground truth.
-Targets on 2 CPU threads: PTT + GICP median <= 100 ms with no drops, peak RSS <= 2 GB.
+Runs the installed node in a subprocess (PTT alone, then PTT + GICP; --gicp-only: the second) with the shipped
+Fast DDS large-data profile and the real-time queue (queue_size 1: the newest scan wins), publishing the scans at
+their recorded rate; then KISS-ICP on the same scans in this process. Reports per method: scans answered, latency
+median and p95, peak RSS (the node and its preparation process), steps registered against the reference (RRE < 5
+deg, RTE < 2 m between consecutive answered scans), flagged (~/step_status: fallback) and silent wrong ones
+(neither), ATE after rigid alignment and end-point drift (% of the path).
 
-Usage: .venv/bin/python bench/node_latency.py [--frames 100] [--sensor hdl64] [--seed 1] [--weights PATH]
-       [--device cpu] [--threads 1] [--gicp-threads 2] [--no-pipeline] [--rate HZ] [--json PATH]
+Real recordings (--input: a KITTI folder or a bag from `ptt bag from-kitti`; the reference is its poses):
+  --keep-every K    every K-th scan only (a driver dropping frames, keyframe-only recordings)
+  --drop-bursts     random bursts of 1-20 consecutive scans lost
+  --jump N          N seeded runs: 10 scans, then 10 from a point 20-50 m further along (a relocation, a stall);
+                    reports after how many scans the pose is right again (relative to the last scan before)
+Without --input: a simulated drive (--sensor, --frames, --seed) against the simulator's poses.
+Targets on 2 CPU threads: PTT + GICP median <= 100 ms, p95 <= 150 ms, >= 99 % of scans answered, RSS <= 2 GB.
+
+    .venv/bin/python bench/node_latency.py --input ../shared/data/real/hdl64_city --gicp-only --keep-every 5
 """
 import argparse
 import json
@@ -64,11 +72,6 @@ def peak_rss_mb(pid):
     return total
 
 
-def drift_percent(final_pose, truth_final, truth_poses):
-    path = np.linalg.norm(np.diff(truth_poses[:, :3, 3], axis=0), axis=1).sum()
-    return 100.0 * np.linalg.norm(final_pose[:3, 3] - truth_final[:3, 3]) / max(path, 1e-9)
-
-
 def pose_of(pose):
     from scipy.spatial.transform import Rotation
     matrix = np.eye(4)
@@ -87,8 +90,9 @@ def worker_idle(values, sent):
         return False
 
 
-def run_node(label, parameters, messages, rate, sim, log_dir):
-    """Publish `messages` at `rate` to a fresh register_node; per-scan latencies and counters."""
+def run_node(label, parameters, messages, offsets, log_dir):
+    """Publish `messages`, message k at offsets[k] s after the start, to a fresh register_node. Returns its
+    figures and, per message, the published pose (4, 4) or None and whether ~/step_status flagged it."""
     args = ['--ros-args'] + [a for name, value in parameters.items() for a in ('-p', f'{name}:={value}')]
     log_path = log_dir / f'node_{label.replace(" ", "").replace("+", "_")}.log'
     with open(log_path, 'wb') as log:
@@ -110,6 +114,12 @@ def run_node(label, parameters, messages, rate, sim, log_dir):
         with lock:
             answered[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec] = (time.monotonic(), msg)
     node.create_subscription(Odometry, '/register_node/odometry', on_odometry, output_qos())
+    flagged = {}
+
+    def on_step(array):
+        flagged[array.header.stamp.sec * 10**9 + array.header.stamp.nanosec] = array.status[0].message.startswith(
+            'fallback')
+    node.create_subscription(DiagnosticArray, '/register_node/step_status', on_step, output_qos())
     publisher = node.create_publisher(PointCloud2, '/points', input_qos('best_effort', depth=5))
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
@@ -126,7 +136,7 @@ def run_node(label, parameters, messages, rate, sim, log_dir):
         time.sleep(1.0)
         start = time.monotonic()
         for i, msg in enumerate(messages):
-            time.sleep(max(0.0, start + i / rate - time.monotonic()))
+            time.sleep(max(0.0, start + offsets[i] - time.monotonic()))
             key = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
             published[key] = time.monotonic()
             publisher.publish(msg)
@@ -144,44 +154,127 @@ def run_node(label, parameters, messages, rate, sim, log_dir):
         context.try_shutdown()
     keys = sorted(published)
     latencies = np.array([1e3 * (answered[k][0] - published[k]) for k in keys if k in answered])
-    final = max(answered) if answered else None
-    drift = float('nan')
-    if final is not None:
-        index = keys.index(final)
-        drift = drift_percent(pose_of(answered[final][1].pose.pose), sim.poses[index], sim.poses[:index + 1])
     return dict(method=label, scans=len(keys), answered=len(latencies), drops=len(keys) - len(latencies),
                 median_ms=float(np.median(latencies)) if len(latencies) else float('nan'),
                 p95_ms=float(np.percentile(latencies, 95)) if len(latencies) else float('nan'),
-                peak_rss_mb=rss, drift_percent=drift, node_received=int(diagnostics.get('received', -1)),
+                peak_rss_mb=rss, node_received=int(diagnostics.get('received', -1)),
                 node_dropped=int(diagnostics.get('dropped', -1)),
                 node_internal_median_ms=float(diagnostics.get('latency_ms_median') or 'nan'),
                 stages_ms={k[len('stage_ms_'):]: float(v) for k, v in diagnostics.items() if k.startswith('stage_ms_')},
-                log=str(log_path))
+                counters={k: int(v) for k, v in diagnostics.items() if v.isdigit()}, log=str(log_path)), \
+        [pose_of(answered[k][1].pose.pose) if k in answered else None for k in keys], \
+        [flagged.get(k, False) for k in keys]
 
 
-def run_kiss_icp(scans, sim):
+def run_kiss_icp(scans, max_range):
+    """KISS-ICP on the same scans in this process: its figures and poses (it never flags a step)."""
     import resource
 
     from ptt_ros.evaluation.methods import KissIcpMethod
 
-    method = KissIcpMethod(max_range=sim.sensor.max_range)
-    pose, times = np.eye(4), []
+    method = KissIcpMethod(max_range=max_range)
+    pose, poses, times = np.eye(4), [], []
     for scan in scans:
         step = method.step(scan)
         pose = pose @ step.relative
+        poses.append(pose.copy())
         times.append(step.latency_ms)
     times = np.array(times[1:])  # the first scan only fills the map
     return dict(method='KISS-ICP (in process)', scans=len(scans), answered=len(scans), drops=0,
                 median_ms=float(np.median(times)), p95_ms=float(np.percentile(times, 95)),
-                peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-                drift_percent=drift_percent(pose, sim.poses[len(scans) - 1], sim.poses[:len(scans)]))
+                peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024), poses, [False] * len(scans)
+
+
+def to_messages(scans, stamps):
+    messages = []
+    for scan, stamp in zip(scans, stamps):
+        msg = to_pointcloud2(scan[:, :3], frame_id='velodyne', intensity=scan[:, 3] if scan.shape[1] > 3 else None)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 1000 + int(stamp), int(round((stamp % 1) * 1e9))
+        messages.append(msg)
+    return messages
+
+
+def selections(args, stamps, reference):
+    """[(name, indices into the recording, jump position or None)] of the cases asked for."""
+    import recording_replay as rr
+    from ptt_ros.evaluation.odometry import path_distances
+    n = len(stamps)
+    if args.jump:
+        distances = path_distances(reference)
+        return [(f'jump seed {s}', *rr.jump(distances, np.random.default_rng(s))) for s in range(args.jump)]
+    if args.drop_bursts:
+        return [(f'drop bursts seed {args.seed}', rr.drop_bursts(n, np.random.default_rng(args.seed)), None)]
+    return [(f'keep every {args.keep_every}', rr.keep_every(n, args.keep_every), None)]
+
+
+def recording_rows(args, common, log_dir):
+    """The cases of a real recording (--input): each through the node and KISS-ICP, scored against its reference."""
+    import recording_replay as rr
+    scans, stamps, reference = rr.load_recording(args.input, args.reference)
+    max_range = float(max(np.linalg.norm(s[:, :3], axis=1).max() for s in scans[:5]))
+    cases = []
+    for name, indices, at in selections(args, stamps, reference):
+        picked, ref = [scans[i] for i in indices], reference[indices]
+        offsets = (stamps[indices] - stamps[indices[0]]) / args.speed
+        if at is not None:                # a jump: the recording goes on right away, as after a relocation
+            offsets[at:] -= offsets[at] - offsets[at - 1] - (offsets[1] - offsets[0])
+        runs = [run_node(label, {**common, 'refine.method': refine}, to_messages(picked, stamps[indices]), offsets,
+                         log_dir) for label, refine in args.methods]
+        runs.append(run_kiss_icp(picked, max_range))
+        for row, poses, flagged in runs:
+            row.update(case=name, steps=rr.step_scores(poses, ref, flagged), trajectory=rr.trajectory_scores(poses, ref))
+            if at is not None:
+                row['jump'] = rr.jump_recovery(poses, ref, flagged, at)
+            cases.append(row)
+            print_row(row)
+    return cases
+
+
+def print_row(r):
+    steps, traj = r.get('steps', {}), r.get('trajectory', {})
+    f = lambda v, p=2: '-' if v is None else f'{v:.{p}f}'  # noqa: E731
+    print(f'{r.get("case", ""):<20} {r["method"]:24} {r["scans"]:5d} {r["answered"]:8d} {r["median_ms"]:9.1f} '
+          f'{r["p95_ms"]:8.1f} {r["peak_rss_mb"]:8.0f} {steps.get("registered", 0):>4}/{steps.get("steps", 0):<4} '
+          f'{steps.get("flagged", 0):>4} {steps.get("silent_wrong", 0):>5} {f(traj.get("ate_m"), 3):>7} '
+          f'{f(traj.get("end_drift_pct")):>7} {r.get("jump", {}).get("recovered_after", "")!s:>5}', flush=True)
+
+
+HEADER = (f'{"case":<20} {"method":24} {"scans":>5} {"answered":>8} {"median ms":>9} {"p95 ms":>8} {"RSS MB":>8} '
+          f'{"reg/steps":>9} {"flag":>4} {"wrong":>5} {"ATE m":>7} {"drift%":>7} {"jump":>5}')
+
+
+def sim_rows(args, common, log_dir):
+    """The simulated drive: the node and KISS-ICP, scored against the simulator's poses."""
+    import recording_replay as rr
+    sim = Simulator(seed=args.seed, sensor=args.sensor, frames=args.frames)
+    scans = [scan for scan, _ in sim.scans()]
+    rate = args.rate or sim.sensor.rate_hz
+    offsets = np.arange(len(scans)) / rate
+    runs = [run_node(label, {**common, 'refine.method': refine}, to_messages(scans, sim.times), offsets, log_dir)
+            for label, refine in args.methods]
+    runs.append(run_kiss_icp(scans, sim.sensor.max_range))
+    rows = []
+    for row, poses, flagged in runs:
+        row.update(case=f'sim {args.sensor}', steps=rr.step_scores(poses, sim.poses, flagged),
+                   trajectory=rr.trajectory_scores(poses, sim.poses))
+        rows.append(row)
+        print_row(row)
+    return rows
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--input', default=None, help='a real recording (KITTI folder or bag) instead of the sim')
+    parser.add_argument('--reference', default=None, help='its reference poses (trajectory file; default: its own)')
+    parser.add_argument('--keep-every', type=int, default=1, help='--input: publish every K-th scan only')
+    parser.add_argument('--drop-bursts', action='store_true', help='--input: lose random bursts of 1-20 scans')
+    parser.add_argument('--jump', type=int, default=0, metavar='N',
+                        help='--input: N runs, each 10 scans, then 10 from a point 20-50 m further along')
+    parser.add_argument('--speed', type=float, default=1.0, help='--input: replay speed (1: the recorded rate)')
     parser.add_argument('--frames', type=int, default=100)
     parser.add_argument('--sensor', default='hdl64')
     parser.add_argument('--seed', type=int, default=1)
+    parser.add_argument('--gicp-only', action='store_true', help='only PTT + GICP (not PTT alone)')
     parser.add_argument('--weights', default='', help="weights file ('' = the shipped default)")
     parser.add_argument('--device', default='cpu')
     parser.add_argument('--no-pipeline', dest='pipeline', action='store_false',
@@ -191,57 +284,30 @@ def main():
     parser.add_argument('--threads', type=int, default=1, help="the node's threads parameter (torch)")
     parser.add_argument('--gicp-threads', type=int, default=2, help="the node's network.threads and refine.threads parameters")
     parser.add_argument('--rate', type=float, default=0.0,
-                        help="publishing rate (Hz); 0: the sensor's (10 Hz). Slower rates show the per-scan cost "
-                             "without one scan's work overlapping the next's")
+                        help="simulated drive: publishing rate (Hz); 0: the sensor's (10 Hz)")
     parser.add_argument('--json', default=None, help='write the results to this JSON file')
     parser.add_argument('--log-dir', default='/tmp/node_latency', help='where the node logs go')
     args = parser.parse_args()
+    args.methods = [('PTT + GICP', 'gicp')] if args.gicp_only else [('PTT', 'none'), ('PTT + GICP', 'gicp')]
     log_dir = Path(args.log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
-
-    t0 = time.perf_counter()
-    sim = Simulator(seed=args.seed, sensor=args.sensor, frames=args.frames)
-    scans = [scan for scan, _ in sim.scans()]
-    messages = []
-    for scan, stamp in zip(scans, sim.times):
-        msg = to_pointcloud2(scan[:, :3], frame_id='velodyne', intensity=scan[:, 3])
-        msg.header.stamp.sec, msg.header.stamp.nanosec = 1000 + int(stamp), int(round((stamp % 1) * 1e9))
-        messages.append(msg)
-    points = np.mean([len(s) for s in scans])
-    print(f'simulated {args.frames} {args.sensor} scans ({points:.0f} points, {len(messages[0].data) / 1e6:.1f} MB '
-          f'each) in {time.perf_counter() - t0:.1f} s; load average {os.getloadavg()[0]:.2f}', flush=True)
-
-    rate = args.rate or sim.sensor.rate_hz
     common = {'network.weights': args.weights or '""', 'network.device': args.device, 'queue_size': 1,
               'input_topic': '/points', 'diagnostics_period': 0.2, 'threads': args.threads,
               'network.threads': args.gicp_threads, 'refine.threads': args.gicp_threads,
               'pipeline': 'true' if args.pipeline else 'false',
               'prepare_process': 'true' if args.prepare_process else 'false'}
-    rows = [run_node(label, {**common, 'refine.method': refine}, messages, rate, sim, log_dir)
-            for label, refine in (('PTT', 'none'), ('PTT + GICP', 'gicp'))]
-    rows.append(run_kiss_icp(scans, sim))
-
-    print(f'\n{"method":24} {"scans":>5} {"answered":>8} {"drops":>5} {"median ms":>9} {"p95 ms":>8} '
-          f'{"peak RSS MB":>11} {"drift %":>7}')
-    for r in rows:
-        print(f'{r["method"]:24} {r["scans"]:5d} {r["answered"]:8d} {r["drops"]:5d} {r["median_ms"]:9.1f} '
-              f'{r["p95_ms"]:8.1f} {r["peak_rss_mb"]:11.0f} {r["drift_percent"]:7.2f}')
-    gicp = rows[1]
-    checks = {f'PTT + GICP median <= {TARGET_MEDIAN_MS:.0f} ms': gicp['median_ms'] <= TARGET_MEDIAN_MS,
-              'PTT + GICP no drops': gicp['drops'] == 0,
-              f'peak RSS <= {TARGET_RSS_MB:.0f} MB': max(r['peak_rss_mb'] for r in rows[:2]) <= TARGET_RSS_MB}
-    for r in rows[:2]:
-        stages = ', '.join(f'{k} {v:.0f}' for k, v in r['stages_ms'].items() if not k.startswith('target_'))
-        print(f'{r["method"]}: in-node median {r["node_internal_median_ms"]:.0f} ms (callback to publish); median '
-              f'stages ms (last 100 scans): {stages}')
+    print(HEADER)
+    rows = recording_rows(args, common, log_dir) if args.input else sim_rows(args, common, log_dir)
+    gicp = [r for r in rows if r['method'] == 'PTT + GICP']
+    checks = {f'PTT + GICP median <= {TARGET_MEDIAN_MS:.0f} ms': all(r['median_ms'] <= TARGET_MEDIAN_MS for r in gicp),
+              'PTT + GICP p95 <= 150 ms': all(r['p95_ms'] <= 150.0 for r in gicp),
+              'PTT + GICP answers >= 99 % of scans': all(r['answered'] >= 0.99 * r['scans'] for r in gicp),
+              f'peak RSS <= {TARGET_RSS_MB:.0f} MB': all(r['peak_rss_mb'] <= TARGET_RSS_MB for r in gicp)}
     for name, ok in checks.items():
         print(f'target {name}: {"met" if ok else "NOT met"}')
     print(f'load average after the run: {os.getloadavg()[0]:.2f} (2 cores shared with other work inflate times)')
     if args.json:
-        Path(args.json).write_text(json.dumps(dict(sensor=args.sensor, frames=args.frames, seed=args.seed,
-                                                   threads=args.threads, gicp_threads=args.gicp_threads,
-                                                   pipeline=args.pipeline, prepare_process=args.prepare_process,
-                                                   points_per_scan=float(points), rate_hz=rate, rows=rows,
+        Path(args.json).write_text(json.dumps(dict(args={k: v for k, v in vars(args).items()}, rows=rows,
                                                    targets=checks, load_average=os.getloadavg()[0]), indent=2))
         print(f'wrote {args.json}')
 

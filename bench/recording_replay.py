@@ -1,0 +1,106 @@
+"""Real recordings for the node benches: scans with their stamps and reference poses, the frame patterns a robot
+meets (every K-th scan, bursts of lost scans, a jump further along) and the odometry's scores against the
+reference: per step, over the trajectory, and around a jump."""
+import numpy as np
+
+from ptt_ros.evaluation.geometry import rebase
+from ptt_ros.evaluation.odometry import ate_rmse, kitti_metrics, path_distances
+from ptt_ros.evaluation.pairwise import pair_errors
+from ptt_ros.evaluation.sources import open_source
+
+
+def load_recording(path, reference=None):
+    """A KITTI folder or a bag (with /ground_truth, or `reference`: a trajectory file) -> (scans [(N, 4) float32],
+    stamps (F,) s, reference poses (F, 4, 4) in the first scan's frame)."""
+    source = open_source(path, gt_poses=reference)
+    try:
+        frames = list(source.frames())
+        scans = [f.load() for f in frames]
+    finally:
+        source.close()
+    return scans, np.array([f.stamp_ns / 1e9 for f in frames]), rebase(np.stack([f.gt_pose for f in frames]))
+
+
+def keep_every(count, k):
+    """Indices of every k-th scan of `count`, as when a driver drops frames or a robot records keyframes only."""
+    return list(range(0, count, k))
+
+
+def drop_bursts(count, rng, start_share=0.03, longest=20):
+    """Indices of `count` scans with random bursts of 1..longest consecutive scans lost (each scan starts one with
+    probability start_share); the first scan is kept."""
+    kept, i = [], 0
+    while i < count:
+        if i and rng.random() < start_share:
+            i += int(rng.integers(1, longest + 1))
+            continue
+        kept.append(i)
+        i += 1
+    return kept
+
+
+def jump(distances, rng, before=10, after=10, low=20.0, high=50.0):
+    """(indices, position of the first scan after the jump): `before` scans, then the recording continues from a
+    scan low..high m further along its path (as far as it reaches), for `after` scans."""
+    distances = np.asarray(distances)
+    starts = [a for a in range(before - 1, len(distances))
+              if np.any((distances - distances[a] >= low) & (distances - distances[a] <= high))
+              and np.nonzero(distances - distances[a] >= low)[0][0] + after <= len(distances)]
+    if not starts:
+        raise SystemExit(f'the recording ({distances[-1]:.0f} m) is too short for a {low:g} m jump with '
+                         f'{before} + {after} scans')
+    a = int(rng.choice(starts))
+    targets = np.nonzero((distances - distances[a] >= low) & (distances - distances[a] <= high))[0]
+    b = int(rng.choice(targets[targets + after <= len(distances)]))
+    return list(range(a - before + 1, a + 1)) + list(range(b, b + after)), before
+
+
+def step_scores(poses, reference, flagged):
+    """Per step between consecutive answered scans: RRE, RTE against the reference, whether it registered (RRE < 5
+    deg, RTE < 2 m), and the silent wrong steps (not registered, not flagged). poses (F, 4, 4) with None for the
+    scans not answered; flagged (F,) bool (the node's ~/step_status said fallback)."""
+    answered = [i for i, p in enumerate(poses) if p is not None]
+    if len(answered) < 2:
+        return dict(steps=0)
+    a, b = np.array(answered[:-1]), np.array(answered[1:])
+    est = np.stack([np.linalg.inv(poses[i]) @ poses[j] for i, j in zip(a, b)])
+    ref = np.stack([np.linalg.inv(reference[i]) @ reference[j] for i, j in zip(a, b)])
+    rre, rte, ok = pair_errors(est, ref)
+    flag = np.array([bool(flagged[j]) for j in b])
+    return dict(steps=len(ok), registered=int(ok.sum()), flagged=int(flag.sum()),
+                silent_wrong=int((~ok & ~flag).sum()), wrong_steps=[int(j) for j in b[~ok & ~flag]],
+                rre_deg_max=float(rre.max()), rte_m_max=float(rte.max()))
+
+
+def trajectory_scores(poses, reference):
+    """ATE (rigid alignment), end-point drift (% of the path) and KITTI t_rel / r_rel where the path allows, over
+    the answered scans."""
+    answered = [i for i, p in enumerate(poses) if p is not None]
+    est = np.stack([poses[i] for i in answered])
+    ref = reference[answered]
+    est, ref = rebase(est), rebase(ref)
+    path = float(path_distances(ref)[-1])
+    t_rel, r_rel = kitti_metrics(ref, est)
+    return dict(path_m=path, ate_m=ate_rmse(ref, est) if len(ref) >= 3 else None,
+                end_drift_pct=100.0 * float(np.linalg.norm(est[-1, :3, 3] - ref[-1, :3, 3])) / max(path, 1e-9),
+                t_rel_pct=t_rel, r_rel_deg_per_100m=r_rel)
+
+
+def jump_recovery(poses, reference, flagged, at, within=3):
+    """Around a jump landing at position `at`: the first scan after it (1-based, at most `within`) whose pose
+    relative to the last scan before the jump is right (RRE < 5 deg, RTE < 2 m), and whether any step after the
+    jump was accepted (not flagged) while wrong."""
+    base = at - 1
+    if poses[base] is None:
+        return dict(recovered_after=None, wrong_accepted=None)
+    recovered = None
+    for k in range(at, min(at + within, len(poses))):
+        if poses[k] is None:
+            continue
+        est = np.linalg.inv(poses[base]) @ poses[k]
+        ref = np.linalg.inv(reference[base]) @ reference[k]
+        if pair_errors(est[None], ref[None])[2][0]:
+            recovered = k - at + 1
+            break
+    steps = step_scores(poses[base:], reference[base:], flagged[base:])
+    return dict(recovered_after=recovered, wrong_accepted=steps.get('silent_wrong', 0) > 0)
