@@ -90,9 +90,10 @@ def worker_idle(values, sent):
         return False
 
 
-def run_node(label, parameters, messages, offsets, log_dir):
+def run_node(label, parameters, messages, offsets, log_dir, on_started=None):
     """Publish `messages`, message k at offsets[k] s after the start, to a fresh register_node. Returns its
-    figures and, per message, the published pose (4, 4) or None and whether ~/step_status flagged it."""
+    figures (with `latency_ms`: per message, None when unanswered) and, per message, the published pose (4, 4) or
+    None and whether ~/step_status flagged it. on_started(pid), optional: called once the node is ready."""
     args = ['--ros-args'] + [a for name, value in parameters.items() for a in ('-p', f'{name}:={value}')]
     log_path = log_dir / f'node_{label.replace(" ", "").replace("+", "_")}.log'
     with open(log_path, 'wb') as log:
@@ -134,6 +135,8 @@ def run_node(label, parameters, messages, offsets, log_dir):
         while publisher.get_subscription_count() == 0 or node.count_publishers('/register_node/odometry') == 0:
             time.sleep(0.05)
         time.sleep(1.0)
+        if on_started is not None:
+            on_started(proc.pid)
         start = time.monotonic()
         for i, msg in enumerate(messages):
             time.sleep(max(0.0, start + offsets[i] - time.monotonic()))
@@ -161,7 +164,9 @@ def run_node(label, parameters, messages, offsets, log_dir):
                 node_dropped=int(diagnostics.get('dropped', -1)),
                 node_internal_median_ms=float(diagnostics.get('latency_ms_median') or 'nan'),
                 stages_ms={k[len('stage_ms_'):]: float(v) for k, v in diagnostics.items() if k.startswith('stage_ms_')},
-                counters={k: int(v) for k, v in diagnostics.items() if v.isdigit()}, log=str(log_path)), \
+                counters={k: int(v) for k, v in diagnostics.items() if v.isdigit()}, log=str(log_path),
+                exit_code=proc.returncode,
+                latency_ms=[1e3 * (answered[k][0] - published[k]) if k in answered else None for k in keys]), \
         [pose_of(answered[k][1].pose.pose) if k in answered else None for k in keys], \
         [flagged.get(k, False) for k in keys]
 
@@ -222,6 +227,7 @@ def recording_rows(args, common, log_dir):
                          log_dir) for label, refine in args.methods]
         runs.append(run_kiss_icp(picked, max_range))
         for row, poses, flagged in runs:
+            row.pop('latency_ms', None)
             row.update(case=name, steps=rr.step_scores(poses, ref, flagged), trajectory=rr.trajectory_scores(poses, ref))
             if at is not None:
                 row['jump'] = rr.jump_recovery(poses, ref, flagged, at)
@@ -255,6 +261,7 @@ def sim_rows(args, common, log_dir):
     runs.append(run_kiss_icp(scans, sim.sensor.max_range))
     rows = []
     for row, poses, flagged in runs:
+        row.pop('latency_ms', None)
         row.update(case=f'sim {args.sensor}', steps=rr.step_scores(poses, sim.poses, flagged),
                    trajectory=rr.trajectory_scores(poses, sim.poses))
         rows.append(row)
