@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 
 venv: $(STAMP)
 
-$(STAMP): requirements.txt setup.py
+$(STAMP): requirements.txt requirements-interfaces.txt setup.py scripts/build_interfaces.sh
 	@if ! ldconfig -p | grep -q libusb-1.0.so.0; then \
 		echo "installing libusb-1.0-0 (needed by open3d)"; \
 		(apt-get update -qq && apt-get install -y -qq libusb-1.0-0) >/dev/null || \
@@ -17,6 +17,7 @@ $(STAMP): requirements.txt setup.py
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -r requirements.txt
 	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
+	scripts/build_interfaces.sh $(VENV)
 	@touch $(STAMP)
 
 demo: venv

@@ -12,6 +12,7 @@ from nav_msgs.msg import Odometry
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import PointCloud2, PointField
 from std_srvs.srv import Trigger
+from tf2_msgs.msg import TFMessage
 
 from node_harness import (NodeProcess, Probe, random_weights, shipped_or_untrained, shipped_weights, start_player,
                           write_playlist)
@@ -289,14 +290,14 @@ def test_fuzzed_messages_never_stop_the_node_and_good_scans_still_get_answers(ro
 
 def test_a_scan_from_elsewhere_is_flagged_per_scan_and_the_node_re_anchors(ros_domain_env, tmp_path):
     """A cloud of another place in the middle of a drive: its ~/step_status is ERROR (a fallback), the next scan's
-    WARN (re-anchored globally on the keyframes) and its pose back on the drive; ~/relocalize makes the next scan
-    register globally; /diagnostics counts both."""
+    WARN (re-anchored globally on the keyframes) and its pose back on the drive, also on /tf; ~/relocalize makes the
+    next scan register globally; /diagnostics counts both."""
     sim = Simulator(seed=5, sensor='hdl32', frames=6)
     clouds = [scan[:, :3] for scan, _ in sim.scans()] + [Simulator(seed=77, sensor='hdl32', frames=1).scan(0)[:, :3]]
     order = [0, 1, 2, 6, 3]            # scan 6 is the other place
     probe = Probe(ros_domain_env)
     for msg_type, topic in ((Odometry, '/register_node/odometry'), (DiagnosticArray, '/register_node/step_status'),
-                            (DiagnosticArray, '/diagnostics')):
+                            (DiagnosticArray, '/diagnostics'), (TFMessage, '/tf')):
         probe.subscribe(msg_type, topic)
     node = NodeProcess(ros_domain_env, {'network.device': 'cpu', 'qos_reliability': 'reliable', 'queue_size': 100,
                                         'diagnostics_period': 0.5}, tmp_path / 'node.log')
@@ -311,6 +312,11 @@ def test_a_scan_from_elsewhere_is_flagged_per_scan_and_the_node_re_anchors(ros_d
         assert levels == [b'\x00', b'\x00', b'\x00', b'\x02', b'\x01'] or levels == [0, 0, 0, 2, 1], levels
         last = pose_of(probe.messages('/register_node/odometry')[4].pose.pose)
         assert np.linalg.norm(last[:3, 3] - sim.poses[3][:3, 3]) < 0.3
+        # /tf carries odom -> the cloud's frame, the odometry's pose (tf2_msgs built by scripts/build_interfaces.sh)
+        probe.wait_for(lambda: len(probe.messages('/tf')) >= 5, 10, '/tf')
+        tf = probe.messages('/tf')[4].transforms[0]
+        assert (tf.header.frame_id, tf.child_frame_id) == ('odom', 'velodyne')
+        np.testing.assert_allclose(pose_of(tf.transform), last, atol=1e-6)
         assert probe.call(Trigger, '/register_node/relocalize').success
         run_player(ros_domain_env, tmp_path, clouds,
                    [dict(cloud=4, topic='/points', stamp=T0 + 0.5, frame='velodyne', at=0.0)], 'after', 'reliable')
