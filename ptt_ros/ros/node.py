@@ -187,18 +187,6 @@ class RegisterNode(SequenceStages, PairStages, Node):
         self.get_logger().info(response.message)
         return response
 
-    def _on_relocalize(self, request, response):
-        if self.config.node.mode != 'sequence':
-            response.success, response.message = False, 'relocalize: only in sequence mode'
-            return response
-        with self._odometry_lock:
-            self._odometry.relocalize()
-        self.stats.count('relocalize_requests')
-        response.success = True
-        response.message = 'relocalize: the next scan registers globally against the keyframes held'
-        self.get_logger().info(response.message)
-        return response
-
     def _publish_diagnostics(self):
         values = self.stats.snapshot()
         device = str(self.registrar.device)

@@ -151,3 +151,14 @@ class SequenceStages:
             self.stats.stages({**step.result.timings_ms, **node_ms})
         self.stats.latency((done - received) * 1e3)
 
+    def _on_relocalize(self, request, response):
+        if self.config.node.mode != 'sequence':
+            response.success, response.message = False, 'relocalize: only in sequence mode'
+            return response
+        with self._odometry_lock:
+            self._odometry.relocalize()
+        self.stats.count('relocalize_requests')
+        response.success = True
+        response.message = 'relocalize: the next scan registers globally against the keyframes held'
+        self.get_logger().info(response.message)
+        return response
