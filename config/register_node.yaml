@@ -30,8 +30,8 @@ register_node:
     # sequence mode: older keyframes held for a scan that does not register to the last one (tried from the
     # prediction, then globally)
     recovery_keyframes: 4
-    # sequence mode: such a scan then tries the network's global mode at this many headings against each
-    # keyframe, before it falls back (0: off)
+    # sequence mode: such a scan then tries the network's global mode at this many headings against the newest
+    # trusted keyframe, before it falls back (0: off)
     recovery_headings: 12
     # input QoS: 'best_effort' (sensor data, what drivers publish) or 'reliable'
     qos_reliability: "best_effort"

@@ -163,7 +163,7 @@ class ScanOdometry:
     def _recover(self, scan, predicted, prior, failed=None):
         """A step that did not register to the last keyframe, a scan while lost, or after relocalize(): the
         trusted keyframes from the prediction (with `prior`: the older ones, the last one has failed), then the
-        global mode against each, newest first. Returns (result, its keyframe (scan, pose, covariance), how): the
+        global mode against the newest. Returns (result, its keyframe (scan, pose, covariance), how): the
         first success, else `failed` (or the last try) and ''."""
         keys = ([(self._keyframe, self._keyframe_pose, self._keyframe_covariance)] if self._trusted else []) + \
             list(reversed(self._older))
@@ -173,12 +173,11 @@ class ScanOdometry:
                 result = self.registrar.register_prepared(scan, key[0], initial=np.linalg.inv(key[1]) @ predicted)
                 if result.success:
                     return result, key, 'older_keyframe'
-        if self.recovery_headings:
-            for key in keys:
-                result = self.registrar.register_global(scan, key[0], self.recovery_headings)
-                if result.success:
-                    return result, key, 'global'
-                last = last or (result, key)
+        if self.recovery_headings and keys:   # the newest trusted keyframe: seconds a try on 2 cores
+            result = self.registrar.register_global(scan, keys[0][0], self.recovery_headings)
+            if result.success:
+                return result, keys[0], 'global'
+            last = last or (result, keys[0])
         if last is None:
             return None, None, ''
         return last[0], last[1], ''

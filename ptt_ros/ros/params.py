@@ -38,8 +38,8 @@ class NodeSettings:
                                                           'not register to the last one (tried from the prediction, '
                                                           'then globally)', minimum=0)
     recovery_headings: int = setting(RECOVERY_HEADINGS, "sequence mode: such a scan then tries the network's global "
-                                                        'mode at this many headings against each keyframe, before '
-                                                        'it falls back (0: off)', minimum=0)
+                                                        'mode at this many headings against the newest trusted '
+                                                        'keyframe, before it falls back (0: off)', minimum=0)
     qos_reliability: str = setting('best_effort', "input QoS: 'best_effort' (sensor data, what drivers publish) "
                                                   "or 'reliable'", choices=('best_effort', 'reliable'))
     qos_depth: int = setting(10, 'input QoS history depth', minimum=1)
