@@ -55,8 +55,9 @@ def fit(rows, right, features=FEATURES, l2=1.0, iterations=50) -> Calibration:
     if len(X) < 10 or y.min() == y.max():
         raise UserError(f'calibration needs right and wrong poses among at least 10 pairs (got {len(X)} pairs, '
                         f'{int(y.sum())} right)')
+    varies = X.std(0) > 1e-9                   # a feature that never changes (GICP's, without GICP) tells nothing
+    features, X = tuple(f for f, v in zip(features, varies) if v), X[:, varies]
     mean, scale = X.mean(0), X.std(0)
-    scale[scale < 1e-9] = 1.0
     Z = np.hstack([np.ones((len(X), 1)), (X - mean) / scale])
     w = np.zeros(Z.shape[1])
     penalty = np.diag([0.0] + [l2] * len(features))
