@@ -2,13 +2,16 @@
 negatives and the overlap scores, on the real recordings' parts of config/splits.yaml `real:`.
 
 Three steps, each reading what the one before wrote under --work (runs/confidence):
-- collect: every pair of every set through the network alone ('ptt') and with GICP ('ptt+gicp'), their evidence,
-  errors against the `ptt label` reference and the overlap scores' AUC; FPFH + RANSAC + ICP and KISS-Matcher on
-  the same validation pairs. Sets per sequence and part: the distance bands 0-5, 5-10 and >= 10 m, the global set
-  (pairs under 10 m, the source moved by yaw +-180 deg, tilt <= 5 deg, shift <= 10 m; 24 headings) and negatives:
-  scans of two different recordings, which share nothing. Resumes set by set.
+- collect: every pair of every set through the network alone ('ptt') and with GICP ('ptt+gicp'), the Registrar at
+  its defaults: their evidence, errors against the `ptt label` reference and the overlap scores' AUC; FPFH +
+  RANSAC + ICP and KISS-Matcher on the same validation pairs. Sets per sequence and part: the distance bands 0-5,
+  5-10 and >= 10 m, the global set (pairs under 10 m, the source moved by yaw +-180 deg, tilt <= 5 deg, shift <= 10
+  m; 24 headings) and negatives: scans of two different recordings, which share nothing. Resumes set by set and
+  method by method.
 - fit (--fit FILE): the calibration of each method on the *training* parts (scans the shipped weights never saw,
-  and which the figures below do not use), threshold chosen there: wrong poses accepted on at most 1 % of pairs.
+  and which the figures below do not use), threshold chosen there: wrong poses accepted on at most 1 % of pairs;
+  and 'prior' (registrar/prior_first.py: GICP from an odometry prior, judged by what GICP alone tells, on the
+  'ptt+gicp' rows), threshold at least 0.9 and no wrong pose accepted there.
 - report: the validation parts under that calibration: accepted right / wrong, negatives rejected, the reliability
   table (confidence decile against the share of right poses; PNG), ROC AUC of the confidence and of the
   baselines' own scores (FPFH fitness, KISS-Matcher inliers), overlap precision / recall / AUC, and the evidence's
@@ -36,6 +39,7 @@ from ptt_ros.weights import default_weights_path
 from real_sets import labelled, real_sets
 
 METHODS = {'ptt': 'none', 'ptt+gicp': 'gicp'}   # our methods -> the refinement their calibration belongs to
+PRIOR_FEATURES = ('structure', 'overlap_share', 'gicp_ratio')   # what GICP from a prior alone tells
 
 
 def negative_pairs(shared, labels_dir, part, count, seed):
@@ -97,7 +101,7 @@ def collect_set(name, pairs, methods, out):
 
 def collect(args, part, shared):
     out = Path(args.work) / f'{part}.jsonl'
-    done = {json.loads(line)['set'] for line in out.read_text().splitlines()} if out.exists() else set()
+    done = {(r['set'], r['method']) for r in read_rows(args.work, part)}
     weights = args.weights
     net = Registrar.from_pretrained(weights, refine='none')
     gicp = Registrar.from_pretrained(weights, refine='gicp')
@@ -111,13 +115,13 @@ def collect(args, part, shared):
     sets.append((f'real_{part}_negatives', negative_pairs(shared, args.labels, part, args.negatives if part == 'val'
                                                           else args.negatives // 2, seed=11)))
     for name, pairs in sets:
-        if name in done:
-            continue
         glob = name.endswith('_global')
         methods = {'ptt': lambda s, t, T, r=global_net if glob else net: ptt_row(r, s, t, T, args.headings * glob),
                    'ptt+gicp': lambda s, t, T, r=global_gicp if glob else gicp: ptt_row(r, s, t, T,
                                                                                         args.headings * glob)}
-        collect_set(name, pairs, {**methods, **baselines}, out)
+        todo = {m: run for m, run in {**methods, **baselines}.items() if (name, m) not in done}
+        if todo:
+            collect_set(name, pairs, todo, out)
 
 
 def read_rows(work, part):
@@ -135,6 +139,16 @@ def fit_calibrations(rows, out):
         cal.fitted_on.update(sets=sorted({r['set'] for r in mine}))
         calibrations[refine] = cal
         print(f'calibration {refine}: {len(mine)} pairs, {int(right.sum())} right, threshold {cal.threshold:.3f}')
+    # GICP from the odometry's prior, judged before the network runs (registrar/prior_first.py): the evidence GICP
+    # alone gives, and a threshold that let no wrong pose through here
+    mine = [r for r in rows if r['method'] == 'ptt+gicp']
+    right = np.array([r['right'] for r in mine])
+    cal = fit([r['evidence'] for r in mine], right, features=PRIOR_FEATURES)
+    cal.threshold = choose_threshold(cal.probabilities([r['evidence'] for r in mine]), right, max_wrong_share=0.0,
+                                     floor=0.9)
+    cal.fitted_on.update(sets=sorted({r['set'] for r in mine}))
+    calibrations['prior'] = cal
+    print(f'calibration prior: {len(mine)} pairs, {int(right.sum())} right, threshold {cal.threshold:.3f}')
     save_calibrations(out, calibrations, note='fitted by bench/confidence.py on the training parts of '
                                               'config/splits.yaml real: (scans the shipped weights never saw)')
     return calibrations

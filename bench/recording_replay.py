@@ -87,12 +87,13 @@ def trajectory_scores(poses, reference):
 
 
 def jump_recovery(poses, reference, flagged, at, within=3):
-    """Around a jump landing at position `at`: the first scan after it (1-based, at most `within`) whose pose
-    relative to the last scan before the jump is right (RRE < 5 deg, RTE < 2 m), and whether any step after the
-    jump was accepted (not flagged) while wrong."""
-    base = at - 1
-    if poses[base] is None:
+    """Around a jump landing at position `at`: among the first `within` scans after it, the first (1-based) whose
+    pose relative to the last answered scan before the jump is right (RRE < 5 deg, RTE < 2 m), or None; and
+    whether any step from that scan on was accepted (not flagged) while wrong."""
+    before = [i for i in range(at) if poses[i] is not None]
+    if not before:
         return dict(recovered_after=None, wrong_accepted=None)
+    base = before[-1]
     recovered = None
     for k in range(at, min(at + within, len(poses))):
         if poses[k] is None:

@@ -83,6 +83,9 @@ register_node:
       retry_starts: 6
       # the next best start gets its passes while the best aligns under this
       retry_below: 0.6
+      # with a prior and GICP (odometry): GICP from the prior first, kept without the network when the
+      # weights' 'prior' calibration is confident enough
+      prior_first: true
       # iterations of the weights' fine matcher after the passes; -1: the weights' own count without GICP, 0
       # with it
       fine_iterations: -1

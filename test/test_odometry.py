@@ -153,3 +153,19 @@ def test_a_scan_from_elsewhere_is_flagged_and_the_next_scan_re_anchors_on_the_ke
     again = odometry.add(scans[4], stamp=0.5)
     assert again.recovered == 'global' and np.linalg.norm(again.pose[:3, 3] - sim.poses[4][:3, 3]) < 0.3
     assert odometry.add(scans[5], stamp=0.6).recovered == ''
+
+
+def test_prior_first_skips_the_network_where_gicp_from_the_prior_is_confident():
+    """At 10 Hz GICP from the constant-velocity prior is right: those steps keep it without the network
+    (`prior_first` in the timings) and follow the drive as the full registration does; with search.prior_first off
+    every step runs the network."""
+    sim = Simulator(seed=5, sensor='hdl32', frames=6)
+    scans = [scan for scan, _ in sim.scans()]
+    registrar = Registrar.from_pretrained(refine='gicp')
+    for prior_first in (True, False):
+        odometry = ScanOdometry(registrar.configured(**{'search.prior_first': prior_first}))
+        steps = [odometry.add(scan, stamp=0.1 * i) for i, scan in enumerate(scans)]
+        skipped = sum('prior_first' in s.result.timings_ms for s in steps[1:])
+        assert skipped >= (3 if prior_first else 0) and (prior_first or skipped == 0), skipped
+        assert all(s.result.success for s in steps[1:])
+        assert np.linalg.norm(steps[-1].pose[:3, 3] - sim.poses[-1][:3, 3]) < 0.2

@@ -55,6 +55,8 @@ class SearchConfig:
                                 minimum=1)
     retry_below: float = setting(0.6, 'the next best start gets its passes while the best aligns under this',
                                  minimum=0.0)
+    prior_first: bool = setting(True, "with a prior and GICP (odometry): GICP from the prior first, kept without "
+                                      "the network when the weights' 'prior' calibration is confident enough")
     fine_iterations: int = setting(-1, "iterations of the weights' fine matcher after the passes; -1: the weights' "
                                        "own count without GICP, 0 with it", minimum=-1)
 

@@ -21,6 +21,7 @@ from ptt_ros.registrar.fine import fine_correction
 from ptt_ros.registrar.gates import judge
 from ptt_ros.registrar.landmarks import landmark_shift
 from ptt_ros.registrar.preprocess import preprocess
+from ptt_ros.registrar.prior_first import try_prior
 from ptt_ros.registrar.result import RegistrationResult, from_start
 from ptt_ros.registrar.scan import PreparedScan
 from ptt_ros.registrar.scoring import Scorer
@@ -154,6 +155,12 @@ class Registrar:
         ratio, ms) of the source from `initial`, computed beforehand; used instead of refining again when the
         prior wins or the chosen pose lies within refine.reuse_m / reuse_deg of its T."""
         t0 = time.perf_counter()
+        if initial is not None:
+            result, refined_initial = try_prior(self, source, target, initial, refined_initial)
+            if result is not None:
+                result.timings_ms['total'] = sum(v for k, v in result.timings_ms.items() if k.startswith('source_')) \
+                    + (time.perf_counter() - t0) * 1e3
+                return result
         est = self._estimate_with_passes(source, target, initial)
         found = self._restart(source, target, initial, est)
         if found is None:

@@ -10,7 +10,7 @@ import numpy as np
 # those, sequence steps that kept the constant-velocity guess along the unobservable direction.
 COUNTERS = ('received', 'processed', 'dropped', 'rejected', 'failures', 'fallbacks', 'prior_wins', 'early_gicp_used',
             'degenerate', 'held', 'keyframes', 'unmatched', 'dds_lost', 'stamp_gaps', 'errors',
-            'recovered_older_keyframe', 'recovered_global', 'relocalize_requests')
+            'recovered_older_keyframe', 'recovered_global', 'relocalize_requests', 'prior_first')
 
 
 class GapCounter:

@@ -120,6 +120,8 @@ class SequenceStages:
         if step.fallback:
             self.stats.count('fallbacks')
             self._failed(step.result)
+        elif step.result is not None and 'prior_first' in step.result.timings_ms:
+            self.stats.count('prior_first')
         elif step.result is not None and getattr(step.result, 'hypothesis', '') == 'prior':
             self.stats.count('prior_wins')
         if step.held:

@@ -1,0 +1,43 @@
+"""Prior first: in odometry with GICP, GICP from the caller's prior (the constant-velocity guess) is tried before
+the network, and kept without running the network when its calibrated confidence (the weights' 'prior'
+calibration, over the evidence GICP alone gives) clears that calibration's threshold (or gates.min_confidence,
+when higher). At 10 Hz the prior is
+nearly always right; the network is for the scans where it is not (drops, jumps, sudden motion)."""
+import time
+
+import numpy as np
+
+from ptt_ros.registrar import evidence
+from ptt_ros.registrar.result import RegistrationResult
+
+
+def try_prior(registrar, source, target, initial, refined_initial):
+    """(RegistrationResult or None, refined_initial): the result from GICP of the prior when it is confident
+    enough and the target is not degenerate, else None; refined_initial is (T, inlier ratio, ms) of GICP from
+    `initial`, computed here when it was not given, for the full registration to reuse."""
+    calibration = registrar.calibrations.get('prior')
+    if calibration is None or registrar.config.refine.method != 'gicp' or not registrar.config.search.prior_first:
+        return None, refined_initial
+    t0, given = time.perf_counter(), refined_initial is not None
+    if not given:
+        T, ratio = registrar.refine_gicp(source, target, np.asarray(initial, dtype=np.float64))
+        refined_initial = (T, ratio, (time.perf_counter() - t0) * 1e3)
+    T, ratio, gicp_ms = refined_initial
+    if target.observability()[0] < registrar.config.gates.min_observability:
+        return None, refined_initial          # a corridor: the full path handles its weak direction
+    first = source.scan.first_points.cpu().numpy()
+    alignment = registrar.score(source, target, T)
+    overlap = evidence.pose_overlap(first, target.first_tree(), T, registrar.overlap_radius)
+    found = dict(structure=alignment, overlap_share=float(overlap.mean()) if len(overlap) else 0.0,
+                 gicp_ratio=float(ratio))
+    confidence = calibration.probability(found)
+    if confidence < max(calibration.threshold, registrar.config.gates.min_confidence):
+        return None, refined_initial
+    timings = {f'source_{k}': v for k, v in source.timings_ms.items()}
+    timings.update(gicp=gicp_ms, prior_first=(time.perf_counter() - t0) * 1e3)
+    return RegistrationResult(
+        transform=np.asarray(T, dtype=np.float64), success=True, confidence=confidence,
+        inliers=int(round(ratio * len(source.points))), alignment=alignment, evidence=found, points_source=first,
+        points_target=target.scan.first_points.cpu().numpy(), network_transform=np.asarray(initial, np.float64),
+        hypothesis='prior', refined=True, reused_refinement=given, timings_ms=timings,
+        observability=target.observability()[0], weak_direction=target.observability()[1]), refined_initial
