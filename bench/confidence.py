@@ -6,8 +6,8 @@ Three steps, each reading what the one before wrote under --work (runs/confidenc
   its defaults: their evidence, errors against the `ptt label` reference and the overlap scores' AUC; FPFH +
   RANSAC + ICP and KISS-Matcher on the same validation pairs. Sets per sequence and part: the distance bands 0-5,
   5-10 and >= 10 m, the global set (pairs under 10 m, the source moved by yaw +-180 deg, tilt <= 5 deg, shift <= 10
-  m; 24 headings) and negatives: scans of two different recordings, which share nothing. Resumes set by set and
-  method by method.
+  m; 24 headings) and negatives: scans of two different recordings, which share nothing (FPFH left out there,
+  for its cost). Resumes set by set and method by method.
 - fit (--fit FILE): the calibration of each method on the *training* parts (scans the shipped weights never saw,
   and which the figures below do not use), threshold chosen there: wrong poses accepted on at most 1 % of pairs;
   and 'prior' (registrar/prior_first.py: GICP from an odometry prior, judged by what GICP alone tells, on the
@@ -111,15 +111,17 @@ def collect(args, part, shared):
         fpfh, kiss = FpfhRansac(), KissMatcher()
         baselines = {'fpfh': lambda s, t, T: baseline_row(fpfh, s, t), 'kiss-matcher': lambda s, t, T:
                      baseline_row(kiss, s, t)}
-    sets = list(real_sets(shared, args.labels, args.per_band, part=part))
-    sets.append((f'real_{part}_negatives', negative_pairs(shared, args.labels, part, args.negatives if part == 'val'
-                                                          else args.negatives // 2, seed=11)))
+    sets = [(f'real_{part}_negatives', negative_pairs(shared, args.labels, part, args.negatives if part == 'val'
+                                                       else args.negatives // 2, seed=11))]
+    sets += list(real_sets(shared, args.labels, args.per_band, part=part))
     for name, pairs in sets:
         glob = name.endswith('_global')
+        # FPFH takes 2-7 s a pair: on the negatives KISS-Matcher stands for the classical methods
+        others = {m: run for m, run in baselines.items() if m != 'fpfh' or not name.endswith('_negatives')}
         methods = {'ptt': lambda s, t, T, r=global_net if glob else net: ptt_row(r, s, t, T, args.headings * glob),
                    'ptt+gicp': lambda s, t, T, r=global_gicp if glob else gicp: ptt_row(r, s, t, T,
                                                                                         args.headings * glob)}
-        todo = {m: run for m, run in {**methods, **baselines}.items() if (name, m) not in done}
+        todo = {m: run for m, run in {**methods, **others}.items() if (name, m) not in done}
         if todo:
             collect_set(name, pairs, todo, out)
 
