@@ -38,6 +38,7 @@ def try_prior(registrar, source, target, initial, refined_initial):
     return RegistrationResult(
         transform=np.asarray(T, dtype=np.float64), success=True, confidence=confidence,
         inliers=int(round(ratio * len(source.points))), alignment=alignment, evidence=found, points_source=first,
+        overlap_source=overlap.astype(np.float32),   # no network ran: the overlap under the pose, 0 or 1 a point
         points_target=target.scan.first_points.cpu().numpy(), network_transform=np.asarray(initial, np.float64),
         hypothesis='prior', refined=True, reused_refinement=given, timings_ms=timings,
         observability=target.observability()[0], weak_direction=target.observability()[1]), refined_initial
