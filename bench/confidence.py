@@ -22,6 +22,7 @@ Three steps, each reading what the one before wrote under --work (runs/confidenc
 import argparse
 import json
 import sys
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -94,6 +95,7 @@ def collect_set(name, pairs, methods, out):
                 row.update(set=name, method=method, pair=k, right=bool(right[k]), rre=float(rre[k]),
                            rte=float(rte[k]))
                 f.write(json.dumps(row) + '\n')
+            f.flush()                      # a stop loses at most the method in progress
             print(f'{name:<32} {method:<13} pairs {len(rows):>4}  right {int(right.sum()):>4}  accepted '
                   f'{sum(r["success"] for r in rows):>4}  ms/pair {np.mean([r["ms"] for r in rows]):.0f}',
                   flush=True)
@@ -101,7 +103,7 @@ def collect_set(name, pairs, methods, out):
 
 def collect(args, part, shared):
     out = Path(args.work) / f'{part}.jsonl'
-    done = {(r['set'], r['method']) for r in read_rows(args.work, part)}
+    done = Counter((r['set'], r['method']) for r in read_rows(args.work, part))
     weights = args.weights
     net = Registrar.from_pretrained(weights, refine='none')
     gicp = Registrar.from_pretrained(weights, refine='gicp')
@@ -113,7 +115,8 @@ def collect(args, part, shared):
                      baseline_row(kiss, s, t)}
     sets = [(f'real_{part}_negatives', negative_pairs(shared, args.labels, part, args.negatives if part == 'val'
                                                        else args.negatives // 2, seed=11))]
-    sets += list(real_sets(shared, args.labels, args.per_band, part=part))
+    found = list(real_sets(shared, args.labels, args.per_band, part=part))
+    sets += [s for s in found if not s[0].endswith('_global')] + [s for s in found if s[0].endswith('_global')]
     for name, pairs in sets:
         glob = name.endswith('_global')
         # FPFH takes 2-7 s a pair: on the negatives KISS-Matcher stands for the classical methods
@@ -121,14 +124,16 @@ def collect(args, part, shared):
         methods = {'ptt': lambda s, t, T, r=global_net if glob else net: ptt_row(r, s, t, T, args.headings * glob),
                    'ptt+gicp': lambda s, t, T, r=global_gicp if glob else gicp: ptt_row(r, s, t, T,
                                                                                         args.headings * glob)}
-        todo = {m: run for m, run in {**methods, **others}.items() if (name, m) not in done}
+        todo = {m: run for m, run in {**methods, **others}.items() if done[(name, m)] < len(pairs)}
         if todo:
             collect_set(name, pairs, todo, out)
 
 
 def read_rows(work, part):
+    """The collected rows of `part`, the last one of each (set, method, pair) (a method redone after a stop)."""
     path = Path(work) / f'{part}.jsonl'
-    return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
+    rows = [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
+    return list({(r['set'], r['method'], r['pair']): r for r in rows}.values())
 
 
 def fit_calibrations(rows, out):
@@ -235,7 +240,7 @@ def main():
     parser.add_argument('--weights', default=None, help='checkpoint (default: the shipped one)')
     parser.add_argument('--labels', default='runs/labels', help='`ptt label` folders of the real recordings')
     parser.add_argument('--work', default='runs/confidence', help='collected rows (resumed set by set)')
-    parser.add_argument('--parts', default='train,val', help='which parts to collect')
+    parser.add_argument('--parts', default='train,val', help="which parts to collect ('': none, report only)")
     parser.add_argument('--per-band', type=int, default=15, help='pairs per distance band and recording')
     parser.add_argument('--negatives', type=int, default=300, help='negative pairs in the validation part '
                                                                    '(half as many in the training part)')
@@ -247,7 +252,7 @@ def main():
     torch.set_num_threads(2)
     Path(args.work).mkdir(parents=True, exist_ok=True)
     shared = shared_data_dir()
-    for part in args.parts.split(','):
+    for part in filter(None, args.parts.split(',')):    # --parts '': report on what was collected
         collect(args, part, shared)
     if args.fit:
         calibrations = fit_calibrations(read_rows(args.work, 'train'), args.fit)
