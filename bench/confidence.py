@@ -199,6 +199,10 @@ def report(rows, calibrations):
         positives = [r for r in mine if not r['set'].endswith('_negatives')]
         pooled[method]['evidence_share_of_median_ms'] = float(
             np.median([r['evidence_ms'] for r in positives]) / np.median([r['ms'] for r in positives]))
+    for method in ('fpfh', 'kiss-matcher'):     # their own flag and score, over every set they ran on
+        mine = [r for r in rows if r['method'] == method]
+        if mine:
+            pooled[method] = summary(mine)
     return dict(sets=sets, pooled=pooled)
 
 
@@ -212,6 +216,8 @@ def print_report(rep):
                   f"{s['accepted_wrong']:>5} {f(s['right_accepted_share']):>9} {f(s['wrong_accepted_share']):>9} "
                   f"{f(s['score_auc']):>6} {f(s.get('overlap', {}).get('auc')):>7} {s['ms_median']:>6.0f}")
     for method, s in rep['pooled'].items():
+        if 'reliability' not in s:
+            continue
         print(f'\nreliability, {method} (decile, pairs, mean confidence, share right); the evidence costs '
               f"{100 * s['evidence_share_of_median_ms']:.1f} % of the median registration")
         for low, high, n, mean, share in s['reliability']:
@@ -225,6 +231,8 @@ def plot(rep, path):
     fig, ax = plt.subplots(figsize=(5, 5))
     ax.plot([0, 1], [0, 1], 'k:', label='perfect')
     for method, s in rep['pooled'].items():
+        if 'reliability' not in s:
+            continue
         pts = [(mean, share, n) for _, _, n, mean, share in s['reliability'] if n]
         ax.plot([p[0] for p in pts], [p[1] for p in pts], 'o-', label=method)
         for x, y, n in pts:

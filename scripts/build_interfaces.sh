@@ -18,6 +18,7 @@ NPINC=$("$VENV/bin/python" -c "import numpy; print(numpy.get_include())")
     -e "s#/opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include#$NPINC#g"
 export PATH=$VENV/bin:$PATH AMENT_PREFIX_PATH=$VENV CMAKE_PREFIX_PATH=$VENV
 export LD_LIBRARY_PATH=$VENV/lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}
+mkdir -p "$ROOT/build/interfaces"
 for package in "$ROOT"/interfaces/*/; do
     name=$(basename "$package")
     build="$ROOT/build/interfaces/$name"
