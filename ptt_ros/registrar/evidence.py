@@ -23,6 +23,11 @@ def pose_overlap(source_points: np.ndarray, target_tree, T: np.ndarray, radius: 
     return np.isfinite(dist)
 
 
+def share(mask: np.ndarray) -> float:
+    """The share of True in `mask` (N,) bool, 0 when empty: `overlap_share` of pose_overlap()'s mask."""
+    return float(mask.mean()) if len(mask) else 0.0
+
+
 def margin(T: np.ndarray, score: float, rivals) -> float:
     """`score` minus the best score of the rivals ((T, score) pairs) lying RIVAL_APART or more from T."""
     apart = [s for R, s in rivals if not within(R, T, *RIVAL_APART)]
@@ -34,7 +39,7 @@ def gather(structure: float, overlap: np.ndarray, predicted: np.ndarray, inlier_
     """The evidence as {FEATURES name: float}. overlap (N,) bool: the source's first-stage points that overlap under
     the pose; predicted (N,): the network's overlap score of each; T, T_net (4, 4): the pose after and before GICP."""
     shift = 0.0 if T is None else float(np.linalg.norm(T[:3, 3] - T_net[:3, 3]))
-    return dict(structure=float(structure), overlap_share=float(overlap.mean()) if len(overlap) else 0.0,
+    return dict(structure=float(structure), overlap_share=share(overlap),
                 overlap_agreement=float(1.0 - np.abs(predicted - overlap).mean()) if len(overlap) else 0.0,
                 inlier_ratio=float(inlier_ratio), margin=float(margin_),
                 gicp_ratio=0.0 if gicp_ratio is None else float(gicp_ratio), refine_shift=shift)

@@ -1,8 +1,8 @@
 """Prior first: in odometry with GICP, GICP from the caller's prior (the constant-velocity guess) is tried before
 the network, and kept without running the network when its calibrated confidence (the weights' 'prior'
 calibration, over the evidence GICP alone gives) clears that calibration's threshold (or gates.min_confidence,
-when higher). At 10 Hz the prior is
-nearly always right; the network is for the scans where it is not (drops, jumps, sudden motion)."""
+when higher). At 10 Hz the prior is nearly always right; the network is for the scans where it is not (drops,
+jumps, sudden motion)."""
 import time
 
 import numpy as np
@@ -23,13 +23,13 @@ def try_prior(registrar, source, target, initial, refined_initial):
         T, ratio = registrar.refine_gicp(source, target, np.asarray(initial, dtype=np.float64))
         refined_initial = (T, ratio, (time.perf_counter() - t0) * 1e3)
     T, ratio, gicp_ms = refined_initial
-    if target.observability()[0] < registrar.config.gates.min_observability:
+    observability, weak = target.observability()
+    if observability < registrar.config.gates.min_observability:
         return None, refined_initial          # a corridor: the full path handles its weak direction
     first = source.scan.first_points.cpu().numpy()
     alignment = registrar.score(source, target, T)
     overlap = evidence.pose_overlap(first, target.first_tree(), T, registrar.overlap_radius)
-    found = dict(structure=alignment, overlap_share=float(overlap.mean()) if len(overlap) else 0.0,
-                 gicp_ratio=float(ratio))
+    found = dict(structure=alignment, overlap_share=evidence.share(overlap), gicp_ratio=float(ratio))
     confidence = calibration.probability(found)
     if confidence < max(calibration.threshold, registrar.config.gates.min_confidence):
         return None, refined_initial
@@ -41,4 +41,4 @@ def try_prior(registrar, source, target, initial, refined_initial):
         overlap_source=overlap.astype(np.float32),   # no network ran: the overlap under the pose, 0 or 1 a point
         points_target=target.scan.first_points.cpu().numpy(), network_transform=np.asarray(initial, np.float64),
         hypothesis='prior', refined=True, reused_refinement=given, timings_ms=timings,
-        observability=target.observability()[0], weak_direction=target.observability()[1]), refined_initial
+        observability=observability, weak_direction=weak), refined_initial

@@ -245,9 +245,9 @@ class Registrar:
             alignment = self.score(source, target, T)      # the final pose is what the gates judge
         out = est.out
         ov_x = out['src_overlap'].sigmoid()[source.scan.dense_of_first].cpu().numpy()
+        first = source.scan.first_points.cpu().numpy()
         t1 = time.perf_counter()
-        found = evidence.gather(alignment, evidence.pose_overlap(source.scan.first_points.cpu().numpy(),
-                                                                 target.first_tree(), T, self.overlap_radius),
+        found = evidence.gather(alignment, evidence.pose_overlap(first, target.first_tree(), T, self.overlap_radius),
                                 ov_x, est.inlier_ratio, evidence.margin(T, alignment, est.rivals or []), gicp_ratio,
                                 T, est.transform)
         confidence = self.calibration.probability(found)
@@ -258,7 +258,7 @@ class Registrar:
             transform=T, success=not rejection, confidence=confidence, inliers=inliers, alignment=alignment,
             evidence=found, overlap_source=ov_x,
             overlap_target=out['tgt_overlap'].sigmoid()[target.scan.dense_of_first].cpu().numpy(),
-            points_source=source.scan.first_points.cpu().numpy(), points_target=target.scan.first_points.cpu().numpy(),
+            points_source=first, points_target=target.scan.first_points.cpu().numpy(),
             network_transform=est.transform, hypothesis=est.hypothesis, refined=gicp_ratio is not None,
             reused_refinement=reused, fine=est.fine, reason=reason, rejection=rejection, timings_ms=timings,
             observability=observability,

@@ -14,8 +14,9 @@ class RegistrationResult:
     `points_target`: the clouds on the first backbone grid), from the superpoint that holds it.
     confidence: 0..1, the calibrated probability that the pose is right (RRE < 5 deg, RTE < 2 m) from the
     `evidence` (registrar/evidence.py; registrar/calibration.py); without a calibration it is the `alignment`.
-    alignment: the share of the source's above-ground structure that lands on target structure under the pose. inliers: decoder correspondences within the inlier radius of the chosen hypothesis (GICP inliers
-    after refinement). hypothesis: 'decoder' (the paper's weighted Procrustes), 'features' (RANSAC on mutual
+    alignment: the share of the source's above-ground structure that lands on target structure under the pose.
+    inliers: decoder correspondences within the inlier radius of the chosen hypothesis (GICP inliers after
+    refinement). hypothesis: 'decoder' (the paper's weighted Procrustes), 'features' (RANSAC on mutual
     feature matches) or 'prior' (the caller's initial guess), whichever aligns the most structure.
     network_transform: the chosen hypothesis before refinement (after the fine matcher, when it ran).
     timings_ms: per stage; `source_*` / `target_*` were paid when each scan was prepared (once per scan in
