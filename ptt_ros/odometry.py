@@ -37,8 +37,9 @@ class OdometryStep:
     held: bool = False   # a degenerate step: the translation along the weak direction is the constant-velocity guess
     recovered: str = ''  # how a step that did not register to the last keyframe was saved: 'older_keyframe',
     #                      'global' (the network at many headings) or '' (it was not needed, or it failed)
-    pose_covariance: np.ndarray = None   # (6, 6) of `pose`, world frame (uncertainty.py): the keyframe's, grown by
-    #                                      this step's, which widens as the confidence falls
+    step_covariance: np.ndarray = None   # (6, 6) of this step, the scan's frame (uncertainty.step_covariance):
+    #                                      wider as the confidence falls, and along a degenerate target's weak axis
+    pose_covariance: np.ndarray = None   # (6, 6) of `pose`, world frame: the keyframe's, grown by step_covariance
 
 
 KEYFRAME_DISTANCE = 1.0              # m
@@ -122,7 +123,7 @@ class ScanOdometry:
             self._keyframe, self._keyframe_pose, self._pose, self._stamp = scan, np.eye(4), np.eye(4), stamp
             self._version += 1
             return OdometryStep(np.eye(4), np.eye(4), None, fallback=False, keyframe=True, stamp=stamp,
-                                pose_covariance=np.zeros((6, 6)))
+                                step_covariance=step_covariance(1.0, False), pose_covariance=np.zeros((6, 6)))
 
         predicted = self._predict(stamp)
         current = (self._keyframe, self._keyframe_pose, self._keyframe_covariance)
@@ -193,7 +194,8 @@ class ScanOdometry:
         self._last_motion, self._pose, self._stamp = relative, pose, stamp
         # the weak direction is the keyframe's (the target's); the step's covariance is in the scan's frame
         weak = key_current[:3, :3].T @ result.weak_direction if result.degenerate else None
-        covariance = chain_covariance(key[2], key[1], pose, step_covariance(result.confidence, fallback, weak))
+        step = step_covariance(result.confidence, fallback, weak)
+        covariance = chain_covariance(key[2], key[1], pose, step)
         distance, angle = motion_size(key_current)
         keyframe = fallback or bool(recovered) or distance >= self.keyframe_distance or angle >= self.keyframe_angle
         if keyframe:
@@ -204,4 +206,5 @@ class ScanOdometry:
         if fallback and (self.recovery_keyframes or self.recovery_headings):
             self._lost = LOST_SCANS
         return OdometryStep(pose.copy(), relative, result, fallback=fallback, keyframe=keyframe, stamp=stamp,
-                            key_current=key_current, held=held, pose_covariance=covariance, recovered=recovered)
+                            key_current=key_current, held=held, step_covariance=step, pose_covariance=covariance,
+                            recovered=recovered)

@@ -4,7 +4,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 from scipy.spatial.transform import Rotation
 
-from ptt_ros.uncertainty import step_covariance
 
 
 def stamp_seconds(stamp):
@@ -21,7 +20,7 @@ def set_pose(position, orientation, transform):
 
 def odometry_message(step, header, odom_frame, child, dt):
     """nav_msgs/Odometry of an odometry.OdometryStep: pose in odom_frame with its accumulated covariance
-    (step.pose_covariance), twist over `dt` s (None: no twist) with the step's own covariance (uncertainty.py)."""
+    (step.pose_covariance), twist over `dt` s (None: no twist) with the step's own (step.step_covariance)."""
     odometry = Odometry()
     odometry.header.stamp = header.stamp
     odometry.header.frame_id = odom_frame
@@ -29,16 +28,12 @@ def odometry_message(step, header, odom_frame, child, dt):
     set_pose(odometry.pose.pose.position, odometry.pose.pose.orientation, step.pose)
     odometry.pose.covariance = np.asarray(step.pose_covariance, dtype=np.float64).reshape(-1).tolist()
     if dt and dt > 0:
-        confidence = 1.0 if step.result is None else step.result.confidence
-        weak = None
-        if step.result is not None and step.result.degenerate:
-            weak = step.key_current[:3, :3].T @ step.result.weak_direction   # the keyframe's, in the scan's frame
         linear = step.relative[:3, 3] / dt
         angular = Rotation.from_matrix(step.relative[:3, :3]).as_rotvec() / dt
         twist = odometry.twist.twist
         twist.linear.x, twist.linear.y, twist.linear.z = (float(v) for v in linear)
         twist.angular.x, twist.angular.y, twist.angular.z = (float(v) for v in angular)
-        odometry.twist.covariance = (step_covariance(confidence, step.fallback, weak) / dt ** 2).reshape(-1).tolist()
+        odometry.twist.covariance = (np.asarray(step.step_covariance) / dt ** 2).reshape(-1).tolist()
     return odometry
 
 
