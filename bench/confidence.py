@@ -36,11 +36,17 @@ from ptt_ros.evaluation.global_methods import FpfhRansac, KissMatcher
 from ptt_ros.evaluation.pairwise import pair_errors
 from ptt_ros.paths import shared_data_dir
 from ptt_ros.registrar.calibration import calibration_path, choose_threshold, fit, save_calibrations
+from ptt_ros.registrar.evidence import FEATURES
 from ptt_ros.weights import default_weights_path
 from real_sets import labelled, real_sets
 
 METHODS = {'ptt': 'none', 'ptt+gicp': 'gicp'}   # our methods -> the refinement their calibration belongs to
 PRIOR_FEATURES = ('structure', 'overlap_share', 'gicp_ratio')   # what GICP from a prior alone tells
+# each calibration in the file: (the method whose training rows fit it, its features, the share of pairs it may
+# accept wrongly, its lowest threshold); 'prior' judges GICP from the odometry's prior before the network runs
+# (registrar/prior_first.py), so it may let no wrong pose through
+CALIBRATIONS = {'none': ('ptt', FEATURES, 0.01, 0.5), 'gicp': ('ptt+gicp', FEATURES, 0.01, 0.5),
+                'prior': ('ptt+gicp', PRIOR_FEATURES, 0.0, 0.9)}
 
 
 def negative_pairs(shared, labels_dir, part, count, seed):
@@ -138,24 +144,15 @@ def read_rows(work, part):
 
 def fit_calibrations(rows, out):
     calibrations = {}
-    for method, refine in METHODS.items():
+    for name, (method, features, max_wrong_share, floor) in CALIBRATIONS.items():
         mine = [r for r in rows if r['method'] == method]
         right = np.array([r['right'] for r in mine])
-        cal = fit([r['evidence'] for r in mine], right)
-        cal.threshold = choose_threshold(cal.probabilities([r['evidence'] for r in mine]), right)
+        cal = fit([r['evidence'] for r in mine], right, features=features)
+        cal.threshold = choose_threshold(cal.probabilities([r['evidence'] for r in mine]), right, max_wrong_share,
+                                         floor)
         cal.fitted_on.update(sets=sorted({r['set'] for r in mine}))
-        calibrations[refine] = cal
-        print(f'calibration {refine}: {len(mine)} pairs, {int(right.sum())} right, threshold {cal.threshold:.3f}')
-    # GICP from the odometry's prior, judged before the network runs (registrar/prior_first.py): the evidence GICP
-    # alone gives, and a threshold that let no wrong pose through here
-    mine = [r for r in rows if r['method'] == 'ptt+gicp']
-    right = np.array([r['right'] for r in mine])
-    cal = fit([r['evidence'] for r in mine], right, features=PRIOR_FEATURES)
-    cal.threshold = choose_threshold(cal.probabilities([r['evidence'] for r in mine]), right, max_wrong_share=0.0,
-                                     floor=0.9)
-    cal.fitted_on.update(sets=sorted({r['set'] for r in mine}))
-    calibrations['prior'] = cal
-    print(f'calibration prior: {len(mine)} pairs, {int(right.sum())} right, threshold {cal.threshold:.3f}')
+        calibrations[name] = cal
+        print(f'calibration {name}: {len(mine)} pairs, {int(right.sum())} right, threshold {cal.threshold:.3f}')
     save_calibrations(out, calibrations, note='fitted by bench/confidence.py on the training parts of '
                                               'config/splits.yaml real: (scans the shipped weights never saw)')
     return calibrations
