@@ -14,8 +14,9 @@ Three steps, each reading what the one before wrote under --work (runs/confidenc
   'ptt+gicp' rows), threshold at least 0.9 and no wrong pose accepted there.
 - report: the validation parts under that calibration: accepted right / wrong, negatives rejected, the reliability
   table (confidence decile against the share of right poses; PNG), ROC AUC of the confidence and of the
-  baselines' own scores (FPFH fitness, KISS-Matcher inliers), overlap precision / recall / AUC, and the evidence's
-  share of a registration's time.
+  baselines' own scores (FPFH fitness, KISS-Matcher inliers), overlap precision / recall / AUC (of the scores a
+  result publishes, and of the network's prediction alone: net_ovl), and the evidence's share of a registration's
+  time.
 
     .venv/bin/python bench/confidence.py --fit weights/ptt_cpu.calibration.json --json bench/results/confidence.json
 """
@@ -73,7 +74,10 @@ def ptt_row(registrar, src, tgt, T_ref, headings):
         truth = np.concatenate([true_overlap(result.points_source, result.points_target, T_ref, radius),
                                 true_overlap(result.points_target, result.points_source, np.linalg.inv(T_ref),
                                              radius)])
+        # what the node publishes (under an accepted pose, else the network's), and the network's prediction alone
         row['overlap'] = overlap_scores(np.concatenate([result.overlap_source, result.overlap_target]), truth)
+        row['network_overlap'] = overlap_scores(np.concatenate([result.network_overlap_source,
+                                                                result.network_overlap_target]), truth)
     return result.transform, row
 
 
@@ -173,9 +177,10 @@ def summary(rows, calibration=None):
         accepted, score = accepted_under(rows, calibration), calibration.probabilities([r['evidence'] for r in rows])
     out = accept_counts(accepted, right)
     out.update(score_auc=roc_auc(score, right), ms_median=float(np.median([r['ms'] for r in rows])))
-    overlaps = [r['overlap'] for r in rows if r.get('overlap')]
-    if overlaps:
-        out['overlap'] = {k: float(np.mean([o[k] for o in overlaps if o[k] is not None])) for k in overlaps[0]}
+    for key in ('overlap', 'network_overlap'):
+        overlaps = [r[key] for r in rows if r.get(key)]
+        if overlaps:
+            out[key] = {k: float(np.mean([o[k] for o in overlaps if o[k] is not None])) for k in overlaps[0]}
     return out
 
 
@@ -206,12 +211,13 @@ def report(rows, calibrations):
 def print_report(rep):
     f = lambda v: '-' if v is None else f'{v:.3f}'  # noqa: E731
     print(f"\n{'set':<32} {'method':<13} {'pairs':>5} {'right':>5} {'acc_R':>5} {'acc_W':>5} {'right_acc':>9} "
-          f"{'wrong_acc':>9} {'AUC':>6} {'ovl_AUC':>7} {'ms':>6}")
+          f"{'wrong_acc':>9} {'AUC':>6} {'ovl_AUC':>7} {'net_ovl':>7} {'ms':>6}")
     for name, methods in list(rep['sets'].items()) + [('pooled', rep['pooled'])]:
         for method, s in methods.items():
             print(f"{name:<32} {method:<13} {s['pairs']:>5} {s['right']:>5} {s['accepted_right']:>5} "
                   f"{s['accepted_wrong']:>5} {f(s['right_accepted_share']):>9} {f(s['wrong_accepted_share']):>9} "
-                  f"{f(s['score_auc']):>6} {f(s.get('overlap', {}).get('auc')):>7} {s['ms_median']:>6.0f}")
+                  f"{f(s['score_auc']):>6} {f(s.get('overlap', {}).get('auc')):>7} "
+                  f"{f(s.get('network_overlap', {}).get('auc')):>7} {s['ms_median']:>6.0f}")
     for method, s in rep['pooled'].items():
         if 'reliability' not in s:
             continue

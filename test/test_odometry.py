@@ -163,9 +163,38 @@ def test_prior_first_skips_the_network_where_gicp_from_the_prior_is_confident():
     scans = [scan for scan, _ in sim.scans()]
     registrar = Registrar.from_pretrained(refine='gicp')
     for prior_first in (True, False):
-        odometry = ScanOdometry(registrar.configured(**{'search.prior_first': prior_first}))
-        steps = [odometry.add(scan, stamp=0.1 * i) for i, scan in enumerate(scans)]
-        skipped = sum('prior_first' in s.result.timings_ms for s in steps[1:])
-        assert skipped >= (3 if prior_first else 0) and (prior_first or skipped == 0), skipped
+        configured = registrar.configured(**{'search.prior_first': prior_first})
+        assert configured.defers_network() == prior_first
+        odometry = ScanOdometry(configured)
+        prepared = [configured.prepare(scan) for scan in scans]
+        steps = [odometry.add(scan, stamp=0.1 * i) for i, scan in enumerate(prepared)]
+        skipped = [i for i, s in enumerate(steps) if i and 'prior_first' in s.result.timings_ms]
+        assert len(skipped) >= (3 if prior_first else 0) and (prior_first or not skipped), skipped
         assert all(s.result.success for s in steps[1:])
         assert np.linalg.norm(steps[-1].pose[:3, 3] - sim.poses[-1][:3, 3]) < 0.2
+        # a scan settled by prior first never built its pyramid or backbone, unless a later scan needed it
+        never_needed = [i for i in skipped if i + 1 >= len(steps) or 'prior_first' in steps[i + 1].result.timings_ms]
+        assert all(not prepared[i].has_network_input for i in never_needed) and (never_needed or not prior_first)
+        assert all('source_backbone' not in steps[i].result.timings_ms for i in skipped)
+
+
+def test_a_deferred_scan_registers_as_a_prepared_one():
+    """With prior first on, prepare() defers the network input; deferred scans give the result of scans prepared
+    whole, where the network runs (no prior) and where a prior is given."""
+    sim = Simulator(seed=5, sensor='hdl32', frames=8)
+    source, target = sim.scan(7), sim.scan(0)
+    registrar = Registrar.from_pretrained(refine='gicp')
+    whole = [registrar.prepare_preprocessed(registrar.preprocess(s)) for s in (source, target)]
+    deferred = [registrar.prepare(s) for s in (source, target)]
+    assert not any(d.has_network_input for d in deferred) and all(w.has_network_input for w in whole)
+    np.testing.assert_array_equal(deferred[0].first_points, whole[0].scan.first_points.numpy())
+    expected = registrar.register_prepared(*whole)
+    got = registrar.register_prepared(*deferred)
+    assert 'source_backbone' in got.timings_ms and all(d.has_network_input for d in deferred)
+    prior = np.eye(4)
+    prior[:3, 3] = [6.0, -4.0, 0.0]
+    for initial in (None, prior):
+        expected = registrar.register_prepared(*whole, initial=initial)
+        got = registrar.register_prepared(*deferred, initial=initial)
+        np.testing.assert_allclose(got.transform, expected.transform, atol=1e-6)
+        assert got.confidence == pytest.approx(expected.confidence, abs=1e-6)

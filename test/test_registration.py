@@ -8,6 +8,7 @@ from ptt_ros import Registrar
 from ptt_ros.data.clouds import read_cloud
 from ptt_ros.errors import UserError
 from ptt_ros.registrar.landmarks import landmark_shift, weak_landmarks
+from ptt_ros.evaluation.confidence import roc_auc, true_overlap
 from ptt_ros.evaluation.pairwise import rre_deg, rte_m
 from ptt_ros.registrar.config import RefineConfig, SearchConfig
 from ptt_ros.registrar.gates import REJECTIONS
@@ -37,6 +38,11 @@ def test_real_velodyne_pair_with_gicp(registrar, velodyne_pair):
     assert result.overlap_source.shape == (len(result.points_source),)
     assert result.overlap_target.shape == (len(result.points_target),)
     assert ((result.overlap_source >= 0) & (result.overlap_source <= 1)).all()
+    # accepted: the published overlap is the one under the pose, which tells the true overlap apart
+    truth = true_overlap(result.points_source, result.points_target, T_ref, registrar.overlap_radius)
+    assert roc_auc(result.overlap_source, truth) > 0.9
+    assert result.network_overlap_source.shape == result.overlap_source.shape
+    assert not np.array_equal(result.network_overlap_source, result.overlap_source)
     assert {'network', 'gicp', 'total', 'source_backbone', 'observability'} <= set(result.timings_ms)
     assert not result.degenerate and result.observability > 0.1
 

@@ -38,10 +38,11 @@ def decoder_transform(out: dict, cfg: ScoringConfig):
 def estimate(model, source, target, initial, score, cfg: ScoringConfig) -> Estimate:
     """The network on PreparedScans source and target; `initial` (4, 4) or None competes as the 'prior'
     hypothesis; score(source, target, T) -> structure alignment."""
+    inputs = (source.scan, target.scan, source.feats, target.feats)   # builds a deferred scan's, with its timings
     timings = {f'source_{k}': v for k, v in source.timings_ms.items()}
     timings.update({f'target_{k}': v for k, v in target.timings_ms.items()})
     t0 = time.perf_counter()
-    out = model(source.scan, target.scan, source.feats, target.feats)
+    out = model(*inputs)
     T_net = decoder_transform(out, cfg).double().cpu().numpy()
     t1 = time.perf_counter()
     timings['network'] = (t1 - t0) * 1e3

@@ -16,11 +16,26 @@ FEATURES = ('structure', 'overlap_share', 'overlap_agreement', 'inlier_ratio', '
 RIVAL_APART = (2.0, 5.0)   # a hypothesis this far (m, deg) from the pose is a rival, not the same pose
 
 
+OVERLAP_REACH = 4.0   # overlap radii: a point farther than this from the other scan scores 0
+
+
+def pose_distances(source_points: np.ndarray, target_tree, T: np.ndarray, radius: float) -> np.ndarray:
+    """(N,) float32: how far each source point (N, 3) moved by T (4, 4) lies from its nearest target point (inf
+    beyond OVERLAP_REACH * radius)."""
+    dist, _ = target_tree.query(transform_points(source_points, T).astype(np.float32), k=1,
+                                distance_upper_bound=OVERLAP_REACH * radius)
+    return dist.astype(np.float32)
+
+
 def pose_overlap(source_points: np.ndarray, target_tree, T: np.ndarray, radius: float) -> np.ndarray:
     """(N,) bool: the source points (N, 3) with a target point within `radius` under T (4, 4)."""
-    dist, _ = target_tree.query(transform_points(source_points, T).astype(np.float32), k=1,
-                                distance_upper_bound=radius)
-    return np.isfinite(dist)
+    return pose_distances(source_points, target_tree, T, radius) <= radius
+
+
+def overlap_score(distances: np.ndarray, radius: float) -> np.ndarray:
+    """(N,) float32 in [0, 1] from pose_distances() (N,): 1 on the other scan, 0.5 at `radius` (where a point
+    stops overlapping), 0 beyond OVERLAP_REACH radii."""
+    return (1.0 / (1.0 + np.square(distances / radius))).astype(np.float32)
 
 
 def share(mask: np.ndarray) -> float:

@@ -26,10 +26,11 @@ def try_prior(registrar, source, target, initial, refined_initial):
     observability, weak = target.observability()
     if observability < registrar.config.gates.min_observability:
         return None, refined_initial          # a corridor: the full path handles its weak direction
-    first = source.scan.first_points.cpu().numpy()
+    first = source.first_points
     alignment = registrar.score(source, target, T)
-    overlap = evidence.pose_overlap(first, target.first_tree(), T, registrar.overlap_radius)
-    found = dict(structure=alignment, overlap_share=evidence.share(overlap), gicp_ratio=float(ratio))
+    distances = evidence.pose_distances(first, target.first_tree(), T, registrar.overlap_radius)
+    found = dict(structure=alignment, overlap_share=evidence.share(distances <= registrar.overlap_radius),
+                 gicp_ratio=float(ratio))
     confidence = calibration.probability(found)
     if confidence < max(calibration.threshold, registrar.config.gates.min_confidence):
         return None, refined_initial
@@ -38,7 +39,7 @@ def try_prior(registrar, source, target, initial, refined_initial):
     return RegistrationResult(
         transform=np.asarray(T, dtype=np.float64), success=True, confidence=confidence,
         inliers=int(round(ratio * len(source.points))), alignment=alignment, evidence=found, points_source=first,
-        overlap_source=overlap.astype(np.float32),   # no network ran: the overlap under the pose, 0 or 1 a point
-        points_target=target.scan.first_points.cpu().numpy(), network_transform=np.asarray(initial, np.float64),
+        overlap_source=evidence.overlap_score(distances, registrar.overlap_radius),
+        points_target=target.first_points, network_transform=np.asarray(initial, np.float64),
         hypothesis='prior', refined=True, reused_refinement=given, timings_ms=timings,
         observability=observability, weak_direction=weak), refined_initial

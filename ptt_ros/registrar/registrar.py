@@ -12,6 +12,7 @@ import torch
 from ptt_ros.errors import UserError
 from ptt_ros.geometry import shift_along_from, transform_points, within
 from ptt_ros.model import prepare_scan
+from ptt_ros.model.network import first_grid
 from ptt_ros.model.device import resolve_device
 from ptt_ros.registrar import evidence, refine, search
 from ptt_ros.registrar.calibration import Uncalibrated, calibration_path, load_calibrations
@@ -76,10 +77,34 @@ class Registrar:
         """(N, >=3) array -> (K, 3) float32: finite, in range, on the voxel grid, at most max_points."""
         return preprocess(points, self.config.preprocess)
 
+    def defers_network(self) -> bool:
+        """Whether prepare() defers a scan's network input to its first use: prior first (search.prior_first, GICP
+        and the weights' 'prior' calibration) registers most odometry scans without it."""
+        return bool(self.config.search.prior_first and self.config.refine.method == 'gicp'
+                    and 'prior' in self.calibrations)
+
     def prepare(self, points) -> PreparedScan:
-        """points (N, >=3) -> PreparedScan; ValueError when fewer than 100 points remain."""
+        """points (N, >=3) -> PreparedScan (its network input deferred when defers_network()); ValueError when
+        fewer than 100 points remain."""
         started = time.perf_counter()
-        return self.prepare_preprocessed(self.preprocess(points), started)
+        xyz = self.preprocess(points)
+        if self.defers_network():
+            return self.prepare_deferred(xyz, started)
+        return self.prepare_preprocessed(xyz, started)
+
+    def prepare_deferred(self, xyz: np.ndarray, started=None) -> PreparedScan:
+        """prepare() from preprocess()'s points (K, 3) with only the first-stage grid now: the pyramid and the
+        backbone run when a stage first asks for them."""
+        t0 = time.perf_counter() if started is None else started
+        if len(xyz) < 100:
+            raise ValueError(f'too few points after preprocessing: {len(xyz)} (need 100)')
+        first = first_grid(xyz, self.model.cfg)
+
+        def network():
+            built = self.prepare_preprocessed(xyz)
+            return built.scan, built.feats, built.first_feats, {
+                k: v for k, v in built.timings_ms.items() if k != 'preprocess'}
+        return PreparedScan.deferred(xyz, first, network, dict(preprocess=(time.perf_counter() - t0) * 1e3))
 
     def prepare_preprocessed(self, xyz: np.ndarray, started=None) -> PreparedScan:
         """prepare() from preprocess()'s points (K, 3); `started` (perf_counter) is when preprocessing began."""
@@ -245,20 +270,24 @@ class Registrar:
             alignment = self.score(source, target, T)      # the final pose is what the gates judge
         out = est.out
         ov_x = out['src_overlap'].sigmoid()[source.scan.dense_of_first].cpu().numpy()
-        first = source.scan.first_points.cpu().numpy()
+        ov_y = out['tgt_overlap'].sigmoid()[target.scan.dense_of_first].cpu().numpy()
+        first, radius = source.first_points, self.overlap_radius
         t1 = time.perf_counter()
-        found = evidence.gather(alignment, evidence.pose_overlap(first, target.first_tree(), T, self.overlap_radius),
-                                ov_x, est.inlier_ratio, evidence.margin(T, alignment, est.rivals or []), gicp_ratio,
-                                T, est.transform)
+        distances = evidence.pose_distances(first, target.first_tree(), T, radius)
+        found = evidence.gather(alignment, distances <= radius, ov_x, est.inlier_ratio,
+                                evidence.margin(T, alignment, est.rivals or []), gicp_ratio, T, est.transform)
         confidence = self.calibration.probability(found)
         rejection, reason = judge(self.config.gates, confidence, self.calibration.threshold, est.inlier_ratio,
                                   gicp_ratio, degenerate and not prior, observability, weak)
+        overlap = (ov_x, ov_y)
+        if not rejection:   # an accepted pose tells each point's overlap better than the network's prediction
+            overlap = (evidence.overlap_score(distances, radius), evidence.overlap_score(evidence.pose_distances(
+                target.first_points, source.first_tree(), np.linalg.inv(T), radius), radius))
         timings['evidence'] = (time.perf_counter() - t1) * 1e3
         return RegistrationResult(
             transform=T, success=not rejection, confidence=confidence, inliers=inliers, alignment=alignment,
-            evidence=found, overlap_source=ov_x,
-            overlap_target=out['tgt_overlap'].sigmoid()[target.scan.dense_of_first].cpu().numpy(),
-            points_source=first, points_target=target.scan.first_points.cpu().numpy(),
+            evidence=found, overlap_source=overlap[0], overlap_target=overlap[1], network_overlap_source=ov_x,
+            network_overlap_target=ov_y, points_source=first, points_target=target.first_points,
             network_transform=est.transform, hypothesis=est.hypothesis, refined=gicp_ratio is not None,
             reused_refinement=reused, fine=est.fine, reason=reason, rejection=rejection, timings_ms=timings,
             observability=observability,

@@ -11,7 +11,10 @@ class RegistrationResult:
     """transform (4, 4) float64 T_target_source; success False when the gates reject it, with the `reason`.
 
     overlap_source / overlap_target: overlap score (0..1) of each first-stage point (`points_source`,
-    `points_target`: the clouds on the first backbone grid), from the superpoint that holds it.
+    `points_target`: the clouds on the first backbone grid). Accepted: how near the point lies to the other scan
+    under the pose (evidence.overlap_score, 0.5 at the overlap radius); rejected: the network's prediction,
+    `network_overlap_source` / `network_overlap_target`, from the superpoint that holds it (None where the network
+    did not run; prior first gives no overlap_target).
     confidence: 0..1, the calibrated probability that the pose is right (RRE < 5 deg, RTE < 2 m) from the
     `evidence` (registrar/evidence.py; registrar/calibration.py); without a calibration it is the `alignment`.
     alignment: the share of the source's above-ground structure that lands on target structure under the pose.
@@ -29,6 +32,8 @@ class RegistrationResult:
     inliers: int
     overlap_source: np.ndarray = None
     overlap_target: np.ndarray = None
+    network_overlap_source: np.ndarray = None
+    network_overlap_target: np.ndarray = None
     points_source: np.ndarray = None
     points_target: np.ndarray = None
     network_transform: np.ndarray = None

@@ -1,6 +1,11 @@
 """PreparedScan: one scan after preprocessing and the backbone, with what later stages derive from it, built on first
-use and cached, because in odometry each scan is the source once and the target once. Importing it needs no torch."""
+use and cached, because in odometry each scan is the source once and the target once. Importing it needs no torch.
+
+A scan can defer its network input (pyramid, tree, backbone features) until a stage asks for it
+(`PreparedScan.deferred`): in odometry GICP from the prior settles most scans without the network (prior first), and
+the backbone is most of a scan's preparation."""
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 from pykdtree.kdtree import KDTree
@@ -13,10 +18,12 @@ from ptt_ros.registrar.scoring import structure_points
 @dataclass
 class PreparedScan:
     points: np.ndarray            # (N, 3) float32 preprocessed points
-    scan: object                  # model.ScanInput on the registrar's device
-    feats: object                 # (M, D) torch.Tensor, backbone features of the superpoints
+    _scan: object                 # model.ScanInput on the registrar's device (None while deferred)
+    _feats: object                # (M, D) torch.Tensor, backbone features of the superpoints (None while deferred)
     timings_ms: dict
     first_feats: object = None    # (N_0, C) torch.Tensor, first-stage backbone features, for the fine matcher
+    _network: Callable = None     # while deferred: () -> (ScanInput, feats, first_feats, timings_ms)
+    _first_points: np.ndarray = None   # (N_0, 3) float32 first-stage points, known before the network input
     _gicp: tuple = None           # (small_gicp.PointCloud, small_gicp.KdTree)
     _structure: tuple = None      # (above-ground first-stage points, their KDTree)
     _first_stage: object = None   # model.FirstStage
@@ -24,6 +31,42 @@ class PreparedScan:
     _dense_structure: tuple = None  # (above-ground preprocessed points, their KDTree)
     _landmarks: dict = field(default_factory=dict)   # reach -> (landmarks along the weak direction, KDTree)
     _first_tree: object = None    # KDTree of the first-stage points
+
+    @classmethod
+    def deferred(cls, points: np.ndarray, first_points: np.ndarray, network: Callable, timings_ms: dict):
+        """A scan whose network input `network()` builds on first use of `scan` or `feats`; first_points (N_0, 3)
+        must be the first stage that input will have."""
+        return cls(points, None, None, timings_ms, _network=network, _first_points=first_points)
+
+    def _build(self):
+        if self._network is not None:
+            self._scan, self._feats, self.first_feats, timings = self._network()
+            self.timings_ms.update(timings)
+            self._network = None
+
+    @property
+    def scan(self):
+        """model.ScanInput on the registrar's device (built now when deferred)."""
+        self._build()
+        return self._scan
+
+    @property
+    def feats(self):
+        """(M, D) backbone features of the superpoints (built now when deferred)."""
+        self._build()
+        return self._feats
+
+    @property
+    def has_network_input(self) -> bool:
+        """Whether the pyramid and backbone features exist already (a deferred scan builds them on first use)."""
+        return self._network is None
+
+    @property
+    def first_points(self) -> np.ndarray:
+        """(N_0, 3) float32 first-stage points, without building a deferred network input."""
+        if self._first_points is None:
+            self._first_points = np.ascontiguousarray(self.scan.first_points.cpu().numpy())
+        return self._first_points
 
     def first_stage(self, model) -> tuple:
         """(FirstStage, first-stage backbone features) for the fine matcher; rebuilt from the first-stage points when
@@ -39,14 +82,14 @@ class PreparedScan:
     def structure(self):
         """(above-ground first-stage points (S, 3), their KDTree or None)."""
         if self._structure is None:
-            pts = structure_points(self.scan.first_points.cpu().numpy())
+            pts = structure_points(self.first_points)
             self._structure = (pts, KDTree(pts) if len(pts) else None)
         return self._structure
 
     def first_tree(self) -> KDTree:
         """KDTree of the first-stage points (N_0, 3): where the other scan's points find their overlap."""
         if self._first_tree is None:
-            self._first_tree = KDTree(np.ascontiguousarray(self.scan.first_points.cpu().numpy()))
+            self._first_tree = KDTree(self.first_points)
         return self._first_tree
 
     def observability(self):

@@ -108,7 +108,9 @@ class RegisterNode(SequenceStages, PairStages, Node):
         self._prepared = DropOldestQueue(cfg.queue_size)
         self._preparer = None
         self._stopping = False
-        if cfg.mode == 'sequence' and cfg.pipeline and cfg.prepare_process and self.registrar.device.type == 'cpu':
+        # a scan whose backbone waits for its first use (prior first) is prepared in a few ms: no child needed
+        if cfg.mode == 'sequence' and cfg.pipeline and cfg.prepare_process and self.registrar.device.type == 'cpu' \
+                and not self.registrar.defers_network():
             try:
                 self._preparer = PreparationProcess(self.config.registrar, cfg.threads)
             except PreparationError as error:

@@ -50,7 +50,8 @@ class NodeSettings:
     prepare_process: bool = setting(True, 'with pipeline on the CPU: the preparing stage runs in a child process, '
                                           'so the two stages do not share one interpreter lock (false: a second '
                                           'thread); the node then grids half of each scan itself and runs GICP '
-                                          'from the prior while the child runs the backbone')
+                                          'from the prior while the child runs the backbone; not started when '
+                                          'prior first defers the backbone to the scans that need it')
     publish_tf: bool = setting(True, 'sequence mode: broadcast odom_frame -> base_frame on /tf (needs tf2_msgs); '
                                      'turn off where another node owns that transform')
     diagnostics_period: float = setting(1.0, 'seconds between /diagnostics messages', minimum=0.0, exclusive=True)
