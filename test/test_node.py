@@ -56,6 +56,8 @@ def test_sequence_mode_follows_a_simulated_drive_and_resets(ros_domain_env, tmp_
     clouds = [scan[:, :3] for scan, _ in sim.scans()]
     stamps = T0 + sim.times
     weights = shipped_or_untrained(tmp_path)
+    # the child process runs the backbone only where it is not deferred: prior first off there
+    prior_first = not prepare_process
     probe = Probe(ros_domain_env)
     for msg_type, topic in ((Odometry, '/register_node/odometry'), (TransformStamped, '/register_node/transform'),
                             (DiagnosticArray, '/diagnostics')):
@@ -64,7 +66,7 @@ def test_sequence_mode_follows_a_simulated_drive_and_resets(ros_domain_env, tmp_
     # that each scan is registered even when the node is slower than 10 Hz on a busy machine.
     node = NodeProcess(ros_domain_env, {'network.weights': str(weights), 'network.device': 'cpu', 'qos_reliability': 'reliable',
                                         'queue_size': 100, 'diagnostics_period': 0.5, 'pipeline': pipeline,
-                                        'prepare_process': prepare_process},
+                                        'prepare_process': prepare_process, 'search.prior_first': prior_first},
                        tmp_path / 'node.log')
     try:
         node.wait_for_line('ready:')
@@ -91,6 +93,10 @@ def test_sequence_mode_follows_a_simulated_drive_and_resets(ros_domain_env, tmp_
         assert values['received'] == str(frames) and values['dropped'] == '0' and values['rejected'] == '0'
         # the early GICP (preparation process only) is used at most once a registered scan, and only there
         assert 0 <= int(values['early_gicp_used']) <= (frames - 1 if prepare_process else 0), values
+        if prior_first and weights == shipped_weights():   # at 10 Hz GICP from the prior settles most scans
+            assert int(values['prior_first']) >= frames // 2, values
+        else:
+            assert values['prior_first'] == '0', values
         assert values['degenerate'] == '0'   # a street
 
         response = probe.call(Trigger, '/register_node/reset')
