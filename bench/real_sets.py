@@ -153,16 +153,22 @@ def print_rows(rows, header=True):
                   f"{f(r['RTE_m']):>7} {r['flagged']:>7} {r['wrong']:>5} {r['seconds_per_pair']:>6.2f}", flush=True)
 
 
-def ablation_rows(net, global_net, shared, labels_dir, per_band, headings):
+def ablation_rows(net, global_net, shared, labels_dir, per_band, headings, only=None):
     """The network alone with each search heuristic taken away, on the same real validation pairs: its gain is the
-    full pipeline's RR minus the variant's, its cost the difference in seconds a pair."""
+    full pipeline's RR minus the variant's, its cost the difference in seconds a pair. only: the variants' names
+    to run (None: all; the global sets only when a heading variant is among them)."""
     variants = {'all': net, 'no restarts': net.configured(restarts=False), 'one pass': net.configured(passes=1),
                 'no fine matcher': net.configured(fine_iterations=0),
                 'no landmarks': net.configured(landmark_min=10 ** 9)}
     global_variants = {f'{headings} headings': headings, f'{headings // 2} headings': headings // 2,
                        'one heading': 1}
+    if only is not None:
+        variants = {v: r for v, r in variants.items() if v in only}
+        global_variants = {v: h for v, h in global_variants.items() if v in only}
     rows = {}
     for name, pairs in real_sets(shared, labels_dir, per_band):
+        if not (global_variants if name.endswith('_global') else variants):
+            continue
         if name.endswith('_global'):
             rows[name] = {v: score(PttMethod(v, global_net, h), pairs) for v, h in global_variants.items()}
         else:

@@ -12,6 +12,7 @@
     .venv/bin/python bench/registration_targets.py [--weights weights/ptt_cpu.pt] [--json out.json] [--quick]
         [--passes 8] [--headings 24] [--robust-scale M] [--fine-iterations N] [--restarts 0|1]
         [--pairs-per-drive 10] [--sets sim,global,cost,real] [--labels runs/labels] [--per-band 10]
+        [--ablate [--variants "all,one pass"]]
 
 The global sets run the network at `--headings` source headings (Registrar.register(..., headings=N)), without
 restarts (the heading search is a multi-start of its own): the network is trained for relative headings within a
@@ -137,6 +138,9 @@ def main():
     parser.add_argument('--ablate', action='store_true',
                         help='real sets: the network alone with each search heuristic taken away, instead of the '
                              'method comparison')
+    parser.add_argument('--variants', default=None,
+                        help="with --ablate: the variants to run, comma-separated ('all', 'one pass', "
+                             "'no restarts', 'no fine matcher', 'no landmarks', '24 headings', ...; default: every one)")
     args = parser.parse_args()
     sets = set(args.sets.split(','))
     torch.set_num_threads(2)
@@ -162,7 +166,8 @@ def main():
         from real_sets import ablation_rows, print_rows, real_rows   # bench/ is on sys.path as a script
         per_band = 2 if args.quick else args.per_band
         if args.ablate:
-            real = ablation_rows(net, global_net, data, args.labels, per_band, args.headings)
+            real = ablation_rows(net, global_net, data, args.labels, per_band, args.headings,
+                                 None if args.variants is None else set(args.variants.split(',')))
         else:
             real = real_rows(net, net.configured(refine='gicp'), global_net, data, args.labels, per_band,
                              args.headings)
