@@ -90,8 +90,9 @@ def test_true_overlap_and_overlap_scores():
 
 
 def test_the_shipped_calibration_rejects_real_scans_that_share_nothing():
-    """Two real scans of different recordings: both the network alone and with GICP reject the pair, and the
-    result carries the evidence it was judged on."""
+    """Two real scans of different recordings: both the network alone and with GICP reject the pair, the result
+    carries the evidence it was judged on, and its overlap scores are the network's (no pose to measure them
+    under)."""
     from ptt_ros import Registrar
     from ptt_ros.data.kitti import KittiSequence
     assert load_calibrations(calibration_path(default_weights_path())), 'the shipped weights have no calibration'
@@ -102,3 +103,5 @@ def test_the_shipped_calibration_rejects_real_scans_that_share_nothing():
         assert set(result.evidence) == set(FEATURES)
         assert 0.0 <= result.confidence <= 1.0
         assert not result.success and result.rejection, (refine, result.confidence, result.evidence)
+        assert result.overlap_source is result.network_overlap_source
+        assert result.overlap_target is result.network_overlap_target
