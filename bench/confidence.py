@@ -7,7 +7,8 @@ Three steps, each reading what the one before wrote under --work (runs/confidenc
   RANSAC + ICP and KISS-Matcher on the same validation pairs. Sets per sequence and part: the distance bands 0-5,
   5-10 and >= 10 m, the global set (pairs under 10 m, the source moved by yaw +-180 deg, tilt <= 5 deg, shift <= 10
   m; 24 headings) and negatives: scans of two different recordings, which share nothing (FPFH left out there,
-  for its cost). Resumes set by set and method by method.
+  for its cost); beside them the simulated test split (pairs 10 frames apart, not pooled). Resumes set by set and
+  method by method.
 - fit (--fit FILE): the calibration of each method on the *training* parts (scans the shipped weights never saw,
   and which the figures below do not use), threshold chosen there: wrong poses accepted on at most 1 % of pairs;
   and 'prior' (registrar/prior_first.py: GICP from an odometry prior, judged by what GICP alone tells, on the
@@ -41,6 +42,7 @@ from ptt_ros.registrar.evidence import FEATURES
 from ptt_ros.weights import default_weights_path
 from real_sets import labelled, real_sets
 
+SIM_SET = 'sim_test_hdl64_10frames'    # HDL-64E test drives of config/splits.yaml, pairs 10 frames apart
 METHODS = {'ptt': 'none', 'ptt+gicp': 'gicp'}   # our methods -> the refinement their calibration belongs to
 PRIOR_FEATURES = ('structure', 'overlap_share', 'gicp_ratio')   # what GICP from a prior alone tells
 # each calibration in the file: (the method whose training rows fit it, its features, the share of pairs it may
@@ -127,6 +129,9 @@ def collect(args, part, shared):
                                                        else args.negatives // 2, seed=11))]
     found = list(real_sets(shared, args.labels, args.per_band, part=part))
     sets += [s for s in found if not s[0].endswith('_global')] + [s for s in found if s[0].endswith('_global')]
+    if part == 'val' and args.sim_per_drive:   # the simulated test split, beside the real sets, never pooled
+        from registration_targets import sim_test_pairs
+        sets.append((SIM_SET, sim_test_pairs(args.sim_per_drive)))
     for name, pairs in sets:
         glob = name.endswith('_global')
         # FPFH takes 2-7 s a pair: on the negatives KISS-Matcher stands for the classical methods
@@ -192,8 +197,9 @@ def report(rows, calibrations):
         for method in dict.fromkeys(r['method'] for r in rows if r['set'] == name):
             mine = [r for r in rows if r['set'] == name and r['method'] == method]
             sets[name][method] = summary(mine, calibrations.get(METHODS.get(method)) if method in METHODS else None)
+    real = [r for r in rows if r['set'] != SIM_SET]
     for method, refine in METHODS.items():
-        mine = [r for r in rows if r['method'] == method]
+        mine = [r for r in real if r['method'] == method]
         cal = calibrations[refine]
         pooled[method] = summary(mine, cal)
         pooled[method]['reliability'] = reliability(cal.probabilities([r['evidence'] for r in mine]),
@@ -201,8 +207,8 @@ def report(rows, calibrations):
         positives = [r for r in mine if not r['set'].endswith('_negatives')]
         pooled[method]['evidence_share_of_median_ms'] = float(
             np.median([r['evidence_ms'] for r in positives]) / np.median([r['ms'] for r in positives]))
-    for method in ('fpfh', 'kiss-matcher'):     # their own flag and score, over every set they ran on
-        mine = [r for r in rows if r['method'] == method]
+    for method in ('fpfh', 'kiss-matcher'):     # their own flag and score, over every real set they ran on
+        mine = [r for r in real if r['method'] == method]
         if mine:
             pooled[method] = summary(mine)
     return dict(sets=sets, pooled=pooled)
@@ -256,6 +262,9 @@ def main():
     parser.add_argument('--negatives', type=int, default=300, help='negative pairs in the validation part '
                                                                    '(half as many in the training part)')
     parser.add_argument('--headings', type=int, default=24, help='global sets: headings of the network')
+    parser.add_argument('--sim-per-drive', type=int, default=2,
+                        help='simulated test split: pairs a HDL-64E test drive (0: none), reported beside the real '
+                             'sets and left out of the pooled figures')
     parser.add_argument('--fit', metavar='FILE', help='fit the calibration on the training part, write it here')
     parser.add_argument('--json', default=None, help='write the report here')
     parser.add_argument('--png', default='bench/results/confidence_reliability.png')
