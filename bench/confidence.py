@@ -27,6 +27,7 @@ import sys
 from collections import Counter
 from pathlib import Path
 
+import ptt_ros  # noqa: F401  (first: it sets OMP_WAIT_POLICY=PASSIVE, which only works before torch loads)
 import numpy as np
 import torch
 

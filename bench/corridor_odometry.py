@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+import ptt_ros  # noqa: F401  (first: it sets OMP_WAIT_POLICY=PASSIVE, which only works before torch loads)
 import numpy as np
 import torch
 
