@@ -16,8 +16,8 @@ Three steps, each reading what the one before wrote under --work (runs/confidenc
 - report: the validation parts under that calibration: accepted right / wrong, negatives rejected, the reliability
   table (confidence decile against the share of right poses; PNG), ROC AUC of the confidence and of the
   baselines' own scores (FPFH fitness, KISS-Matcher inliers), overlap precision / recall / AUC (of the scores a
-  result publishes, and of the network's prediction alone: net_ovl), and the evidence's share of a registration's
-  time.
+  result publishes, over every pair and over the accepted ones: acc_ovl; and of the network's prediction alone:
+  net_ovl), and the evidence's share of a registration's time.
 
     .venv/bin/python bench/confidence.py --fit weights/ptt_cpu.calibration.json --json bench/results/confidence.json
 """
@@ -187,6 +187,10 @@ def summary(rows, calibration=None):
         overlaps = [r[key] for r in rows if r.get(key)]
         if overlaps:
             out[key] = {k: float(np.mean([o[k] for o in overlaps if o[k] is not None])) for k in overlaps[0]}
+    accepted_aucs = [r['overlap']['auc'] for r, a in zip(rows, accepted) if a and r.get('overlap')
+                     and r['overlap']['auc'] is not None]
+    if accepted_aucs:   # what a SLAM stack acting on the flag gets
+        out['overlap_auc_accepted'] = float(np.mean(accepted_aucs))
     return out
 
 
@@ -218,12 +222,13 @@ def report(rows, calibrations):
 def print_report(rep):
     f = lambda v: '-' if v is None else f'{v:.3f}'  # noqa: E731
     print(f"\n{'set':<32} {'method':<13} {'pairs':>5} {'right':>5} {'acc_R':>5} {'acc_W':>5} {'right_acc':>9} "
-          f"{'wrong_acc':>9} {'AUC':>6} {'ovl_AUC':>7} {'net_ovl':>7} {'ms':>6}")
+          f"{'wrong_acc':>9} {'AUC':>6} {'ovl_AUC':>7} {'acc_ovl':>7} {'net_ovl':>7} {'ms':>6}")
     for name, methods in list(rep['sets'].items()) + [('pooled', rep['pooled'])]:
         for method, s in methods.items():
             print(f"{name:<32} {method:<13} {s['pairs']:>5} {s['right']:>5} {s['accepted_right']:>5} "
                   f"{s['accepted_wrong']:>5} {f(s['right_accepted_share']):>9} {f(s['wrong_accepted_share']):>9} "
                   f"{f(s['score_auc']):>6} {f(s.get('overlap', {}).get('auc')):>7} "
+                  f"{f(s.get('overlap_auc_accepted')):>7} "
                   f"{f(s.get('network_overlap', {}).get('auc')):>7} {s['ms_median']:>6.0f}")
     for method, s in rep['pooled'].items():
         if 'reliability' not in s:
