@@ -157,8 +157,10 @@ def test_stopping_in_the_middle_of_a_drive_is_clean(ros_domain_env, tmp_path):
     clouds = [scan[:, :3] for scan, _ in sim.scans()]
     probe = Probe(ros_domain_env)
     probe.subscribe(Odometry, '/register_node/odometry')
+    # prior first off: with it the backbone waits for its first use and the node starts no child
     node = NodeProcess(ros_domain_env, {'network.weights': str(shipped_or_untrained(tmp_path)), 'network.device': 'cpu',
-                                        'qos_reliability': 'reliable', 'queue_size': 100}, tmp_path / 'node.log')
+                                        'qos_reliability': 'reliable', 'queue_size': 100, 'search.prior_first': False},
+                       tmp_path / 'node.log')
     playlist = tmp_path / 'long.npz'
     write_playlist(playlist, clouds, [dict(cloud=i % 4, topic='/points', stamp=T0 + i / RATE_HZ, frame='velodyne',
                                            at=i / RATE_HZ) for i in range(100)])
