@@ -27,11 +27,6 @@ def pose_distances(source_points: np.ndarray, target_tree, T: np.ndarray, radius
     return dist.astype(np.float32)
 
 
-def pose_overlap(source_points: np.ndarray, target_tree, T: np.ndarray, radius: float) -> np.ndarray:
-    """(N,) bool: the source points (N, 3) with a target point within `radius` under T (4, 4)."""
-    return pose_distances(source_points, target_tree, T, radius) <= radius
-
-
 def overlap_score(distances: np.ndarray, radius: float) -> np.ndarray:
     """(N,) float32 in [0, 1] from pose_distances() (N,): 1 on the other scan, 0.5 at `radius` (where a point
     stops overlapping), 0 beyond OVERLAP_REACH radii."""
@@ -39,7 +34,7 @@ def overlap_score(distances: np.ndarray, radius: float) -> np.ndarray:
 
 
 def share(mask: np.ndarray) -> float:
-    """The share of True in `mask` (N,) bool, 0 when empty: `overlap_share` of pose_overlap()'s mask."""
+    """The share of True in `mask` (N,) bool, 0 when empty: `overlap_share` of pose_distances() <= radius."""
     return float(mask.mean()) if len(mask) else 0.0
 
 

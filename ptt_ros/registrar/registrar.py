@@ -28,6 +28,9 @@ from ptt_ros.registrar.scan import PreparedScan
 from ptt_ros.registrar.scoring import Scorer
 
 
+MIN_POINTS = 100   # preprocessed points a scan needs
+
+
 class Registrar:
     """Registers LiDAR scans with a PointTreeTransformer `model` under a RegistrarConfig.
 
@@ -85,7 +88,7 @@ class Registrar:
 
     def prepare(self, points) -> PreparedScan:
         """points (N, >=3) -> PreparedScan (its network input deferred when defers_network()); ValueError when
-        fewer than 100 points remain."""
+        fewer than MIN_POINTS remain."""
         started = time.perf_counter()
         xyz = self.preprocess(points)
         if self.defers_network():
@@ -96,8 +99,7 @@ class Registrar:
         """prepare() from preprocess()'s points (K, 3) with only the first-stage grid now: the pyramid and the
         backbone run when a stage first asks for them."""
         t0 = time.perf_counter() if started is None else started
-        if len(xyz) < 100:
-            raise ValueError(f'too few points after preprocessing: {len(xyz)} (need 100)')
+        _require_points(xyz)
         first = first_grid(xyz, self.model.cfg)
 
         def network():
@@ -115,8 +117,7 @@ class Registrar:
     def network_input(self, xyz: np.ndarray, started=None):
         """Preprocessed points (K, 3) -> (model.ScanInput on the device, timings): the pyramid and the tree."""
         t0 = time.perf_counter() if started is None else started
-        if len(xyz) < 100:
-            raise ValueError(f'too few points after preprocessing: {len(xyz)} (need 100)')
+        _require_points(xyz)
         t1 = time.perf_counter()
         scan = prepare_scan(xyz, self.model.cfg, threads=self.config.network.threads).to(self.device)
         return scan, dict(preprocess=(t1 - t0) * 1e3, pyramid=(time.perf_counter() - t1) * 1e3)
@@ -307,6 +308,12 @@ class Registrar:
         if held_direction is not None:
             T = shift_along_from(T, est.transform, held_direction)
         return T, ratio, False
+
+
+def _require_points(xyz: np.ndarray):
+    """ValueError when fewer than MIN_POINTS preprocessed points (K, 3) remain."""
+    if len(xyz) < MIN_POINTS:
+        raise ValueError(f'too few points after preprocessing: {len(xyz)} (need {MIN_POINTS})')
 
 
 def _expand(options: dict) -> dict:
