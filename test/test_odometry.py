@@ -146,6 +146,8 @@ def test_a_scan_from_elsewhere_is_flagged_and_the_next_scan_re_anchors_on_the_ke
         assert not odometry.add(scans[i], stamp=0.1 * i).fallback
     glitch = odometry.add(elsewhere, stamp=0.3)
     assert glitch.fallback and not glitch.result.success
+    # the fallback keeps the GICP from the prediction that prior first already ran
+    np.testing.assert_array_equal(glitch.key_current, glitch.result.prior_refinement[0])
     back = odometry.add(scans[3], stamp=0.4)
     assert back.recovered == 'global' and not back.fallback
     assert np.linalg.norm(back.pose[:3, 3] - sim.poses[3][:3, 3]) < 0.3
@@ -198,3 +200,8 @@ def test_a_deferred_scan_registers_as_a_prepared_one():
         got = registrar.register_prepared(*deferred, initial=initial)
         np.testing.assert_allclose(got.transform, expected.transform, atol=1e-6)
         assert got.confidence == pytest.approx(expected.confidence, abs=1e-6)
+        if initial is None:
+            assert got.prior_refinement is None
+        else:   # GICP from the prior, handed back for a caller that falls back to it
+            np.testing.assert_allclose(got.prior_refinement[0], registrar.refine_gicp(*deferred, initial)[0],
+                                       atol=1e-6)

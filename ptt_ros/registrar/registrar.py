@@ -179,11 +179,13 @@ class Registrar:
         """Registers prepared scans. `initial` (4, 4), optional: a prior pose that competes with the network's
         hypotheses; the network itself needs no guess. refined_initial, optional: refine_cloud()'s (T, inlier
         ratio, ms) of the source from `initial`, computed beforehand; used instead of refining again when the
-        prior wins or the chosen pose lies within refine.reuse_m / reuse_deg of its T."""
+        prior wins or the chosen pose lies within refine.reuse_m / reuse_deg of its T. The result's
+        prior_refinement is that GICP from `initial` wherever it ran (given or computed here)."""
         t0 = time.perf_counter()
         if initial is not None:
             result, refined_initial = try_prior(self, source, target, initial, refined_initial)
             if result is not None:
+                result.prior_refinement = refined_initial
                 result.timings_ms['total'] = sum(v for k, v in result.timings_ms.items() if k.startswith('source_')) \
                     + (time.perf_counter() - t0) * 1e3
                 return result
@@ -200,6 +202,7 @@ class Registrar:
                 result.timings_ms.update({k: v for k, v in est.timings.items() if k.startswith('source_')})
             result.timings_ms.update(restarts=float(len(self.config.search.restart_offsets)),
                                      restart_search=search_ms)   # the one-pass stage over all starts
+        result.prior_refinement = refined_initial
         timings = result.timings_ms
         prepared = sum(v for k, v in timings.items() if k.startswith(('source_', 'target_')))
         timings['total'] = prepared + (time.perf_counter() - t0) * 1e3

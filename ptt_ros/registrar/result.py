@@ -40,6 +40,8 @@ class RegistrationResult:
     hypothesis: str = 'decoder'
     refined: bool = False
     reused_refinement: bool = False   # the GICP result came from register_prepared's `refined_initial`
+    prior_refinement: tuple = None    # (T (4, 4), inlier ratio, ms): GICP of the source from the caller's prior,
+    #                                   where it ran; a caller that falls back to the prior needs no second run
     fine: bool = False                # the fine matcher corrected the hypothesis
     fallback: bool = False            # set by ScanOdometry: the pose came from its constant-velocity fallback
     reason: str = ''                  # why the gates rejected it, one line ('' when accepted)
