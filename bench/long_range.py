@@ -27,6 +27,7 @@ import numpy as np
 from ptt_ros import Registrar
 from ptt_ros.data.kitti import KittiSequence
 from ptt_ros.evaluation.global_methods import FpfhRansac, KissMatcher
+from ptt_ros.evaluation.odometry import path_distances
 from ptt_ros.evaluation.pairwise import pair_errors, rre_deg, rte_m
 from ptt_ros.paths import shared_data_dir
 from ptt_ros.registrar.refine import align, gicp_cloud
@@ -51,9 +52,8 @@ def reference(target, source, chained):
 
 def pairs(folder, rng):
     """[(i, j, distance m)]: every pair 20-50 m of path apart, in a seeded random order."""
-    poses = KittiSequence(folder).poses
-    path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1))])
-    candidates = [(i, j) for i in range(len(poses)) for j in range(i + 1, len(poses))
+    path = path_distances(KittiSequence(folder).poses)
+    candidates = [(i, j) for i in range(len(path)) for j in range(i + 1, len(path))
                   if LOW_M <= path[j] - path[i] <= HIGH_M]
     return [(i, j, float(path[j] - path[i])) for i, j in (candidates[k] for k in rng.permutation(len(candidates)))]
 

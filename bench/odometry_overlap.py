@@ -72,6 +72,7 @@ def main():
                  f'{shared_data_dir() / "real" / missing[0]} --out {Path(args.labels) / missing[0]}` first')
     registrar = Registrar.from_pretrained(refine='gicp')
     out = {}
+    f = lambda v: '-' if v is None else f'{v:.3f}'  # noqa: E731
     print(f"{'recording':<16} {'K':>3} {'steps':>5} {'accepted':>8} {'AUC':>6} {'AUC rejected':>12} {'prec':>6} "
           f"{'recall':>6}")
     for name, split in splits.items():
@@ -81,7 +82,6 @@ def main():
             rows = run(registrar, seq, list(range(first, last + 1, k)))
             s = summary(rows)
             out[f'{name}_val_every{k}'] = dict(summary=s, steps=rows)
-            f = lambda v: '-' if v is None else f'{v:.3f}'  # noqa: E731
             print(f"{name:<16} {k:>3} {s['steps']:>5} {s['accepted']:>8} {f(s['auc']):>6} {f(s['auc_rejected']):>12} "
                   f"{f(s['precision']):>6} {f(s['recall']):>6}", flush=True)
     if args.json:

@@ -141,7 +141,7 @@ class ScanOdometry:
         if not recovered:
             result = self.registrar.register_prepared(scan, current[0], initial=initial, refined_initial=refined)
             key = current
-            refined = result.prior_refinement or refined   # GICP from the prediction, for a fallback to reuse
+            refined = result.prior_refinement   # GICP from the prediction (given or run there), for a fallback
             if not result.success and not self._lost and not self._relocalize:
                 result, key, recovered = self._recover(scan, predicted, prior=True, failed=(result, current))
         self._version += 1
