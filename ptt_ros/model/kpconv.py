@@ -112,12 +112,19 @@ class KPConvBackbone(nn.Module):
             x = block(x, conv_nbr, conv_w)
         return x
 
-    def forward(self, pyr: Pyramid, first: bool = False):
-        first_feats = x = self.first_stage(pyr.conv_nbr[0], pyr.conv_w[0])
+    def stage_features(self, pyr: Pyramid) -> list:
+        """Every stage's output before the projection: [(N_s, widths[s]) for each stage s]."""
+        x = self.first_stage(pyr.conv_nbr[0], pyr.conv_w[0])
+        out = [x]
         for s in range(1, len(self.stages)):
             for b, block in enumerate(self.stages[s]):
                 if b == 0:
                     x = block(x, pyr.pool_nbr[s], pyr.pool_w[s])
                 else:
                     x = block(x, pyr.conv_nbr[s], pyr.conv_w[s])
-        return (self.project(x), first_feats) if first else self.project(x)
+            out.append(x)
+        return out
+
+    def forward(self, pyr: Pyramid, first: bool = False):
+        stages = self.stage_features(pyr)
+        return (self.project(stages[-1]), stages[0]) if first else self.project(stages[-1])

@@ -125,8 +125,15 @@ class PointTreeTransformer(nn.Module):
 
     def embed_with_first(self, scan: ScanInput):
         """embed() and the backbone's first-stage features (N_0, widths[0]), which the fine matcher needs."""
-        feats, first = self.backbone(scan.pyramid, first=True)
-        return feats[scan.tree.order], first
+        feats, first, _ = self.embed_stages(scan)
+        return feats, first
+
+    def embed_stages(self, scan: ScanInput, stage: int = None):
+        """(embed() (M, D), first-stage features (N_0, widths[0]), the features of backbone stage `stage`
+        (N_s, widths[s]) on pyramid.points[stage], or None without a stage): one backbone run."""
+        stages = self.backbone.stage_features(scan.pyramid)
+        feats = self.backbone.project(stages[-1])[scan.tree.order]
+        return feats, stages[0], None if stage is None else stages[stage]
 
     def forward(self, src: ScanInput, tgt: ScanInput, src_feats=None, tgt_feats=None) -> dict:
         """Registers src to tgt. Returns a dict (M source superpoints, N target superpoints):

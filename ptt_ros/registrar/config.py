@@ -1,6 +1,6 @@
 """RegistrarConfig: every setting of the registration runtime, the only place where its defaults are written.
 
-Sections: preprocess, network, search, refine, scoring, landmarks, gates. Each field carries its help text (and,
+Sections: preprocess, network, search, local, refine, scoring, landmarks, gates. Each field carries its help text (and,
 for the node, its allowed values or minimum) in its metadata: `register_node`'s parameters (`refine.method`, ...),
 `config/register_node.yaml`, `register_node --help` and `ptt eval --config` are all generated from these fields.
 """
@@ -12,6 +12,9 @@ from ptt_ros.errors import UserError
 def setting(default, help, choices=None, minimum=None, exclusive=False):
     """A config field: default, one-line help, allowed values or (inclusive unless `exclusive`) minimum."""
     return field(default=default, metadata=dict(help=help, choices=choices, minimum=minimum, exclusive=exclusive))
+
+
+HYPOTHESES = ('local', 'decoder', 'features')
 
 
 def _offsets():
@@ -42,6 +45,10 @@ class NetworkConfig:
 
 @dataclass(frozen=True)
 class SearchConfig:
+    hypotheses: tuple = setting(HYPOTHESES, "the network's pose hypotheses that compete (with the caller's prior, "
+                                            "when given): 'local' (backbone matches + robust solver), 'decoder' "
+                                            "(the paper's weighted Procrustes), 'features' (RANSAC on the "
+                                            "encoder's features)")
     passes: int = setting(1, 'network passes, each on the source moved by the previous estimate (kept when it '
                              'aligns more structure)', minimum=1)
     headings: int = setting(0, 'global registration: the network also runs on the source turned in 360/headings '
@@ -59,6 +66,18 @@ class SearchConfig:
                                       "the network when the weights' 'prior' calibration is confident enough")
     fine_iterations: int = setting(-1, "iterations of the weights' fine matcher after the passes; -1: the weights' "
                                        "own count without GICP, 0 with it", minimum=-1)
+
+
+@dataclass(frozen=True)
+class LocalConfig:
+    """The local hypothesis: mutual matches of one backbone stage's features, pruned by max clique and solved by
+    GNC (KISS-Matcher)."""
+    stage: int = setting(2, 'backbone stage whose features are matched (its grid: first voxel * 2^stage)',
+                         minimum=0)
+    noise_bound: float = setting(1.2, 'max-clique and solver noise bound (m): matches agree within it',
+                                 minimum=0.0, exclusive=True)
+    min_matches: int = setting(10, 'fewer mutual matches drop the hypothesis', minimum=3)
+    min_inliers: int = setting(3, 'fewer solver inliers drop the hypothesis', minimum=3)
 
 
 @dataclass(frozen=True)
@@ -116,8 +135,8 @@ class GatesConfig:
                                              "corridor)", minimum=0.0)
 
 
-SECTIONS = dict(preprocess=PreprocessConfig, network=NetworkConfig, search=SearchConfig, refine=RefineConfig,
-                scoring=ScoringConfig, landmarks=LandmarkConfig, gates=GatesConfig)
+SECTIONS = dict(preprocess=PreprocessConfig, network=NetworkConfig, search=SearchConfig, local=LocalConfig,
+                refine=RefineConfig, scoring=ScoringConfig, landmarks=LandmarkConfig, gates=GatesConfig)
 
 # Registrar.from_pretrained's keyword names -> (section, field)
 FLAT_NAMES = dict(
@@ -139,6 +158,7 @@ class RegistrarConfig:
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
     network: NetworkConfig = field(default_factory=NetworkConfig)
     search: SearchConfig = field(default_factory=SearchConfig)
+    local: LocalConfig = field(default_factory=LocalConfig)
     refine: RefineConfig = field(default_factory=RefineConfig)
     scoring: ScoringConfig = field(default_factory=ScoringConfig)
     landmarks: LandmarkConfig = field(default_factory=LandmarkConfig)
@@ -256,5 +276,9 @@ def validate(config: RegistrarConfig):
                         'starts from every heading; turn one of them off')
     if not config.refine.distances or min(config.refine.distances) <= 0:
         raise UserError('refine.distances: need at least one positive distance')
+    unknown = sorted(set(config.search.hypotheses) - set(HYPOTHESES))
+    if unknown or not config.search.hypotheses:
+        raise UserError(f'search.hypotheses: {unknown[0]!r} is not one of {", ".join(HYPOTHESES)}' if unknown else
+                        f'search.hypotheses: name at least one of {", ".join(HYPOTHESES)}')
     if any(len(o) != 3 for o in config.search.restart_offsets):
         raise UserError('search.restart_offsets: each offset is (x m, y m, yaw deg)')

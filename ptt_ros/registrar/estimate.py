@@ -1,5 +1,6 @@
-"""One network pass -> the pose hypotheses (decoder, learned-feature RANSAC, the caller's prior), the one that aligns
-the most structure, and how many decoder correspondences agree with it."""
+"""One network pass -> the pose hypotheses (local matches of backbone features with a robust solver, decoder,
+learned-feature RANSAC, the caller's prior), the one that aligns the most structure, and how many decoder
+correspondences agree with it."""
 import time
 from dataclasses import dataclass
 
@@ -8,8 +9,9 @@ import torch
 
 from ptt_ros.model import PointTreeTransformer
 from ptt_ros.model.procrustes import apply_transform, robust_procrustes
-from ptt_ros.registrar.config import ScoringConfig
+from ptt_ros.registrar.config import LocalConfig, ScoringConfig
 from ptt_ros.registrar.hypotheses import feature_hypothesis
+from ptt_ros.registrar.local import LocalSolve, local_hypothesis
 
 
 @dataclass
@@ -18,12 +20,13 @@ class Estimate:
     out: dict                 # the network's output (model.PointTreeTransformer.forward)
     transform: np.ndarray     # (4, 4) T_target_source
     confidence: float         # its structure alignment (scoring.Scorer)
-    hypothesis: str           # 'decoder', 'features' or 'prior'
+    hypothesis: str           # 'local', 'decoder', 'features' or 'prior'
     inlier_ratio: float       # overlap-weighted share of decoder correspondences within the inlier radius
     inliers: int
     timings: dict
     fine: bool = False        # the fine matcher's correction was kept
     rivals: list = None       # every hypothesis of the pass as (T (4, 4), its structure alignment)
+    local: LocalSolve = None  # the local hypothesis' solve (None when it is off)
 
 
 def decoder_transform(out: dict, cfg: ScoringConfig):
@@ -35,32 +38,43 @@ def decoder_transform(out: dict, cfg: ScoringConfig):
 
 
 @torch.no_grad()
-def estimate(model, source, target, initial, score, cfg: ScoringConfig) -> Estimate:
-    """The network on PreparedScans source and target; `initial` (4, 4) or None competes as the 'prior'
-    hypothesis; score(source, target, T) -> structure alignment."""
+def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cfg: LocalConfig,
+             hypotheses=('local', 'decoder', 'features')) -> Estimate:
+    """The network on PreparedScans source and target; the named `hypotheses` compete, `initial` (4, 4) or None
+    as the 'prior' too; score(source, target, T) -> structure alignment. The decoder's pose stands in when no
+    named hypothesis gives one."""
     inputs = (source.scan, target.scan, source.feats, target.feats)   # builds a deferred scan's, with its timings
     timings = {f'source_{k}': v for k, v in source.timings_ms.items()}
     timings.update({f'target_{k}': v for k, v in target.timings_ms.items()})
     t0 = time.perf_counter()
     out = model(*inputs)
-    T_net = decoder_transform(out, cfg).double().cpu().numpy()
+    T_dec = decoder_transform(out, cfg).double().cpu().numpy()
     t1 = time.perf_counter()
     timings['network'] = (t1 - t0) * 1e3
-    confidence, hypothesis = score(source, target, T_net), 'decoder'
-    rivals = [(T_net, confidence)]
+    rivals, named = [], []   # (T, structure alignment), (T, alignment, name)
+
+    def compete(T, name):
+        if T is not None:
+            rivals.append((T, score(source, target, T)))
+            named.append((*rivals[-1], name))
+
+    if 'decoder' in hypotheses:
+        compete(T_dec, 'decoder')
     if initial is not None:
-        prior = score(source, target, np.asarray(initial, dtype=np.float64))
-        rivals.append((np.asarray(initial, dtype=np.float64), prior))
-        if prior > confidence:
-            T_net, confidence, hypothesis = np.asarray(initial, dtype=np.float64), prior, 'prior'
-    if initial is None or confidence < cfg.features_below:
+        compete(np.asarray(initial, dtype=np.float64), 'prior')
+    solve = None
+    if 'local' in hypotheses and source.local is not None and target.local is not None:
+        t2 = time.perf_counter()
+        solve = local_hypothesis(*source.local, *target.local, local_cfg)
+        timings['local'] = (time.perf_counter() - t2) * 1e3
+        compete(solve.transform, 'local')
+    best = max((c for _, c, _ in named), default=0.0)
+    if 'features' in hypotheses and (initial is None or best < cfg.features_below):
         # about 12 ms: always without a prior, with one only while nothing aligns well
-        T_feat = feature_hypothesis(out, model.feat_proj.detach().cpu().numpy(), model.cfg.m)
-        if T_feat is not None:
-            other = score(source, target, T_feat)
-            rivals.append((T_feat, other))
-            if other > confidence:
-                T_net, confidence, hypothesis = T_feat, other, 'features'
+        compete(feature_hypothesis(out, model.feat_proj.detach().cpu().numpy(), model.cfg.m), 'features')
+    if not named:
+        compete(T_dec, 'decoder')
+    T_net, confidence, hypothesis = max(named, key=lambda n: n[1])   # the first of equals: the order above
     radius = cfg.inlier_radius or model.cfg.m
     T_t = torch.as_tensor(T_net, dtype=out['src_xyz'].dtype, device=out['src_xyz'].device)
     src, dst, w = PointTreeTransformer.correspondences(out)
@@ -68,4 +82,4 @@ def estimate(model, source, target, initial, score, cfg: ScoringConfig) -> Estim
     inlier_ratio = float((w * inlier).sum() / w.sum().clamp(min=1e-6))
     timings['hypotheses'] = (time.perf_counter() - t1) * 1e3
     return Estimate(out, T_net, confidence, hypothesis, inlier_ratio, int(inlier.sum()), timings,
-                    rivals=rivals)
+                    rivals=rivals, local=solve)

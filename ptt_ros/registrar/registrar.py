@@ -52,6 +52,9 @@ class Registrar:
         if iterations > 0 and not has_fine:
             raise UserError(f'fine_iterations {iterations}: needs 0, or weights with a fine matcher')
         self.fine_iterations = iterations
+        stages = self.model.cfg.backbone.num_stages
+        if 'local' in config.search.hypotheses and config.local.stage >= stages:
+            raise UserError(f'local.stage {config.local.stage}: these weights have stages 0-{stages - 1}')
         self.score = Scorer(config.scoring.align_radius or 2 * self.model.cfg.backbone.first_voxel)
         self.overlap_radius = 2 * self.model.cfg.backbone.first_voxel   # a point overlaps within this (m)
 
@@ -103,9 +106,7 @@ class Registrar:
         first = first_grid(xyz, self.model.cfg)
 
         def network():
-            built = self.prepare_preprocessed(xyz)
-            return built.scan, built.feats, built.first_feats, {
-                k: v for k, v in built.timings_ms.items() if k != 'preprocess'}
+            return self.prepare_preprocessed(xyz)
         return PreparedScan.deferred(xyz, first, network, dict(preprocess=(time.perf_counter() - t0) * 1e3))
 
     def prepare_preprocessed(self, xyz: np.ndarray, started=None) -> PreparedScan:
@@ -125,12 +126,13 @@ class Registrar:
     @torch.no_grad()
     def embed(self, xyz: np.ndarray, scan, timings: dict) -> PreparedScan:
         """The backbone on network_input()'s ScanInput -> PreparedScan."""
-        t0, first = time.perf_counter(), None
-        if self.fine_iterations:
-            feats, first = self.model.embed_with_first(scan)
-        else:
-            feats = self.model.embed(scan)
-        return PreparedScan(xyz, scan, feats, dict(timings, backbone=(time.perf_counter() - t0) * 1e3), first)
+        t0 = time.perf_counter()
+        stage = self.config.local.stage if 'local' in self.config.search.hypotheses else None
+        feats, first, stage_feats = self.model.embed_stages(scan, stage)
+        local = None if stage is None else (scan.pyramid.points[stage].cpu().numpy(),
+                                            stage_feats.float().cpu().numpy())
+        return PreparedScan(xyz, scan, feats, dict(timings, backbone=(time.perf_counter() - t0) * 1e3), first,
+                            _local=local)
 
     # ---- GICP -------------------------------------------------------------------------------------------
     def gicp_cloud(self, points: np.ndarray):
@@ -155,7 +157,8 @@ class Registrar:
     # ---- registration -----------------------------------------------------------------------------------
     def estimate(self, source: PreparedScan, target: PreparedScan, initial=None):
         """One network pass: estimate.Estimate of the hypothesis that aligns the most structure."""
-        return estimate(self.model, source, target, initial, self.score, self.config.scoring)
+        return estimate(self.model, source, target, initial, self.score, self.config.scoring, self.config.local,
+                        self.config.search.hypotheses)
 
     def register(self, source, target, initial=None, headings=None) -> RegistrationResult:
         """source, target: (N, 3) or (N, 4) float arrays; initial (4, 4), optional: a prior pose. Returns

@@ -22,7 +22,8 @@ class PreparedScan:
     _feats: object                # (M, D) torch.Tensor, backbone features of the superpoints (None while deferred)
     timings_ms: dict
     first_feats: object = None    # (N_0, C) torch.Tensor, first-stage backbone features, for the fine matcher
-    _network: Callable = None     # while deferred: () -> (ScanInput, feats, first_feats, timings_ms)
+    _local: tuple = None          # (points (N_s, 3) float32, features (N_s, C) float32) of the local stage
+    _network: Callable = None     # while deferred: () -> the PreparedScan with the network input
     _first_points: np.ndarray = None   # (N_0, 3) float32 first-stage points, known before the network input
     _gicp: tuple = None           # (small_gicp.PointCloud, small_gicp.KdTree)
     _structure: tuple = None      # (above-ground first-stage points, their KDTree)
@@ -40,8 +41,10 @@ class PreparedScan:
 
     def _build(self):
         if self._network is not None:
-            self._scan, self._feats, self.first_feats, timings = self._network()
-            self.timings_ms.update(timings)
+            built = self._network()
+            self._scan, self._feats, self.first_feats, self._local = built.scan, built.feats, built.first_feats, \
+                built._local
+            self.timings_ms.update({k: v for k, v in built.timings_ms.items() if k != 'preprocess'})
             self._network = None
 
     @property
@@ -55,6 +58,13 @@ class PreparedScan:
         """(M, D) backbone features of the superpoints (built now when deferred)."""
         self._build()
         return self._feats
+
+    @property
+    def local(self):
+        """(points (N_s, 3), features (N_s, C)) numpy float32 of the backbone stage the local hypothesis matches,
+        or None when the Registrar did not keep them (built now when deferred)."""
+        self._build()
+        return self._local
 
     @property
     def has_network_input(self) -> bool:

@@ -129,7 +129,7 @@ def _arrays(prepared) -> dict:
     return dict(points=prepared.points, feats=prepared.feats.numpy(), timings_ms=prepared.timings_ms,
                 first_points=scan.first_points.numpy(), dense_of_first=scan.dense_of_first.numpy(),
                 coords=listed(tree.coords), parent=listed(tree.parent), children=listed(tree.children),
-                voxel=list(tree.voxel), order=tree.order.numpy())
+                voxel=list(tree.voxel), order=tree.order.numpy(), local=prepared.local)
 
 
 def _rebuild(arrays, device):
@@ -147,7 +147,7 @@ def _rebuild(arrays, device):
                 arrays['voxel'], tensor(arrays['order']))
     pyramid = Pyramid([tensor(arrays['first_points'])], [], [], [], [], [])
     scan = ScanInput(pyramid, tree, tensor(arrays['dense_of_first']))
-    return PreparedScan(arrays['points'], scan, tensor(arrays['feats']), arrays['timings_ms'])
+    return PreparedScan(arrays['points'], scan, tensor(arrays['feats']), arrays['timings_ms'], _local=arrays['local'])
 
 
 def _serve(read_fd: int, write_fd: int):

@@ -1,0 +1,62 @@
+"""The local hypothesis (registrar/local.py): matches of backbone features through the robust solver, and every
+way it drops out with a reason instead of raising."""
+import numpy as np
+
+from ptt_ros.geometry import rotation
+from ptt_ros.registrar.config import LocalConfig
+from ptt_ros.registrar.local import local_hypothesis, mutual_matches
+
+
+def _scene(n=300, seed=0):
+    rng = np.random.default_rng(seed)
+    points = rng.uniform(-30, 30, (n, 3)).astype(np.float32)
+    feats = rng.normal(size=(n, 32)).astype(np.float32)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = rotation(np.deg2rad(40.0)), [5.0, -3.0, 0.2]
+    return points, feats, T
+
+
+def test_mutual_matches_pair_each_feature_with_its_own():
+    _, feats, _ = _scene()
+    order = np.random.default_rng(1).permutation(len(feats))
+    i, j = mutual_matches(feats, feats[order])
+    assert len(i) == len(feats)
+    np.testing.assert_array_equal(order[j], i)
+
+
+def test_the_solver_finds_the_pose_through_most_matches_wrong():
+    points, feats, T = _scene()
+    moved = points @ T[:3, :3].T + T[:3, 3]
+    wrong = np.random.default_rng(2).permutation(len(points))[:240]   # 80 % of the targets' features shuffled
+    tgt_feats = feats.copy()
+    tgt_feats[wrong] = tgt_feats[np.roll(wrong, 1)]
+    solve = local_hypothesis(points, feats, moved.astype(np.float32), tgt_feats, LocalConfig())
+    assert solve.reason == '' and solve.inliers >= 50
+    np.testing.assert_allclose(solve.transform, T, atol=1e-3)
+
+
+def test_failures_drop_the_hypothesis_with_a_reason():
+    points, feats, T = _scene()
+    few = local_hypothesis(points[:5], feats[:5], points[:5], feats[:5], LocalConfig())
+    assert few.transform is None and 'too few points' in few.reason
+    rng = np.random.default_rng(3)
+    unrelated = local_hypothesis(points, feats, rng.uniform(-30, 30, (300, 3)).astype(np.float32),
+                                 rng.normal(size=(300, 32)).astype(np.float32), LocalConfig(min_inliers=10))
+    assert unrelated.transform is None and 'inliers' in unrelated.reason
+    line = np.zeros((50, 3), np.float32)
+    line[:, 0] = np.arange(50)
+    on_line = local_hypothesis(line, feats[:50], line + 1.0, feats[:50], LocalConfig())
+    assert on_line.transform is None and 'one line' in on_line.reason
+    nan = points.copy()
+    nan[:] = np.nan
+    broken = local_hypothesis(nan, feats, points, feats, LocalConfig())
+    assert broken.transform is None and broken.reason
+
+
+def test_a_plane_of_matches_still_gives_the_pose():
+    """Matches on one plane (ground only) pin down a rigid pose: 3 non-collinear points do."""
+    points, feats, T = _scene()
+    points[:, 2] = 0.0
+    moved = (points @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
+    solve = local_hypothesis(points, feats, moved, feats, LocalConfig())
+    np.testing.assert_allclose(solve.transform, T, atol=1e-3)
