@@ -4,6 +4,8 @@ Each command module defines `add_arguments(parser)` and `run(args) -> int`; its 
 `ptt --help` imports nothing heavy.
 """
 import argparse
+import atexit
+import gc
 import importlib
 import sys
 
@@ -15,6 +17,7 @@ COMMANDS = {
     'bag': ('bag', 'convert recordings to rosbag2 (from-kitti) and inspect bags'),
     'eval': ('evaluate', 'replay a bag or KITTI folder, score methods against ground truth, write a report'),
     'label': ('label', 'pseudo ground truth for a recording without any: KISS-ICP odometry, GICP-refined and checked pairs'),
+    'register': ('register', 'register two point clouds (files or bag messages): the transform, its confidence, a picture'),
     'play': ('play', 'publish a bag over DDS with its original timing'),
     'train': ('train', 'train the Point Tree Transformer from a YAML config'),
     'average': ('average', 'average several weights exports of one run into one weights file'),
@@ -42,6 +45,10 @@ def build_parser(selected=None):
 
 
 def main(argv=None):
+    if argv is None:
+        # the process ends after main: the interpreter's last garbage collections over torch's objects would
+        # only add about 0.5 s to every command
+        atexit.register(gc.freeze)
     argv = sys.argv[1:] if argv is None else argv
     selected = next((a for a in argv if not a.startswith('-')), None)
     if selected not in COMMANDS:

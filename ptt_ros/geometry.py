@@ -62,3 +62,17 @@ def invert(transforms):
     out[..., :3, 3] = -np.einsum('...ij,...j->...i', rot_t, transforms[..., :3, 3])
     out[..., 3, 3] = 1.0
     return out
+
+
+def pose_from_xyz_rpy(x, y, z, roll, pitch, yaw) -> np.ndarray:
+    """(4, 4) motion from a translation (m) and roll, pitch, yaw (rad), rotation Rz(yaw) @ Ry(pitch) @ Rx(roll)."""
+    T = np.eye(4)
+    T[:3, :3] = rotation(yaw, pitch, roll)
+    T[:3, 3] = x, y, z
+    return T
+
+
+def xyz_rpy(T) -> tuple:
+    """(x, y, z, roll, pitch, yaw) in m and rad of a rigid motion (4, 4): the inverse of pose_from_xyz_rpy."""
+    yaw, pitch, roll = Rotation.from_matrix(np.asarray(T)[:3, :3]).as_euler('ZYX')
+    return (*(float(v) for v in np.asarray(T)[:3, 3]), float(roll), float(pitch), float(yaw))

@@ -32,6 +32,7 @@ def test_colcon_installs_executables_and_share(colcon_workspace):
     assert (prefix / 'share/ptt_ros/package.xml').is_file()
     installed_configs = {p.name for p in (prefix / 'share/ptt_ros/config').iterdir()}
     assert {p.name for p in (ROOT / 'config').iterdir()} <= installed_configs
+    assert (prefix / 'share/ptt_ros/launch/register_node.launch.py').is_file()   # for `ros2 launch ptt_ros ...`
     for exe in ('register_node', 'ptt'):
         path = prefix / 'lib/ptt_ros' / exe
         assert path.is_file(), path

@@ -1,36 +1,310 @@
-"""Single point-cloud files: PLY and PCD (Open3D), KITTI .bin (float32 x, y, z, intensity), .npy (N, >=3)."""
+"""Point cloud files: PCD (ASCII, binary; binary_compressed through Open3D), PLY (ASCII, binary), KITTI .bin (float32
+x, y, z, intensity), .npy / .npz ((N, >=3) arrays); and one PointCloud2 message of a bag, named BAG:TOPIC:INDEX.
+
+PCD and PLY are parsed here with numpy: it keeps the intensity field, names what is wrong with a file in one line,
+and spares the Open3D import (about a second) on the command line.
+"""
+import re
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ptt_ros.errors import UserError
 
+FORMATS = ('.pcd', '.ply', '.bin', '.npy', '.npz')
+INTENSITY_NAMES = ('intensity', 'i', 'reflectivity', 'remission')   # as ptt_ros.ros.pointcloud reads them
+NPZ_KEYS = ('points', 'xyz', 'cloud', 'pc')
+
+
+@dataclass(frozen=True)
+class CloudSource:
+    """Where a cloud came from: a file (path, its format '.pcd', ...) or a bag message (bag path, topic, index)."""
+    text: str
+    path: Path
+    format: str            # one of FORMATS, or 'bag'
+    topic: str = None
+    index: int = None
+
 
 def read_cloud(path) -> np.ndarray:
-    """Reads a cloud -> (N, 3) float32 (or (N, 4) for .bin / .npy with intensity), non-finite points dropped."""
+    """A cloud file -> (N, 3) float32, or (N, 4) with the intensity where the file has one; non-finite points
+    dropped."""
     path = Path(path)
     if not path.is_file():
-        raise UserError(f'{path}: no such file')
+        raise UserError(f'{path}: no such file' if not path.exists() else f'{path}: not a file')
     suffix = path.suffix.lower()
-    if suffix == '.bin':
-        raw = np.fromfile(path, dtype=np.float32)
-        if raw.size % 4:
-            raise UserError(f'{path}: size is not a whole number of x,y,z,intensity float32 points')
-        points = raw.reshape(-1, 4)
-    elif suffix == '.npy':
-        points = np.load(path, allow_pickle=False)
-        if points.ndim != 2 or points.shape[1] < 3:
-            raise UserError(f'{path}: expected an (N, 3+) array, got {points.shape}')
-        points = points.astype(np.float32)
-    elif suffix in ('.ply', '.pcd'):
-        import open3d as o3d
-        cloud = o3d.io.read_point_cloud(str(path))
-        points = np.asarray(cloud.points, dtype=np.float32)
-        if len(points) == 0:
-            raise UserError(f'{path}: no points could be read')
-    else:
-        raise UserError(f'{path}: unknown point cloud format {suffix!r} (.ply, .pcd, .bin, .npy)')
+    if suffix not in FORMATS:
+        raise UserError(f'{path}: unknown point cloud format {suffix!r} ({", ".join(FORMATS)})')
+    try:
+        points = _READERS[suffix](path)
+    except UserError:
+        raise
+    except (OSError, ValueError, KeyError, EOFError) as err:   # numpy's and zipfile's ways of saying "not this"
+        raise UserError(f'{path}: unreadable {suffix} file ({_one_line(err)})') from None
+    points = np.asarray(points, dtype=np.float32)
     return points[np.isfinite(points[:, :3]).all(axis=1)]
+
+
+def read_cloud_source(text):
+    """A cloud named on the command line: a file, or BAG:TOPIC:INDEX (TOPIC empty: the bag's only PointCloud2
+    topic; INDEX from 0, negative from the end) -> ((N, 3 or 4) float32 finite points, CloudSource)."""
+    source = parse_cloud_source(text)
+    points = read_cloud(source.path) if source.format != 'bag' else _read_bag_message(source)
+    if len(points) == 0:
+        raise UserError(f'{text}: no finite points')
+    return points, source
+
+
+def parse_cloud_source(text) -> CloudSource:
+    """CloudSource of a file path or BAG:TOPIC:INDEX; the file itself is not read yet."""
+    text = str(text)
+    path = Path(text)
+    if path.exists() or text.count(':') < 2:
+        return CloudSource(text, path, path.suffix.lower())
+    bag, topic, index = text.rsplit(':', 2)
+    try:
+        index = int(index)
+    except ValueError:
+        raise UserError(f'{text}: BAG:TOPIC:INDEX needs a whole-number INDEX, got {index!r}') from None
+    if not Path(bag).exists():
+        raise UserError(f'{text}: no such file, nor a bag {bag}')
+    return CloudSource(text, Path(bag), 'bag', topic, index)
+
+
+def _read_bag_message(source: CloudSource) -> np.ndarray:
+    from ptt_ros.bag.reader import BagReader
+    with BagReader(source.path) as bag:
+        topic = source.topic or bag.default_cloud_topic()
+        count = bag.require_topic(topic, ('sensor_msgs/msg/PointCloud2',)).count
+        index = source.index + count if source.index < 0 else source.index
+        if not 0 <= index < count:
+            raise UserError(f'{source.text}: index {source.index} is out of range, {topic} has {count} messages')
+        for k, (_, points) in enumerate(bag.clouds(topic)):
+            if k == index:
+                return points
+    raise UserError(f'{source.text}: the bag ended before message {index} of {topic}')
+
+
+def write_cloud(path, points, like=None):
+    """Writes (N, 3 or 4) points in the format of `path`'s suffix (.pcd keeps the ASCII or binary encoding of the
+    .pcd file `like`, binary by default). OSError becomes UserError."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in FORMATS:
+        raise UserError(f'{path}: unknown point cloud format {suffix!r} ({", ".join(FORMATS)})')
+    points = np.asarray(points, dtype=np.float32)
+    try:
+        if suffix == '.pcd':
+            ascii_data = like is not None and Path(like).suffix.lower() == '.pcd' and \
+                _pcd_header(Path(like).read_bytes())[1] == 'ascii'
+            _write_pcd(path, points, ascii_data)
+        elif suffix == '.ply':
+            _write_ply(path, points)
+        elif suffix == '.bin':
+            xyzi = np.zeros((len(points), 4), dtype=np.float32)
+            xyzi[:, :points.shape[1]] = points[:, :4]
+            xyzi.tofile(path)
+        elif suffix == '.npy':
+            np.save(path, points)
+        else:
+            np.savez(path, points=points)
+    except OSError as err:
+        raise UserError(f'cannot write {path}: {err.strerror or err}') from None
+
+
+def _columns(names, data, path):
+    """The x, y, z (and intensity where there is one) columns of a table with column `names`."""
+    names = list(names)
+    missing = [c for c in 'xyz' if c not in names]
+    if missing:
+        raise UserError(f'{path}: no {", ".join(missing)} field (fields: {" ".join(names) or "none"})')
+    keep = [names.index(c) for c in 'xyz'] + [names.index(n) for n in INTENSITY_NAMES if n in names][:1]
+    return np.stack([np.asarray(data[k], dtype=np.float32) for k in keep], axis=1)
+
+
+# ---- .npy, .npz, .bin -----------------------------------------------------------------------------------------
+def _read_array(points, path):
+    if points.ndim != 2 or points.shape[1] < 3 or not np.issubdtype(points.dtype, np.number):
+        raise UserError(f'{path}: expected an (N, 3+) numeric array, got {points.dtype} {points.shape}')
+    return points
+
+
+def _read_npy(path):
+    return _read_array(np.load(path, allow_pickle=False), path)
+
+
+def _read_npz(path):
+    with np.load(path, allow_pickle=False) as archive:
+        keys = [k for k in NPZ_KEYS if k in archive.files] or (archive.files if len(archive.files) == 1 else [])
+        if not keys:
+            raise UserError(f'{path}: expected one array or one named {"/".join(NPZ_KEYS)}, found '
+                            f'{", ".join(archive.files) or "none"}')
+        return _read_array(archive[keys[0]], path)
+
+
+def _read_bin(path):
+    raw = np.fromfile(path, dtype=np.float32)
+    if raw.size % 4:
+        raise UserError(f'{path}: size is not a whole number of x,y,z,intensity float32 points')
+    return raw.reshape(-1, 4)
+
+
+# ---- PCD ------------------------------------------------------------------------------------------------------
+PCD_TYPES = {('F', 4): 'f4', ('F', 8): 'f8', ('I', 1): 'i1', ('I', 2): 'i2', ('I', 4): 'i4', ('I', 8): 'i8',
+             ('U', 1): 'u1', ('U', 2): 'u2', ('U', 4): 'u4', ('U', 8): 'u8'}
+
+
+def _pcd_header(raw):
+    """(header dict of upper-case keys -> tokens, DATA encoding, offset of the data) of a PCD file's bytes."""
+    header, offset = {}, 0
+    while True:
+        end = raw.find(b'\n', offset)
+        if end < 0:
+            raise UserError('no DATA line in the header (not a PCD file?)')
+        line = raw[offset:end].decode('ascii', 'replace').strip()
+        offset = end + 1
+        if not line or line.startswith('#'):
+            continue
+        key, *values = line.split()
+        header[key.upper()] = values
+        if key.upper() == 'DATA':
+            return header, (values or [''])[0].lower(), offset
+        if len(header) > 20:
+            raise UserError('no DATA line in the header (not a PCD file?)')
+
+
+def _read_pcd(path):
+    raw = path.read_bytes()
+    try:
+        header, encoding, offset = _pcd_header(raw)
+    except UserError as err:
+        raise UserError(f'{path}: {err}') from None
+    names = header.get('FIELDS', [])
+    sizes = [int(s) for s in header.get('SIZE', [])]
+    types = [t.upper() for t in header.get('TYPE', [])]
+    counts = [int(c) for c in header.get('COUNT', ['1'] * len(names))]
+    if not names or not len(names) == len(sizes) == len(types) == len(counts):
+        raise UserError(f'{path}: FIELDS, SIZE, TYPE and COUNT disagree in the header')
+    width, height = int(header.get('WIDTH', ['0'])[0]), int(header.get('HEIGHT', ['1'])[0])
+    n = int(header.get('POINTS', [width * height])[0])
+    if encoding == 'binary_compressed':   # LZF: Open3D decodes it, x y z only
+        return _read_open3d(path)
+    if encoding == 'ascii':
+        values = np.array(raw[offset:].split(), dtype=np.float64)
+        per_point = sum(counts)
+        if values.size < n * per_point:
+            raise UserError(f'{path}: {values.size // per_point} of {n} points (truncated?)')
+        table = values[:n * per_point].reshape(n, per_point)
+        starts = np.cumsum([0] + counts[:-1])
+        return _columns(names, [table[:, s] for s in starts], path)
+    if encoding != 'binary':
+        raise UserError(f'{path}: unknown PCD DATA encoding {encoding!r} (ascii, binary, binary_compressed)')
+    try:
+        dtype = np.dtype([(f'f{k}', '<' + PCD_TYPES[t, s], (c,) if c > 1 else ())
+                          for k, (t, s, c) in enumerate(zip(types, sizes, counts))])
+    except KeyError:
+        raise UserError(f'{path}: unsupported PCD field type in TYPE {" ".join(types)} SIZE '
+                        f'{" ".join(map(str, sizes))}') from None
+    if len(raw) - offset < n * dtype.itemsize:
+        raise UserError(f'{path}: {(len(raw) - offset) // dtype.itemsize} of {n} points (truncated?)')
+    table = np.frombuffer(raw, dtype=dtype, count=n, offset=offset)
+    return _columns(names, [table[f'f{k}'] for k in range(len(names))], path)
+
+
+def _read_open3d(path):
+    import open3d as o3d
+    cloud = o3d.io.read_point_cloud(str(path))
+    points = np.asarray(cloud.points, dtype=np.float32)
+    if len(points) == 0:
+        raise UserError(f'{path}: no points could be read')
+    return points
+
+
+def _write_pcd(path, points, ascii_data):
+    names = ['x', 'y', 'z', 'intensity'][:points.shape[1]]
+    header = ('# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\n'
+              f'FIELDS {" ".join(names)}\nSIZE {" ".join("4" * len(names))}\nTYPE {" ".join("F" * len(names))}\n'
+              f'COUNT {" ".join("1" * len(names))}\nWIDTH {len(points)}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\n'
+              f'POINTS {len(points)}\nDATA {"ascii" if ascii_data else "binary"}\n')
+    with open(path, 'wb') as f:
+        f.write(header.encode('ascii'))
+        if ascii_data:
+            np.savetxt(f, points[:, :len(names)], fmt='%.6g')
+        else:
+            f.write(np.ascontiguousarray(points[:, :len(names)], dtype='<f4').tobytes())
+
+
+# ---- PLY ------------------------------------------------------------------------------------------------------
+PLY_TYPES = {'char': 'i1', 'int8': 'i1', 'uchar': 'u1', 'uint8': 'u1', 'short': 'i2', 'int16': 'i2',
+             'ushort': 'u2', 'uint16': 'u2', 'int': 'i4', 'int32': 'i4', 'uint': 'u4', 'uint32': 'u4',
+             'float': 'f4', 'float32': 'f4', 'double': 'f8', 'float64': 'f8'}
+
+
+def _read_ply(path):
+    raw = path.read_bytes()
+    end = re.search(rb'end_header\r?\n', raw[:65536])
+    if not raw.startswith(b'ply') or end is None:
+        raise UserError(f'{path}: not a PLY file (no ply ... end_header header)')
+    lines = raw[:end.start()].decode('ascii', 'replace').splitlines()
+    encoding, elements = None, []      # elements: [name, count, [(property, type)], has a list property]
+    for line in lines[1:]:
+        words = line.split()
+        if not words or words[0] in ('comment', 'obj_info'):
+            continue
+        if words[0] == 'format':
+            encoding = words[1]
+        elif words[0] == 'element':
+            elements.append([words[1], int(words[2]), [], False])
+        elif words[0] == 'property' and elements:
+            if words[1] == 'list':
+                elements[-1][3] = True
+            elif words[1] in PLY_TYPES:
+                elements[-1][2].append((words[2], PLY_TYPES[words[1]]))
+            else:
+                raise UserError(f'{path}: unknown PLY property type {words[1]!r}')
+    names = [e[0] for e in elements]
+    if 'vertex' not in names:
+        raise UserError(f'{path}: no vertex element')
+    before = elements[:names.index('vertex')]
+    _, n, properties, has_list = elements[names.index('vertex')]
+    if has_list or any(e[3] for e in before):
+        raise UserError(f'{path}: PLY lists before or in the vertex element are not supported')
+    data = raw[end.end():]
+    if encoding == 'ascii':
+        rows = data.split(b'\n', sum(e[1] for e in before) + n)
+        rows = rows[sum(e[1] for e in before):][:n]
+        table = np.array(b' '.join(rows).split(), dtype=np.float64)
+        if table.size != n * len(properties):
+            raise UserError(f'{path}: {table.size // max(len(properties), 1)} of {n} vertices (truncated?)')
+        table = table.reshape(n, len(properties))
+        return _columns([p for p, _ in properties], [table[:, k] for k in range(len(properties))], path)
+    order = {'binary_little_endian': '<', 'binary_big_endian': '>'}.get(encoding)
+    if order is None:
+        raise UserError(f'{path}: unknown PLY format {encoding!r}')
+    skip = sum(e[1] * np.dtype([(p, order + t) for p, t in e[2]]).itemsize for e in before)
+    dtype = np.dtype([(p, order + t) for p, t in properties])
+    if len(data) - skip < n * dtype.itemsize:
+        raise UserError(f'{path}: {max(len(data) - skip, 0) // dtype.itemsize} of {n} vertices (truncated?)')
+    table = np.frombuffer(data, dtype=dtype, count=n, offset=skip)
+    return _columns(dtype.names, [table[p] for p in dtype.names], path)
+
+
+def _write_ply(path, points):
+    names = ['x', 'y', 'z', 'intensity'][:points.shape[1]]
+    header = ''.join(['ply\nformat binary_little_endian 1.0\n', f'element vertex {len(points)}\n'] +
+                     [f'property float {n}\n' for n in names] + ['end_header\n'])
+    with open(path, 'wb') as f:
+        f.write(header.encode('ascii'))
+        f.write(np.ascontiguousarray(points[:, :len(names)], dtype='<f4').tobytes())
+
+
+_READERS = {'.pcd': _read_pcd, '.ply': _read_ply, '.bin': _read_bin, '.npy': _read_npy, '.npz': _read_npz}
+
+
+def _one_line(err):
+    text = ' '.join(str(err).split()) or type(err).__name__
+    return text if len(text) < 200 else text[:197] + '...'
 
 
 def read_balm_poses(path) -> np.ndarray:
