@@ -129,10 +129,12 @@ def real_sets(shared, labels_dir, per_band, seed=7, part='val'):
 
 
 def real_rows(net, gicp_net, global_net, shared, labels_dir, per_band, headings):
-    """{set name: {method: summary}} of real_sets(): the network alone and with GICP next to GICP from identity,
-    FPFH + RANSAC + ICP and KISS-Matcher; the global sets without GICP (the network at `headings` headings)."""
-    local = [PttMethod('ptt', net), PttMethod('ptt+gicp', gicp_net), GicpFromIdentity(),
-             Classical(FpfhRansac()), Classical(KissMatcher())]
+    """{set name: {method: summary}} of real_sets(): the network alone, without its local hypothesis
+    ('ptt-nolocal') and with GICP next to GICP from identity, FPFH + RANSAC + ICP and KISS-Matcher; the global sets
+    without GICP (the network at `headings` headings)."""
+    others = tuple(h for h in net.config.search.hypotheses if h != 'local')
+    local = [PttMethod('ptt', net), PttMethod('ptt-nolocal', net.configured(**{'search.hypotheses': others})),
+             PttMethod('ptt+gicp', gicp_net), GicpFromIdentity(), Classical(FpfhRansac()), Classical(KissMatcher())]
     global_methods = [PttMethod('ptt', global_net, headings), Classical(FpfhRansac()), Classical(KissMatcher())]
     rows = {}
     for name, pairs in real_sets(shared, labels_dir, per_band):
@@ -157,11 +159,16 @@ def ablation_rows(net, global_net, shared, labels_dir, per_band, headings, only=
     """The network alone with each search heuristic taken away, on the same real validation pairs: its gain is the
     full pipeline's RR minus the variant's, its cost the difference in seconds a pair. only: the variants' names
     to run (None: all; the global sets only when a heading variant is among them)."""
-    variants = {'all': net, 'no restarts': net.configured(restarts=False), 'one pass': net.configured(passes=1),
+    named = net.config.search.hypotheses
+    without = lambda name: net.configured(**{'search.hypotheses': tuple(h for h in named if h != name)})  # noqa: E731
+    variants = {'all': net, 'no local': without('local'), 'no decoder pose': without('decoder'),
+                'no feature RANSAC': without('features'),
+                'local only': net.configured(**{'search.hypotheses': ('local',)}),
+                'no restarts': net.configured(restarts=False), 'one pass': net.configured(passes=1),
                 'no fine matcher': net.configured(fine_iterations=0),
                 'no landmarks': net.configured(landmark_min=10 ** 9)}
-    global_variants = {f'{headings} headings': headings, f'{headings // 2} headings': headings // 2,
-                       'one heading': 1}
+    global_variants = {f'{h} headings' if h > 1 else 'one heading': h
+                       for h in sorted({headings, headings // 2, 4, 2, 1}, reverse=True)}
     if only is not None:
         variants = {v: r for v, r in variants.items() if v in only}
         global_variants = {v: h for v, h in global_variants.items() if v in only}

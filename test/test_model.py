@@ -309,3 +309,40 @@ def test_decoder_choice_and_the_legacy_field():
     assert PTTConfig.from_dict({'residual_coords': False}).decoder == 'coords'
     with pytest.raises(ValueError, match='unknown decoder'):
         PointTreeTransformer(PTTConfig(decoder='mlp'))
+
+
+def test_local_loss_trains_the_backbone_stage_the_registrar_matches():
+    """With lambda_local the total holds the InfoNCE on backbone stage local_stage's features, whose gradient
+    reaches that stage and none after it; without it there is no such term."""
+    torch.manual_seed(0)
+    cfg = PTTConfig.cpu()
+    cfg.lambda_local = 2.0
+    model = PointTreeTransformer(cfg).train()
+    src, tgt, T = scan_pair(6000, seed=4)
+    a, b = model.prepare(src), model.prepare(tgt)
+    out = model(a, b)
+    assert out['src_local'].shape == (len(a.pyramid.points[2]), cfg.backbone.widths[2])
+    losses = model.loss(out, a, b, T)
+    rest = losses['overlap'] + losses['corr'] + cfg.lambda_feat * losses['feat']
+    assert torch.isclose(losses['loss'].detach(), rest + 2.0 * losses['local'], rtol=1e-5)
+    from ptt_ros.model.losses import local_match_loss
+    model.zero_grad()
+    local_match_loss(out['src_local'], out['tgt_local'], a.pyramid.points[2], b.pyramid.points[2], T.float(),
+                     2.4, 0.1).backward()
+    assert model.backbone.stages[2][0].conv.weight.grad.abs().sum() > 0
+    assert model.backbone.stages[3][0].conv.weight.grad is None
+    plain = PointTreeTransformer(PTTConfig.cpu()).train()
+    assert 'local' not in plain.loss(plain(a, b), a, b, T)
+
+
+def test_local_loss_rewards_features_that_tell_true_partners_apart():
+    from ptt_ros.model.losses import local_match_loss
+    rng = np.random.default_rng(0)
+    y = torch.tensor(rng.uniform(-30, 30, (80, 3)))
+    T = torch.eye(4, dtype=torch.float64)
+    T[:3, 3] = torch.tensor([3.0, -1.0, 0.0])
+    x = y - T[:3, 3]
+    feats = torch.randn(80, 16, dtype=torch.float64)
+    same = local_match_loss(feats, feats, x, y, T, 2.4, 0.1)
+    shuffled = local_match_loss(feats, feats[torch.randperm(80)], x, y, T, 2.4, 0.1)
+    assert float(same) < 0.5 < 2.0 < float(shuffled)

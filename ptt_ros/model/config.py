@@ -50,6 +50,10 @@ class PTTConfig:
     lambda_corr: float = 1.0
     lambda_feat: float = 0.1
     lambda_match: float = 0.0     # not the paper: InfoNCE on the matching decoder's logits (decoder 'matching')
+    lambda_local: float = 0.0     # not the paper: InfoNCE on backbone stage `local_stage`'s features (what the
+    #                               Registrar's local hypothesis matches)
+    local_stage: int = 2
+    local_temperature: float = 0.1   # cosine similarity / this = the InfoNCE logits
 
     @property
     def m(self) -> float:

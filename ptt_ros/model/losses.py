@@ -1,5 +1,6 @@
-"""The paper's losses (overlap BCE, L1 correspondence on overlapping points, InfoNCE feature loss), and an
-InfoNCE on the matching decoder's own logits (not the paper; `PTTConfig.lambda_match`)."""
+"""The paper's losses (overlap BCE, L1 correspondence on overlapping points, InfoNCE feature loss), and, not the
+paper, InfoNCE on the matching decoder's own logits (`PTTConfig.lambda_match`) and on one backbone stage's
+features (`PTTConfig.lambda_local`)."""
 import torch
 import torch.nn.functional as F
 
@@ -41,3 +42,14 @@ def logits_nce_loss(logits, xyz_x, xyz_y, T, r_p, r_n):
     neg = logits.masked_fill(~negative[has_pos], float('-inf'))
     denom = torch.logsumexp(torch.cat([pos[:, None], neg], dim=1), dim=1)
     return (denom - pos).mean()
+
+
+def local_match_loss(feat_x, feat_y, xyz_x, xyz_y, T, voxel, temperature):
+    """Symmetric InfoNCE on cosine similarities of backbone stage features: each point's nearest true partner
+    within 0.75 voxel against every point beyond 1.5 voxels. feat_* (N, C) raw, xyz_* (N, 3) their stage's points
+    in their own frames, T (4, 4) maps X into Y's frame."""
+    fx, fy = F.normalize(feat_x, dim=-1), F.normalize(feat_y, dim=-1)
+    logits = fx @ fy.t() / temperature
+    r_p, r_n = 0.75 * voxel, 1.5 * voxel
+    return (logits_nce_loss(logits, xyz_x, xyz_y, T, r_p, r_n)
+            + logits_nce_loss(logits.t(), xyz_y, xyz_x, torch.linalg.inv(T), r_p, r_n))

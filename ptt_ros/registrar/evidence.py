@@ -4,7 +4,8 @@
 Each one separates right from wrong poses in its own way: a wrong pose aligns little above-ground structure
 (`structure`), makes few points overlap (`overlap_share`), disagrees with the overlap the network predicted
 (`overlap_agreement`) and with its correspondences (`inlier_ratio`), has a rival hypothesis elsewhere that aligns
-nearly as well (`margin`), and leaves GICP few pairs (`gicp_ratio`) or far to travel (`refine_shift`).
+nearly as well (`margin`), leaves GICP few pairs (`gicp_ratio`) or far to travel (`refine_shift`), and few of the
+local hypothesis' solver inliers agree with it (`local_inliers`).
 """
 import numpy as np
 
@@ -12,7 +13,7 @@ from ptt_ros.geometry import transform_points, within
 
 # every feature, in the order a calibration lists them; the GICP ones are 0 without refinement
 FEATURES = ('structure', 'overlap_share', 'overlap_agreement', 'inlier_ratio', 'margin', 'gicp_ratio',
-            'refine_shift')
+            'refine_shift', 'local_inliers')
 RIVAL_APART = (2.0, 5.0)   # a hypothesis this far (m, deg) from the pose is a rival, not the same pose
 
 
@@ -44,12 +45,21 @@ def margin(T: np.ndarray, score: float, rivals) -> float:
     return float(score - max(apart, default=0.0))
 
 
+def local_agreement(T: np.ndarray, local) -> float:
+    """log(1 + the local solve's inliers) when its pose (local.LocalSolve) lies within RIVAL_APART of T, else 0."""
+    if local is None or local.transform is None or not within(local.transform, T, *RIVAL_APART):
+        return 0.0
+    return float(np.log1p(local.inliers))
+
+
 def gather(structure: float, overlap: np.ndarray, predicted: np.ndarray, inlier_ratio: float, margin_: float,
-           gicp_ratio=None, T=None, T_net=None) -> dict:
+           gicp_ratio=None, T=None, T_net=None, local=None) -> dict:
     """The evidence as {FEATURES name: float}. overlap (N,) bool: the source's first-stage points that overlap under
-    the pose; predicted (N,): the network's overlap score of each; T, T_net (4, 4): the pose after and before GICP."""
+    the pose; predicted (N,): the network's overlap score of each; T, T_net (4, 4): the pose after and before GICP;
+    local: the estimate's local.LocalSolve or None."""
     shift = 0.0 if T is None else float(np.linalg.norm(T[:3, 3] - T_net[:3, 3]))
     return dict(structure=float(structure), overlap_share=share(overlap),
                 overlap_agreement=float(1.0 - np.abs(predicted - overlap).mean()) if len(overlap) else 0.0,
                 inlier_ratio=float(inlier_ratio), margin=float(margin_),
-                gicp_ratio=0.0 if gicp_ratio is None else float(gicp_ratio), refine_shift=shift)
+                gicp_ratio=0.0 if gicp_ratio is None else float(gicp_ratio), refine_shift=shift,
+                local_inliers=local_agreement(T_net if T is None else T, local))

@@ -282,7 +282,8 @@ class Registrar:
         t1 = time.perf_counter()
         distances = evidence.pose_distances(first, target.first_tree(), T, radius)
         found = evidence.gather(alignment, distances <= radius, ov_x, est.inlier_ratio,
-                                evidence.margin(T, alignment, est.rivals or []), gicp_ratio, T, est.transform)
+                                evidence.margin(T, alignment, est.rivals or []), gicp_ratio, T, est.transform,
+                                est.local)
         confidence = self.calibration.probability(found)
         rejection, reason = judge(self.config.gates, confidence, self.calibration.threshold, est.inlier_ratio,
                                   gicp_ratio, degenerate and not prior, observability, weak)

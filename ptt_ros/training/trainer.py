@@ -19,7 +19,8 @@ from ptt_ros.training.config import TrainConfig
 from ptt_ros.training.data import TrainPairs, moved, random_motion, resolve_sources, validation_pairs
 from ptt_ros.weights import save_weights
 
-LOG_FIELDS = ['step', 'wall_s', 'lr', 'loss', 'overlap', 'corr', 'feat', 'overlap_ratio', 'steps_per_s', 'match']
+LOG_FIELDS = ['step', 'wall_s', 'lr', 'loss', 'overlap', 'corr', 'feat', 'overlap_ratio', 'steps_per_s', 'match',
+              'local']
 FINE_LOG_FIELDS = ['step', 'wall_s', 'lr', 'loss', 'fine_corr', 'fine_pose', 'fine_conf', 'steps_per_s']
 TRAIN_ONLY = ('', 'fine')
 
@@ -146,7 +147,33 @@ class Trainer:
             summary = summarize_pairs(rre[mask], rte[mask], ok[mask])
             result.update({f'{name}_{k}': v for k, v in summary.items() if k in ('RR', 'RRE_deg', 'RTE_m')})
             result[f'{name}_RTE_all_median'] = float(np.median(rte[mask])) if mask.any() else None
+        if self.model_cfg.lambda_local > 0:
+            result.update(self.local_rr(pairs, 'val'))
+            real_train = [s for s in self.train_sources if s.pairs is not None]
+            if real_train:   # beside the validation figure: memorisation shows as a gap
+                result.update(self.local_rr(validation_pairs(real_train, self.cfg.data), 'train'))
         return result
+
+    @torch.no_grad()
+    def local_rr(self, pairs, name: str) -> dict:
+        """The Registrar's local hypothesis alone (stage local_stage's mutual matches, the robust solver) on
+        validation_pairs()-style `pairs`: {name_local_odom_RR, name_local_global_RR}."""
+        from ptt_ros.registrar.config import LocalConfig
+        from ptt_ros.registrar.local import local_hypothesis
+        self.model.eval()
+        stage, ok = self.model_cfg.local_stage, {False: [], True: []}
+        for src, tgt, T, is_global in pairs:
+            sides = []
+            for points in (src, tgt):
+                scan = prepare_scan(points, self.model_cfg).to(self.device)
+                feats = self.model.embed_stages(scan, stage)[2]
+                sides += [scan.pyramid.points[stage].cpu().numpy(), feats.float().cpu().numpy()]
+            solve = local_hypothesis(*sides, LocalConfig(stage=stage))
+            T_est = np.eye(4) if solve.transform is None else solve.transform
+            ok[is_global].append(bool(pair_errors(T_est[None], np.asarray(T)[None])[2][0]))
+        self.model.train()
+        return {f'{name}_local_{kind}_RR': float(np.mean(v)) if v else None
+                for kind, v in (('odom', ok[False]), ('global', ok[True]))}
 
     @torch.no_grad()
     def validate_fine(self) -> dict:
@@ -200,6 +227,8 @@ class Trainer:
         window = []
         running = {}
         self.model.train()
+        if self.rank == 0 and cfg.val_every and self.step == 0:   # the starting point, for what training changes
+            self._validate_and_export()
         try:
             for src, tgt, T, _ in loader:
                 t0 = time.monotonic()
@@ -263,6 +292,8 @@ class Trainer:
             handle.write(f'step={self.step} wall_s={self.wall:.0f} {line}\n')
         if self.fine_only:
             score = -metrics.get('fine_after_RTE_mean', 0.0)
+        elif self.model_cfg.lambda_local > 0:   # the runtime's core hypothesis chooses the checkpoint
+            score = (metrics.get('val_local_odom_RR') or 0) + (metrics.get('val_local_global_RR') or 0)
         else:
             score = (metrics.get('odom_RR') or 0) + (metrics.get('global_RR') or 0)
         card = dict(step=self.step, validation=metrics)
