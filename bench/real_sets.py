@@ -156,17 +156,22 @@ def print_rows(rows, header=True):
 
 
 def ablation_rows(net, global_net, shared, labels_dir, per_band, headings, only=None):
-    """The network alone with each search heuristic taken away, on the same real validation pairs: its gain is the
-    full pipeline's RR minus the variant's, its cost the difference in seconds a pair. only: the variants' names
+    """The network alone with each hypothesis and search heuristic taken away (or, for the restarts and extra
+    passes, added where `net` has them off), on the same real validation pairs: its gain is the difference in RR
+    to 'all', its cost the difference in seconds a pair. only: the variants' names
     to run (None: all; the global sets only when a heading variant is among them)."""
     named = net.config.search.hypotheses
     without = lambda name: net.configured(**{'search.hypotheses': tuple(h for h in named if h != name)})  # noqa: E731
     variants = {'all': net, 'no local': without('local'), 'no decoder pose': without('decoder'),
                 'no feature RANSAC': without('features'),
                 'local only': net.configured(**{'search.hypotheses': ('local',)}),
-                'no restarts': net.configured(restarts=False), 'one pass': net.configured(passes=1),
                 'no fine matcher': net.configured(fine_iterations=0),
                 'no landmarks': net.configured(landmark_min=10 ** 9)}
+    search = net.config.search   # the multi-start heuristics: taken away when on, added when off
+    variants.update({'no restarts': net.configured(restarts=False)} if search.restarts else
+                    {'with restarts': net.configured(restarts=True)})
+    variants.update({'one pass': net.configured(passes=1)} if search.passes > 1 else
+                    {'8 passes': net.configured(passes=8)})
     global_variants = {f'{h} headings' if h > 1 else 'one heading': h
                        for h in sorted({headings, headings // 2, 4, 2, 1}, reverse=True)}
     if only is not None:

@@ -45,7 +45,8 @@ register_node:
     pipeline: true
     # with pipeline on the CPU: the preparing stage runs in a child process, so the two stages do not share one
     # interpreter lock (false: a second thread); the node then grids half of each scan itself and runs GICP from
-    # the prior while the child runs the backbone
+    # the prior while the child runs the backbone; not started when prior first defers the backbone to the scans
+    # that need it
     prepare_process: true
     # sequence mode: broadcast odom_frame -> base_frame on /tf (needs tf2_msgs); turn off where another node
     # owns that transform
@@ -89,6 +90,15 @@ register_node:
       # iterations of the weights' fine matcher after the passes; -1: the weights' own count without GICP, 0
       # with it
       fine_iterations: -1
+    local:
+      # backbone stage whose features are matched (its grid: first voxel * 2^stage)
+      stage: 2
+      # max-clique and solver noise bound (m): matches agree within it
+      noise_bound: 1.2
+      # fewer mutual matches drop the hypothesis
+      min_matches: 10
+      # fewer solver inliers drop the hypothesis
+      min_inliers: 3
     refine:
       # refinement after the network: 'gicp' (small_gicp) or 'none'
       method: "gicp"
