@@ -18,6 +18,8 @@ from ptt_ros.geometry import transform_points
 
 CROP_MARGIN = 20.0        # m beyond the source's reach still kept around the guess (guess error, map edge)
 TILE_POINTS = 150_000     # cap on a whole tile's preprocessed points (a scan's is preprocess.max_points)
+# measured (README, "A map as the target"): whole tiles up to 200 m across registered, 300 m and more did not
+TILE_RELIABLE_RADIUS = 150.0
 
 
 @dataclass
@@ -35,7 +37,10 @@ class TargetFrame:
             return (f'map target: {len(self.points)} of {self.total} points within {self.radius:.0f} m of the '
                     f'guess')
         if self.mode == 'tile':
-            return f'map target: the whole tile ({self.total} points, {self.radius:.0f} m around its centre), global'
+            note = f'map target: the whole tile ({self.total} points, {self.radius:.0f} m around its centre), global'
+            if self.radius > TILE_RELIABLE_RADIUS:
+                note += '; tiles this large rarely register without a guess: give --initial'
+            return note
         return ''
 
 
