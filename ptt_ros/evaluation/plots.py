@@ -98,8 +98,8 @@ def plot_registration(path, target, target_overlap, source, source_overlap, sens
         side.set_ylim(z_low - 1.0, z_high + 1.0)
     side.set_xlabel('x (m)')
     side.set_ylabel('z (m)')
-    side.set_title(f'side view: |y - {sensor[1]:.1f}| <= {SIDE_SLICE:g} m (blue: target, orange: source)',
-                   fontsize=9)
+    side.set_title(f'side view: the points within {SIDE_SLICE:g} m of y = {sensor[1]:.1f} m (blue: target, orange: '
+                   'source)', fontsize=9)
     for ax in (top, side):
         ax.grid(True, alpha=0.3)
     fig.savefig(path, dpi=REGISTRATION_DPI)
