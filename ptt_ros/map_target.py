@@ -4,10 +4,11 @@ The Registrar crops each cloud around its own origin (preprocess.max_range) and 
 seen from its sensor. A map tile is neither centred nor scan-sized, so it is framed first:
 - with a guess: cropped to the points that can overlap the source (its reach plus a margin, around the guessed
   position) and centred there, so that the crop looks like a scan taken at the guess;
-- without one: centred on the tile and prepared with a range and a cap that hold all of it, then searched at
-  every heading (Registrar.register_global).
-A target that already fits (every point within the source's reach of the guess, or a scan-sized cloud) is passed
-through unchanged.
+- without one, where more than TILE_SHARE of it lies beyond the Registrar's range crop around its origin: centred
+  on the tile and prepared with a range and a cap that hold all of it, then searched at every heading
+  (Registrar.register_global).
+A target that already fits (every point within the source's reach of the guess; without a guess, nearly every
+point within the range crop) is passed through unchanged.
 """
 import time
 from dataclasses import dataclass
@@ -17,6 +18,7 @@ import numpy as np
 from ptt_ros.geometry import transform_points
 
 CROP_MARGIN = 20.0        # m beyond the source's reach still kept around the guess (guess error, map edge)
+TILE_SHARE = 0.05         # a target with more of its points beyond the range crop is a map tile
 TILE_POINTS = 150_000     # cap on a whole tile's preprocessed points (a scan's is preprocess.max_points)
 # measured (README, "A map as the target"): whole tiles up to 200 m across registered, 300 m and more did not
 TILE_RELIABLE_RADIUS = 150.0
@@ -59,9 +61,11 @@ def frame_target(source, target, initial, max_range, margin=CROP_MARGIN) -> Targ
         if keep.all():
             return TargetFrame('scan', target, np.eye(4), 0.0, len(target))
         return TargetFrame('crop', _moved(target[keep], -centre), _shift(-centre), radius, len(target))
-    low, high = xy.min(axis=0), xy.max(axis=0)
-    if np.all(high - low <= 2 * radius) and np.all(np.abs(target[:, :3]).max(axis=0)[:2] <= max_range):
+    # a scan-sized target: the Registrar's range crop around its origin keeps nearly all of it
+    far = np.einsum('ij,ij->i', xy, xy) > max(max_range, radius) ** 2
+    if far.mean() <= TILE_SHARE:
         return TargetFrame('scan', target, np.eye(4), 0.0, len(target))
+    low, high = xy.min(axis=0), xy.max(axis=0)
     centre = np.append((low + high) / 2, np.median(target[:, 2]))
     tile_radius = float(np.linalg.norm(high - low) / 2)
     return TargetFrame('tile', _moved(target, -centre), _shift(-centre), tile_radius, len(target))

@@ -249,6 +249,11 @@ def test_frame_target_modes():
     scan = rng.uniform(-50, 50, (2000, 3)).astype(np.float32)
     tile = rng.uniform(-250, 250, (20000, 3)).astype(np.float32)
     assert frame_target(scan, scan, None, 100.0).mode == 'scan'
+    # a 120 m sensor's scan, 3 % of it beyond the 100 m range crop (a real 128-beam scan here: 1 %)
+    ranges = np.concatenate([rng.uniform(2, 100, 1940), rng.uniform(100, 120, 60)])
+    angles = rng.uniform(0, 2 * np.pi, len(ranges))
+    far_reaching = np.stack([ranges * np.cos(angles), ranges * np.sin(angles), np.zeros_like(ranges)], axis=1)
+    assert frame_target(scan, far_reaching, None, 100.0).mode == 'scan'
     assert frame_target(scan, scan, np.eye(4), 100.0).mode == 'scan'
     guess = np.eye(4)
     guess[:3, 3] = 100, -80, 0
