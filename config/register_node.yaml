@@ -32,7 +32,7 @@ register_node:
     recovery_keyframes: 4
     # sequence mode: such a scan then tries the network's global mode at this many headings against the newest
     # trusted keyframe, before it falls back (0: off)
-    recovery_headings: 12
+    recovery_headings: 4
     # input QoS: 'best_effort' (sensor data, what drivers publish) or 'reliable'
     qos_reliability: "best_effort"
     # input QoS history depth

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ptt_ros.geometry import motion_size, scale_motion, shift_along_from
+from ptt_ros.registrar.config import GLOBAL_HEADINGS
 from ptt_ros.registrar.scan import PreparedScan
 from ptt_ros.uncertainty import chain_covariance, step_covariance
 
@@ -45,7 +46,7 @@ class OdometryStep:
 KEYFRAME_DISTANCE = 1.0              # m
 KEYFRAME_ANGLE = math.radians(10.0)  # rad
 RECOVERY_KEYFRAMES = 4               # older keyframes held for a step that does not register to the last one
-RECOVERY_HEADINGS = 12               # headings of the global registration tried before falling back (0: off)
+RECOVERY_HEADINGS = GLOBAL_HEADINGS  # headings of the global registration tried before falling back (0: off)
 LOST_SCANS = 3                       # after a fallback, this many scans try to re-anchor on the keyframes before it
 
 

@@ -8,8 +8,9 @@ from pathlib import Path
 import numpy as np
 
 from ptt_ros.errors import UserError
+from ptt_ros.registrar.config import GLOBAL_HEADINGS
 
-GLOBAL_HEADINGS = 24      # --global: 15 degree steps, within the ~10 degrees one network start converges from
+TILE_HEADINGS = 24        # a map tile without a guess: the search covers the tile's extent as well as the heading
 
 
 def add_arguments(parser):
@@ -63,7 +64,7 @@ def run(args):
     frame = frame_target(source, target, initial, registrar.config.preprocess.max_range, margin)
     headings = GLOBAL_HEADINGS if args.global_search else args.headings
     if frame.mode == 'tile' and (headings is None or headings <= 1):
-        headings = GLOBAL_HEADINGS   # a tile without a guess: nothing but a global search can find the source
+        headings = TILE_HEADINGS   # a tile without a guess: nothing but a global search can find the source
     try:
         result = register_framed(registrar, source, frame, initial, headings)
     except ValueError as err:
