@@ -127,16 +127,20 @@ def test_heading_search_retries_runner_up_headings_only_when_little_aligns(velod
     assert results[1.01].timings_ms['passes'] > results[0.0].timings_ms.get('passes', 0.0)
 
 
-def test_the_local_hypothesis_registers_a_source_beyond_one_decoder_start(velodyne_pair):
-    """Moved 13 m back and turned 15 degrees: backbone matches and the robust solver find the reference from one
-    start, without restarts."""
+def _far_source(velodyne_pair):
+    """(source, target, the source moved 13 m back and turned 15 degrees, its T_target_source)."""
     from ptt_ros.geometry import rotation
     src, tgt, T_ref = velodyne_pair
     M = np.eye(4)
     M[:3, :3] = rotation(np.deg2rad(-15.0))
     M[:3, 3] = [-13.0, 0.0, 0.0]
-    moved = src[:, :3] @ M[:3, :3].T + M[:3, 3]
-    T_expected = T_ref @ np.linalg.inv(M)
+    return src, tgt, src[:, :3] @ M[:3, :3].T + M[:3, 3], T_ref @ np.linalg.inv(M)
+
+
+def test_the_local_hypothesis_registers_a_source_beyond_one_decoder_start(velodyne_pair):
+    """Moved 13 m back and turned 15 degrees: backbone matches and the robust solver find the reference from one
+    start, without restarts."""
+    src, tgt, moved, T_expected = _far_source(velodyne_pair)
     result = Registrar.from_pretrained(device='cpu', refine='none').register(moved, tgt)
     assert result.hypothesis == 'local' and result.success and 'restarts' not in result.timings_ms
     assert rte_m(result.transform, T_expected) < 0.3 and rre_deg(result.transform, T_expected) < 1.0
@@ -147,13 +151,7 @@ def test_restarts_recover_a_source_beyond_one_start(velodyne_pair):
     """Moved 13 m back and turned 15 degrees, the source lies outside what one start of the decoder and feature
     hypotheses converges from (the pose misses and aligns little); the restarts search again around the prior
     and find the reference. A pose that already aligns well is returned without restarting."""
-    from ptt_ros.geometry import rotation
-    src, tgt, T_ref = velodyne_pair
-    M = np.eye(4)
-    M[:3, :3] = rotation(np.deg2rad(-15.0))
-    M[:3, 3] = [-13.0, 0.0, 0.0]
-    moved = src[:, :3] @ M[:3, :3].T + M[:3, 3]
-    T_expected = T_ref @ np.linalg.inv(M)
+    src, tgt, moved, T_expected = _far_source(velodyne_pair)
     results = {}
     for restarts in (False, True):
         registrar = Registrar.from_pretrained(device='cpu', refine='none', passes=3, restarts=restarts,
