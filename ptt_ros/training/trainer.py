@@ -228,7 +228,7 @@ class Trainer:
         running = {}
         self.model.train()
         if self.rank == 0 and cfg.val_every and self.step == 0:   # the starting point, for what training changes
-            self._validate_and_export()
+            self._validate_and_export(export=False)
         try:
             for src, tgt, T, _ in loader:
                 t0 = time.monotonic()
@@ -285,11 +285,13 @@ class Trainer:
                 dist.destroy_process_group()
         return self.step
 
-    def _validate_and_export(self):
+    def _validate_and_export(self, export=True):
         metrics = self.validate()
         line = ' '.join(f'{k}={v:.3f}' if isinstance(v, float) else f'{k}={v}' for k, v in metrics.items())
         with open(self.out / 'val.log', 'a') as handle:
             handle.write(f'step={self.step} wall_s={self.wall:.0f} {line}\n')
+        if not export:
+            return
         if self.fine_only:
             score = -metrics.get('fine_after_RTE_mean', 0.0)
         elif self.model_cfg.lambda_local > 0:   # the runtime's core hypothesis chooses the checkpoint
