@@ -87,8 +87,8 @@ class ResBlock(nn.Module):
 
 
 class KPConvBackbone(nn.Module):
-    """Input: Pyramid; output features of the last stage (N_last, out_dim) and, with first=True, also those of
-    the first stage (N_0, widths[0])."""
+    """Input: Pyramid; output the projected features of the last stage (N_last, out_dim); stage_features() gives
+    every stage's before the projection."""
 
     def __init__(self, cfg: BackboneConfig, out_dim: int):
         super().__init__()
@@ -125,6 +125,5 @@ class KPConvBackbone(nn.Module):
             out.append(x)
         return out
 
-    def forward(self, pyr: Pyramid, first: bool = False):
-        stages = self.stage_features(pyr)
-        return (self.project(stages[-1]), stages[0]) if first else self.project(stages[-1])
+    def forward(self, pyr: Pyramid):
+        return self.project(self.stage_features(pyr)[-1])

@@ -142,12 +142,11 @@ class PointTreeTransformer(nn.Module):
         tgt_feats (N, D): conditioned features; transform (4, 4): T_target_source by weighted Procrustes; in
         training with lambda_local > 0, src_local / tgt_local: backbone stage local_stage's features."""
         local = {}
-        if src_feats is None or tgt_feats is None:
-            stage = self.cfg.local_stage if self.training and self.cfg.lambda_local > 0 else None
-            src_feats, _, local['src_local'] = self.embed_stages(src, stage) if src_feats is None else (
-                src_feats, None, None)
-            tgt_feats, _, local['tgt_local'] = self.embed_stages(tgt, stage) if tgt_feats is None else (
-                tgt_feats, None, None)
+        stage = self.cfg.local_stage if self.training and self.cfg.lambda_local > 0 else None
+        if src_feats is None:
+            src_feats, _, local['src_local'] = self.embed_stages(src, stage)
+        if tgt_feats is None:
+            tgt_feats, _, local['tgt_local'] = self.embed_stages(tgt, stage)
         fx, fy = self.encoder(src_feats, tgt_feats, src.tree, tgt.tree)
         corr_x, logit_x, corr_y, logit_y = self.decoder(fx, fy, src.xyz, tgt.xyz)
         out = dict(src_xyz=src.xyz, tgt_xyz=tgt.xyz, src_corr=corr_x, tgt_corr=corr_y,
@@ -246,7 +245,7 @@ class PointTreeTransformer(nn.Module):
                                             out['src_xyz'], T_inv, c.m / 2, c.m / 2))
             total = total + c.lambda_match * l_m
             parts['match'] = l_m.detach()
-        if c.lambda_local > 0 and out.get('src_local') is not None:
+        if c.lambda_local > 0 and out.get('src_local') is not None and out.get('tgt_local') is not None:
             stage = c.local_stage
             l_l = losses.local_match_loss(out['src_local'], out['tgt_local'], src.pyramid.points[stage],
                                           tgt.pyramid.points[stage], T, c.backbone.first_voxel * 2 ** stage,

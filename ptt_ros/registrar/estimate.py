@@ -9,7 +9,7 @@ import torch
 
 from ptt_ros.model import PointTreeTransformer
 from ptt_ros.model.procrustes import apply_transform, robust_procrustes
-from ptt_ros.registrar.config import LocalConfig, ScoringConfig
+from ptt_ros.registrar.config import HYPOTHESES, LocalConfig, ScoringConfig
 from ptt_ros.registrar.hypotheses import feature_hypothesis
 from ptt_ros.registrar.local import LocalSolve, local_hypothesis
 
@@ -39,7 +39,7 @@ def decoder_transform(out: dict, cfg: ScoringConfig):
 
 @torch.no_grad()
 def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cfg: LocalConfig,
-             hypotheses=('local', 'decoder', 'features')) -> Estimate:
+             hypotheses=HYPOTHESES) -> Estimate:
     """The network on PreparedScans source and target; the named `hypotheses` compete, `initial` (4, 4) or None
     as the 'prior' too; score(source, target, T) -> structure alignment. The decoder's pose stands in when no
     named hypothesis gives one."""

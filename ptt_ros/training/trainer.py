@@ -36,6 +36,13 @@ def _set_rng_state(state):
     random.setstate((3, tuple(state['python']), None))
 
 
+def _local_rr(est, gt, kinds, name: str) -> dict:
+    """RR of the local poses est (N of (4, 4)) against gt, plain and global (kinds (N,) bool) apart."""
+    ok = pair_errors(np.array(est), np.array(gt))[2]
+    return {f'{name}_local_{kind}_RR': float(ok[mask].mean()) if mask.any() else None
+            for kind, mask in (('odom', ~kinds), ('global', kinds))}
+
+
 class Trainer:
     def __init__(self, cfg: TrainConfig, resume: bool = False):
         self.cfg = cfg
@@ -132,48 +139,62 @@ class Trainer:
             return self.validate_fine()
         self.model.eval()
         pairs = validation_pairs(self.val_sources, self.cfg.data)
-        est, gt, kinds = [], [], []
+        local = self.model_cfg.lambda_local > 0
+        est, local_est, gt, kinds = [], [], [], []
         for src, tgt, T, is_global in pairs:
             a = prepare_scan(src, self.model_cfg).to(self.device)
             b = prepare_scan(tgt, self.model_cfg).to(self.device)
-            est.append(self.model(a, b)['transform'].double().cpu().numpy())
+            if local:   # one backbone run a scan serves both the network and the local hypothesis
+                (fa, la), (fb, lb) = self._local_features(a), self._local_features(b)
+                local_est.append(self._local_pose(a, la, b, lb))
+                est.append(self.model(a, b, fa, fb)['transform'].double().cpu().numpy())
+            else:
+                est.append(self.model(a, b)['transform'].double().cpu().numpy())
             gt.append(T)
             kinds.append(is_global)
         self.model.train()
-        rre, rte, ok = pair_errors(np.array(est), np.array(gt))
         kinds = np.array(kinds)
         result = {}
+        rre, rte, ok = pair_errors(np.array(est), np.array(gt))
         for name, mask in (('odom', ~kinds), ('global', kinds)):
             summary = summarize_pairs(rre[mask], rte[mask], ok[mask])
             result.update({f'{name}_{k}': v for k, v in summary.items() if k in ('RR', 'RRE_deg', 'RTE_m')})
             result[f'{name}_RTE_all_median'] = float(np.median(rte[mask])) if mask.any() else None
-        if self.model_cfg.lambda_local > 0:
-            result.update(self.local_rr(pairs, 'val'))
+        if local:
+            result.update(_local_rr(local_est, gt, kinds, 'val'))
             real_train = [s for s in self.train_sources if s.pairs is not None]
             if real_train:   # beside the validation figure: memorisation shows as a gap
                 result.update(self.local_rr(validation_pairs(real_train, self.cfg.data), 'train'))
         return result
 
-    @torch.no_grad()
-    def local_rr(self, pairs, name: str) -> dict:
-        """The Registrar's local hypothesis alone (stage local_stage's mutual matches, the robust solver) on
-        validation_pairs()-style `pairs`: {name_local_odom_RR, name_local_global_RR}."""
+    def _local_features(self, scan):
+        """(superpoint features (M, D), stage local_stage's features (N_s, C)) of a ScanInput: one backbone run."""
+        feats, _, stage_feats = self.model.embed_stages(scan, self.model_cfg.local_stage)
+        return feats, stage_feats
+
+    def _local_pose(self, a, fa, b, fb) -> np.ndarray:
+        """The Registrar's local hypothesis alone on ScanInputs a, b with their stage features: T (4, 4), identity
+        when it drops out."""
         from ptt_ros.registrar.config import LocalConfig
         from ptt_ros.registrar.local import local_hypothesis
+        stage = self.model_cfg.local_stage
+        solve = local_hypothesis(a.pyramid.points[stage].cpu().numpy(), fa.float().cpu().numpy(),
+                                 b.pyramid.points[stage].cpu().numpy(), fb.float().cpu().numpy(),
+                                 LocalConfig(stage=stage))
+        return np.eye(4) if solve.transform is None else solve.transform
+
+    @torch.no_grad()
+    def local_rr(self, pairs, name: str) -> dict:
+        """The local hypothesis alone (stage local_stage's mutual matches, the robust solver) on
+        validation_pairs()-style `pairs`: {name_local_odom_RR, name_local_global_RR}."""
         self.model.eval()
-        stage, ok = self.model_cfg.local_stage, {False: [], True: []}
-        for src, tgt, T, is_global in pairs:
-            sides = []
-            for points in (src, tgt):
-                scan = prepare_scan(points, self.model_cfg).to(self.device)
-                feats = self.model.embed_stages(scan, stage)[2]
-                sides += [scan.pyramid.points[stage].cpu().numpy(), feats.float().cpu().numpy()]
-            solve = local_hypothesis(*sides, LocalConfig(stage=stage))
-            T_est = np.eye(4) if solve.transform is None else solve.transform
-            ok[is_global].append(bool(pair_errors(T_est[None], np.asarray(T)[None])[2][0]))
+        est = []
+        for src, tgt, _, _ in pairs:
+            a = prepare_scan(src, self.model_cfg).to(self.device)
+            b = prepare_scan(tgt, self.model_cfg).to(self.device)
+            est.append(self._local_pose(a, self._local_features(a)[1], b, self._local_features(b)[1]))
         self.model.train()
-        return {f'{name}_local_{kind}_RR': float(np.mean(v)) if v else None
-                for kind, v in (('odom', ok[False]), ('global', ok[True]))}
+        return _local_rr(est, [T for _, _, T, _ in pairs], np.array([g for *_, g in pairs], dtype=bool), name)
 
     @torch.no_grad()
     def validate_fine(self) -> dict:
