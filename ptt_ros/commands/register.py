@@ -8,9 +8,10 @@ from pathlib import Path
 import numpy as np
 
 from ptt_ros.errors import UserError
-from ptt_ros.registrar.config import GLOBAL_HEADINGS
 
-TILE_HEADINGS = 24        # a map tile without a guess: the search covers the tile's extent as well as the heading
+# --global, and a map tile without a guess: 4 headings (registrar.config.GLOBAL_HEADINGS) suffice for two scans,
+# not for a map (a 178 m hdl64_city tile registered at 8 and 24 headings, not at 4)
+SEARCH_HEADINGS = 24
 
 
 def add_arguments(parser):
@@ -23,7 +24,7 @@ def add_arguments(parser):
                        help='a guess of T_target_source: 16 numbers (4x4, row by row), 12 (a KITTI pose line), '
                             '"x y z roll pitch yaw" (m, deg), or a file holding one of these')
     guess.add_argument('--global', dest='global_search', action='store_true',
-                       help=f'no guess: search every relative heading ({GLOBAL_HEADINGS} network starts)')
+                       help=f'no guess: search every relative heading ({SEARCH_HEADINGS} network starts)')
     parser.add_argument('--headings', type=int, metavar='N',
                         help='global search at N relative headings (the config\'s search.headings by default)')
     parser.add_argument('--refine', choices=('gicp', 'none'), help="refinement after the network (default: the "
@@ -49,7 +50,7 @@ def run(args):
     initial = parse_initial(args.initial) if args.initial else None
     if args.global_search and args.headings is not None:
         raise UserError('--global and --headings: give one (--global is --headings '
-                        f'{GLOBAL_HEADINGS})')
+                        f'{SEARCH_HEADINGS})')
     if args.headings is not None and args.headings < 0:
         raise UserError(f'--headings must be 0 or more, got {args.headings}')
     margin = CROP_MARGIN if args.crop_margin is None else args.crop_margin
@@ -62,9 +63,9 @@ def run(args):
 
     from ptt_ros.map_target import frame_target, register_framed
     frame = frame_target(source, target, initial, registrar.config.preprocess.max_range, margin)
-    headings = GLOBAL_HEADINGS if args.global_search else args.headings
+    headings = SEARCH_HEADINGS if args.global_search else args.headings
     if frame.mode == 'tile' and (headings is None or headings <= 1):
-        headings = TILE_HEADINGS   # a tile without a guess: nothing but a global search can find the source
+        headings = SEARCH_HEADINGS   # a tile without a guess: nothing but a global search can find the source
     try:
         result = register_framed(registrar, source, frame, initial, headings)
     except ValueError as err:
@@ -138,8 +139,7 @@ def format_report(report) -> str:
     t, r = report['translation_m'], report['rotation_deg']
     rows.append(f"x y z: {t['x']:.3f} {t['y']:.3f} {t['z']:.3f} m   roll pitch yaw: {r['roll']:.3f} "
                 f"{r['pitch']:.3f} {r['yaw']:.3f} deg")
-    verdict = 'accepted' if report['success'] else f"rejected: {report['reason']}"
-    rows.append(f"success: {str(report['success']).lower()} ({verdict})")
+    rows.append(f"success: {str(report['success']).lower()} ({_verdict(report)})")
     rows.append(f"confidence: {report['confidence']:.3f}")
     share = report['overlap_share']
     rows.append('overlap share: ' + ('n/a' if share is None else f'{share:.3f}'))
@@ -147,6 +147,10 @@ def format_report(report) -> str:
         rows.append(report['target_note'])
     rows.append('timings (ms): ' + ', '.join(f'{k} {v:.1f}' for k, v in report['timings_ms'].items()))
     return '\n'.join(rows)
+
+
+def _verdict(report) -> str:
+    return 'accepted' if report['success'] else f"rejected: {report['reason']}"
 
 
 def _check_outputs(args, source_info):
@@ -187,10 +191,9 @@ def write_plot(path, report, result, source, target):
     from ptt_ros.evaluation.plots import plot_registration
     from ptt_ros.geometry import transform_points
     t, r = report['translation_m'], report['rotation_deg']
-    verdict = 'accepted' if report['success'] else f"rejected: {report['reason']}"
     title = (f"{Path(report['source']).name} -> {Path(report['target']).name}\n"
              f"x {t['x']:.2f}  y {t['y']:.2f}  z {t['z']:.2f} m,  roll {r['roll']:.2f}  pitch {r['pitch']:.2f}  "
-             f"yaw {r['yaw']:.2f} deg\nconfidence {report['confidence']:.2f}, {verdict}")
+             f"yaw {r['yaw']:.2f} deg\nconfidence {report['confidence']:.2f}, {_verdict(report)}")
     first_source, first_target = result.points_source is not None, result.points_target is not None
     moved = transform_points(result.points_source if first_source else source, result.transform)
     try:
