@@ -15,8 +15,8 @@ def setting(default, help, choices=None, minimum=None, exclusive=False):
 
 
 HYPOTHESES = ('local', 'decoder', 'features')
-# headings of a global registration of two scans (any relative yaw): with the local hypothesis 4 registered all 30 such pairs of
-# the real validation parts, 2 of them 28 (bench/registration_targets.py --sets real --ablate)
+# headings of a global registration of two scans (any relative yaw): with the local hypothesis 4 registered all 30
+# such pairs of the real validation parts, 2 of them 28 (bench/registration_targets.py --sets real --ablate)
 GLOBAL_HEADINGS = 4
 
 
