@@ -130,10 +130,9 @@ def real_sets(shared, labels_dir, per_band, seed=7, part='val'):
 
 def real_rows(net, gicp_net, global_net, shared, labels_dir, per_band, headings):
     """{set name: {method: summary}} of real_sets(): the network alone, without its local hypothesis
-    ('ptt-nolocal') and with GICP next to GICP from identity, FPFH + RANSAC + ICP and KISS-Matcher; the global sets
+    ('ptt-decoder': the paper's decoder pose) and with GICP next to GICP from identity, FPFH + RANSAC + ICP and KISS-Matcher; the global sets
     without GICP (the network at `headings` headings)."""
-    others = tuple(h for h in net.config.search.hypotheses if h != 'local')
-    local = [PttMethod('ptt', net), PttMethod('ptt-nolocal', net.configured(**{'search.hypotheses': others})),
+    local = [PttMethod('ptt', net), PttMethod('ptt-decoder', net.configured(**{'search.hypotheses': ('decoder',)})),
              PttMethod('ptt+gicp', gicp_net), GicpFromIdentity(), Classical(FpfhRansac()), Classical(KissMatcher())]
     global_methods = [PttMethod('ptt', global_net, headings), Classical(FpfhRansac()), Classical(KissMatcher())]
     rows = {}
@@ -160,13 +159,9 @@ def ablation_rows(net, global_net, shared, labels_dir, per_band, headings, only=
     passes, added where `net` has them off), on the same real validation pairs: its gain is the difference in RR
     to 'all', its cost the difference in seconds a pair. only: the variants' names
     to run (None: all; the global sets only when a heading variant is among them)."""
-    named = net.config.search.hypotheses
-    without = lambda name: net.configured(**{'search.hypotheses': tuple(h for h in named if h != name)})  # noqa: E731
-    variants = {'all': net, 'no local': without('local'), 'no decoder pose': without('decoder'),
-                'no feature RANSAC': without('features'),
-                'local only': net.configured(**{'search.hypotheses': ('local',)}),
-                'no fine matcher': net.configured(fine_iterations=0),
-                'no landmarks': net.configured(landmark_min=10 ** 9)}
+    variants = {'all': net, 'decoder pose only': net.configured(**{'search.hypotheses': ('decoder',)}),
+                'with the decoder pose': net.configured(**{'search.hypotheses': ('local', 'decoder')}),
+                'no fine matcher': net.configured(fine_iterations=0)}
     search = net.config.search   # the multi-start heuristics: taken away when on, added when off
     variants.update({'no restarts': net.configured(restarts=False)} if search.restarts else
                     {'with restarts': net.configured(restarts=True)})

@@ -10,13 +10,13 @@
    on the same pairs, and a global set of their pairs under 10 m moved by random motions.
 
     .venv/bin/python bench/registration_targets.py [--weights weights/ptt_cpu.pt] [--json out.json] [--quick]
-        [--passes 8] [--headings 24] [--robust-scale M] [--fine-iterations N] [--restarts 0|1]
+        [--passes 1] [--headings 4] [--fine-iterations N] [--restarts 0|1]
         [--pairs-per-drive 10] [--sets sim,global,cost,real] [--labels runs/labels] [--per-band 10]
         [--ablate [--variants "all,one pass"]]
 
 The global sets run the network at `--headings` source headings (Registrar.register(..., headings=N)), without
-restarts (the heading search is a multi-start of its own): the network is trained for relative headings within a
-few tens of degrees, and no prior is given.
+restarts (the heading search is a multi-start of its own) and without a prior; the defaults are the Registrar's
+(search.passes, search.restarts) and config.GLOBAL_HEADINGS.
 """
 import argparse
 import json
@@ -35,6 +35,7 @@ from ptt_ros.data.kitti import KittiSequence
 from ptt_ros.evaluation.pairwise import pair_errors, summarize_pairs
 from ptt_ros.paths import shared_data_dir
 from ptt_ros import Registrar
+from ptt_ros.registrar.config import GLOBAL_HEADINGS, SearchConfig
 from ptt_ros.training.data import moved, random_motion
 
 OBSERVABLE_MIN = 0.02   # travel_information below this: the shift along the road is not observable
@@ -43,7 +44,7 @@ OBSERVABLE_MIN = 0.02   # travel_information below this: the shift along the roa
 def evaluate(registrar, pairs, headings=0, observable=None):
     """pairs: [(src, tgt, T_gt)] -> summary dict with RR, mean/median errors, and per-hypothesis counts.
     observable: optional (K,) bool; the summary then also holds 'observable', the same figures on those pairs."""
-    est, gt, hyps, fine, restarted, flagged, degenerate, landmarks = [], [], [], 0, 0, 0, 0, 0
+    est, gt, hyps, fine, restarted, flagged, degenerate = [], [], [], 0, 0, 0, 0
     t0 = time.perf_counter()
     for src, tgt, T in pairs:
         res = registrar.register(src, tgt, headings=headings)
@@ -54,7 +55,6 @@ def evaluate(registrar, pairs, headings=0, observable=None):
         restarted += 'restarts' in res.timings_ms
         flagged += not res.success
         degenerate += res.degenerate
-        landmarks += res.landmarks > 0
     rre, rte, ok = pair_errors(np.array(est), np.array(gt))
     out = summarize_pairs(rre, rte, ok)
     out['RRE_deg_all_mean'] = float(rre.mean())
@@ -64,7 +64,6 @@ def evaluate(registrar, pairs, headings=0, observable=None):
     out['restarted'] = restarted   # pairs where the Registrar's restarts ran
     out['flagged'] = flagged       # pairs the Registrar's quality gates rejected
     out['degenerate'] = degenerate   # pairs whose target cannot pin down a horizontal shift (a corridor)
-    out['landmarks'] = landmarks     # low-observability targets whose shift the landmarks settled (not degenerate)
     out['seconds_per_pair'] = (time.perf_counter() - t0) / len(pairs)
     if observable is not None:
         keep = np.asarray(observable, dtype=bool)
@@ -117,13 +116,11 @@ def main():
     parser.add_argument('--weights', default=None)
     parser.add_argument('--json', default=None)
     parser.add_argument('--quick', action='store_true', help='fewer pairs (smoke run)')
-    parser.add_argument('--passes', type=int, default=8,
+    parser.add_argument('--passes', type=int, default=SearchConfig().passes,
                         help='network passes, each from the previous estimate (Registrar passes)')
-    parser.add_argument('--headings', type=int, default=24,
+    parser.add_argument('--headings', type=int, default=GLOBAL_HEADINGS,
                         help='global sets: network passes at this many source headings (Registrar.register)')
-    parser.add_argument('--robust-scale', type=float, default=None,
-                        help="scoring.robust_scale (m) of the decoder's robust Procrustes; 0: plain")
-    parser.add_argument('--restarts', type=int, default=1, choices=(0, 1),
+    parser.add_argument('--restarts', type=int, default=int(SearchConfig().restarts), choices=(0, 1),
                         help='1: the Registrar restarts the network from search.restart_offsets when a pose aligns '
                              'little (one-start sets only; the heading search is a multi-start of its own)')
     parser.add_argument('--pairs-per-drive', type=int, default=10,
@@ -141,14 +138,13 @@ def main():
                              'method comparison')
     parser.add_argument('--variants', default=None,
                         help="with --ablate: the variants to run, comma-separated ('all', 'one pass', "
-                             "'no restarts', 'no fine matcher', 'no landmarks', '24 headings', ...; default: every one)")
+                             "'no restarts', 'no fine matcher', '24 headings', ...; default: every one)")
     args = parser.parse_args()
     sets = set(args.sets.split(','))
     torch.set_num_threads(2)
     data = shared_data_dir()
-    gates = {} if args.robust_scale is None else dict(robust_scale=args.robust_scale)
     net = Registrar.from_pretrained(args.weights, device='cpu', refine='none', passes=args.passes,
-                                    fine_iterations=args.fine_iterations, restarts=bool(args.restarts), **gates)
+                                    fine_iterations=args.fine_iterations, restarts=bool(args.restarts))
     rows = {}
     draws = 4 if args.quick else 20
 
@@ -225,14 +221,14 @@ def report(rows, net, args, seconds):
           f'global sets at {args.headings} headings; '
           f'{seconds:.0f} s)')
     print(f"{'set':<28} {'pairs':>5} {'RR':>6} {'RRE_deg':>8} {'RTE_m':>7} {'fine':>5} {'restarted':>9} "
-          f"{'flagged':>7} {'degenerate':>10} {'landmarks':>9} {'s/pair':>6} {'hypotheses'}")
+          f"{'flagged':>7} {'degenerate':>10} {'s/pair':>6} {'hypotheses'}")
     for name, r in rows.items():
         if name.startswith('cost'):
             continue
         f = lambda v: f'{v:.3f}' if v is not None else '-'  # noqa: E731
         print(f"{name:<28} {r['pairs']:>5} {f(r['RR']):>6} {f(r['RRE_deg']):>8} {f(r['RTE_m']):>7} "
               f"{r['fine_kept']:>5} {r['restarted']:>9} {r['flagged']:>7} {r['degenerate']:>10} "
-              f"{r['landmarks']:>9} {r['seconds_per_pair']:>6.2f} {r['hypotheses']}")
+              f"{r['seconds_per_pair']:>6.2f} {r['hypotheses']}")
         if 'observable' in r:
             o = r['observable']
             print(f"{'  observable travel only':<28} {o['pairs']:>5} {f(o['RR']):>6} {f(o['RRE_deg']):>8} "

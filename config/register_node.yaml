@@ -118,26 +118,9 @@ register_node:
       align_radius: 0.0
       # decoder correspondences within this (m) of the pose are inliers; 0: the superpoint voxel
       inlier_radius: 0.0
-      # with a prior, the feature-matching hypothesis is tried only while the others align under this
-      features_below: 0.5
-      # Cauchy scale (m) of a robust re-solve of the decoder's Procrustes (0: the paper's weighted Procrustes)
-      robust_scale: 0.0
       # the fine matcher's correction is kept unless it aligns this much less (a sharper pose moves points
       # across the radius either way)
       fine_tolerance: 0.03
-    landmarks:
-      # a degenerate target's shift is settled when this many landmark points agree
-      min_points: 6
-      # and this many times as many as on any shift `apart` m away
-      ratio: 2.5
-      # shifts (m) searched along the weak direction, either way
-      span: 30.0
-      # shift step (m)
-      step: 0.25
-      # a rival shift lies this far (m) from the best; less travel tells nothing
-      apart: 1.5
-      # a source landmark agrees within this (m) of a target landmark
-      tolerance: 0.5
     gates:
       # confidence a pose needs to succeed; 0: the threshold chosen with the weights' calibration (without
       # one: 0.25 of structure alignment)

@@ -8,7 +8,7 @@ from ptt_ros.model import PointTreeTransformer, PTTConfig
 from ptt_ros.model import attention
 from ptt_ros.model.attention import PointTreeAttention
 from ptt_ros.model.device import resolve_device
-from ptt_ros.model.procrustes import apply_transform, robust_procrustes, weighted_procrustes
+from ptt_ros.model.procrustes import apply_transform, weighted_procrustes
 from ptt_ros.model.tree import build_tree
 
 
@@ -161,20 +161,6 @@ def test_procrustes_recovers_transform_and_ignores_zero_weight_outliers():
         assert torch.allclose(weighted_procrustes(src, dst_bad, w), T, atol=1e-9)
         # with the outliers weighted in, the estimate is off: the weights really matter
         assert not torch.allclose(weighted_procrustes(src, dst_bad, torch.ones_like(w)), T, atol=1e-2)
-
-
-def test_robust_procrustes_shrugs_off_outliers_that_pull_the_plain_solution():
-    for seed in range(5):
-        T = random_rigid(seed)
-        src = torch.tensor(random_cloud(300, seed + 20), dtype=torch.float64) * 20
-        dst = apply_transform(T, src) + torch.randn(300, 3, dtype=torch.float64) * 0.05
-        bad = torch.from_numpy(np.random.default_rng(seed).choice(300, 60, replace=False))
-        dst[bad] += torch.randn(60, 3, dtype=torch.float64) * 10
-        w = torch.ones(300, dtype=torch.float64)
-        plain = weighted_procrustes(src, dst, w)
-        robust = robust_procrustes(src, dst, w, plain, scale=1.0)
-        error = lambda E: float((E[:3, 3] - T[:3, 3]).norm())  # noqa: E731
-        assert error(robust) < 0.05 < error(plain)
 
 
 def test_procrustes_never_returns_a_reflection():

@@ -26,18 +26,6 @@ def weighted_procrustes(src: torch.Tensor, dst: torch.Tensor, weights: torch.Ten
     return out.to(src.dtype)
 
 
-def robust_procrustes(src: torch.Tensor, dst: torch.Tensor, weights: torch.Tensor, T0: torch.Tensor,
-                      scale: float, iterations: int = 10) -> torch.Tensor:
-    """Weighted Procrustes re-solved with Cauchy weights w_i / (1 + (r_i / scale)^2) on the residuals r_i of the
-    previous solution, starting from T0 (4, 4): correspondences far off the consensus stop pulling the pose.
-    src, dst (N, 3), weights (N,). Returns T (4, 4) in src's dtype."""
-    T = T0
-    for _ in range(iterations):
-        residual = (apply_transform(T, src) - dst).norm(dim=1)
-        T = weighted_procrustes(src, dst, weights / (1 + (residual / scale) ** 2))
-    return T
-
-
 def apply_transform(T: torch.Tensor, xyz: torch.Tensor) -> torch.Tensor:
     """T (4, 4), xyz (N, 3) -> (N, 3)."""
     return xyz @ T[:3, :3].t() + T[:3, 3]

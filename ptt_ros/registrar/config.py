@@ -1,6 +1,6 @@
 """RegistrarConfig: every setting of the registration runtime, the only place where its defaults are written.
 
-Sections: preprocess, network, search, local, refine, scoring, landmarks, gates. Each field carries its help text (and,
+Sections: preprocess, network, search, local, refine, scoring, gates. Each field carries its help text (and,
 for the node, its allowed values or minimum) in its metadata: `register_node`'s parameters (`refine.method`, ...),
 `config/register_node.yaml`, `register_node --help` and `ptt eval --config` are all generated from these fields.
 """
@@ -14,7 +14,10 @@ def setting(default, help, choices=None, minimum=None, exclusive=False):
     return field(default=default, metadata=dict(help=help, choices=choices, minimum=minimum, exclusive=exclusive))
 
 
-HYPOTHESES = ('local', 'decoder', 'features')
+# the hypotheses a registration can name; the local one alone by default: on the real validation parts the decoder's
+# pose changed no pair beside it (bench/registration_targets.py --sets real --ablate)
+HYPOTHESES = ('local', 'decoder')
+DEFAULT_HYPOTHESES = ('local',)
 # headings of a global registration of two scans (any relative yaw): with the local hypothesis 4 registered all 30
 # such pairs of the real validation parts, 2 of them 28 (bench/registration_targets.py --sets real --ablate)
 GLOBAL_HEADINGS = 4
@@ -48,10 +51,10 @@ class NetworkConfig:
 
 @dataclass(frozen=True)
 class SearchConfig:
-    hypotheses: tuple = setting(HYPOTHESES, "the network's pose hypotheses that compete (with the caller's prior, "
-                                            "when given): 'local' (backbone matches + robust solver), 'decoder' "
-                                            "(the paper's weighted Procrustes), 'features' (RANSAC on the "
-                                            "encoder's features)")
+    hypotheses: tuple = setting(DEFAULT_HYPOTHESES, "the network's pose hypotheses that compete (with the caller's "
+                                                    "prior, when given): 'local' (backbone matches + robust "
+                                                    "solver), 'decoder' (the paper's weighted Procrustes); the "
+                                                    "decoder's pose stands in when none gives one")
     passes: int = setting(1, 'network passes, each on the source moved by the previous estimate (kept when it '
                              'aligns more structure)', minimum=1)
     headings: int = setting(0, 'global registration: the network also runs on the source turned in 360/headings '
@@ -103,27 +106,8 @@ class ScoringConfig:
                                        'the first backbone voxel', minimum=0.0)
     inlier_radius: float = setting(0.0, 'decoder correspondences within this (m) of the pose are inliers; 0: the '
                                         'superpoint voxel', minimum=0.0)
-    features_below: float = setting(0.5, 'with a prior, the feature-matching hypothesis is tried only while the '
-                                         'others align under this', minimum=0.0)
-    robust_scale: float = setting(0.0, "Cauchy scale (m) of a robust re-solve of the decoder's Procrustes (0: the "
-                                       "paper's weighted Procrustes)", minimum=0.0)
     fine_tolerance: float = setting(0.03, "the fine matcher's correction is kept unless it aligns this much less "
                                           "(a sharper pose moves points across the radius either way)", minimum=0.0)
-
-
-@dataclass(frozen=True)
-class LandmarkConfig:
-    min_points: int = setting(6, "a degenerate target's shift is settled when this many landmark points agree",
-                              minimum=1)
-    ratio: float = setting(2.5, 'and this many times as many as on any shift `apart` m away', minimum=1.0)
-    span: float = setting(30.0, 'shifts (m) searched along the weak direction, either way', minimum=0.0,
-                          exclusive=True)
-    step: float = setting(0.25, 'shift step (m)', minimum=0.0, exclusive=True)
-    apart: float = setting(1.5, 'a rival shift lies this far (m) from the best; less travel tells nothing',
-                           minimum=0.0)
-    tolerance: float = setting(0.5, 'a source landmark agrees within this (m) of a target landmark', minimum=0.0,
-                               exclusive=True)
-    reaches: tuple = setting((40.0, 60.0), 'landmarks within each reach (m) are tried in turn, nearest first')
 
 
 @dataclass(frozen=True)
@@ -139,7 +123,7 @@ class GatesConfig:
 
 
 SECTIONS = dict(preprocess=PreprocessConfig, network=NetworkConfig, search=SearchConfig, local=LocalConfig,
-                refine=RefineConfig, scoring=ScoringConfig, landmarks=LandmarkConfig, gates=GatesConfig)
+                refine=RefineConfig, scoring=ScoringConfig, gates=GatesConfig)
 
 # Registrar.from_pretrained's keyword names -> (section, field)
 FLAT_NAMES = dict(
@@ -151,9 +135,7 @@ FLAT_NAMES = dict(
     retry_below=('search', 'retry_below'), restart_below=('search', 'restart_below'),
     min_confidence=('gates', 'min_confidence'), min_inlier_ratio=('gates', 'min_inlier_ratio'),
     min_gicp_inlier_ratio=('gates', 'min_gicp_inlier_ratio'), min_observability=('gates', 'min_observability'),
-    inlier_radius=('scoring', 'inlier_radius'), align_radius=('scoring', 'align_radius'),
-    features_below=('scoring', 'features_below'), robust_scale=('scoring', 'robust_scale'),
-    landmark_min=('landmarks', 'min_points'), landmark_ratio=('landmarks', 'ratio'))
+    inlier_radius=('scoring', 'inlier_radius'), align_radius=('scoring', 'align_radius'))
 
 
 @dataclass(frozen=True)
@@ -164,7 +146,6 @@ class RegistrarConfig:
     local: LocalConfig = field(default_factory=LocalConfig)
     refine: RefineConfig = field(default_factory=RefineConfig)
     scoring: ScoringConfig = field(default_factory=ScoringConfig)
-    landmarks: LandmarkConfig = field(default_factory=LandmarkConfig)
     gates: GatesConfig = field(default_factory=GatesConfig)
 
     def __post_init__(self):

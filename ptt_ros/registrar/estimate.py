@@ -1,6 +1,6 @@
-"""One network pass -> the pose hypotheses (local matches of backbone features with a robust solver, decoder,
-learned-feature RANSAC, the caller's prior), the one that aligns the most structure, and how many decoder
-correspondences agree with it."""
+"""One network pass -> the pose hypotheses (local matches of backbone features with a robust solver, the decoder's
+pose, the caller's prior), the one that aligns the most structure, and how many decoder correspondences agree
+with it."""
 import time
 from dataclasses import dataclass
 
@@ -8,9 +8,8 @@ import numpy as np
 import torch
 
 from ptt_ros.model import PointTreeTransformer
-from ptt_ros.model.procrustes import apply_transform, robust_procrustes
-from ptt_ros.registrar.config import HYPOTHESES, LocalConfig, ScoringConfig
-from ptt_ros.registrar.hypotheses import feature_hypothesis
+from ptt_ros.model.procrustes import apply_transform
+from ptt_ros.registrar.config import DEFAULT_HYPOTHESES, LocalConfig, ScoringConfig
 from ptt_ros.registrar.local import LocalSolve, local_hypothesis
 
 
@@ -20,7 +19,7 @@ class Estimate:
     out: dict                 # the network's output (model.PointTreeTransformer.forward)
     transform: np.ndarray     # (4, 4) T_target_source
     confidence: float         # its structure alignment (scoring.Scorer)
-    hypothesis: str           # 'local', 'decoder', 'features' or 'prior'
+    hypothesis: str           # 'local', 'decoder' or 'prior'
     inlier_ratio: float       # overlap-weighted share of decoder correspondences within the inlier radius
     inliers: int
     timings: dict
@@ -29,17 +28,9 @@ class Estimate:
     local: LocalSolve = None  # the local hypothesis' solve (None when it is off)
 
 
-def decoder_transform(out: dict, cfg: ScoringConfig):
-    """The decoder's weighted Procrustes (out['transform']) (4, 4), re-solved robustly when cfg.robust_scale > 0."""
-    if not cfg.robust_scale > 0:
-        return out['transform']
-    src, dst, w = PointTreeTransformer.correspondences(out)
-    return robust_procrustes(src, dst, w, out['transform'], scale=cfg.robust_scale)
-
-
 @torch.no_grad()
 def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cfg: LocalConfig,
-             hypotheses=HYPOTHESES) -> Estimate:
+             hypotheses=DEFAULT_HYPOTHESES) -> Estimate:
     """The network on PreparedScans source and target; the named `hypotheses` compete, `initial` (4, 4) or None
     as the 'prior' too; score(source, target, T) -> structure alignment. The decoder's pose stands in when no
     named hypothesis gives one."""
@@ -48,7 +39,7 @@ def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cf
     timings.update({f'target_{k}': v for k, v in target.timings_ms.items()})
     t0 = time.perf_counter()
     out = model(*inputs)
-    T_dec = decoder_transform(out, cfg).double().cpu().numpy()
+    T_dec = out['transform'].double().cpu().numpy()
     t1 = time.perf_counter()
     timings['network'] = (t1 - t0) * 1e3
     rivals, named = [], []   # (T, structure alignment), (T, alignment, name)
@@ -68,10 +59,6 @@ def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cf
         solve = local_hypothesis(*source.local, *target.local, local_cfg)
         timings['local'] = (time.perf_counter() - t2) * 1e3
         compete(solve.transform, 'local')
-    best = max((c for _, c, _ in named), default=0.0)
-    if 'features' in hypotheses and (initial is None or best < cfg.features_below):
-        # about 12 ms: always without a prior, with one only while nothing aligns well
-        compete(feature_hypothesis(out, model.feat_proj.detach().cpu().numpy(), model.cfg.m), 'features')
     if not named:
         compete(T_dec, 'decoder')
     T_net, confidence, hypothesis = max(named, key=lambda n: n[1])   # the first of equals: the order above

@@ -19,8 +19,8 @@ class RegistrationResult:
     `evidence` (registrar/evidence.py; registrar/calibration.py); without a calibration it is the `alignment`.
     alignment: the share of the source's above-ground structure that lands on target structure under the pose.
     inliers: decoder correspondences within the inlier radius of the chosen hypothesis (GICP inliers after
-    refinement). hypothesis: 'decoder' (the paper's weighted Procrustes), 'features' (RANSAC on mutual
-    feature matches) or 'prior' (the caller's initial guess), whichever aligns the most structure.
+    refinement). hypothesis: 'local' (backbone matches through the robust solver), 'decoder' (the paper's
+    weighted Procrustes) or 'prior' (the caller's initial guess), whichever aligns the most structure.
     network_transform: the chosen hypothesis before refinement (after the fine matcher, when it ran).
     timings_ms: per stage; `source_*` / `target_*` were paid when each scan was prepared (once per scan in
     odometry, where the target is cached); `total` is the cost of the pair from raw points, both preparations
@@ -49,12 +49,10 @@ class RegistrationResult:
     timings_ms: dict = field(default_factory=dict)
     alignment: float = 0.0
     evidence: dict = field(default_factory=dict)   # {evidence.FEATURES name: value}
-    observability: float = None       # the target's horizontal_observability (registrar/landmarks.py)
+    observability: float = None       # the target's horizontal_observability (registrar/observability.py)
     weak_direction: np.ndarray = None  # (3,) its direction, target frame: a shift along it moves surfaces least
     degenerate: bool = False          # observability under gates.min_observability: the shift along
     #                                   weak_direction is a guess (without a prior the result is rejected)
-    landmarks: int = 0                # landmark points that settled a low-observability target's shift (then not
-    #                                   degenerate)
 
 
 def from_start(result: RegistrationResult, start: np.ndarray) -> RegistrationResult:
