@@ -91,8 +91,6 @@ register_node:
       # with it
       fine_iterations: -1
     local:
-      # backbone stage whose features are matched (its grid: first voxel * 2^stage)
-      stage: 2
       # max-clique and solver noise bound (m): matches agree within it
       noise_bound: 1.2
       # fewer mutual matches drop the hypothesis

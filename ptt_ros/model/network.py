@@ -128,12 +128,12 @@ class PointTreeTransformer(nn.Module):
         feats, first, _ = self.embed_stages(scan)
         return feats, first
 
-    def embed_stages(self, scan: ScanInput, stage: int = None):
-        """(embed() (M, D), first-stage features (N_0, widths[0]), the features of backbone stage `stage`
-        (N_s, widths[s]) on pyramid.points[stage], or None without a stage): one backbone run."""
-        stages = self.backbone.stage_features(scan.pyramid)
-        feats = self.backbone.project(stages[-1])[scan.tree.order]
-        return feats, stages[0], None if stage is None else stages[stage]
+    def embed_stages(self, scan: ScanInput, stages=()):
+        """(embed() (M, D), first-stage features (N_0, widths[0]), [the features of each backbone stage s of
+        `stages` (N_s, widths[s]) on pyramid.points[s]]): one backbone run."""
+        features = self.backbone.stage_features(scan.pyramid)
+        feats = self.backbone.project(features[-1])[scan.tree.order]
+        return feats, features[0], [features[s] for s in stages]
 
     def forward(self, src: ScanInput, tgt: ScanInput, src_feats=None, tgt_feats=None) -> dict:
         """Registers src to tgt. Returns a dict (M source superpoints, N target superpoints):
@@ -142,11 +142,13 @@ class PointTreeTransformer(nn.Module):
         tgt_feats (N, D): conditioned features; transform (4, 4): T_target_source by weighted Procrustes; in
         training with lambda_local > 0, src_local / tgt_local: backbone stage local_stage's features."""
         local = {}
-        stage = self.cfg.local_stage if self.training and self.cfg.lambda_local > 0 else None
+        stages = (self.cfg.local_stage,) if self.training and self.cfg.lambda_local > 0 else ()
         if src_feats is None:
-            src_feats, _, local['src_local'] = self.embed_stages(src, stage)
+            src_feats, _, src_local = self.embed_stages(src, stages)
+            local['src_local'] = src_local[0] if stages else None
         if tgt_feats is None:
-            tgt_feats, _, local['tgt_local'] = self.embed_stages(tgt, stage)
+            tgt_feats, _, tgt_local = self.embed_stages(tgt, stages)
+            local['tgt_local'] = tgt_local[0] if stages else None
         fx, fy = self.encoder(src_feats, tgt_feats, src.tree, tgt.tree)
         corr_x, logit_x, corr_y, logit_y = self.decoder(fx, fy, src.xyz, tgt.xyz)
         out = dict(src_xyz=src.xyz, tgt_xyz=tgt.xyz, src_corr=corr_x, tgt_corr=corr_y,

@@ -10,7 +10,7 @@ import torch
 from ptt_ros.model import PointTreeTransformer
 from ptt_ros.model.procrustes import apply_transform
 from ptt_ros.registrar.config import DEFAULT_HYPOTHESES, LocalConfig, ScoringConfig
-from ptt_ros.registrar.local import LocalSolve, local_hypothesis
+from ptt_ros.registrar.local import local_hypothesis
 
 
 @dataclass
@@ -25,7 +25,7 @@ class Estimate:
     timings: dict
     fine: bool = False        # the fine matcher's correction was kept
     rivals: list = None       # every hypothesis of the pass as (T (4, 4), its structure alignment)
-    local: LocalSolve = None  # the local hypothesis' solve (None when it is off)
+    local: list = None        # the local hypothesis' solves (local.LocalSolve), one a stage ([] when it is off)
 
 
 @torch.no_grad()
@@ -53,12 +53,13 @@ def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cf
         compete(T_dec, 'decoder')
     if initial is not None:
         compete(np.asarray(initial, dtype=np.float64), 'prior')
-    solve = None
+    solves = []
     if 'local' in hypotheses and source.local is not None and target.local is not None:
         t2 = time.perf_counter()
-        solve = local_hypothesis(*source.local, *target.local, local_cfg)
+        for (src_points, src_feats), (tgt_points, tgt_feats) in zip(source.local, target.local):
+            solves.append(local_hypothesis(src_points, src_feats, tgt_points, tgt_feats, local_cfg))
+            compete(solves[-1].transform, 'local')
         timings['local'] = (time.perf_counter() - t2) * 1e3
-        compete(solve.transform, 'local')
     if not named:
         compete(T_dec, 'decoder')
     T_net, confidence, hypothesis = max(named, key=lambda n: n[1])   # the first of equals: the order above
@@ -69,4 +70,4 @@ def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cf
     inlier_ratio = float((w * inlier).sum() / w.sum().clamp(min=1e-6))
     timings['hypotheses'] = (time.perf_counter() - t1) * 1e3
     return Estimate(out, T_net, confidence, hypothesis, inlier_ratio, int(inlier.sum()), timings,
-                    rivals=rivals, local=solve)
+                    rivals=rivals, local=solves)

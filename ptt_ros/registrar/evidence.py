@@ -45,18 +45,18 @@ def margin(T: np.ndarray, score: float, rivals) -> float:
     return float(score - max(apart, default=0.0))
 
 
-def local_agreement(T: np.ndarray, local) -> float:
-    """log(1 + the local solve's inliers) when its pose (local.LocalSolve) lies within RIVAL_APART of T, else 0."""
-    if local is None or local.transform is None or not within(local.transform, T, *RIVAL_APART):
-        return 0.0
-    return float(np.log1p(local.inliers))
+def local_agreement(T: np.ndarray, solves) -> float:
+    """log(1 + the most solver inliers of a local solve (local.LocalSolve) whose pose lies within RIVAL_APART of T),
+    0 when none does."""
+    inliers = [s.inliers for s in solves or () if s.transform is not None and within(s.transform, T, *RIVAL_APART)]
+    return float(np.log1p(max(inliers, default=0)))
 
 
 def gather(structure: float, overlap: np.ndarray, predicted: np.ndarray, inlier_ratio: float, margin_: float,
            gicp_ratio=None, T=None, T_net=None, local=None) -> dict:
     """The evidence as {FEATURES name: float}. overlap (N,) bool: the source's first-stage points that overlap under
     the pose; predicted (N,): the network's overlap score of each; T, T_net (4, 4): the pose after and before GICP;
-    local: the estimate's local.LocalSolve or None."""
+    local: the estimate's local.LocalSolves."""
     shift = 0.0 if T is None else float(np.linalg.norm(T[:3, 3] - T_net[:3, 3]))
     return dict(structure=float(structure), overlap_share=share(overlap),
                 overlap_agreement=float(1.0 - np.abs(predicted - overlap).mean()) if len(overlap) else 0.0,

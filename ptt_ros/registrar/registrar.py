@@ -53,8 +53,8 @@ class Registrar:
             raise UserError(f'fine_iterations {iterations}: needs 0, or weights with a fine matcher')
         self.fine_iterations = iterations
         stages = self.model.cfg.backbone.num_stages
-        if 'local' in config.search.hypotheses and config.local.stage >= stages:
-            raise UserError(f'local.stage {config.local.stage}: these weights have stages 0-{stages - 1}')
+        if 'local' in config.search.hypotheses and any(not 0 <= s < stages for s in config.local.stages):
+            raise UserError(f'local.stages {list(config.local.stages)}: these weights have stages 0-{stages - 1}')
         self.score = Scorer(config.scoring.align_radius or 2 * self.model.cfg.backbone.first_voxel)
         self.overlap_radius = 2 * self.model.cfg.backbone.first_voxel   # a point overlaps within this (m)
 
@@ -127,10 +127,10 @@ class Registrar:
     def embed(self, xyz: np.ndarray, scan, timings: dict) -> PreparedScan:
         """The backbone on network_input()'s ScanInput -> PreparedScan."""
         t0 = time.perf_counter()
-        stage = self.config.local.stage if 'local' in self.config.search.hypotheses else None
-        feats, first, stage_feats = self.model.embed_stages(scan, stage)
-        local = None if stage is None else (scan.pyramid.points[stage].cpu().numpy(),
-                                            stage_feats.float().cpu().numpy())
+        stages = self.config.local.stages if 'local' in self.config.search.hypotheses else ()
+        feats, first, stage_feats = self.model.embed_stages(scan, stages)
+        local = tuple((scan.pyramid.points[s].cpu().numpy(), f.float().cpu().numpy())
+                      for s, f in zip(stages, stage_feats)) or None
         return PreparedScan(xyz, scan, feats, dict(timings, backbone=(time.perf_counter() - t0) * 1e3), first,
                             _local=local)
 

@@ -22,7 +22,7 @@ class PreparedScan:
     _feats: object                # (M, D) torch.Tensor, backbone features of the superpoints (None while deferred)
     timings_ms: dict
     first_feats: object = None    # (N_0, C) torch.Tensor, first-stage backbone features, for the fine matcher
-    _local: tuple = None          # (points (N_s, 3) float32, features (N_s, C) float32) of the local stage
+    _local: tuple = None          # per local stage: (points (N_s, 3) float32, features (N_s, C) float32)
     _network: Callable = None     # while deferred: () -> the PreparedScan with the network input
     _first_points: np.ndarray = None   # (N_0, 3) float32 first-stage points, known before the network input
     _gicp: tuple = None           # (small_gicp.PointCloud, small_gicp.KdTree)
@@ -59,8 +59,9 @@ class PreparedScan:
 
     @property
     def local(self):
-        """(points (N_s, 3), features (N_s, C)) numpy float32 of the backbone stage the local hypothesis matches,
-        or None when the Registrar did not keep them (built now when deferred)."""
+        """((points (N_s, 3), features (N_s, C)) numpy float32 of each backbone stage the local hypothesis
+        matches, in local.stages' order), or None when the Registrar did not keep them (built now when
+        deferred)."""
         self._build()
         return self._local
 

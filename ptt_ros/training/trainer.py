@@ -169,8 +169,8 @@ class Trainer:
 
     def _local_features(self, scan):
         """(superpoint features (M, D), stage local_stage's features (N_s, C)) of a ScanInput: one backbone run."""
-        feats, _, stage_feats = self.model.embed_stages(scan, self.model_cfg.local_stage)
-        return feats, stage_feats
+        feats, _, stage_feats = self.model.embed_stages(scan, (self.model_cfg.local_stage,))
+        return feats, stage_feats[0]
 
     def _local_pose(self, a, fa, b, fb) -> np.ndarray:
         """The Registrar's local hypothesis alone on ScanInputs a, b with their stage features: T (4, 4), identity
@@ -180,7 +180,7 @@ class Trainer:
         stage = self.model_cfg.local_stage
         solve = local_hypothesis(a.pyramid.points[stage].cpu().numpy(), fa.float().cpu().numpy(),
                                  b.pyramid.points[stage].cpu().numpy(), fb.float().cpu().numpy(),
-                                 LocalConfig(stage=stage))
+                                 LocalConfig())
         return np.eye(4) if solve.transform is None else solve.transform
 
     @torch.no_grad()
