@@ -28,6 +28,22 @@ class Estimate:
     local: list = None        # the local hypothesis' solves (local.LocalSolve), one a stage ([] when it is off)
 
 
+def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig, hypotheses=DEFAULT_HYPOTHESES):
+    """The hypotheses that need no encoder or decoder: the local solves (when 'local' is named) and `initial` (4, 4)
+    or None as the 'prior'. Returns ([(T (4, 4), structure alignment, name)], [local.LocalSolve], local ms)."""
+    named, solves = [], []
+    if initial is not None:
+        T = np.asarray(initial, dtype=np.float64)
+        named.append((T, score(source, target, T), 'prior'))
+    t0 = time.perf_counter()
+    if 'local' in hypotheses and source.local is not None and target.local is not None:
+        for (src_points, src_feats), (tgt_points, tgt_feats) in zip(source.local, target.local):
+            solves.append(local_hypothesis(src_points, src_feats, tgt_points, tgt_feats, local_cfg))
+            if solves[-1].transform is not None:
+                named.append((solves[-1].transform, score(source, target, solves[-1].transform), 'local'))
+    return named, solves, (time.perf_counter() - t0) * 1e3
+
+
 @torch.no_grad()
 def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cfg: LocalConfig,
              hypotheses=DEFAULT_HYPOTHESES) -> Estimate:
@@ -42,26 +58,12 @@ def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cf
     T_dec = out['transform'].double().cpu().numpy()
     t1 = time.perf_counter()
     timings['network'] = (t1 - t0) * 1e3
-    rivals, named = [], []   # (T, structure alignment), (T, alignment, name)
-
-    def compete(T, name):
-        if T is not None:
-            rivals.append((T, score(source, target, T)))
-            named.append((*rivals[-1], name))
-
-    if 'decoder' in hypotheses:
-        compete(T_dec, 'decoder')
-    if initial is not None:
-        compete(np.asarray(initial, dtype=np.float64), 'prior')
-    solves = []
-    if 'local' in hypotheses and source.local is not None and target.local is not None:
-        t2 = time.perf_counter()
-        for (src_points, src_feats), (tgt_points, tgt_feats) in zip(source.local, target.local):
-            solves.append(local_hypothesis(src_points, src_feats, tgt_points, tgt_feats, local_cfg))
-            compete(solves[-1].transform, 'local')
-        timings['local'] = (time.perf_counter() - t2) * 1e3
-    if not named:
-        compete(T_dec, 'decoder')
+    named, solves, local_ms = geometric_hypotheses(source, target, initial, score, local_cfg, hypotheses)
+    if solves:
+        timings['local'] = local_ms
+    if 'decoder' in hypotheses or not named:   # the decoder's pose stands in when nothing else gives one
+        named.insert(0, (T_dec, score(source, target, T_dec), 'decoder'))
+    rivals = [(T, alignment) for T, alignment, _ in named]
     T_net, confidence, hypothesis = max(named, key=lambda n: n[1])   # the first of equals: the order above
     radius = cfg.inlier_radius or model.cfg.m
     T_t = torch.as_tensor(T_net, dtype=out['src_xyz'].dtype, device=out['src_xyz'].device)

@@ -18,7 +18,7 @@ from ptt_ros.model.device import resolve_device
 from ptt_ros.registrar import evidence, refine, search
 from ptt_ros.registrar.calibration import Uncalibrated, calibration_path, load_calibrations
 from ptt_ros.registrar.config import RegistrarConfig
-from ptt_ros.registrar.estimate import estimate
+from ptt_ros.registrar.estimate import estimate, geometric_hypotheses
 from ptt_ros.registrar.fine import fine_correction
 from ptt_ros.registrar.gates import judge
 from ptt_ros.registrar.preprocess import preprocess
@@ -159,6 +159,13 @@ class Registrar:
         """One network pass: estimate.Estimate of the hypothesis that aligns the most structure."""
         return estimate(self.model, source, target, initial, self.score, self.config.scoring, self.config.local,
                         self.config.search.hypotheses)
+
+    def geometric_alignment(self, source: PreparedScan, target: PreparedScan, initial=None):
+        """The most structure that a hypothesis needing no encoder or decoder (the local solves, the prior) aligns;
+        None when there is none. Ranks the starts of a multi-start search before the network runs on the best."""
+        named, _, _ = geometric_hypotheses(source, target, initial, self.score, self.config.local,
+                                           self.config.search.hypotheses)
+        return max((alignment for _, alignment, _ in named), default=None)
 
     def register(self, source, target, initial=None, headings=None) -> RegistrationResult:
         """source, target: (N, 3) or (N, 4) float arrays; initial (4, 4), optional: a prior pose. Returns

@@ -37,18 +37,32 @@ def restart_starts(offsets, initial=None):
 def multi_start(registrar, prepare_moved, target, starts, priors, enough: float):
     """The network from each start (4, 4): prepare_moved(start) is the source moved by it, and priors[k] (4, 4) or
     None the prior that competes with the network on it. The best `search.retry_starts` starts by structure
-    alignment get the extra passes, best first, until one aligns `enough`.
+    alignment get the extra passes, best first, until one aligns `enough`. Without the decoder's pose among the
+    hypotheses the starts are ranked by their local solves and the prior alone, and the encoder and decoder run on
+    the best ones only (a start where none of them gives a pose ranks last).
     Returns (moved source, its estimate, its start, ms of the one-pass stage over all starts)."""
     keep = registrar.config.search.retry_starts
-    candidates, network_ms = [], 0.0   # (scan, estimate, start) of the best few starts
+    geometric = 'decoder' not in registrar.config.search.hypotheses
+    candidates, network_ms = [], 0.0   # (rank, scan, estimate or None, start, prior) of the best few starts
     for start, prior in zip(starts, priors):
+        t0 = time.perf_counter()
         scan = prepare_moved(start)
-        est = registrar.estimate(scan, target, prior)
-        network_ms += sum(v for key, v in est.timings.items() if not key.startswith('target_'))
-        candidates.append((scan, est, start))
-        candidates = sorted(candidates, key=lambda c: -c[1].confidence)[:keep]
+        if geometric:
+            est, rank = None, registrar.geometric_alignment(scan, target, prior)
+            rank = -1.0 if rank is None else rank
+            network_ms += (time.perf_counter() - t0) * 1e3   # the preparation and the local solves
+        else:
+            est = registrar.estimate(scan, target, prior)
+            rank = est.confidence
+            network_ms += sum(v for key, v in est.timings.items() if not key.startswith('target_'))
+        candidates.append((rank, scan, est, start, prior))
+        candidates = sorted(candidates, key=lambda c: -c[0])[:keep]
     best, passes_ms = None, 0.0
-    for scan, est, start in candidates:
+    for _, scan, est, start, prior in candidates:
+        if est is None:
+            t0 = time.perf_counter()
+            est = registrar.estimate(scan, target, prior)
+            network_ms += (time.perf_counter() - t0) * 1e3
         est = more_passes(registrar, scan, target, est, registrar.config.search.passes)
         passes_ms += est.timings.get('passes', 0.0)
         if best is None or est.confidence > best[1].confidence:
