@@ -146,6 +146,25 @@ def test_the_local_hypothesis_registers_a_source_beyond_one_decoder_start(velody
     assert result.timings_ms['local'] > 0
 
 
+def test_a_rejected_pair_is_searched_again_at_several_headings(velodyne_pair):
+    """The source turned 150 degrees: the backbone's features, tied to the heading, give no pose the gates accept
+    from one start; without a prior the Registrar then searches search.rejected_headings headings and finds the
+    reference."""
+    from ptt_ros.geometry import rotation
+    src, tgt, T_ref = velodyne_pair
+    M = np.eye(4)
+    M[:3, :3] = rotation(np.deg2rad(150.0))
+    turned, T_expected = src[:, :3] @ M[:3, :3].T, T_ref @ np.linalg.inv(M)
+    registrar = Registrar.from_pretrained(device='cpu', refine='none')
+    once = registrar.configured(**{'search.rejected_headings': 0}).register(turned, tgt)
+    assert not once.success and 'headings' not in once.timings_ms
+    found = registrar.register(turned, tgt)
+    assert found.success and found.timings_ms['headings'] == registrar.config.search.rejected_headings
+    assert rte_m(found.transform, T_expected) < 0.3 and rre_deg(found.transform, T_expected) < 1.0
+    with_prior = registrar.register(turned, tgt, initial=np.eye(4))   # a prior: odometry, no heading search
+    assert 'headings' not in with_prior.timings_ms
+
+
 def test_restarts_recover_a_source_beyond_one_start(velodyne_pair):
     """Moved 13 m back and turned 15 degrees, the source lies outside what one start of the decoder's pose
     converges from (the pose misses and aligns little); the restarts search again around the prior
