@@ -44,7 +44,7 @@ OBSERVABLE_MIN = 0.02   # travel_information below this: the shift along the roa
 def evaluate(registrar, pairs, headings=0, observable=None):
     """pairs: [(src, tgt, T_gt)] -> summary dict with RR, mean/median errors, and per-hypothesis counts.
     observable: optional (K,) bool; the summary then also holds 'observable', the same figures on those pairs."""
-    est, gt, hyps, fine, restarted, flagged, degenerate = [], [], [], 0, 0, 0, 0
+    est, gt, hyps, fine, restarted, flagged, degenerate, landmarks = [], [], [], 0, 0, 0, 0, 0
     t0 = time.perf_counter()
     for src, tgt, T in pairs:
         res = registrar.register(src, tgt, headings=headings)
@@ -55,6 +55,7 @@ def evaluate(registrar, pairs, headings=0, observable=None):
         restarted += 'restarts' in res.timings_ms
         flagged += not res.success
         degenerate += res.degenerate
+        landmarks += res.landmarks > 0
     rre, rte, ok = pair_errors(np.array(est), np.array(gt))
     out = summarize_pairs(rre, rte, ok)
     out['RRE_deg_all_mean'] = float(rre.mean())
@@ -64,6 +65,7 @@ def evaluate(registrar, pairs, headings=0, observable=None):
     out['restarted'] = restarted   # pairs where the Registrar's restarts ran
     out['flagged'] = flagged       # pairs the Registrar's quality gates rejected
     out['degenerate'] = degenerate   # pairs whose target cannot pin down a horizontal shift (a corridor)
+    out['landmarks'] = landmarks     # low-observability targets whose shift the landmarks settled (not degenerate)
     out['seconds_per_pair'] = (time.perf_counter() - t0) / len(pairs)
     if observable is not None:
         keep = np.asarray(observable, dtype=bool)
@@ -138,7 +140,7 @@ def main():
                              'method comparison')
     parser.add_argument('--variants', default=None,
                         help="with --ablate: the variants to run, comma-separated ('all', 'one pass', "
-                             "'no restarts', 'no fine matcher', '24 headings', ...; default: every one)")
+                             "'no restarts', 'no fine matcher', 'no landmarks', '24 headings', ...; default: every one)")
     args = parser.parse_args()
     sets = set(args.sets.split(','))
     torch.set_num_threads(2)
@@ -221,14 +223,14 @@ def report(rows, net, args, seconds):
           f'global sets at {args.headings} headings; '
           f'{seconds:.0f} s)')
     print(f"{'set':<28} {'pairs':>5} {'RR':>6} {'RRE_deg':>8} {'RTE_m':>7} {'fine':>5} {'restarted':>9} "
-          f"{'flagged':>7} {'degenerate':>10} {'s/pair':>6} {'hypotheses'}")
+          f"{'flagged':>7} {'degenerate':>10} {'landmarks':>9} {'s/pair':>6} {'hypotheses'}")
     for name, r in rows.items():
         if name.startswith('cost'):
             continue
         f = lambda v: f'{v:.3f}' if v is not None else '-'  # noqa: E731
         print(f"{name:<28} {r['pairs']:>5} {f(r['RR']):>6} {f(r['RRE_deg']):>8} {f(r['RTE_m']):>7} "
               f"{r['fine_kept']:>5} {r['restarted']:>9} {r['flagged']:>7} {r['degenerate']:>10} "
-              f"{r['seconds_per_pair']:>6.2f} {r['hypotheses']}")
+              f"{r['landmarks']:>9} {r['seconds_per_pair']:>6.2f} {r['hypotheses']}")
         if 'observable' in r:
             o = r['observable']
             print(f"{'  observable travel only':<28} {o['pairs']:>5} {f(o['RR']):>6} {f(o['RRE_deg']):>8} "

@@ -122,6 +122,19 @@ register_node:
       # the fine matcher's correction is kept unless it aligns this much less (a sharper pose moves points
       # across the radius either way)
       fine_tolerance: 0.03
+    landmarks:
+      # a degenerate target's shift is settled when this many landmark points agree
+      min_points: 6
+      # and this many times as many as on any shift `apart` m away
+      ratio: 2.5
+      # shifts (m) searched along the weak direction, either way
+      span: 30.0
+      # shift step (m)
+      step: 0.25
+      # a rival shift lies this far (m) from the best; less travel tells nothing
+      apart: 1.5
+      # a source landmark agrees within this (m) of a target landmark
+      tolerance: 0.5
     gates:
       # confidence a pose needs to succeed; 0: the threshold chosen with the weights' calibration (without
       # one: 0.25 of structure alignment)

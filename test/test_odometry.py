@@ -85,8 +85,8 @@ def test_a_degenerate_step_keeps_the_constant_velocity_guess_along_its_weak_dire
     odometry = ScanOdometry(registrar, keyframe_distance=0.0, keyframe_angle=0.0)   # scan to scan
     first = [odometry.add(scan, stamp) for scan, stamp in zip(scans[:2], sim.times)]
     assert not any(step.held for step in first) and not first[1].result.degenerate
-    # every target degenerate from here on
-    registrar = odometry.registrar = registrar.configured(min_observability=1.01)
+    # every target degenerate from here on, and no landmarks to settle the shift along the weak direction
+    registrar = odometry.registrar = registrar.configured(min_observability=1.01, landmark_min=10 ** 9)
     step = odometry.add(scans[2], sim.times[2])
     assert step.result.degenerate and step.result.success and step.held
     u = step.result.weak_direction

@@ -7,21 +7,21 @@ from ptt_ros.errors import UserError
 
 def test_a_yaml_round_trip_keeps_every_setting(tmp_path):
     config = RegistrarConfig().with_values({'search.passes': 5, 'refine': 'none', 'voxel_size': 0.4,
-                                            'refine.distances': [2, 0.5], 'search.restart_offsets': [[6, 0, 10]]})
+                                            'landmarks.reaches': [30, 50], 'search.restart_offsets': [[6, 0, 10]]})
     path = tmp_path / 'registrar.yaml'
     config.to_yaml(path)
     again = RegistrarConfig.from_yaml(path)
     assert again == config
     assert again.search.passes == 5 and again.refine.method == 'none' and again.preprocess.voxel_size == 0.4
-    assert again.refine.distances == (2.0, 0.5) and again.search.restart_offsets == ((6.0, 0.0, 10.0),)
+    assert again.landmarks.reaches == (30.0, 50.0) and again.search.restart_offsets == ((6.0, 0.0, 10.0),)
 
 
 def test_from_pretrained_keywords_land_in_the_config():
     registrar = Registrar.from_pretrained(device='cpu', refine='none', passes=3, min_confidence=0.4,
-                                          min_observability=0.05, threads=1, fine_iterations=None)
+                                          landmark_min=7, threads=1, fine_iterations=None)
     config = registrar.config
     assert (config.refine.method, config.search.passes, config.gates.min_confidence) == ('none', 3, 0.4)
-    assert config.gates.min_observability == 0.05 and config.network.threads == config.refine.threads == 1
+    assert config.landmarks.min_points == 7 and config.network.threads == config.refine.threads == 1
     assert registrar.fine_iterations == registrar.model.cfg.fine_iterations   # -1: the weights' own without GICP
     assert registrar.configured(refine='gicp').fine_iterations == 0           # and none with GICP
     assert registrar.configured(passes=1).model is registrar.model

@@ -11,6 +11,7 @@ from ptt_ros.evaluation.confidence import roc_auc, true_overlap
 from ptt_ros.evaluation.pairwise import rre_deg, rte_m
 from ptt_ros.registrar.config import RefineConfig, SearchConfig
 from ptt_ros.registrar.gates import REJECTIONS
+from ptt_ros.registrar.landmarks import landmark_shift, weak_landmarks
 
 pytestmark = pytest.mark.slow   # `pytest -m "not slow"` leaves this module out
 
@@ -207,6 +208,74 @@ def test_a_featureless_corridor_is_flagged_degenerate(style):
     travel = T[:3, 3] / np.linalg.norm(T[:3, 3])
     assert abs(alone.weak_direction @ travel) > 0.9
     assert guided.degenerate and guided.success, guided.reason
+
+
+@pytest.mark.parametrize('sensor, seed', [('hdl64', 3), ('hdl32', 10)])
+def test_landmarks_settle_the_shift_along_a_corridor(registrar, sensor, seed):
+    """A corridor whose poles show how far the vehicle went: the result is accepted, not degenerate, and right (GICP
+    afterwards slid the HDL-32E pair 1.9 m along the walls); the same pair without the landmark search is rejected
+    as degenerate."""
+    from ptt_ros.data.sim.simulator import Simulator
+    sim = Simulator(seed=seed, sensor=sensor, frames=11, styles=('walls',))
+    T = np.linalg.inv(sim.poses[0]) @ sim.poses[10]
+    result = registrar.register(sim.scan(10), sim.scan(0))
+    assert result.observability < registrar.config.gates.min_observability   # a corridor all the same
+    assert result.success and not result.degenerate, result.reason
+    assert result.landmarks >= registrar.config.landmarks.min_points
+    assert rte_m(result.transform, T) < 0.15 and rre_deg(result.transform, T) < 0.5
+    blind = Registrar.from_pretrained(device='cpu', refine='gicp', landmark_min=10 ** 9)
+    without = blind.register(sim.scan(10), sim.scan(0))
+    assert without.degenerate and not without.success and without.landmarks == 0
+
+
+def corridor(poles_x, length=80.0, half_width=6.0):
+    """Points (N, 3) of a straight corridor along x seen from the origin: two walls, the ground 1.7 m below the
+    sensor, and a pole near the left wall at each of `poles_x` (m)."""
+    g = np.arange(-length, length, 0.1)
+    h = np.arange(-1.7, 2.5, 0.1)
+    X, Z = np.meshgrid(g, h)
+    walls = [np.c_[X.ravel(), np.full(X.size, side * half_width), Z.ravel()] for side in (-1, 1)]
+    gx, gy = np.meshgrid(np.arange(-length, length, 0.3), np.arange(-half_width, half_width, 0.3))
+    ground = np.c_[gx.ravel(), gy.ravel(), np.full(gx.size, -1.7)]
+    angle = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    ring = np.c_[0.15 * np.cos(angle), 0.15 * np.sin(angle)]
+    poles = [np.c_[np.tile(ring + [x, half_width - 1.5], (len(h), 1)), np.repeat(h, len(ring))] for x in poles_x]
+    return np.concatenate(walls + [ground] + poles).astype(np.float32)
+
+
+@pytest.mark.parametrize('poles, travel, found', [
+    ([15.0], 8.0, True),                 # one pole: the shift along the corridor is settled
+    ([50.0], 8.0, True),                 # beyond the first of landmarks.reaches: the farther reach finds it
+    ([15.0], 0.8, False),                # under landmarks.apart: patterns that move with the sensor agree there too
+    ([5.0, 15.0, 25.0], 8.0, False),     # poles every 10 m: shifts 10 m apart agree almost as well
+])
+def test_the_landmark_search_along_a_corridor(registrar, poles, travel, found):
+    scene = corridor(poles)
+    target = registrar.prepare(scene)
+    source = registrar.prepare(scene - np.float32([travel, 0.0, 0.0]))   # the sensor `travel` m further along
+    observability, weak = target.observability()
+    assert observability < registrar.config.gates.min_observability and abs(weak[0]) > 0.99
+    T, landmarks = landmark_shift(source, target, np.eye(4), weak, registrar.config.landmarks)
+    if found:
+        assert landmarks >= registrar.config.landmarks.min_points
+        np.testing.assert_allclose(T[:3, 3], [travel, 0.0, 0.0], atol=0.15)
+    else:
+        assert landmarks == 0 and np.array_equal(T, np.eye(4))
+
+
+def test_a_landmark_stands_up():
+    """A surface that ends along the corridor is a landmark only when it stands min_height tall: the end of a flat
+    patch (far ground on a hill, sampled ring by ring, looks like that) is not, a pole is."""
+    gx, gy = np.meshgrid(np.arange(30.0, 38.0, 0.3), np.arange(-4.0, 0.0, 0.3))
+    patch = np.c_[gx.ravel(), gy.ravel(), np.full(gx.size, -0.75)]   # 0.95 m above the ground
+    points = np.concatenate([corridor([15.0], length=40.0), patch]).astype(np.float32)
+    tree = KDTree(points)
+    flat = weak_landmarks(points, tree, np.array([1.0, 0.0, 0.0]), min_height=0.0)
+    marks = weak_landmarks(points, tree, np.array([1.0, 0.0, 0.0]))
+    assert np.isclose(flat[:, 2], -0.75).sum() > 10   # without the height test the patch's ends count
+    assert not np.any(np.isclose(marks[:, 2], -0.75))
+    on_pole = np.linalg.norm(marks[:, :2] - [15.0, 4.5], axis=1) < 0.5
+    assert on_pole.sum() > 20 and np.ptp(marks[on_pole, 2]) > 3.0
 
 
 def test_scans_of_different_places_are_rejected(registrar, velodyne_pair):

@@ -25,7 +25,7 @@ def add_arguments(parser):
     parser.add_argument('--rte-max', type=float, default=2.0, help='success: RTE below this (m, default 2)')
     parser.add_argument('--config', metavar='YAML',
                         help='PTT: a RegistrarConfig file (sections preprocess, network, search, refine, scoring, '
-                             'gates; see RegistrarConfig.to_yaml); the flags below override it')
+                             'landmarks, gates; see RegistrarConfig.to_yaml); the flags below override it')
     parser.add_argument('--weights', help='PTT checkpoint (default: the config\'s, else the shipped one)')
     parser.add_argument('--device', help='PTT device: auto, cpu, cuda (default: the config\'s, auto)')
     parser.add_argument('--ptt-restarts', action='store_true', default=None,

@@ -1,5 +1,5 @@
 """The registration runtime, one stage a module: config, preprocess, scan, estimate, local, scoring, search,
-fine, observability, refine, gates, result, and registrar (the pipeline). Importing this package loads no torch; the
+fine, landmarks, refine, gates, result, and registrar (the pipeline). Importing this package loads no torch; the
 Registrar does (`from ptt_ros.registrar.registrar import Registrar`, or `from ptt_ros import Registrar`)."""
 from ptt_ros.registrar.config import RegistrarConfig
 from ptt_ros.registrar.result import RegistrationResult

@@ -1,6 +1,6 @@
 """RegistrarConfig: every setting of the registration runtime, the only place where its defaults are written.
 
-Sections: preprocess, network, search, local, refine, scoring, gates. Each field carries its help text (and,
+Sections: preprocess, network, search, local, refine, scoring, landmarks, gates. Each field carries its help text (and,
 for the node, its allowed values or minimum) in its metadata: `register_node`'s parameters (`refine.method`, ...),
 `config/register_node.yaml`, `register_node --help` and `ptt eval --config` are all generated from these fields.
 """
@@ -116,6 +116,21 @@ class ScoringConfig:
 
 
 @dataclass(frozen=True)
+class LandmarkConfig:
+    min_points: int = setting(6, "a degenerate target's shift is settled when this many landmark points agree",
+                              minimum=1)
+    ratio: float = setting(2.5, 'and this many times as many as on any shift `apart` m away', minimum=1.0)
+    span: float = setting(30.0, 'shifts (m) searched along the weak direction, either way', minimum=0.0,
+                          exclusive=True)
+    step: float = setting(0.25, 'shift step (m)', minimum=0.0, exclusive=True)
+    apart: float = setting(1.5, 'a rival shift lies this far (m) from the best; less travel tells nothing',
+                           minimum=0.0)
+    tolerance: float = setting(0.5, 'a source landmark agrees within this (m) of a target landmark', minimum=0.0,
+                               exclusive=True)
+    reaches: tuple = setting((40.0, 60.0), 'landmarks within each reach (m) are tried in turn, nearest first')
+
+
+@dataclass(frozen=True)
 class GatesConfig:
     min_confidence: float = setting(0.0, "confidence a pose needs to succeed; 0: the threshold chosen with the "
                                          "weights' calibration (without one: 0.25 of structure alignment)",
@@ -128,7 +143,7 @@ class GatesConfig:
 
 
 SECTIONS = dict(preprocess=PreprocessConfig, network=NetworkConfig, search=SearchConfig, local=LocalConfig,
-                refine=RefineConfig, scoring=ScoringConfig, gates=GatesConfig)
+                refine=RefineConfig, scoring=ScoringConfig, landmarks=LandmarkConfig, gates=GatesConfig)
 
 # Registrar.from_pretrained's keyword names -> (section, field)
 FLAT_NAMES = dict(
@@ -140,7 +155,8 @@ FLAT_NAMES = dict(
     retry_below=('search', 'retry_below'), restart_below=('search', 'restart_below'),
     min_confidence=('gates', 'min_confidence'), min_inlier_ratio=('gates', 'min_inlier_ratio'),
     min_gicp_inlier_ratio=('gates', 'min_gicp_inlier_ratio'), min_observability=('gates', 'min_observability'),
-    inlier_radius=('scoring', 'inlier_radius'), align_radius=('scoring', 'align_radius'))
+    inlier_radius=('scoring', 'inlier_radius'), align_radius=('scoring', 'align_radius'),
+    landmark_min=('landmarks', 'min_points'), landmark_ratio=('landmarks', 'ratio'))
 
 
 @dataclass(frozen=True)
@@ -151,6 +167,7 @@ class RegistrarConfig:
     local: LocalConfig = field(default_factory=LocalConfig)
     refine: RefineConfig = field(default_factory=RefineConfig)
     scoring: ScoringConfig = field(default_factory=ScoringConfig)
+    landmarks: LandmarkConfig = field(default_factory=LandmarkConfig)
     gates: GatesConfig = field(default_factory=GatesConfig)
 
     def __post_init__(self):

@@ -9,7 +9,7 @@ def judge(gates: GatesConfig, confidence: float, threshold: float, inlier_ratio:
           degenerate=False, observability=None, weak=None):
     """(rejection: one of REJECTIONS or '' when accepted, reason: its one-line text). threshold: the calibration's,
     unless gates.min_confidence sets one. degenerate: the target cannot pin down the shift along `weak` (3,) and no
-    prior told it."""
+    prior or landmark told it."""
     if degenerate:
         return 'degenerate', (f'degenerate scene: a shift along ({weak[0]:+.2f}, {weak[1]:+.2f}, 0) is not '
                               f'observable (observability {observability:.3f})')

@@ -1,8 +1,8 @@
 """Registrar: the one entry point every tool uses.
 
-points -> preprocess -> prepared scan (backbone features, cached per scan) -> network estimate (the local hypothesis:
+backbone matches through a robust solver; the decoder's pose and the prior; scored by structure alignment) ->
 backbone matches through a robust solver; decoder, feature and prior hypotheses; scored by structure alignment) ->
-search (extra passes; restarts or headings) -> fine correction -> degeneracy -> GICP refinement ->
+search (extra passes; restarts or headings) -> fine correction -> degeneracy and landmarks -> GICP refinement ->
 gates -> RegistrationResult.
 """
 import time
@@ -11,7 +11,7 @@ import numpy as np
 import torch
 
 from ptt_ros.errors import UserError
-from ptt_ros.geometry import transform_points, within
+from ptt_ros.geometry import shift_along_from, transform_points, within
 from ptt_ros.model import prepare_scan
 from ptt_ros.model.network import first_grid
 from ptt_ros.model.device import resolve_device
@@ -21,6 +21,7 @@ from ptt_ros.registrar.config import RegistrarConfig
 from ptt_ros.registrar.estimate import estimate, geometric_hypotheses
 from ptt_ros.registrar.fine import fine_correction
 from ptt_ros.registrar.gates import judge
+from ptt_ros.registrar.landmarks import landmark_shift
 from ptt_ros.registrar.preprocess import preprocess
 from ptt_ros.registrar.prior_first import try_prior
 from ptt_ros.registrar.result import RegistrationResult, from_start
@@ -276,15 +277,20 @@ class Registrar:
         return result
 
     def _finish(self, source, target, est, prior: bool, refined_initial=None) -> RegistrationResult:
-        """GICP refinement, the gates, the result. prior: the caller gave an initial guess (a degenerate target
-        then only flags the result, instead of rejecting it)."""
+        """Landmarks for a degenerate target (without a prior), GICP refinement, the gates, the result. prior: the
+        caller gave an initial guess (a degenerate target then only flags the result, instead of rejecting it)."""
         timings, t0 = est.timings, time.perf_counter()
         observability, weak = target.observability()
-        degenerate = observability < self.config.gates.min_observability
+        degenerate, landmarks = observability < self.config.gates.min_observability, 0
+        # with a prior (odometry) the caller's constant-velocity guess places a corridor step better than landmarks
+        if degenerate and not prior:
+            shifted, landmarks = landmark_shift(source, target, est.transform, weak, self.config.landmarks)
+            if landmarks:
+                est.transform, est.confidence, degenerate = shifted, self.score(source, target, shifted), False
         timings['observability'] = (time.perf_counter() - t0) * 1e3
         T, alignment, inliers, gicp_ratio, reused = est.transform, est.confidence, est.inliers, None, False
         if self.config.refine.method == 'gicp':
-            T, gicp_ratio, reused = self._refine(source, target, est, refined_initial)
+            T, gicp_ratio, reused = self._refine(source, target, est, refined_initial, weak if landmarks else None)
             inliers = int(round(gicp_ratio * len(source.points)))
             alignment = self.score(source, target, T)      # the final pose is what the gates judge
         out = est.out
@@ -311,10 +317,11 @@ class Registrar:
             network_transform=est.transform, hypothesis=est.hypothesis, refined=gicp_ratio is not None,
             reused_refinement=reused, fine=est.fine, reason=reason, rejection=rejection, timings_ms=timings,
             observability=observability,
-            weak_direction=weak, degenerate=degenerate)
+            weak_direction=weak, degenerate=degenerate, landmarks=landmarks)
 
-    def _refine(self, source, target, est, refined_initial):
-        """GICP of the chosen pose: (T (4, 4), inlier ratio, whether refined_initial was reused)."""
+    def _refine(self, source, target, est, refined_initial, held_direction):
+        """GICP of the chosen pose: (T (4, 4), inlier ratio, whether refined_initial was reused). held_direction
+        (3,) or None: the landmarks settled the shift along it, which GICP on walls cannot hold, so it is kept."""
         t0, cfg = time.perf_counter(), self.config.refine
         reuse = refined_initial is not None and (
             est.hypothesis == 'prior' or within(est.transform, refined_initial[0], cfg.reuse_m, cfg.reuse_deg))
@@ -323,6 +330,8 @@ class Registrar:
             return T, ratio, True
         T, ratio = self.refine_gicp(source, target, est.transform)
         est.timings['gicp'] = (time.perf_counter() - t0) * 1e3
+        if held_direction is not None:
+            T = shift_along_from(T, est.transform, held_direction)
         return T, ratio, False
 
 

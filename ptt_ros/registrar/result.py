@@ -49,10 +49,12 @@ class RegistrationResult:
     timings_ms: dict = field(default_factory=dict)
     alignment: float = 0.0
     evidence: dict = field(default_factory=dict)   # {evidence.FEATURES name: value}
-    observability: float = None       # the target's horizontal_observability (registrar/observability.py)
+    observability: float = None       # the target's horizontal_observability (registrar/landmarks.py)
     weak_direction: np.ndarray = None  # (3,) its direction, target frame: a shift along it moves surfaces least
     degenerate: bool = False          # observability under gates.min_observability: the shift along
     #                                   weak_direction is a guess (without a prior the result is rejected)
+    landmarks: int = 0                # landmark points that settled a low-observability target's shift (then not
+    #                                   degenerate)
 
 
 def from_start(result: RegistrationResult, start: np.ndarray) -> RegistrationResult:

@@ -4,13 +4,13 @@ use and cached, because in odometry each scan is the source once and the target 
 A scan can defer its network input (pyramid, tree, backbone features) until a stage asks for it
 (`PreparedScan.deferred`): in odometry GICP from the prior settles most scans without the network (prior first), and
 the backbone is most of a scan's preparation."""
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 from pykdtree.kdtree import KDTree
 
-from ptt_ros.registrar.observability import horizontal_observability
+from ptt_ros.registrar.landmarks import horizontal_observability, weak_landmarks
 from ptt_ros.registrar.refine import gicp_cloud
 from ptt_ros.registrar.scoring import structure_points
 
@@ -29,6 +29,8 @@ class PreparedScan:
     _structure: tuple = None      # (above-ground first-stage points, their KDTree)
     _first_stage: object = None   # model.FirstStage
     _observability: tuple = None  # horizontal_observability of the structure
+    _dense_structure: tuple = None  # (above-ground preprocessed points, their KDTree)
+    _landmarks: dict = field(default_factory=dict)   # reach -> (landmarks along the weak direction, KDTree)
     _first_tree: object = None    # KDTree of the first-stage points
 
     @classmethod
@@ -107,6 +109,20 @@ class PreparedScan:
             pts, tree = self.structure()
             self._observability = horizontal_observability(pts, tree)   # no structure: observability 0
         return self._observability
+
+    def dense_structure(self):
+        """(above-ground preprocessed points (N, 3), their KDTree or None): the structure at the finest grid."""
+        if self._dense_structure is None:
+            pts = structure_points(self.points)
+            self._dense_structure = (pts, KDTree(pts) if len(pts) else None)
+        return self._dense_structure
+
+    def landmarks(self, reach: float):
+        """(weak_landmarks (L, 3) within `reach` m along this scan's weak direction, their KDTree or None)."""
+        if reach not in self._landmarks:
+            found = weak_landmarks(*self.dense_structure(), self.observability()[1], max_range=reach)
+            self._landmarks[reach] = (found, KDTree(found) if len(found) else None)
+        return self._landmarks[reach]
 
     def gicp_cloud(self, resolution, threads):
         """(small_gicp.PointCloud, KdTree) of the points on GICP's grid."""
