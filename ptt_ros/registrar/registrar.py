@@ -1,7 +1,7 @@
 """Registrar: the one entry point every tool uses.
 
+points -> preprocess -> prepared scan (backbone features, cached per scan) -> network estimate (the local hypothesis:
 backbone matches through a robust solver; the decoder's pose and the prior; scored by structure alignment) ->
-backbone matches through a robust solver; decoder, feature and prior hypotheses; scored by structure alignment) ->
 search (extra passes; restarts or headings) -> fine correction -> degeneracy and landmarks -> GICP refinement ->
 gates -> RegistrationResult.
 """
