@@ -272,6 +272,9 @@ def main():
                         help='simulated test split: pairs a HDL-64E test drive (0: none), reported beside the real '
                              'sets and left out of the pooled figures')
     parser.add_argument('--fit', metavar='FILE', help='fit the calibration on the training part, write it here')
+    parser.add_argument('--fit-also', nargs='*', default=[], metavar='WORK',
+                        help="other --work folders whose training rows join the fit (an earlier runtime's rows: "
+                             "its wrong poses are hard negatives the current one rarely makes)")
     parser.add_argument('--json', default=None, help='write the report here')
     parser.add_argument('--png', default='bench/results/confidence_reliability.png')
     args = parser.parse_args()
@@ -281,7 +284,8 @@ def main():
     for part in filter(None, args.parts.split(',')):    # --parts '': report on what was collected
         collect(args, part, shared)
     if args.fit:
-        calibrations = fit_calibrations(read_rows(args.work, 'train'), args.fit)
+        rows = read_rows(args.work, 'train') + [r for work in args.fit_also for r in read_rows(work, 'train')]
+        calibrations = fit_calibrations(rows, args.fit)
     else:
         from ptt_ros.registrar.calibration import load_calibrations
         calibrations = load_calibrations(calibration_path(args.weights or default_weights_path()))
