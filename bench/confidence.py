@@ -6,9 +6,10 @@ Three steps, each reading what the one before wrote under --work (runs/confidenc
   its defaults: their evidence, errors against the `ptt label` reference and the overlap scores' AUC; FPFH +
   RANSAC + ICP and KISS-Matcher on the same validation pairs. Sets per sequence and part: the distance bands 0-5,
   5-10 and >= 10 m, the global set (pairs under 10 m, the source moved by yaw +-180 deg, tilt <= 5 deg, shift <= 10
-  m; 24 headings) and negatives: scans of two different recordings, which share nothing (FPFH left out there,
-  for its cost); beside them the simulated test split (pairs 10 frames apart, not pooled). Resumes set by set and
-  method by method.
+  m; --headings headings), the same pairs at one heading without a heading search ('_turned': the hard negatives,
+  wrong local solves at headings they cannot match; our methods only, never pooled) and negatives: scans of two
+  different recordings, which share nothing (FPFH left out there, for its cost); beside them the simulated test
+  split (pairs 10 frames apart, not pooled). Resumes set by set and method by method.
 - fit (--fit FILE): the calibration of each method on the *training* parts (scans the shipped weights never saw,
   and which the figures below do not use), threshold chosen there: wrong poses accepted on at most 1 % of pairs;
   and 'prior' (registrar/prior_first.py: GICP from an odometry prior, judged by what GICP alone tells, on the
@@ -44,6 +45,9 @@ from ptt_ros.weights import default_weights_path
 from real_sets import labelled, real_sets
 
 SIM_SET = 'sim_test_hdl64_10frames'    # HDL-64E test drives of config/splits.yaml, pairs 10 frames apart
+# the global sets' pairs at one heading, no heading search: the local solves' wrong poses at a heading they cannot
+# match, the hard negatives a gate must reject (fitted on in the training part, reported apart, never pooled)
+TURNED = '_turned'
 METHODS = {'ptt': 'none', 'ptt+gicp': 'gicp'}   # our methods -> the refinement their calibration belongs to
 PRIOR_FEATURES = ('structure', 'overlap_share', 'gicp_ratio')   # what GICP from a prior alone tells
 # each calibration in the file: (the method whose training rows fit it, its features, the share of pairs it may
@@ -130,16 +134,21 @@ def collect(args, part, shared):
                                                        else args.negatives // 2, seed=11))]
     found = list(real_sets(shared, args.labels, args.per_band, part=part))
     sets += [s for s in found if not s[0].endswith('_global')] + [s for s in found if s[0].endswith('_global')]
+    sets += [(name[:-len('_global')] + TURNED, pairs) for name, pairs in found if name.endswith('_global')]
+    one_start = {'search.retry_headings': 0}
+    turned_net, turned_gicp = net.configured(**one_start), gicp.configured(**one_start)
     if part == 'val' and args.sim_per_drive:   # the simulated test split, beside the real sets, never pooled
         from registration_targets import sim_test_pairs
         sets.append((SIM_SET, sim_test_pairs(args.sim_per_drive)))
     for name, pairs in sets:
-        glob = name.endswith('_global')
+        glob, turned = name.endswith('_global'), name.endswith(TURNED)
         # FPFH takes 2-7 s a pair: on the negatives KISS-Matcher stands for the classical methods
         others = {m: run for m, run in baselines.items() if m != 'fpfh' or not name.endswith('_negatives')}
-        methods = {'ptt': lambda s, t, T, r=global_net if glob else net: ptt_row(r, s, t, T, args.headings * glob),
-                   'ptt+gicp': lambda s, t, T, r=global_gicp if glob else gicp: ptt_row(r, s, t, T,
-                                                                                        args.headings * glob)}
+        others = {} if turned else others
+        net_of = turned_net if turned else global_net if glob else net
+        gicp_of = turned_gicp if turned else global_gicp if glob else gicp
+        methods = {'ptt': lambda s, t, T, r=net_of: ptt_row(r, s, t, T, args.headings * glob),
+                   'ptt+gicp': lambda s, t, T, r=gicp_of: ptt_row(r, s, t, T, args.headings * glob)}
         todo = {m: run for m, run in {**methods, **others}.items() if done[(name, m)] < len(pairs)}
         if todo:
             collect_set(name, pairs, todo, out)
@@ -152,7 +161,7 @@ def read_rows(work, part):
     return list({(r['set'], r['method'], r['pair']): r for r in rows}.values())
 
 
-def fit_calibrations(rows, out):
+def fit_calibrations(rows, out, works=()):
     calibrations = {}
     for name, (method, features, max_wrong_share, floor) in CALIBRATIONS.items():
         mine = [r for r in rows if r['method'] == method]
@@ -164,7 +173,8 @@ def fit_calibrations(rows, out):
         calibrations[name] = cal
         print(f'calibration {name}: {len(mine)} pairs, {int(right.sum())} right, threshold {cal.threshold:.3f}')
     save_calibrations(out, calibrations, note='fitted by bench/confidence.py on the training parts of '
-                                              'config/splits.yaml real: (scans the shipped weights never saw)')
+                                              'config/splits.yaml real: (scans the shipped weights never saw); '
+                                              f'rows of {", ".join(works)}')
     return calibrations
 
 
@@ -202,7 +212,7 @@ def report(rows, calibrations):
         for method in dict.fromkeys(r['method'] for r in rows if r['set'] == name):
             mine = [r for r in rows if r['set'] == name and r['method'] == method]
             sets[name][method] = summary(mine, calibrations.get(METHODS.get(method)) if method in METHODS else None)
-    real = [r for r in rows if r['set'] != SIM_SET]
+    real = [r for r in rows if r['set'] != SIM_SET and not r['set'].endswith(TURNED)]
     for method, refine in METHODS.items():
         mine = [r for r in real if r['method'] == method]
         cal = calibrations[refine]
@@ -285,7 +295,7 @@ def main():
         collect(args, part, shared)
     if args.fit:
         rows = read_rows(args.work, 'train') + [r for work in args.fit_also for r in read_rows(work, 'train')]
-        calibrations = fit_calibrations(rows, args.fit)
+        calibrations = fit_calibrations(rows, args.fit, [args.work, *args.fit_also])
     else:
         from ptt_ros.registrar.calibration import load_calibrations
         calibrations = load_calibrations(calibration_path(args.weights or default_weights_path()))

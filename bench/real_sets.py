@@ -162,7 +162,7 @@ def ablation_rows(net, global_net, shared, labels_dir, per_band, headings, only=
     variants = {'all': net, 'decoder pose only': net.configured(**{'search.hypotheses': ('decoder',)}),
                 'with the decoder pose': net.configured(**{'search.hypotheses': ('local', 'decoder')}),
                 'no fine matcher': net.configured(fine_iterations=0),
-                'no heading search when rejected': net.configured(**{'search.rejected_headings': 0}),
+                'no heading search when unsure': net.configured(**{'search.retry_headings': 0}),
                 'no landmarks': net.configured(landmark_min=10 ** 9)}
     variants.update({f'stage {s} only': net.configured(**{'local.stages': (s,)}) for s in net.config.local.stages}
                     if len(net.config.local.stages) > 1 else {})

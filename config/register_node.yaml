@@ -75,9 +75,12 @@ register_node:
       # global registration: the network also runs on the source turned in 360/headings degree steps, and the
       # pose that aligns the most structure wins (0 or 1: one start)
       headings: 0
-      # without a prior: a one-start result the gates reject is searched again at this many source headings,
-      # and the better one kept (the local features are tied to the heading; 0 or 1: never)
-      rejected_headings: 4
+      # without a prior: a one-start result the gates reject, or less confident than retry_confidence, is
+      # searched again at this many source headings and the more confident result kept (the local features are
+      # tied to the heading; 0 or 1: never)
+      retry_headings: 4
+      # the confidence under which a one-start result without a prior is searched again
+      retry_confidence: 0.9
       # when the pose aligns under restart_below of the structure, start the network again from each of
       # restart_offsets around the prior (seconds a scan on 2 cores)
       restarts: false

@@ -148,19 +148,21 @@ def test_the_local_hypothesis_registers_a_source_beyond_one_decoder_start(velody
 
 
 def test_a_rejected_pair_is_searched_again_at_several_headings(velodyne_pair):
-    """The source turned 150 degrees: the backbone's features, tied to the heading, give no pose the gates accept
-    from one start; without a prior the Registrar then searches search.rejected_headings headings and finds the
-    reference."""
+    """The source turned 150 degrees: the backbone's features, tied to the heading, give a wrong pose from one
+    start, with a confidence under search.retry_confidence; without a prior the Registrar then searches
+    search.retry_headings headings and finds the reference, confidently."""
     from ptt_ros.geometry import rotation
     src, tgt, T_ref = velodyne_pair
     M = np.eye(4)
     M[:3, :3] = rotation(np.deg2rad(150.0))
     turned, T_expected = src[:, :3] @ M[:3, :3].T, T_ref @ np.linalg.inv(M)
     registrar = Registrar.from_pretrained(device='cpu', refine='none')
-    once = registrar.configured(**{'search.rejected_headings': 0}).register(turned, tgt)
-    assert not once.success and 'headings' not in once.timings_ms
+    once = registrar.configured(**{'search.retry_headings': 0}).register(turned, tgt)
+    assert rte_m(once.transform, T_expected) > 2.0 and 'headings' not in once.timings_ms
+    assert once.confidence < registrar.config.search.retry_confidence
     found = registrar.register(turned, tgt)
-    assert found.success and found.timings_ms['headings'] == registrar.config.search.rejected_headings
+    assert found.success and found.timings_ms['headings'] == registrar.config.search.retry_headings
+    assert found.confidence >= registrar.config.search.retry_confidence
     assert rte_m(found.transform, T_expected) < 0.3 and rre_deg(found.transform, T_expected) < 1.0
     with_prior = registrar.register(turned, tgt, initial=np.eye(4))   # a prior: odometry, no heading search
     assert 'headings' not in with_prior.timings_ms

@@ -60,10 +60,13 @@ class SearchConfig:
     headings: int = setting(0, 'global registration: the network also runs on the source turned in 360/headings '
                                'degree steps, and the pose that aligns the most structure wins (0 or 1: one start)',
                             minimum=0)
-    rejected_headings: int = setting(GLOBAL_HEADINGS, 'without a prior: a one-start result the gates reject is '
-                                                      'searched again at this many source headings, and the '
-                                                      'better one kept (the local features are tied to the '
-                                                      'heading; 0 or 1: never)', minimum=0)
+    retry_headings: int = setting(GLOBAL_HEADINGS, 'without a prior: a one-start result the gates reject, or less '
+                                                   'confident than retry_confidence, is searched again at this '
+                                                   'many source headings and the more confident result kept (the '
+                                                   'local features are tied to the heading; 0 or 1: never)',
+                                  minimum=0)
+    retry_confidence: float = setting(0.9, 'the confidence under which a one-start result without a prior is '
+                                           'searched again', minimum=0.0)
     restarts: bool = setting(False, 'when the pose aligns under restart_below of the structure, start the network '
                                     'again from each of restart_offsets around the prior (seconds a scan on 2 cores)')
     restart_below: float = setting(0.85, 'restarts run below this share of structure aligned', minimum=0.0)

@@ -171,8 +171,8 @@ class Registrar:
     def register(self, source, target, initial=None, headings=None) -> RegistrationResult:
         """source, target: (N, 3) or (N, 4) float arrays; initial (4, 4), optional: a prior pose. Returns
         T_target_source and its diagnostics. headings: global registration at any relative heading (None: the
-        config's search.headings; 0 or 1: one start, searched again at search.rejected_headings headings when
-        there is no prior and the gates reject it)."""
+        config's search.headings; 0 or 1: one start, searched again at search.retry_headings headings when
+        there is no prior and the gates reject it or it is less confident than search.retry_confidence)."""
         t0 = time.perf_counter()
         headings = self.config.search.headings if headings is None else int(headings)
         search_cfg = self.config.search
@@ -180,10 +180,10 @@ class Registrar:
             source_scan = self.prepare(source)
             target_scan = self.prepare(target)
             result = self.register_prepared(source_scan, target_scan, initial)
-            if not result.success and initial is None and search_cfg.rejected_headings > 1 and \
-                    not search_cfg.restarts:
+            unsure = not result.success or result.confidence < search_cfg.retry_confidence
+            if unsure and initial is None and search_cfg.retry_headings > 1 and not search_cfg.restarts:
                 turned = self._register_headings(np.asarray(source), target_scan, None,
-                                                 search_cfg.rejected_headings)
+                                                 search_cfg.retry_headings)
                 if (turned.success, turned.confidence) > (result.success, result.confidence):
                     result = turned
         else:
