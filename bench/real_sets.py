@@ -129,10 +129,11 @@ def real_sets(shared, labels_dir, per_band, seed=7, part='val'):
 
 
 def real_rows(net, gicp_net, global_net, shared, labels_dir, per_band, headings):
-    """{set name: {method: summary}} of real_sets(): the network alone, without its local hypothesis
-    ('ptt-decoder': the paper's decoder pose) and with GICP next to GICP from identity, FPFH + RANSAC + ICP and KISS-Matcher; the global sets
-    without GICP (the network at `headings` headings)."""
-    local = [PttMethod('ptt', net), PttMethod('ptt-decoder', net.configured(**{'search.hypotheses': ('decoder',)})),
+    """{set name: {method: summary}} of real_sets(): the network alone, the paper's decoder pose instead of the
+    local hypothesis ('ptt-decoder') and with GICP, next to GICP from identity, FPFH + RANSAC + ICP and
+    KISS-Matcher; the global sets without GICP (the network at `headings` headings)."""
+    decoder = net.configured(**{'search.hypotheses': ('decoder',)})
+    local = [PttMethod('ptt', net), PttMethod('ptt-decoder', decoder),
              PttMethod('ptt+gicp', gicp_net), GicpFromIdentity(), Classical(FpfhRansac()), Classical(KissMatcher())]
     global_methods = [PttMethod('ptt', global_net, headings), Classical(FpfhRansac()), Classical(KissMatcher())]
     rows = {}

@@ -110,11 +110,17 @@ def parse_initial(values) -> np.ndarray:
 
 
 def build_registrar(args):
-    """The Registrar of --config with --weights, --device and --refine on top."""
+    """The Registrar of --config with --weights, --device and --refine on top. Prior first is off unless --config
+    turns it on: its calibration judges odometry priors, and with a guess onto a map tile it accepted GICP's pose
+    3.4 m off (the network's hypotheses and the 'gicp' calibration reject it)."""
+    import yaml
     from ptt_ros.registrar.config import RegistrarConfig
     from ptt_ros.registrar.registrar import Registrar
     config = RegistrarConfig.from_yaml(args.config) if args.config else None
     options = dict(weights=args.weights, device=args.device, refine=args.refine)
+    named = args.config and 'prior_first' in ((yaml.safe_load(Path(args.config).read_text()) or {}).get('search') or {})
+    if not named:
+        options['search.prior_first'] = False
     return Registrar.from_config(config, **{k: v for k, v in options.items() if v is not None})
 
 
