@@ -108,6 +108,9 @@ def test_the_registrar_runs_the_fine_matcher_only_without_gicp(kitti_pair):
     assert Registrar(model, refine='gicp').fine_iterations == 0
     registrar = Registrar(model, refine='none')
     assert registrar.fine_iterations == model.cfg.fine_iterations
+    assert registrar.local_stages == (2,)   # local.stages (2, 3): this network has no stage 3
+    with pytest.raises(UserError, match='local.stages'):
+        Registrar(model, **{'local.stages': (5,)})
     for headings in (0, 2):   # one pass, and the heading search
         result = registrar.register(src, tgt, headings=headings)
         assert 'fine' in result.timings_ms

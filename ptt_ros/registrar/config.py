@@ -86,8 +86,8 @@ class LocalConfig:
     """The local hypothesis: mutual matches of backbone stage features, pruned by max clique and solved by GNC
     (KISS-Matcher), one hypothesis a stage."""
     stages: tuple = setting((2, 3), 'backbone stages whose features are matched, each a hypothesis (grid: first '
-                                    'voxel * 2^stage); on the real validation parts 2 and 3 together registered '
-                                    'pairs that each alone missed')
+                                    'voxel * 2^stage; those the weights lack are left out); on the real validation '
+                                    'parts 2 and 3 together registered pairs that each alone missed')
     noise_bound: float = setting(1.2, 'max-clique and solver noise bound (m): matches agree within it',
                                  minimum=0.0, exclusive=True)
     min_matches: int = setting(10, 'fewer mutual matches drop the hypothesis', minimum=3)

@@ -62,7 +62,7 @@ class PreparedScan:
     @property
     def local(self):
         """((points (N_s, 3), features (N_s, C)) numpy float32 of each backbone stage the local hypothesis
-        matches, in local.stages' order), or None when the Registrar did not keep them (built now when
+        matches, in Registrar.local_stages' order), or None when the Registrar did not keep them (built now when
         deferred)."""
         self._build()
         return self._local
