@@ -1,0 +1,76 @@
+"""How the local hypothesis depends on the relative heading: its RR on real validation pairs with the source turned
+by each yaw, one start, no fine matcher, no heading search, for one or more weights files.
+
+    .venv/bin/python bench/local_yaw.py [--weights weights/ptt_cpu.pt runs/ptt_local_sim/best.pt] \
+        [--yaws 0 45 90 135 180] [--per-band 5] [--json bench/results/local_yaw.json]
+
+Pairs: the d0-5, d5-10 and d10+ bands of bench/real_sets.py (the validation parts of the real recordings). The
+source is turned about the sensor's up axis; the pose is right when RRE < 5 deg and RTE < 2 m. Each weights file's
+local hypothesis is the Registrar's (local.stages, the solver), so a file with its own calibration changes nothing
+here: only the features and the solve count.
+"""
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import ptt_ros  # noqa: F401  (first: it sets OMP_WAIT_POLICY=PASSIVE, which only works before torch loads)
+import numpy as np
+import torch
+
+from ptt_ros import Registrar
+from ptt_ros.evaluation.pairwise import pair_errors
+from ptt_ros.geometry import rotation
+from ptt_ros.paths import shared_data_dir
+from ptt_ros.registrar.estimate import geometric_hypotheses
+from real_sets import real_sets
+
+
+def turned(points, yaw_deg):
+    """points (N, >=3) turned by yaw_deg about z, and the (4, 4) turn."""
+    M = np.eye(4)
+    M[:3, :3] = rotation(np.deg2rad(yaw_deg))
+    return points[:, :3] @ M[:3, :3].T, M
+
+
+def local_pose(registrar, source, target):
+    """The best local solve by structure alignment, (4, 4) or identity when every solve drops."""
+    named, _, _ = geometric_hypotheses(registrar.prepare(source), registrar.prepare(target), None,
+                                       registrar.score, registrar.config.local, ('local',))
+    return max(named, key=lambda n: n[1])[0] if named else np.eye(4)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--weights', nargs='+', default=[''], help="weights files ('': the shipped one)")
+    parser.add_argument('--yaws', nargs='+', type=float, default=[0, 45, 90, 135, 180])
+    parser.add_argument('--per-band', type=int, default=5)
+    parser.add_argument('--labels', default='runs/labels')
+    parser.add_argument('--json', default=None)
+    args = parser.parse_args()
+    torch.set_num_threads(2)
+    pairs = [p for name, ps in real_sets(shared_data_dir(), args.labels, args.per_band)
+             if not name.endswith('_global') for p in ps]
+    rows = {}
+    for weights in args.weights:
+        registrar = Registrar.from_pretrained(weights or None, device='cpu', refine='none')
+        name = weights or 'shipped'
+        rows[name] = {}
+        t0 = time.perf_counter()
+        for yaw in args.yaws:
+            est, gt = [], []
+            for src, tgt, T in pairs:
+                moved, M = turned(src, yaw)
+                est.append(local_pose(registrar, moved, tgt))
+                gt.append(T @ np.linalg.inv(M))
+            ok = pair_errors(np.array(est), np.array(gt))[2]
+            rows[name][f'{yaw:g}'] = float(ok.mean())
+        print(f"{name:<40} pairs {len(pairs)}  " + '  '.join(f'{y} deg {100 * r:5.1f} %' for y, r in rows[name].items())
+              + f'  ({time.perf_counter() - t0:.0f} s)', flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(dict(pairs=len(pairs), rows=rows), indent=1) + '\n')
+
+
+if __name__ == '__main__':
+    sys.exit(main())
