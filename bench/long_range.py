@@ -100,6 +100,8 @@ def main():
     parser.add_argument('--per-recording', type=int, default=8, help='pairs drawn from each recording')
     parser.add_argument('--headings', type=int, default=12, help="the global mode's headings (ScanOdometry's)")
     parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--weights', default=None, help='weights file (default: the shipped one; without a '
+                                                        'calibration beside it the accepted columns mean little)')
     parser.add_argument('--json', default='', help='write the rows and the summary here')
     args = parser.parse_args()
     labels = Path(args.labels)
@@ -107,7 +109,7 @@ def main():
     if missing:
         sys.exit(f'no `ptt label` folder for {", ".join(missing)} under {labels}: run `ptt label '
                  f'{shared_data_dir() / "real" / missing[0]} --out {labels / missing[0]}` first')
-    registrar = Registrar.from_pretrained(refine='gicp')
+    registrar = Registrar.from_pretrained(args.weights, refine='gicp')
     classical = (FpfhRansac(), KissMatcher())
     rng = np.random.default_rng(args.seed)
     rows, dropped = [], {}
