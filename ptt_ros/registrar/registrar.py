@@ -185,7 +185,7 @@ class Registrar:
             unsure = not result.success or result.confidence < search_cfg.retry_confidence
             if unsure and initial is None and search_cfg.retry_headings > 1 and not search_cfg.restarts:
                 turned = self._register_headings(np.asarray(source), target_scan, None,
-                                                 search_cfg.retry_headings)
+                                                 search_cfg.retry_headings, unturned=source_scan)
                 if (turned.success, turned.confidence) > (result.success, result.confidence):
                     result = turned
         else:
@@ -263,15 +263,20 @@ class Registrar:
         return result
 
     @torch.no_grad()
-    def _register_headings(self, points, target_scan, initial, headings):
-        """points (N, >=3) turned to each heading, then prepared; target_scan: a PreparedScan."""
+    def _register_headings(self, points, target_scan, initial, headings, unturned=None):
+        """points (N, >=3) turned to each heading, then prepared; target_scan: a PreparedScan. unturned, optional:
+        `points` already prepared as they are, which the first heading (no turn) uses instead of preparing again."""
         if self.config.search.restarts:
             raise UserError('headings > 1 and search.restarts cannot combine: the heading search already starts '
                             'from every heading; use a Registrar without restarts')
         turns = search.heading_starts(headings)
         # the raw cloud turned, then preprocessed: turning the already gridded cloud costs accuracy
+        def prepare_turned(M):
+            if unturned is not None and np.array_equal(M, np.eye(4)):
+                return unturned
+            return self.prepare(transform_points(points[:, :3], M))
         scan, est, turn, network_ms = search.multi_start(
-            self, lambda M: self.prepare(transform_points(points[:, :3], M)), target_scan, turns,
+            self, prepare_turned, target_scan, turns,
             [None if initial is None else initial @ turn.T for turn in turns], self.config.search.retry_below)
         result = from_start(self._finish(scan, target_scan, self._fine(scan, target_scan, est),
                                          initial is not None), turn)
