@@ -12,7 +12,7 @@ model:
   lambda_match: 0.5
   lambda_local: 5.0
   lambda_corr: 0.1   # the decoder's L1 on sources turned by any yaw is large and says little to the backbone
-  local_stage: 2
+  local_stages: [2]
   fine: true          # the fine matcher's tensors come with init_weights and stay as they are (not trained here)
 init_weights: weights/ptt_cpu.pt
 data:

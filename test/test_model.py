@@ -293,13 +293,15 @@ def test_matching_decoder_moves_with_the_other_cloud():
 def test_decoder_choice_and_the_legacy_field():
     assert PTTConfig.from_dict({'residual_coords': True}).decoder == 'offsets'
     assert PTTConfig.from_dict({'residual_coords': False}).decoder == 'coords'
+    assert PTTConfig.from_dict({'local_stage': 3}).local_stages == (3,)
+    assert PTTConfig.from_dict(PTTConfig(local_stages=(2, 3)).to_dict()).local_stages == (2, 3)
     with pytest.raises(ValueError, match='unknown decoder'):
         PointTreeTransformer(PTTConfig(decoder='mlp'))
 
 
 def test_local_loss_trains_the_backbone_stage_the_registrar_matches():
-    """With lambda_local the total holds the InfoNCE on backbone stage local_stage's features, whose gradient
-    reaches that stage and none after it; without it there is no such term."""
+    """With lambda_local the total holds the InfoNCE on the features of backbone stages local_stages, whose
+    gradient reaches those stages and none after them; without it there is no such term."""
     torch.manual_seed(0)
     cfg = PTTConfig.cpu()
     cfg.lambda_local = 2.0
@@ -307,18 +309,25 @@ def test_local_loss_trains_the_backbone_stage_the_registrar_matches():
     src, tgt, T = scan_pair(6000, seed=4)
     a, b = model.prepare(src), model.prepare(tgt)
     out = model(a, b)
-    assert out['src_local'].shape == (len(a.pyramid.points[2]), cfg.backbone.widths[2])
+    assert [f.shape for f in out['src_local']] == [(len(a.pyramid.points[2]), cfg.backbone.widths[2])]
     losses = model.loss(out, a, b, T)
     rest = losses['overlap'] + losses['corr'] + cfg.lambda_feat * losses['feat']
     assert torch.isclose(losses['loss'].detach(), rest + 2.0 * losses['local'], rtol=1e-5)
     from ptt_ros.model.losses import local_match_loss
     model.zero_grad()
-    local_match_loss(out['src_local'], out['tgt_local'], a.pyramid.points[2], b.pyramid.points[2], T.float(),
+    local_match_loss(out['src_local'][0], out['tgt_local'][0], a.pyramid.points[2], b.pyramid.points[2], T.float(),
                      2.4, 0.1).backward()
     assert model.backbone.stages[2][0].conv.weight.grad.abs().sum() > 0
     assert model.backbone.stages[3][0].conv.weight.grad is None
     plain = PointTreeTransformer(PTTConfig.cpu()).train()
     assert 'local' not in plain.loss(plain(a, b), a, b, T)
+    cfg.local_stages = (2, 3)
+    both = PointTreeTransformer(cfg).train()
+    out = both(a, b)
+    assert [len(f) for f in out['src_local']] == [len(a.pyramid.points[2]), len(a.pyramid.points[3])]
+    parts = [local_match_loss(out['src_local'][k], out['tgt_local'][k], a.pyramid.points[s], b.pyramid.points[s],
+                              T.float(), 0.6 * 2 ** s, 0.1) for k, s in enumerate((2, 3))]
+    assert torch.isclose(both.loss(out, a, b, T)['local'], sum(parts).detach(), rtol=1e-4)
 
 
 def test_local_loss_rewards_features_that_tell_true_partners_apart():

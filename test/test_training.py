@@ -57,7 +57,7 @@ def test_validation_reports_the_local_hypothesis_beside_the_network(tmp_path):
     """With lambda_local the validation also scores the local hypothesis; the network's own figures stay those of
     the same weights without it."""
     plain = Trainer(load_train_config(write_config(tmp_path, 'plain'))).validate()
-    model = dict(TINY_MODEL, lambda_local=1.0, local_stage=2)
+    model = dict(TINY_MODEL, lambda_local=1.0, local_stages=[2])
     metrics = Trainer(load_train_config(write_config(tmp_path, 'local', model=model))).validate()
     assert 0.0 <= metrics['val_local_odom_RR'] <= 1.0
     assert (metrics['val_local_global_RR'] is None) == (metrics['global_RR'] is None)   # this folder: one pair

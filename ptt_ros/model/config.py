@@ -50,9 +50,9 @@ class PTTConfig:
     lambda_corr: float = 1.0
     lambda_feat: float = 0.1
     lambda_match: float = 0.0     # not the paper: InfoNCE on the matching decoder's logits (decoder 'matching')
-    lambda_local: float = 0.0     # not the paper: InfoNCE on backbone stage `local_stage`'s features (what the
-    #                               Registrar's local hypothesis matches)
-    local_stage: int = 2
+    lambda_local: float = 0.0     # not the paper: InfoNCE on the features of backbone stages `local_stages` (what
+    #                               the Registrar's local hypothesis matches), summed over the stages
+    local_stages: tuple = (2,)
     local_temperature: float = 0.1   # cosine similarity / this = the InfoNCE logits
 
     @property
@@ -81,6 +81,7 @@ class PTTConfig:
     def to_dict(self) -> dict:
         d = asdict(self)
         d['backbone']['widths'] = list(d['backbone']['widths'])
+        d['local_stages'] = list(d['local_stages'])
         return d
 
     @classmethod
@@ -89,6 +90,10 @@ class PTTConfig:
         backbone = dict(d.pop('backbone', {}))
         if 'widths' in backbone:
             backbone['widths'] = tuple(backbone['widths'])
+        if 'local_stage' in d:   # the field of the first local-feature runs: one stage
+            d['local_stages'] = (d.pop('local_stage'),)
+        if 'local_stages' in d:
+            d['local_stages'] = tuple(d['local_stages'])
         if 'residual_coords' in d:   # the field of the first shipped weights
             if d.pop('residual_coords'):
                 d['decoder'] = 'offsets'

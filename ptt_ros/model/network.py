@@ -140,15 +140,16 @@ class PointTreeTransformer(nn.Module):
         src_xyz (M, 3), tgt_xyz (N, 3); src_corr (M, 3): predicted correspondences in the target frame;
         tgt_corr (N, 3): in the source frame; src_overlap, tgt_overlap: logits (M,), (N,); src_feats (M, D),
         tgt_feats (N, D): conditioned features; transform (4, 4): T_target_source by weighted Procrustes; in
-        training with lambda_local > 0, src_local / tgt_local: backbone stage local_stage's features."""
+        training with lambda_local > 0, src_local / tgt_local: [backbone stage s's features (N_s, C_s) for s in
+        local_stages]."""
         local = {}
-        stages = (self.cfg.local_stage,) if self.training and self.cfg.lambda_local > 0 else ()
+        stages = tuple(self.cfg.local_stages) if self.training and self.cfg.lambda_local > 0 else ()
         if src_feats is None:
             src_feats, _, src_local = self.embed_stages(src, stages)
-            local['src_local'] = src_local[0] if stages else None
+            local['src_local'] = src_local if stages else None
         if tgt_feats is None:
             tgt_feats, _, tgt_local = self.embed_stages(tgt, stages)
-            local['tgt_local'] = tgt_local[0] if stages else None
+            local['tgt_local'] = tgt_local if stages else None
         fx, fy = self.encoder(src_feats, tgt_feats, src.tree, tgt.tree)
         corr_x, logit_x, corr_y, logit_y = self.decoder(fx, fy, src.xyz, tgt.xyz)
         out = dict(src_xyz=src.xyz, tgt_xyz=tgt.xyz, src_corr=corr_x, tgt_corr=corr_y,
@@ -248,10 +249,9 @@ class PointTreeTransformer(nn.Module):
             total = total + c.lambda_match * l_m
             parts['match'] = l_m.detach()
         if c.lambda_local > 0 and out.get('src_local') is not None and out.get('tgt_local') is not None:
-            stage = c.local_stage
-            l_l = losses.local_match_loss(out['src_local'], out['tgt_local'], src.pyramid.points[stage],
-                                          tgt.pyramid.points[stage], T, c.backbone.first_voxel * 2 ** stage,
-                                          c.local_temperature)
+            l_l = sum(losses.local_match_loss(fx_s, fy_s, src.pyramid.points[s], tgt.pyramid.points[s], T,
+                                              c.backbone.first_voxel * 2 ** s, c.local_temperature)
+                      for s, fx_s, fy_s in zip(c.local_stages, out['src_local'], out['tgt_local']))
             total = total + c.lambda_local * l_l
             parts['local'] = l_l.detach()
         return dict(loss=total, **parts)

@@ -30,6 +30,8 @@ class DataConfig:
     prealign_deg: float = 3.0
     jitter_m: float = 0.01
     dropout: float = 0.2                  # max share of points dropped per scan
+    range_cut_prob: float = 0.0           # share of scans cut at a range uniform in range_cut_m (sensor frame)
+    range_cut_m: tuple = (30.0, 80.0)
     val_offset: int = 10
     val_pairs: int = 24
 

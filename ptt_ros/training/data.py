@@ -124,8 +124,12 @@ def moved(T, points):
     return out
 
 
-def degrade(points, rng, jitter_m, dropout) -> np.ndarray:
+def degrade(points, rng, jitter_m, dropout, range_cut_prob=0.0, range_cut_m=(30.0, 80.0)) -> np.ndarray:
+    """points (N, >=3) in the sensor frame -> a copy with a random share up to `dropout` dropped, cut at a random
+    range with probability range_cut_prob, and jittered by jitter_m."""
     keep = rng.random(len(points)) >= rng.uniform(0, dropout)
+    if rng.random() < range_cut_prob:
+        keep &= np.linalg.norm(points[:, :3], axis=1) <= rng.uniform(*range_cut_m)
     out = points[keep].copy()
     out[:, :3] += rng.normal(0, jitter_m, (len(out), 3)).astype(np.float32)
     return out
@@ -154,8 +158,8 @@ class TrainPairs(torch.utils.data.Dataset):
         tgt, src = seq.scan(i), seq.scan(j)
         is_global = False
         if self.augment:
-            src = degrade(src, rng, d.jitter_m, d.dropout)
-            tgt = degrade(tgt, rng, d.jitter_m, d.dropout)
+            src = degrade(src, rng, d.jitter_m, d.dropout, d.range_cut_prob, d.range_cut_m)
+            tgt = degrade(tgt, rng, d.jitter_m, d.dropout, d.range_cut_prob, d.range_cut_m)
             is_global = rng.random() < d.global_prob
             if is_global:
                 M = random_motion(rng, d.yaw_deg, d.tilt_deg, d.translation_m)

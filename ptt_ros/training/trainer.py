@@ -168,24 +168,27 @@ class Trainer:
         return result
 
     def _local_features(self, scan):
-        """(superpoint features (M, D), stage local_stage's features (N_s, C)) of a ScanInput: one backbone run."""
-        feats, _, stage_feats = self.model.embed_stages(scan, (self.model_cfg.local_stage,))
-        return feats, stage_feats[0]
+        """(superpoint features (M, D), [stage s's features (N_s, C_s) for s in local_stages]) of a ScanInput: one
+        backbone run."""
+        feats, _, stage_feats = self.model.embed_stages(scan, tuple(self.model_cfg.local_stages))
+        return feats, stage_feats
 
     def _local_pose(self, a, fa, b, fb) -> np.ndarray:
-        """The Registrar's local hypothesis alone on ScanInputs a, b with their stage features: T (4, 4), identity
-        when it drops out."""
+        """The Registrar's local hypothesis alone on ScanInputs a, b with their local_stages' features: the pose of
+        the stage solve with the most inliers (4, 4), identity when every stage drops out."""
         from ptt_ros.registrar.config import LocalConfig
         from ptt_ros.registrar.local import local_hypothesis
-        stage = self.model_cfg.local_stage
-        solve = local_hypothesis(a.pyramid.points[stage].cpu().numpy(), fa.float().cpu().numpy(),
-                                 b.pyramid.points[stage].cpu().numpy(), fb.float().cpu().numpy(),
-                                 LocalConfig())
-        return np.eye(4) if solve.transform is None else solve.transform
+        best, best_inliers = np.eye(4), -1
+        for s, fa_s, fb_s in zip(self.model_cfg.local_stages, fa, fb):
+            solve = local_hypothesis(a.pyramid.points[s].cpu().numpy(), fa_s.float().cpu().numpy(),
+                                     b.pyramid.points[s].cpu().numpy(), fb_s.float().cpu().numpy(), LocalConfig())
+            if solve.transform is not None and solve.inliers > best_inliers:
+                best, best_inliers = solve.transform, solve.inliers
+        return best
 
     @torch.no_grad()
     def local_rr(self, pairs, name: str) -> dict:
-        """The local hypothesis alone (stage local_stage's mutual matches, the robust solver) on
+        """The local hypothesis alone (local_stages' mutual matches, the robust solver) on
         validation_pairs()-style `pairs`: {name_local_odom_RR, name_local_global_RR}."""
         self.model.eval()
         est = []
