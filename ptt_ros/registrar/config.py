@@ -75,6 +75,9 @@ class SearchConfig:
                                 minimum=1)
     retry_below: float = setting(0.6, 'the next best start gets its passes while the best aligns under this',
                                  minimum=0.0)
+    enough_inliers: int = setting(20, 'without the decoder among the hypotheses, a multi-start search stops at the '
+                                      'first start whose local solve has this many inliers and aligns retry_below '
+                                      '(weak solves, 3-10 inliers, can align as much a few degrees off)', minimum=1)
     prior_first: bool = setting(True, "with a prior and GICP (odometry): GICP from the prior first, kept without "
                                       "the network when the weights' 'prior' calibration is confident enough")
     fine_iterations: int = setting(-1, "iterations of the weights' fine matcher after the passes; -1: the weights' "

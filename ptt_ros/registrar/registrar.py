@@ -164,11 +164,13 @@ class Registrar:
                         self.config.search.hypotheses)
 
     def geometric_alignment(self, source: PreparedScan, target: PreparedScan, initial=None):
-        """The most structure that a hypothesis needing no encoder or decoder (the local solves, the prior) aligns;
-        None when there is none. Ranks the starts of a multi-start search before the network runs on the best."""
-        named, _, _ = geometric_hypotheses(source, target, initial, self.score, self.config.local,
-                                           self.config.search.hypotheses)
-        return max((alignment for _, alignment, _ in named), default=None)
+        """(the most structure that a hypothesis needing no encoder or decoder (the local solves, the prior)
+        aligns, or None when there is none; the most inliers of a local solve). Ranks the starts of a multi-start
+        search before the network runs on the best."""
+        named, solves, _ = geometric_hypotheses(source, target, initial, self.score, self.config.local,
+                                                self.config.search.hypotheses)
+        return (max((alignment for _, alignment, _ in named), default=None),
+                max((s.inliers for s in solves if s.transform is not None), default=0))
 
     def register(self, source, target, initial=None, headings=None) -> RegistrationResult:
         """source, target: (N, 3) or (N, 4) float arrays; initial (4, 4), optional: a prior pose. Returns

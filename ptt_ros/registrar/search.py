@@ -38,8 +38,9 @@ def multi_start(registrar, prepare_moved, target, starts, priors, enough: float)
     """The network from each start (4, 4): prepare_moved(start) is the source moved by it, and priors[k] (4, 4) or
     None the prior that competes with the network on it. The best `search.retry_starts` starts by structure
     alignment get the extra passes, best first, until one aligns `enough`. Without the decoder's pose among the
-    hypotheses the starts are ranked by their local solves and the prior alone, and the encoder and decoder run on
-    the best ones only (a start where none of them gives a pose ranks last).
+    hypotheses the starts are ranked by their local solves and the prior alone, the search stops at the first start
+    that aligns `enough` with a local solve of search.enough_inliers inliers, and the encoder and decoder run on the
+    best ones only (a start where none of them gives a pose ranks last).
     Returns (moved source, its estimate, its start, ms of the one-pass stage over all starts)."""
     keep = registrar.config.search.retry_starts
     geometric = 'decoder' not in registrar.config.search.hypotheses
@@ -48,7 +49,7 @@ def multi_start(registrar, prepare_moved, target, starts, priors, enough: float)
         t0 = time.perf_counter()
         scan = prepare_moved(start)
         if geometric:
-            est, rank = None, registrar.geometric_alignment(scan, target, prior)
+            est, (rank, inliers) = None, registrar.geometric_alignment(scan, target, prior)
             rank = -1.0 if rank is None else rank
             network_ms += (time.perf_counter() - t0) * 1e3   # the preparation and the local solves
         else:
@@ -57,6 +58,8 @@ def multi_start(registrar, prepare_moved, target, starts, priors, enough: float)
             network_ms += sum(v for key, v in est.timings.items() if not key.startswith('target_'))
         candidates.append((rank, scan, est, start, prior))
         candidates = sorted(candidates, key=lambda c: -c[0])[:keep]
+        if geometric and rank >= enough and inliers >= registrar.config.search.enough_inliers:
+            break   # a start this good is not beaten often enough to pay for the rest
     best, passes_ms = None, 0.0
     for _, scan, est, start, prior in candidates:
         if est is None:
