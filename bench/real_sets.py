@@ -128,7 +128,7 @@ def real_sets(shared, labels_dir, per_band, seed=7, part='val'):
         yield f'{name}_{part}_global', moved_pairs
 
 
-def real_rows(net, gicp_net, global_net, shared, labels_dir, per_band, headings):
+def real_rows(net, gicp_net, global_net, shared, labels_dir, per_band, headings, part='val'):
     """{set name: {method: summary}} of real_sets(): the network alone, the paper's decoder pose instead of the
     local hypothesis ('ptt-decoder') and with GICP, next to GICP from identity, FPFH + RANSAC + ICP and
     KISS-Matcher; the global sets without GICP (the network at `headings` headings)."""
@@ -137,7 +137,7 @@ def real_rows(net, gicp_net, global_net, shared, labels_dir, per_band, headings)
              PttMethod('ptt+gicp', gicp_net), GicpFromIdentity(), Classical(FpfhRansac()), Classical(KissMatcher())]
     global_methods = [PttMethod('ptt', global_net, headings), Classical(FpfhRansac()), Classical(KissMatcher())]
     rows = {}
-    for name, pairs in real_sets(shared, labels_dir, per_band):
+    for name, pairs in real_sets(shared, labels_dir, per_band, part=part):
         methods = global_methods if name.endswith('_global') else local
         rows[name] = {m.name: score(m, pairs) for m in methods}
         print_rows({name: rows[name]}, header=False)

@@ -7,12 +7,14 @@
 3. Cost of one KITTI-size pair (120k points each): median latency on 2 threads, peak RSS.
 4. The real validation sets (bench/real_sets.py): the validation parts of the real recordings, per sensor and
    distance band, the network alone and with GICP next to GICP from identity, FPFH + RANSAC + ICP and KISS-Matcher
-   on the same pairs, and a global set of their pairs under 10 m moved by random motions.
+   on the same pairs, and a global set of their pairs under 10 m moved by random motions. `--part train` runs
+   them on the training parts instead: no weights saw those scans and nothing was chosen on them, so their RR is a
+   test figure (the calibration was fitted there, so their accepted / wrong counts are not).
 
     .venv/bin/python bench/registration_targets.py [--weights weights/ptt_cpu.pt] [--json out.json] [--quick]
         [--passes 1] [--headings 4] [--fine-iterations N] [--restarts 0|1]
         [--pairs-per-drive 10] [--sets sim,global,cost,real] [--labels runs/labels] [--per-band 10]
-        [--ablate [--variants "all,one pass"]]
+        [--ablate [--variants "all,one pass"]] [--part val|train]
 
 The global sets run the network at `--headings` source headings (Registrar.register(..., headings=N)), without
 restarts (the heading search is a multi-start of its own) and without a prior; the defaults are the Registrar's
@@ -135,6 +137,8 @@ def main():
     parser.add_argument('--labels', default='runs/labels',
                         help='folder of the real recordings labelled by `ptt label` (labelled there when missing)')
     parser.add_argument('--per-band', type=int, default=10, help='real sets: pairs per distance band and sensor')
+    parser.add_argument('--part', default='val', choices=('val', 'train'),
+                        help="real sets: the recordings' validation parts, or their training parts (test RR)")
     parser.add_argument('--ablate', action='store_true',
                         help='real sets: the network alone with each search heuristic taken away, instead of the '
                              'method comparison')
@@ -169,7 +173,7 @@ def main():
                                  None if args.variants is None else set(args.variants.split(',')))
         else:
             real = real_rows(net, net.configured(refine='gicp'), global_net, data, args.labels, per_band,
-                             args.headings)
+                             args.headings, args.part)
     report(rows, net, args, time.time() - t0)
     if real:
         print_rows(real)

@@ -1,0 +1,111 @@
+"""Where the local hypothesis fails on real pairs far apart: for each backbone stage and matching design, how many
+putative matches it hands the solver, how many of them are true, and whether the solve is right.
+
+    .venv/bin/python bench/local_designs.py [--per-recording 8] [--low 20 --high 50] [--weights W] [--json J]
+
+Pairs and references as bench/long_range.py (GICP from the chained pose, both ways). A match is true when the
+reference maps its source point within the solver's noise bound of its target point. Designs: 'mutual' (the
+Registrar's), 'top2' (each point's two nearest features, both ways), and 'stages 2+3' (both stages' mutual matches
+in one solve). Right: RRE < 5 deg and RTE < 2 m. The pairs span whole recordings: a diagnosis, no test figure.
+"""
+import argparse
+import json
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import ptt_ros  # noqa: F401  (first: it sets OMP_WAIT_POLICY=PASSIVE, which only works before torch loads)
+import numpy as np
+
+from ptt_ros import Registrar
+from ptt_ros.data.kitti import KittiSequence
+from ptt_ros.registrar.local import mutual_matches, solve
+from long_range import RECORDINGS, pairs, reference, right
+
+
+def top_matches(fx, fy, k):
+    """Each point's k nearest features, both ways, without repeats: (i (K,), j (K,))."""
+    fx = fx / np.maximum(np.linalg.norm(fx, axis=1, keepdims=True), 1e-12)
+    fy = fy / np.maximum(np.linalg.norm(fy, axis=1, keepdims=True), 1e-12)
+    sim = fx @ fy.T
+    a = np.argsort(-sim, axis=1)[:, :k]
+    b = np.argsort(-sim, axis=0)[:k, :]
+    pairs_ = {(i, int(j)) for i in range(len(fx)) for j in a[i]} | {(int(i), j) for j in range(len(fy)) for i in b[:, j]}
+    ij = np.array(sorted(pairs_))
+    return ij[:, 0], ij[:, 1]
+
+
+def measure(src_points, tgt_points, i, j, T_ref, bound):
+    """dict(matches, true, right, inliers) of one design's matches i <-> j."""
+    src, dst = src_points[i], tgt_points[j]
+    moved = src @ T_ref[:3, :3].T + T_ref[:3, 3]
+    true = int((np.linalg.norm(moved - dst, axis=1) < bound).sum())
+    T, inliers = solve(src, dst, bound) if len(i) >= 3 else (None, 0)
+    return dict(matches=int(len(i)), true=true, right=bool(T is not None and right(T, T_ref)), inliers=int(inliers))
+
+
+def designs(S, G, stages, T_ref, bound):
+    out = {}
+    for k, s in enumerate(stages):
+        (ps, fs), (pt, ft) = S.local[k], G.local[k]
+        out[f'stage {s} mutual'] = measure(ps, pt, *mutual_matches(fs, ft), T_ref, bound)
+        out[f'stage {s} top2'] = measure(ps, pt, *top_matches(fs, ft, 2), T_ref, bound)
+    if 2 in stages and 3 in stages:
+        (p2, f2), (q2, g2) = S.local[stages.index(2)], G.local[stages.index(2)]
+        (p3, f3), (q3, g3) = S.local[stages.index(3)], G.local[stages.index(3)]
+        i2, j2 = mutual_matches(f2, g2)
+        i3, j3 = mutual_matches(f3, g3)
+        ps, pt = np.concatenate([p2[i2], p3[i3]]), np.concatenate([q2[j2], q3[j3]])
+        idx = np.arange(len(ps))
+        out['stages 2+3'] = measure(ps, pt, idx, idx, T_ref, bound)
+    return out
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--labels', default='runs/labels')
+    parser.add_argument('--per-recording', type=int, default=8)
+    parser.add_argument('--low', type=float, default=20.0)
+    parser.add_argument('--high', type=float, default=50.0)
+    parser.add_argument('--stages', type=int, nargs='+', default=[1, 2, 3])
+    parser.add_argument('--weights', default=None)
+    parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--json', default='')
+    args = parser.parse_args()
+    registrar = Registrar.from_pretrained(args.weights, refine='none', **{'local.stages': tuple(args.stages)})
+    stages = list(registrar.local_stages)
+    bound = registrar.config.local.noise_bound
+    rng = np.random.default_rng(args.seed)
+    rows = []
+    for name in RECORDINGS:
+        seq = KittiSequence(Path(args.labels) / name)
+        kept = 0
+        for i, j, distance in pairs(Path(args.labels) / name, rng):
+            if kept == args.per_recording:
+                break
+            if not args.low <= distance <= args.high:
+                continue
+            target, source = seq.scan(i), seq.scan(j)
+            T_ref = reference(target, source, np.linalg.inv(seq.poses[i]) @ seq.poses[j])
+            if T_ref is None:
+                continue
+            kept += 1
+            found = designs(registrar.prepare(source), registrar.prepare(target), stages, T_ref, bound)
+            rows.append(dict(recording=name, i=i, j=j, distance_m=distance, designs=found))
+            print(f'{name:<15} {i:>3} {j:>3} {distance:5.1f} m  ' + '  '.join(
+                f"{d}: {f['true']}/{f['matches']} {'R' if f['right'] else '-'}" for d, f in found.items()), flush=True)
+    names = list(rows[0]['designs'])
+    print(f'\n{len(rows)} pairs {args.low:g}-{args.high:g} m apart; true matches / matches (median), right solves')
+    summary = {}
+    for d in names:
+        f = [r['designs'][d] for r in rows]
+        summary[d] = dict(right=sum(x['right'] for x in f), median_true=float(np.median([x['true'] for x in f])),
+                          median_matches=float(np.median([x['matches'] for x in f])))
+        print(f"{d:<16} right {summary[d]['right']:>3} of {len(rows)}  true {summary[d]['median_true']:6.1f} of "
+              f"{summary[d]['median_matches']:7.1f}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(dict(rows=rows, summary=summary), indent=1) + '\n')
+
+
+if __name__ == '__main__':
+    sys.exit(main())
