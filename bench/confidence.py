@@ -83,10 +83,11 @@ def ptt_row(registrar, src, tgt, T_ref, headings):
         truth = np.concatenate([true_overlap(result.points_source, result.points_target, T_ref, radius),
                                 true_overlap(result.points_target, result.points_source, np.linalg.inv(T_ref),
                                              radius)])
-        # what the node publishes (under an accepted pose, else the network's), and the network's prediction alone
+        # what the node publishes, and the network's prediction alone where the encoder and decoder ran
         row['overlap'] = overlap_scores(np.concatenate([result.overlap_source, result.overlap_target]), truth)
-        row['network_overlap'] = overlap_scores(np.concatenate([result.network_overlap_source,
-                                                                result.network_overlap_target]), truth)
+        if result.network_overlap_source is not None:
+            row['network_overlap'] = overlap_scores(np.concatenate([result.network_overlap_source,
+                                                                    result.network_overlap_target]), truth)
     return result.transform, row
 
 

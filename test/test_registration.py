@@ -326,3 +326,23 @@ def test_bad_input_is_a_clear_error(registrar):
         Registrar.from_pretrained('/nonexistent/w.pt')
     with pytest.raises(UserError, match="refine.method: 'icp' is not one of"):
         Registrar.from_pretrained(refine='icp')
+
+
+def test_the_encoder_and_decoder_run_only_where_the_evidence_or_a_hypothesis_needs_them(registrar, velodyne_pair):
+    """A calibration without the network's features skips the encoder and decoder and gives the same pose; one that
+    uses them, or the decoder among the hypotheses, runs them."""
+    from ptt_ros import Registrar
+    from ptt_ros.registrar.calibration import Calibration
+    src, tgt, _ = velodyne_pair
+    lean = Registrar(registrar.model, registrar.config,
+                     {'gicp': Calibration(('structure',), [0.0], [1.0], [1.0], 0.0, 0.5)})
+    full = Registrar(registrar.model, registrar.config,
+                     {'gicp': Calibration(('structure', 'inlier_ratio'), [0.0, 0.0], [1.0, 1.0], [1.0, 1.0], 0.0,
+                                          0.5)})
+    a, b = lean.register(src, tgt), full.register(src, tgt)
+    assert 'network' not in a.timings_ms and a.network_overlap_source is None and 'inlier_ratio' not in a.evidence
+    assert a.overlap_source.shape == (len(a.points_source),)
+    assert 'network' in b.timings_ms and b.network_overlap_source is not None and 'inlier_ratio' in b.evidence
+    np.testing.assert_allclose(a.transform, b.transform, atol=1e-9)
+    decoder = lean.configured(**{'search.hypotheses': ('local', 'decoder')}).register(src, tgt)
+    assert 'network' in decoder.timings_ms

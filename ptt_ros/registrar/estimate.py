@@ -1,6 +1,6 @@
 """One network pass -> the pose hypotheses (local matches of backbone features with a robust solver, the decoder's
-pose, the caller's prior), the one that aligns the most structure, and how many decoder correspondences agree
-with it."""
+pose, the caller's prior) and the one that aligns the most structure; where the encoder and decoder run, how many
+decoder correspondences agree with it."""
 import time
 from dataclasses import dataclass
 
@@ -16,12 +16,13 @@ from ptt_ros.registrar.local import local_hypothesis
 @dataclass
 class Estimate:
     """The chosen pose for one source/target pair, before refinement and gates."""
-    out: dict                 # the network's output (model.PointTreeTransformer.forward)
+    out: dict                 # the network's output (model.PointTreeTransformer.forward); None where it did not run
     transform: np.ndarray     # (4, 4) T_target_source
     confidence: float         # its structure alignment (scoring.Scorer)
     hypothesis: str           # 'local', 'decoder' or 'prior'
-    inlier_ratio: float       # overlap-weighted share of decoder correspondences within the inlier radius
-    inliers: int
+    inlier_ratio: float       # overlap-weighted share of decoder correspondences within the inlier radius (None
+    #                           without the network)
+    inliers: int              # those correspondences, or without the network the chosen local solve's inliers
     timings: dict
     fine: bool = False        # the fine matcher's correction was kept
     rivals: list = None       # every hypothesis of the pass as (T (4, 4), its structure alignment)
@@ -46,30 +47,36 @@ def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig,
 
 @torch.no_grad()
 def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cfg: LocalConfig,
-             hypotheses=DEFAULT_HYPOTHESES) -> Estimate:
-    """The network on PreparedScans source and target; the named `hypotheses` compete, `initial` (4, 4) or None
-    as the 'prior' too; score(source, target, T) -> structure alignment. The decoder's pose stands in when no
-    named hypothesis gives one."""
-    inputs = (source.scan, target.scan, source.feats, target.feats)   # builds a deferred scan's, with its timings
+             hypotheses=DEFAULT_HYPOTHESES, network=True) -> Estimate:
+    """The named `hypotheses` on PreparedScans source and target, `initial` (4, 4) or None as the 'prior' too;
+    score(source, target, T) -> structure alignment. The encoder and decoder run when `network` is set, when
+    'decoder' is named, or when no other hypothesis gives a pose (the decoder's pose then stands in)."""
+    t0 = time.perf_counter()
+    named, solves, local_ms = geometric_hypotheses(source, target, initial, score, local_cfg, hypotheses)
+    t1 = time.perf_counter()
+    # read after the local solves: a deferred scan builds its pyramid and backbone features (and timings) there
     timings = {f'source_{k}': v for k, v in source.timings_ms.items()}
     timings.update({f'target_{k}': v for k, v in target.timings_ms.items()})
-    t0 = time.perf_counter()
-    out = model(*inputs)
-    T_dec = out['transform'].double().cpu().numpy()
-    t1 = time.perf_counter()
-    timings['network'] = (t1 - t0) * 1e3
-    named, solves, local_ms = geometric_hypotheses(source, target, initial, score, local_cfg, hypotheses)
     if solves:
         timings['local'] = local_ms
-    if 'decoder' in hypotheses or not named:   # the decoder's pose stands in when nothing else gives one
-        named.insert(0, (T_dec, score(source, target, T_dec), 'decoder'))
+    out = None
+    if network or 'decoder' in hypotheses or not named:
+        out = model(source.scan, target.scan, source.feats, target.feats)
+        T_dec = out['transform'].double().cpu().numpy()
+        timings['network'] = (time.perf_counter() - t1) * 1e3
+        if 'decoder' in hypotheses or not named:   # the decoder's pose stands in when nothing else gives one
+            named.insert(0, (T_dec, score(source, target, T_dec), 'decoder'))
+    t2 = time.perf_counter()
     rivals = [(T, alignment) for T, alignment, _ in named]
     T_net, confidence, hypothesis = max(named, key=lambda n: n[1])   # the first of equals: the order above
-    radius = cfg.inlier_radius or model.cfg.m
-    T_t = torch.as_tensor(T_net, dtype=out['src_xyz'].dtype, device=out['src_xyz'].device)
-    src, dst, w = PointTreeTransformer.correspondences(out)
-    inlier = (apply_transform(T_t, src) - dst).norm(dim=1) < radius
-    inlier_ratio = float((w * inlier).sum() / w.sum().clamp(min=1e-6))
-    timings['hypotheses'] = (time.perf_counter() - t1) * 1e3
-    return Estimate(out, T_net, confidence, hypothesis, inlier_ratio, int(inlier.sum()), timings,
-                    rivals=rivals, local=solves)
+    if out is None:
+        inlier_ratio = None
+        inliers = max((s.inliers for s in solves if s.transform is T_net), default=0)
+    else:
+        radius = cfg.inlier_radius or model.cfg.m
+        T_t = torch.as_tensor(T_net, dtype=out['src_xyz'].dtype, device=out['src_xyz'].device)
+        src, dst, w = PointTreeTransformer.correspondences(out)
+        inlier = (apply_transform(T_t, src) - dst).norm(dim=1) < radius
+        inlier_ratio, inliers = float((w * inlier).sum() / w.sum().clamp(min=1e-6)), int(inlier.sum())
+    timings['hypotheses'] = local_ms + (time.perf_counter() - t2) * 1e3
+    return Estimate(out, T_net, confidence, hypothesis, inlier_ratio, inliers, timings, rivals=rivals, local=solves)

@@ -2,18 +2,20 @@
 (registrar/calibration.py) turns into the confidence.
 
 Each one separates right from wrong poses in its own way: a wrong pose aligns little above-ground structure
-(`structure`), makes few points overlap (`overlap_share`), disagrees with the overlap the network predicted
-(`overlap_agreement`) and with its correspondences (`inlier_ratio`), has a rival hypothesis elsewhere that aligns
-nearly as well (`margin`), leaves GICP few pairs (`gicp_ratio`) or far to travel (`refine_shift`), and few of the
-local hypothesis' solver inliers agree with it (`local_inliers`).
+(`structure`), makes few points overlap (`overlap_share`), has a rival hypothesis elsewhere that aligns nearly as
+well (`margin`), leaves GICP few pairs (`gicp_ratio`) or far to travel (`refine_shift`), and few of the local
+hypothesis' solver inliers agree with it (`local_inliers`). Where the encoder and decoder ran, also: it disagrees
+with the overlap the network predicted (`overlap_agreement`) and with the decoder's correspondences
+(`inlier_ratio`).
 """
 import numpy as np
 
 from ptt_ros.geometry import transform_points, within
 
-# every feature, in the order a calibration lists them; the GICP ones are 0 without refinement
-FEATURES = ('structure', 'overlap_share', 'overlap_agreement', 'inlier_ratio', 'margin', 'gicp_ratio',
-            'refine_shift', 'local_inliers')
+# what every registration measures, in the order a calibration lists them; the GICP ones are 0 without refinement
+FEATURES = ('structure', 'overlap_share', 'margin', 'gicp_ratio', 'refine_shift', 'local_inliers')
+# what only the encoder and decoder tell: a calibration that uses them makes the Registrar run them
+NETWORK_FEATURES = ('overlap_agreement', 'inlier_ratio')
 RIVAL_APART = (2.0, 5.0)   # a hypothesis this far (m, deg) from the pose is a rival, not the same pose
 
 
@@ -52,14 +54,18 @@ def local_agreement(T: np.ndarray, solves) -> float:
     return float(np.log1p(max(inliers, default=0)))
 
 
-def gather(structure: float, overlap: np.ndarray, predicted: np.ndarray, inlier_ratio: float, margin_: float,
-           gicp_ratio=None, T=None, T_net=None, local=None) -> dict:
-    """The evidence as {FEATURES name: float}. overlap (N,) bool: the source's first-stage points that overlap under
-    the pose; predicted (N,): the network's overlap score of each; T, T_net (4, 4): the pose after and before GICP;
-    local: the estimate's local.LocalSolves."""
+def gather(structure: float, overlap: np.ndarray, predicted, inlier_ratio, margin_: float, gicp_ratio=None, T=None,
+           T_net=None, local=None) -> dict:
+    """The evidence as {FEATURES name: float}, with the NETWORK_FEATURES where the network ran. overlap (N,) bool:
+    the source's first-stage points that overlap under the pose; predicted (N,) or None: the network's overlap
+    score of each; inlier_ratio or None: the decoder's; T, T_net (4, 4): the pose after and before GICP; local: the
+    estimate's local.LocalSolves."""
     shift = 0.0 if T is None else float(np.linalg.norm(T[:3, 3] - T_net[:3, 3]))
-    return dict(structure=float(structure), overlap_share=share(overlap),
-                overlap_agreement=float(1.0 - np.abs(predicted - overlap).mean()) if len(overlap) else 0.0,
-                inlier_ratio=float(inlier_ratio), margin=float(margin_),
-                gicp_ratio=0.0 if gicp_ratio is None else float(gicp_ratio), refine_shift=shift,
-                local_inliers=local_agreement(T_net if T is None else T, local))
+    found = dict(structure=float(structure), overlap_share=share(overlap), margin=float(margin_),
+                 gicp_ratio=0.0 if gicp_ratio is None else float(gicp_ratio), refine_shift=shift,
+                 local_inliers=local_agreement(T_net if T is None else T, local))
+    if predicted is not None:
+        found['overlap_agreement'] = float(1.0 - np.abs(predicted - overlap).mean()) if len(overlap) else 0.0
+    if inlier_ratio is not None:
+        found['inlier_ratio'] = float(inlier_ratio)
+    return found

@@ -8,7 +8,7 @@ REJECTIONS = ('degenerate', 'low_confidence', 'inconsistent', 'few_gicp_inliers'
 def judge(gates: GatesConfig, confidence: float, threshold: float, inlier_ratio: float, gicp_ratio=None,
           degenerate=False, observability=None, weak=None):
     """(rejection: one of REJECTIONS or '' when accepted, reason: its one-line text). threshold: the calibration's,
-    unless gates.min_confidence sets one. degenerate: the target cannot pin down the shift along `weak` (3,) and no
+    unless gates.min_confidence sets one. inlier_ratio: the decoder's, None where it did not run. degenerate: the target cannot pin down the shift along `weak` (3,) and no
     prior or landmark told it."""
     if degenerate:
         return 'degenerate', (f'degenerate scene: a shift along ({weak[0]:+.2f}, {weak[1]:+.2f}, 0) is not '
@@ -16,7 +16,7 @@ def judge(gates: GatesConfig, confidence: float, threshold: float, inlier_ratio:
     threshold = gates.min_confidence or threshold
     if confidence < threshold:
         return 'low_confidence', f'low confidence {confidence:.2f} (needs {threshold:.2f})'
-    if inlier_ratio < gates.min_inlier_ratio:
+    if inlier_ratio is not None and inlier_ratio < gates.min_inlier_ratio:
         return 'inconsistent', f'inconsistent correspondences (inlier share {inlier_ratio:.2f})'
     if gicp_ratio is not None and gicp_ratio < gates.min_gicp_inlier_ratio:
         return 'few_gicp_inliers', f'GICP found few inliers ({gicp_ratio:.2f})'

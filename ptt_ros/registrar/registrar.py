@@ -1,9 +1,9 @@
 """Registrar: the one entry point every tool uses.
 
-points -> preprocess -> prepared scan (backbone features, cached per scan) -> network estimate (the local hypothesis:
-backbone matches through a robust solver; the decoder's pose and the prior; scored by structure alignment) ->
-search (extra passes; restarts or headings) -> fine correction -> degeneracy and landmarks -> GICP refinement ->
-gates -> RegistrationResult.
+points -> preprocess -> prepared scan (backbone features, cached per scan) -> estimate (the local hypothesis:
+backbone matches through a robust solver; the prior; the decoder's pose where the encoder and decoder run; scored
+by structure alignment) -> search (extra passes; restarts or headings) -> fine correction -> degeneracy and
+landmarks -> GICP refinement -> gates -> RegistrationResult.
 """
 import time
 
@@ -44,6 +44,9 @@ class Registrar:
         # {refine method: Calibration} (registrar/calibration.py); the one for this refinement makes the confidence
         self.calibrations = calibrations or {}
         self.calibration = self.calibrations.get(config.refine.method) or Uncalibrated()
+        # the encoder and decoder run on every pair only where the evidence or a gate needs them
+        self.network_evidence = (any(f in evidence.NETWORK_FEATURES for f in self.calibration.features)
+                                 or config.gates.min_inlier_ratio > 0)
         self.device = resolve_device(config.network.device)
         self.model = model.to(self.device).eval()
         has_fine = getattr(self.model, 'fine', None) is not None
@@ -161,7 +164,7 @@ class Registrar:
     def estimate(self, source: PreparedScan, target: PreparedScan, initial=None):
         """One network pass: estimate.Estimate of the hypothesis that aligns the most structure."""
         return estimate(self.model, source, target, initial, self.score, self.config.scoring, self.config.local,
-                        self.config.search.hypotheses)
+                        self.config.search.hypotheses, self.network_evidence)
 
     def geometric_alignment(self, source: PreparedScan, target: PreparedScan, initial=None):
         """(the most structure that a hypothesis needing no encoder or decoder (the local solves, the prior)
@@ -302,9 +305,10 @@ class Registrar:
             T, gicp_ratio, reused = self._refine(source, target, est, refined_initial, weak if landmarks else None)
             inliers = int(round(gicp_ratio * len(source.points)))
             alignment = self.score(source, target, T)      # the final pose is what the gates judge
-        out = est.out
-        ov_x = out['src_overlap'].sigmoid()[source.scan.dense_of_first].cpu().numpy()
-        ov_y = out['tgt_overlap'].sigmoid()[target.scan.dense_of_first].cpu().numpy()
+        out, ov_x, ov_y = est.out, None, None
+        if out is not None:
+            ov_x = out['src_overlap'].sigmoid()[source.scan.dense_of_first].cpu().numpy()
+            ov_y = out['tgt_overlap'].sigmoid()[target.scan.dense_of_first].cpu().numpy()
         first, radius = source.first_points, self.overlap_radius
         t1 = time.perf_counter()
         distances = evidence.pose_distances(first, target.first_tree(), T, radius)
@@ -315,7 +319,7 @@ class Registrar:
         rejection, reason = judge(self.config.gates, confidence, self.calibration.threshold, est.inlier_ratio,
                                   gicp_ratio, degenerate and not prior, observability, weak)
         overlap = (ov_x, ov_y)
-        if not rejection:   # an accepted pose tells each point's overlap better than the network's prediction
+        if not rejection or out is None:   # an accepted pose tells each point's overlap better than the network
             overlap = (evidence.overlap_score(distances, radius), evidence.overlap_score(evidence.pose_distances(
                 target.first_points, source.first_tree(), np.linalg.inv(T), radius), radius))
         timings['evidence'] = (time.perf_counter() - t1) * 1e3

@@ -11,15 +11,16 @@ class RegistrationResult:
     """transform (4, 4) float64 T_target_source; success False when the gates reject it, with the `reason`.
 
     overlap_source / overlap_target: overlap score (0..1) of each first-stage point (`points_source`,
-    `points_target`: the clouds on the first backbone grid). Accepted: how near the point lies to the other scan
-    under the pose (evidence.overlap_score, 0.5 at the overlap radius); rejected: the network's prediction,
-    `network_overlap_source` / `network_overlap_target`, from the superpoint that holds it (None where the network
-    did not run; prior first gives no overlap_target).
+    `points_target`: the clouds on the first backbone grid). Accepted, or wherever the encoder and decoder did not
+    run: how near the point lies to the other scan under the pose (evidence.overlap_score, 0.5 at the overlap
+    radius); rejected: the network's prediction, `network_overlap_source` / `network_overlap_target`, from the
+    superpoint that holds it (None where the encoder and decoder did not run; prior first gives no
+    overlap_target).
     confidence: 0..1, the calibrated probability that the pose is right (RRE < 5 deg, RTE < 2 m) from the
     `evidence` (registrar/evidence.py; registrar/calibration.py); without a calibration it is the `alignment`.
     alignment: the share of the source's above-ground structure that lands on target structure under the pose.
-    inliers: decoder correspondences within the inlier radius of the chosen hypothesis (GICP inliers after
-    refinement). hypothesis: 'local' (backbone matches through the robust solver), 'decoder' (the paper's
+    inliers: decoder correspondences within the inlier radius of the chosen hypothesis, or the chosen local
+    solve's solver inliers where the decoder did not run (GICP inliers after refinement). hypothesis: 'local' (backbone matches through the robust solver), 'decoder' (the paper's
     weighted Procrustes) or 'prior' (the caller's initial guess), whichever aligns the most structure.
     network_transform: the chosen hypothesis before refinement (after the fine matcher, when it ran).
     timings_ms: per stage; `source_*` / `target_*` were paid when each scan was prepared (once per scan in
