@@ -90,6 +90,10 @@ register_node:
       retry_starts: 6
       # the next best start gets its passes while the best aligns under this
       retry_below: 0.6
+      # without the decoder among the hypotheses, a multi-start search stops at the first start whose local
+      # solve has this many inliers and aligns retry_below (weak solves, 3-10 inliers, can align as much a few
+      # degrees off)
+      enough_inliers: 20
       # with a prior and GICP (odometry): GICP from the prior first, kept without the network when the
       # weights' 'prior' calibration is confident enough
       prior_first: true

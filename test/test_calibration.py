@@ -91,8 +91,8 @@ def test_true_overlap_and_overlap_scores():
 
 def test_the_shipped_calibration_rejects_real_scans_that_share_nothing():
     """Two real scans of different recordings: both the network alone and with GICP reject the pair, the result
-    carries the evidence it was judged on, and its overlap scores are the network's (no pose to measure them
-    under)."""
+    carries the evidence it was judged on, and its overlap scores are the network's where the decoder's pose stood
+    in (no local solve survived), else measured under the rejected pose."""
     from ptt_ros import Registrar
     from ptt_ros.data.kitti import KittiSequence
     assert load_calibrations(calibration_path(default_weights_path())), 'the shipped weights have no calibration'
@@ -100,8 +100,12 @@ def test_the_shipped_calibration_rejects_real_scans_that_share_nothing():
     campus = KittiSequence(shared_data('real/hdl32_campus')).scan(80)
     for refine in ('none', 'gicp'):
         result = Registrar.from_pretrained(refine=refine).register(city, campus)
-        assert set(result.evidence) == set(FEATURES)
+        assert set(FEATURES) <= set(result.evidence)
         assert 0.0 <= result.confidence <= 1.0
         assert not result.success and result.rejection, (refine, result.confidence, result.evidence)
-        assert result.overlap_source is result.network_overlap_source
-        assert result.overlap_target is result.network_overlap_target
+        if result.hypothesis == 'decoder':
+            assert result.overlap_source is result.network_overlap_source
+            assert result.overlap_target is result.network_overlap_target
+        else:
+            assert result.network_overlap_source is None
+            assert result.overlap_source.shape == (len(result.points_source),)

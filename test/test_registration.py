@@ -41,9 +41,10 @@ def test_real_velodyne_pair_with_gicp(registrar, velodyne_pair):
     # accepted: the published overlap is the one under the pose, which tells the true overlap apart
     truth = true_overlap(result.points_source, result.points_target, T_ref, registrar.overlap_radius)
     assert roc_auc(result.overlap_source, truth) > 0.9
-    assert result.network_overlap_source.shape == result.overlap_source.shape
-    assert not np.array_equal(result.network_overlap_source, result.overlap_source)
-    assert {'network', 'gicp', 'total', 'source_backbone', 'observability'} <= set(result.timings_ms)
+    # the shipped calibration needs no encoder or decoder, and a local solve gave the pose: they did not run
+    assert result.hypothesis == 'local' and result.network_overlap_source is None
+    assert {'local', 'gicp', 'total', 'source_backbone', 'observability'} <= set(result.timings_ms)
+    assert 'network' not in result.timings_ms
     assert not result.degenerate and result.observability > 0.1
 
 
