@@ -146,7 +146,8 @@ register_node:
       # confidence a pose needs to succeed; 0: the threshold chosen with the weights' calibration (without
       # one: 0.25 of structure alignment)
       min_confidence: 0.0
-      # share of overlap-weighted decoder correspondences that must agree (0: not gated)
+      # share of overlap-weighted decoder correspondences that must agree (0: not gated; above 0 the encoder and
+      # decoder run on every pair)
       min_inlier_ratio: 0.0
       # share of source points GICP must pair
       min_gicp_inlier_ratio: 0.3

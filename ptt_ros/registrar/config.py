@@ -142,7 +142,8 @@ class GatesConfig:
                                          "weights' calibration (without one: 0.25 of structure alignment)",
                                     minimum=0.0)
     min_inlier_ratio: float = setting(0.0, 'share of overlap-weighted decoder correspondences that must agree '
-                                           '(0: not gated)', minimum=0.0)
+                                           '(0: not gated; above 0 the encoder and decoder run on every pair)',
+                                      minimum=0.0)
     min_gicp_inlier_ratio: float = setting(0.3, 'share of source points GICP must pair', minimum=0.0)
     min_observability: float = setting(0.03, "target's horizontal observability below this: degenerate (a "
                                              "corridor)", minimum=0.0)
