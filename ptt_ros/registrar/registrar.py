@@ -189,10 +189,12 @@ class Registrar:
             result = self.register_prepared(source_scan, target_scan, initial)
             unsure = not result.success or result.confidence < search_cfg.retry_confidence
             if unsure and initial is None and search_cfg.retry_headings > 1 and not search_cfg.restarts:
+                t1 = time.perf_counter()
                 turned = self._register_headings(np.asarray(source), target_scan, None,
                                                  search_cfg.retry_headings, unturned=source_scan)
                 if (turned.success, turned.confidence) > (result.success, result.confidence):
                     result = turned
+                result.timings_ms['heading_retry'] = (time.perf_counter() - t1) * 1e3
         else:
             points = np.asarray(source)
             if points.ndim != 2 or points.shape[1] < 3:   # before the target, as in one pass
