@@ -52,10 +52,10 @@ METHODS = {'ptt': 'none', 'ptt+gicp': 'gicp'}   # our methods -> the refinement 
 PRIOR_FEATURES = ('structure', 'overlap_share', 'gicp_ratio')   # what GICP from a prior alone tells
 # each calibration in the file: (the method whose training rows fit it, its features, the share of pairs it may
 # accept wrongly, its lowest threshold); 'prior' judges GICP from the odometry's prior before the network runs
-# (registrar/prior_first.py), so it may let no wrong pose through; the others need 0.8 at least, as the global
-# mode's near-identity poses of real pairs 32-34 m apart scored 0.5-0.65 (bench/long_range.py), a kind of wrong pose
-# no training pair shows
-CALIBRATIONS = {'none': ('ptt', FEATURES, 0.01, 0.8), 'gicp': ('ptt+gicp', FEATURES, 0.01, 0.8),
+# (registrar/prior_first.py), so it may let no wrong pose through; the others need 0.9 at least, as the global
+# mode's poses of real pairs 32-34 m apart shifted along the road scored 0.5-0.9 (bench/long_range.py), a kind of
+# wrong pose no training pair shows
+CALIBRATIONS = {'none': ('ptt', FEATURES, 0.01, 0.9), 'gicp': ('ptt+gicp', FEATURES, 0.01, 0.9),
                 'prior': ('ptt+gicp', PRIOR_FEATURES, 0.0, 0.9)}
 
 
