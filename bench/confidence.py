@@ -52,10 +52,10 @@ METHODS = {'ptt': 'none', 'ptt+gicp': 'gicp'}   # our methods -> the refinement 
 PRIOR_FEATURES = ('structure', 'overlap_share', 'gicp_ratio')   # what GICP from a prior alone tells
 # each calibration in the file: (the method whose training rows fit it, its features, the share of pairs it may
 # accept wrongly, its lowest threshold); 'prior' judges GICP from the odometry's prior before the network runs
-# (registrar/prior_first.py), so it may let no wrong pose through; the others need 0.9 at least, as the global
+# (registrar/prior_first.py), so it may let no wrong pose through; the others need --floor at least, as the global
 # mode's poses of real pairs 32-34 m apart shifted along the road scored 0.5-0.9 (bench/long_range.py), a kind of
 # wrong pose no training pair shows
-CALIBRATIONS = {'none': ('ptt', FEATURES, 0.01, 0.9), 'gicp': ('ptt+gicp', FEATURES, 0.01, 0.9),
+CALIBRATIONS = {'none': ('ptt', FEATURES, 0.01, None), 'gicp': ('ptt+gicp', FEATURES, 0.01, None),
                 'prior': ('ptt+gicp', PRIOR_FEATURES, 0.0, 0.9)}
 
 
@@ -164,9 +164,10 @@ def read_rows(work, part):
     return list({(r['set'], r['method'], r['pair']): r for r in rows}.values())
 
 
-def fit_calibrations(rows, out, works=()):
+def fit_calibrations(rows, out, works=(), lowest=0.8):
     calibrations = {}
     for name, (method, features, max_wrong_share, floor) in CALIBRATIONS.items():
+        floor = lowest if floor is None else floor
         mine = [r for r in rows if r['method'] == method]
         right = np.array([r['right'] for r in mine])
         cal = fit([r['evidence'] for r in mine], right, features=features)
@@ -288,6 +289,8 @@ def main():
     parser.add_argument('--fit-also', nargs='*', default=[], metavar='WORK',
                         help="other --work folders whose training rows join the fit (an earlier runtime's rows: "
                              "its wrong poses are hard negatives the current one rarely makes)")
+    parser.add_argument('--floor', type=float, default=0.8,
+                        help="with --fit: the lowest threshold of the 'none' and 'gicp' calibrations ('prior': 0.9)")
     parser.add_argument('--json', default=None, help='write the report here')
     parser.add_argument('--png', default='bench/results/confidence_reliability.png')
     args = parser.parse_args()
@@ -298,7 +301,7 @@ def main():
         collect(args, part, shared)
     if args.fit:
         rows = read_rows(args.work, 'train') + [r for work in args.fit_also for r in read_rows(work, 'train')]
-        calibrations = fit_calibrations(rows, args.fit, [args.work, *args.fit_also])
+        calibrations = fit_calibrations(rows, args.fit, [args.work, *args.fit_also], args.floor)
     else:
         from ptt_ros.registrar.calibration import load_calibrations
         calibrations = load_calibrations(calibration_path(args.weights or default_weights_path()))
