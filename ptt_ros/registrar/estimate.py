@@ -36,9 +36,12 @@ def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig,
     if initial is not None:
         T = np.asarray(initial, dtype=np.float64)
         named.append((T, score(source, target, T), 'prior'))
+    local = 'local' in hypotheses
+    # read before the clock starts: a deferred scan builds its pyramid and backbone here, timed as its own
+    src_local, tgt_local = (source.local, target.local) if local else (None, None)
     t0 = time.perf_counter()
-    if 'local' in hypotheses and source.local is not None and target.local is not None:
-        for (src_points, src_feats), (tgt_points, tgt_feats) in zip(source.local, target.local):
+    if src_local is not None and tgt_local is not None:
+        for (src_points, src_feats), (tgt_points, tgt_feats) in zip(src_local, tgt_local):
             solves.append(local_hypothesis(src_points, src_feats, tgt_points, tgt_feats, local_cfg))
             if solves[-1].transform is not None:
                 named.append((solves[-1].transform, score(source, target, solves[-1].transform), 'local'))
