@@ -149,10 +149,10 @@ def test_the_local_hypothesis_registers_a_source_beyond_one_decoder_start(velody
     assert result.timings_ms['local'] > 0
 
 
-def test_an_unsure_pair_is_searched_again_at_several_headings(velodyne_pair):
-    """Without a prior, a one-start result less confident than search.retry_confidence (here 1.0, which no
-    probability reaches) is searched again at search.retry_headings headings, and the more confident result is
-    kept; with a prior there is no heading search."""
+def test_a_rejected_pair_is_searched_again_at_several_headings(velodyne_pair):
+    """The source turned 150 degrees: the backbone's features, tied to the heading, give a wrong pose from one
+    start, with a confidence under search.retry_confidence; without a prior the Registrar then searches
+    search.retry_headings headings and finds the reference, confidently."""
     from ptt_ros.geometry import rotation
     src, tgt, T_ref = velodyne_pair
     M = np.eye(4)
@@ -160,37 +160,39 @@ def test_an_unsure_pair_is_searched_again_at_several_headings(velodyne_pair):
     turned, T_expected = src[:, :3] @ M[:3, :3].T, T_ref @ np.linalg.inv(M)
     registrar = Registrar.from_pretrained(device='cpu', refine='none')
     once = registrar.configured(**{'search.retry_headings': 0}).register(turned, tgt)
-    assert 'headings' not in once.timings_ms
-    unsure = registrar.configured(**{'search.retry_confidence': 1.0})
-    found = unsure.register(turned, tgt)
-    assert found.success and found.timings_ms['heading_retry'] > 0
-    assert found.timings_ms.get('headings', registrar.config.search.retry_headings) == \
-        registrar.config.search.retry_headings   # present where the heading search's result was kept
-    assert found.confidence >= once.confidence
+    assert rte_m(once.transform, T_expected) > 2.0 and 'headings' not in once.timings_ms
+    assert once.confidence < registrar.config.search.retry_confidence
+    found = registrar.register(turned, tgt)
+    assert found.success and found.timings_ms['headings'] == registrar.config.search.retry_headings
+    assert found.timings_ms['heading_retry'] > 0
+    assert found.confidence >= registrar.config.search.retry_confidence
     assert rte_m(found.transform, T_expected) < 0.3 and rre_deg(found.transform, T_expected) < 1.0
-    with_prior = unsure.register(turned, tgt, initial=np.eye(4))   # a prior: odometry, no heading search
+    with_prior = registrar.register(turned, tgt, initial=np.eye(4))   # a prior: odometry, no heading search
     assert 'headings' not in with_prior.timings_ms
 
 
-def test_restarts_search_around_the_prior_below_restart_below(velodyne_pair):
-    """Moved 13 m back and turned 15 degrees, decoder poses only: with restarts on and restart_below above what
-    any pose aligns, the network starts again from every restart offset around the prior, and the result is at
-    least as confident as one start and right. A pose that aligns restart_below is returned without restarting."""
+def test_restarts_recover_a_source_beyond_one_start(velodyne_pair):
+    """Moved 13 m back and turned 15 degrees, the source lies outside what one start of the decoder's pose
+    converges from (the pose misses and aligns little); the restarts search again around the prior
+    and find the reference. A pose that already aligns well is returned without restarting."""
     src, tgt, moved, T_expected = _far_source(velodyne_pair)
-    options = dict(device='cpu', refine='none', passes=3, **{'search.hypotheses': ('decoder',)})
-    once = Registrar.from_pretrained(restarts=False, **options).register(moved, tgt)
-    assert 'restarts' not in once.timings_ms
-    registrar = Registrar.from_pretrained(restarts=True, restart_below=1.0, **options)
-    found = registrar.register(moved, tgt)
-    assert rte_m(found.transform, T_expected) < 1.0 and rre_deg(found.transform, T_expected) < 2.0
-    assert found.confidence >= once.confidence
-    assert found.timings_ms['restarts'] == len(SearchConfig().restart_offsets)
+    results = {}
+    for restarts in (False, True):
+        registrar = Registrar.from_pretrained(device='cpu', refine='none', passes=3, restarts=restarts,
+                                              **{'search.hypotheses': ('decoder',)})
+        results[restarts] = registrar.register(moved, tgt)
+    assert rte_m(results[False].transform, T_expected) > 2.0
+    assert results[False].confidence < registrar.config.search.restart_below
+    assert 'restarts' not in results[False].timings_ms
+    found = results[True]
+    assert rte_m(found.transform, T_expected) < 0.3 and rre_deg(found.transform, T_expected) < 1.0
+    assert found.confidence > results[False].confidence and found.timings_ms['restarts'] == len(SearchConfig().restart_offsets)
     assert found.timings_ms['total'] > found.timings_ms['restart_search'] > 0
     # the overlap points are reported in the frame of the source as given
     given = registrar.prepare(moved).scan.first_points.numpy()
     np.testing.assert_allclose(found.points_source.mean(0), given.mean(0), atol=0.5)
-    easy = registrar.configured(restart_below=0.5).register(src, tgt)
-    assert easy.confidence >= 0.5 and 'restarts' not in easy.timings_ms
+    easy = registrar.register(src, tgt)
+    assert easy.confidence >= registrar.config.search.restart_below and 'restarts' not in easy.timings_ms
 
 
 @pytest.mark.parametrize('style', ['walls', 'urban'])
