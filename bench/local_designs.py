@@ -11,7 +11,6 @@ in one solve). Right: RRE < 5 deg and RTE < 2 m. The pairs span whole recordings
 import argparse
 import json
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import ptt_ros  # noqa: F401  (first: it sets OMP_WAIT_POLICY=PASSIVE, which only works before torch loads)
@@ -19,15 +18,13 @@ import numpy as np
 
 from ptt_ros import Registrar
 from ptt_ros.data.kitti import KittiSequence
-from ptt_ros.registrar.local import mutual_matches, solve
+from ptt_ros.registrar.local import cosine_similarity, mutual_matches, solve
 from long_range import RECORDINGS, pairs, reference, right
 
 
 def top_matches(fx, fy, k):
     """Each point's k nearest features, both ways, without repeats: (i (K,), j (K,))."""
-    fx = fx / np.maximum(np.linalg.norm(fx, axis=1, keepdims=True), 1e-12)
-    fy = fy / np.maximum(np.linalg.norm(fy, axis=1, keepdims=True), 1e-12)
-    sim = fx @ fy.T
+    sim = cosine_similarity(fx, fy)
     a = np.argsort(-sim, axis=1)[:, :k]
     b = np.argsort(-sim, axis=0)[:k, :]
     pairs_ = {(i, int(j)) for i in range(len(fx)) for j in a[i]} | {(int(i), j) for j in range(len(fy)) for i in b[:, j]}

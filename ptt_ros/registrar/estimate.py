@@ -54,7 +54,6 @@ def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cf
     """The named `hypotheses` on PreparedScans source and target, `initial` (4, 4) or None as the 'prior' too;
     score(source, target, T) -> structure alignment. The encoder and decoder run when `network` is set, when
     'decoder' is named, or when no other hypothesis gives a pose (the decoder's pose then stands in)."""
-    t0 = time.perf_counter()
     named, solves, local_ms = geometric_hypotheses(source, target, initial, score, local_cfg, hypotheses)
     t1 = time.perf_counter()
     # read after the local solves: a deferred scan builds its pyramid and backbone features (and timings) there

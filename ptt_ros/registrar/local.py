@@ -21,11 +21,16 @@ class LocalSolve:
     reason: str = ''
 
 
-def mutual_matches(fx: np.ndarray, fy: np.ndarray):
-    """Mutual nearest neighbours by cosine similarity. fx (M, C), fy (N, C) -> (i (K,), j (K,)) into each."""
+def cosine_similarity(fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
+    """fx (M, C), fy (N, C) -> (M, N) cosine similarities."""
     fx = fx / np.maximum(np.linalg.norm(fx, axis=1, keepdims=True), 1e-12)
     fy = fy / np.maximum(np.linalg.norm(fy, axis=1, keepdims=True), 1e-12)
-    sim = fx @ fy.T
+    return fx @ fy.T
+
+
+def mutual_matches(fx: np.ndarray, fy: np.ndarray):
+    """Mutual nearest neighbours by cosine similarity. fx (M, C), fy (N, C) -> (i (K,), j (K,)) into each."""
+    sim = cosine_similarity(fx, fy)
     best_j, best_i = sim.argmax(axis=1), sim.argmax(axis=0)
     i = np.nonzero(best_i[best_j] == np.arange(len(fx)))[0]
     return i, best_j[i]
