@@ -50,11 +50,14 @@ def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig,
 
 @torch.no_grad()
 def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cfg: LocalConfig,
-             hypotheses=DEFAULT_HYPOTHESES, network=True) -> Estimate:
+             hypotheses=DEFAULT_HYPOTHESES, network=True, geometric=None) -> Estimate:
     """The named `hypotheses` on PreparedScans source and target, `initial` (4, 4) or None as the 'prior' too;
     score(source, target, T) -> structure alignment. The encoder and decoder run when `network` is set, when
-    'decoder' is named, or when no other hypothesis gives a pose (the decoder's pose then stands in)."""
-    named, solves, local_ms = geometric_hypotheses(source, target, initial, score, local_cfg, hypotheses)
+    'decoder' is named, or when no other hypothesis gives a pose (the decoder's pose then stands in).
+    geometric, optional: geometric_hypotheses' answer for the same arguments, which is then not computed again."""
+    if geometric is None:
+        geometric = geometric_hypotheses(source, target, initial, score, local_cfg, hypotheses)
+    named, solves, local_ms = list(geometric[0]), geometric[1], geometric[2]
     t1 = time.perf_counter()
     # read after the local solves: a deferred scan builds its pyramid and backbone features (and timings) there
     timings = {f'source_{k}': v for k, v in source.timings_ms.items()}

@@ -161,19 +161,21 @@ class Registrar:
         return max(self.config.preprocess.voxel_size, self.config.refine.resolution)
 
     # ---- registration -----------------------------------------------------------------------------------
-    def estimate(self, source: PreparedScan, target: PreparedScan, initial=None):
-        """One network pass: estimate.Estimate of the hypothesis that aligns the most structure."""
+    def estimate(self, source: PreparedScan, target: PreparedScan, initial=None, geometric=None):
+        """One network pass: estimate.Estimate of the hypothesis that aligns the most structure. geometric,
+        optional: the third item of geometric_alignment's answer for the same scans and prior (not solved again)."""
         return estimate(self.model, source, target, initial, self.score, self.config.scoring, self.config.local,
-                        self.config.search.hypotheses, self.network_evidence)
+                        self.config.search.hypotheses, self.network_evidence, geometric)
 
     def geometric_alignment(self, source: PreparedScan, target: PreparedScan, initial=None):
         """(the most structure that a hypothesis needing no encoder or decoder (the local solves, the prior)
-        aligns, or None when there is none; the most inliers of a local solve). Ranks the starts of a multi-start
-        search before the network runs on the best."""
-        named, solves, _ = geometric_hypotheses(source, target, initial, self.score, self.config.local,
-                                                self.config.search.hypotheses)
+        aligns, or None when there is none; the most inliers of a local solve; those hypotheses, for estimate()).
+        Ranks the starts of a multi-start search before the network runs on the best."""
+        found = geometric_hypotheses(source, target, initial, self.score, self.config.local,
+                                     self.config.search.hypotheses)
+        named, solves, _ = found
         return (max((alignment for _, alignment, _ in named), default=None),
-                max((s.inliers for s in solves if s.transform is not None), default=0))
+                max((s.inliers for s in solves if s.transform is not None), default=0), found)
 
     def register(self, source, target, initial=None, headings=None) -> RegistrationResult:
         """source, target: (N, 3) or (N, 4) float arrays; initial (4, 4), optional: a prior pose. Returns

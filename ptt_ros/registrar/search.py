@@ -44,27 +44,29 @@ def multi_start(registrar, prepare_moved, target, starts, priors, enough: float)
     Returns (moved source, its estimate, its start, ms of the one-pass stage over all starts)."""
     keep = registrar.config.search.retry_starts
     geometric = 'decoder' not in registrar.config.search.hypotheses
-    candidates, network_ms = [], 0.0   # (rank, scan, estimate or None, start, prior) of the best few starts
+    # (rank, scan, estimate or None, start, prior, geometric hypotheses or None) of the best few starts
+    candidates, network_ms = [], 0.0
     for start, prior in zip(starts, priors):
         t0 = time.perf_counter()
         scan = prepare_moved(start)
+        found = None
         if geometric:
-            est, (rank, inliers) = None, registrar.geometric_alignment(scan, target, prior)
+            est, (rank, inliers, found) = None, registrar.geometric_alignment(scan, target, prior)
             rank = -1.0 if rank is None else rank
             network_ms += (time.perf_counter() - t0) * 1e3   # the preparation and the local solves
         else:
             est = registrar.estimate(scan, target, prior)
             rank = est.confidence
             network_ms += sum(v for key, v in est.timings.items() if not key.startswith('target_'))
-        candidates.append((rank, scan, est, start, prior))
+        candidates.append((rank, scan, est, start, prior, found))
         candidates = sorted(candidates, key=lambda c: -c[0])[:keep]
         if geometric and rank >= enough and inliers >= registrar.config.search.enough_inliers:
             break   # a start this good is not beaten often enough to pay for the rest
     best, passes_ms = None, 0.0
-    for _, scan, est, start, prior in candidates:
+    for _, scan, est, start, prior, found in candidates:
         if est is None:
             t0 = time.perf_counter()
-            est = registrar.estimate(scan, target, prior)
+            est = registrar.estimate(scan, target, prior, geometric=found)
             network_ms += (time.perf_counter() - t0) * 1e3
         est = more_passes(registrar, scan, target, est, registrar.config.search.passes)
         passes_ms += est.timings.get('passes', 0.0)
