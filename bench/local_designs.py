@@ -1,12 +1,15 @@
 """Where the local hypothesis fails on real pairs far apart: for each backbone stage and matching design, how many
 putative matches it hands the solver, how many of them are true, and whether the solve is right.
 
-    .venv/bin/python bench/local_designs.py [--per-recording 8] [--low 20 --high 50] [--weights W] [--json J]
+    .venv/bin/python bench/local_designs.py [--per-recording 8] [--low 20 --high 50] [--jumps N] [--weights W] [--json J]
 
-Pairs and references as bench/long_range.py (GICP from the chained pose, both ways). A match is true when the
+Pairs and references as bench/long_range.py (GICP from the chained pose, both ways); with --jumps N instead the
+pairs of bench/node_latency.py's `--jump` seeds 0..N-1 on each recording (the last scan before the jump and the
+first after it, 20-50 m of path apart). A match is true when the
 reference maps its source point within the solver's noise bound of its target point. Designs: 'mutual' (the
 Registrar's), 'top2' (each point's two nearest features, both ways), and 'stages 2+3' (both stages' mutual matches
-in one solve). Right: RRE < 5 deg and RTE < 2 m. The pairs span whole recordings: a diagnosis, no test figure.
+in one solve). Right: RRE < 5 deg and RTE < 2 m; 'stage 2 or 3 mutual' counts the pairs where either stage's solve is right.
+The pairs span whole recordings: a diagnosis, no test figure.
 """
 import argparse
 import json
@@ -20,6 +23,9 @@ from ptt_ros import Registrar
 from ptt_ros.data.kitti import KittiSequence
 from ptt_ros.registrar.local import cosine_similarity, mutual_matches, solve
 from long_range import RECORDINGS, pairs, reference, right
+from recording_replay import jump
+from ptt_ros.evaluation.odometry import path_distances
+from ptt_ros.paths import shared_data_dir
 
 
 def top_matches(fx, fy, k):
@@ -58,12 +64,24 @@ def designs(S, G, stages, T_ref, bound):
     return out
 
 
+def jump_pairs(folder, seeds):
+    """[(i, j, distance m)]: the last scan before and the first after bench/node_latency.py's jump of each seed."""
+    path = path_distances(KittiSequence(folder).poses)
+    out = []
+    for seed in range(seeds):
+        indices, at = jump(path, np.random.default_rng(seed))
+        out.append((indices[at - 1], indices[at], float(path[indices[at]] - path[indices[at - 1]])))
+    return out
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--labels', default='runs/labels')
     parser.add_argument('--per-recording', type=int, default=8)
     parser.add_argument('--low', type=float, default=20.0)
     parser.add_argument('--high', type=float, default=50.0)
+    parser.add_argument('--jumps', type=int, default=0, metavar='N',
+                        help="the node's jump pairs of seeds 0..N-1 a recording instead of --per-recording pairs")
     parser.add_argument('--stages', type=int, nargs='+', default=[1, 2, 3])
     parser.add_argument('--weights', default=None)
     parser.add_argument('--seed', type=int, default=0)
@@ -77,8 +95,11 @@ def main():
     for name in RECORDINGS:
         seq = KittiSequence(Path(args.labels) / name)
         kept = 0
-        for i, j, distance in pairs(Path(args.labels) / name, rng):
-            if kept == args.per_recording:
+        # the jumps on the recording's own poses, as bench/node_latency.py draws them
+        drawn = (jump_pairs(shared_data_dir() / 'real' / name, args.jumps) if args.jumps
+                 else pairs(Path(args.labels) / name, rng))
+        for i, j, distance in drawn:
+            if not args.jumps and kept == args.per_recording:
                 break
             if not args.low <= distance <= args.high:
                 continue
@@ -91,15 +112,22 @@ def main():
             rows.append(dict(recording=name, i=i, j=j, distance_m=distance, designs=found))
             print(f'{name:<15} {i:>3} {j:>3} {distance:5.1f} m  ' + '  '.join(
                 f"{d}: {f['true']}/{f['matches']} {'R' if f['right'] else '-'}" for d, f in found.items()), flush=True)
+    if 2 in stages and 3 in stages:
+        for r in rows:
+            d = r['designs']
+            d['stage 2 or 3 mutual'] = dict(right=d['stage 2 mutual']['right'] or d['stage 3 mutual']['right'])
     names = list(rows[0]['designs'])
     print(f'\n{len(rows)} pairs {args.low:g}-{args.high:g} m apart; true matches / matches (median), right solves')
     summary = {}
     for d in names:
         f = [r['designs'][d] for r in rows]
-        summary[d] = dict(right=sum(x['right'] for x in f), median_true=float(np.median([x['true'] for x in f])),
-                          median_matches=float(np.median([x['matches'] for x in f])))
-        print(f"{d:<16} right {summary[d]['right']:>3} of {len(rows)}  true {summary[d]['median_true']:6.1f} of "
-              f"{summary[d]['median_matches']:7.1f}")
+        summary[d] = dict(right=sum(x['right'] for x in f))
+        line = f"{d:<19} right {summary[d]['right']:>3} of {len(rows)}"
+        if 'true' in f[0]:
+            summary[d].update(median_true=float(np.median([x['true'] for x in f])),
+                              median_matches=float(np.median([x['matches'] for x in f])))
+            line += f"  true {summary[d]['median_true']:6.1f} of {summary[d]['median_matches']:7.1f}"
+        print(line)
     if args.json:
         Path(args.json).write_text(json.dumps(dict(rows=rows, summary=summary), indent=1) + '\n')
 

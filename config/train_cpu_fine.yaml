@@ -1,5 +1,5 @@
-# The fine matcher (model/fine.py, not the paper) on top of the shipped CPU model: only its tensors train; the
-# backbone, encoder and decoder stay as weights/ptt_cpu.pt's coarse network left them.
+# The fine matcher (model/fine.py, not the paper) on top of the paper-loss CPU model: only its tensors train; the
+# backbone, encoder and decoder stay as the coarse network (training_state/ptt_cpu_coarse.pt) left them.
 # `ptt train --config config/train_cpu_fine.yaml [--resume]`.
 # Why: the superpoints (4.8 m grid) lean with the sensor's view, so poses from them alone stop near 0.6 m; the
 # fine matcher corresponds first-stage points (0.6 m grid) of the nearly aligned pair the Registrar's passes leave.

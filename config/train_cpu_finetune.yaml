@@ -1,4 +1,5 @@
-# The shipped CPU model (weights/ptt_cpu.pt), last stage: config/train_cpu.yaml's matching run at step 10,000,
+# The paper-loss CPU model (training_state/ptt_cpu_base.pt; the start of config/train_local_far.yaml, whose
+# exports weights/ptt_cpu.pt averages), last coarse stage: config/train_cpu.yaml's matching run at step 10,000,
 # fine-tuned on pairs farther apart. `ptt train --config config/train_cpu_finetune.yaml [--resume]`.
 name: ptt_cpu
 out_dir: runs/ptt_cpu_far
@@ -38,7 +39,7 @@ weight_decay: 0.0001
 halve_every: 40000
 checkpoint_minutes: 4
 val_every: 500
-keep_exports: true   # the shipped file averages the exports of steps 2,000-4,500 (ptt average)
+keep_exports: true   # the coarse network averages the exports of steps 2,000-4,500 (ptt average)
 log_every: 20
 workers: 1
 threads: 1   # main process; the data worker takes the other core (2 threads with a busy worker spin-wait)

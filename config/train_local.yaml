@@ -14,7 +14,7 @@ model:
   lambda_corr: 0.1   # the decoder's L1 on sources turned by any yaw is large and says little to the backbone
   local_stages: [2]
   fine: true          # the fine matcher's tensors come with init_weights and stay as they are (not trained here)
-init_weights: weights/ptt_cpu.pt
+init_weights: training_state/ptt_cpu_base.pt   # the paper-loss weights
 data:
   cache_dir: runs/data
   train:

@@ -1,4 +1,4 @@
-# Real + simulated pairs: the shipped network fine-tuned on the training parts of the real recordings (labelled
+# Real + simulated pairs: the paper-loss network fine-tuned on the training parts of the real recordings (labelled
 # with `ptt label`, config/splits.yaml `real:`) mixed with simulated drives. Label first, then train:
 #   for s in hdl64_city lidar128_drive hdl32_campus; do ptt label ../shared/data/real/$s --out runs/labels/$s; done
 #   ptt train --config config/train_real.yaml [--resume]
@@ -10,7 +10,7 @@ model:
   decoder: matching
   lambda_match: 0.5
   fine: true          # the fine matcher's tensors come with init_weights and stay as they are (not trained here)
-init_weights: weights/ptt_cpu.pt
+init_weights: training_state/ptt_cpu_base.pt   # the paper-loss weights
 data:
   cache_dir: runs/data
   train:

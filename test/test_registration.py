@@ -124,24 +124,22 @@ def test_heading_search_retries_runner_up_headings_only_when_little_aligns(velod
         registrar = Registrar.from_pretrained(device='cpu', refine='none', passes=2, retry_below=retry_below,
                                               fine_iterations=0)
         results[retry_below] = registrar.register(moved, tgt, headings=12)
-    # the retry takes the best of a superset of candidates, and pays for the runners-up's passes
-    assert results[1.01].confidence >= results[0.0].confidence
+    # the retry takes the best aligned of a superset of candidates, and pays for the runners-up's passes
+    assert results[1.01].alignment >= results[0.0].alignment
     assert results[1.01].timings_ms['passes'] > results[0.0].timings_ms.get('passes', 0.0)
 
 
 def _far_source(velodyne_pair):
-    """(source, target, the source moved 13 m back and turned 15 degrees, its T_target_source)."""
-    from ptt_ros.geometry import rotation
+    """(source, target, the source moved 36 m back, its T_target_source)."""
     src, tgt, T_ref = velodyne_pair
     M = np.eye(4)
-    M[:3, :3] = rotation(np.deg2rad(-15.0))
-    M[:3, 3] = [-13.0, 0.0, 0.0]
-    return src, tgt, src[:, :3] @ M[:3, :3].T + M[:3, 3], T_ref @ np.linalg.inv(M)
+    M[:3, 3] = [-36.0, 0.0, 0.0]
+    return src, tgt, src[:, :3] + M[:3, 3], T_ref @ np.linalg.inv(M)
 
 
 def test_the_local_hypothesis_registers_a_source_beyond_one_decoder_start(velodyne_pair):
-    """Moved 13 m back and turned 15 degrees: backbone matches and the robust solver find the reference from one
-    start, without restarts."""
+    """Moved 36 m back: backbone matches and the robust solver find the reference from one start, without
+    restarts."""
     src, tgt, moved, T_expected = _far_source(velodyne_pair)
     result = Registrar.from_pretrained(device='cpu', refine='none').register(moved, tgt)
     assert result.hypothesis == 'local' and result.success and 'restarts' not in result.timings_ms
@@ -150,13 +148,13 @@ def test_the_local_hypothesis_registers_a_source_beyond_one_decoder_start(velody
 
 
 def test_a_rejected_pair_is_searched_again_at_several_headings(velodyne_pair):
-    """The source turned 150 degrees: the backbone's features, tied to the heading, give a wrong pose from one
-    start, with a confidence under search.retry_confidence; without a prior the Registrar then searches
+    """The source turned 210 degrees: the backbone's features, not quite free of the heading, give a wrong pose
+    from one start, with a confidence under search.retry_confidence; without a prior the Registrar then searches
     search.retry_headings headings and finds the reference, confidently."""
     from ptt_ros.geometry import rotation
     src, tgt, T_ref = velodyne_pair
     M = np.eye(4)
-    M[:3, :3] = rotation(np.deg2rad(150.0))
+    M[:3, :3] = rotation(np.deg2rad(210.0))
     turned, T_expected = src[:, :3] @ M[:3, :3].T, T_ref @ np.linalg.inv(M)
     registrar = Registrar.from_pretrained(device='cpu', refine='none')
     once = registrar.configured(**{'search.retry_headings': 0}).register(turned, tgt)
@@ -172,9 +170,9 @@ def test_a_rejected_pair_is_searched_again_at_several_headings(velodyne_pair):
 
 
 def test_restarts_recover_a_source_beyond_one_start(velodyne_pair):
-    """Moved 13 m back and turned 15 degrees, the source lies outside what one start of the decoder's pose
-    converges from (the pose misses and aligns little); the restarts search again around the prior
-    and find the reference. A pose that already aligns well is returned without restarting."""
+    """Moved 36 m back, the source lies outside what one start of the decoder's pose converges from (the pose
+    misses and aligns little); the restarts search again around the prior and find the reference (to the decoder's
+    precision: no fine matcher or GICP here). A pose that already aligns well is returned without restarting."""
     src, tgt, moved, T_expected = _far_source(velodyne_pair)
     results = {}
     for restarts in (False, True):
@@ -185,7 +183,7 @@ def test_restarts_recover_a_source_beyond_one_start(velodyne_pair):
     assert results[False].confidence < registrar.config.search.restart_below
     assert 'restarts' not in results[False].timings_ms
     found = results[True]
-    assert rte_m(found.transform, T_expected) < 0.3 and rre_deg(found.transform, T_expected) < 1.0
+    assert rte_m(found.transform, T_expected) < 0.75 and rre_deg(found.transform, T_expected) < 1.5
     assert found.confidence > results[False].confidence and found.timings_ms['restarts'] == len(SearchConfig().restart_offsets)
     assert found.timings_ms['total'] > found.timings_ms['restart_search'] > 0
     # the overlap points are reported in the frame of the source as given
