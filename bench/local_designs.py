@@ -1,15 +1,16 @@
 """Where the local hypothesis fails on real pairs far apart: for each backbone stage and matching design, how many
 putative matches it hands the solver, how many of them are true, and whether the solve is right.
 
-    .venv/bin/python bench/local_designs.py [--per-recording 8] [--low 20 --high 50] [--jumps N] [--weights W] [--json J]
+    .venv/bin/python bench/local_designs.py [--per-recording 8 | --jumps N] [--low 20 --high 50] [--weights W] \
+        [--json J]
 
 Pairs and references as bench/long_range.py (GICP from the chained pose, both ways); with --jumps N instead the
 pairs of bench/node_latency.py's `--jump` seeds 0..N-1 on each recording (the last scan before the jump and the
-first after it, 20-50 m of path apart). A match is true when the
-reference maps its source point within the solver's noise bound of its target point. Designs: 'mutual' (the
-Registrar's), 'top2' (each point's two nearest features, both ways), and 'stages 2+3' (both stages' mutual matches
-in one solve). Right: RRE < 5 deg and RTE < 2 m; 'stage 2 or 3 mutual' counts the pairs where either stage's solve is right.
-The pairs span whole recordings: a diagnosis, no test figure.
+first after it, 20-50 m of path apart). A match is true when the reference maps its source point within the
+solver's noise bound of its target point. Designs: 'mutual' (the Registrar's), 'top2' (each point's two nearest
+features, both ways), and 'stages 2+3' (both stages' mutual matches in one solve); 'stage 2 or 3 mutual' counts the
+pairs where either stage's solve is right. Right: RRE < 5 deg and RTE < 2 m. The pairs span whole recordings: a
+diagnosis, no test figure.
 """
 import argparse
 import json
