@@ -24,7 +24,7 @@ from ptt_ros import Registrar
 from ptt_ros.data.kitti import KittiSequence
 from ptt_ros.registrar.local import cosine_similarity, mutual_matches, solve
 from long_range import RECORDINGS, pairs, reference, right
-from recording_replay import jump
+from recording_replay import seeded_jumps
 from ptt_ros.evaluation.odometry import path_distances
 from ptt_ros.paths import shared_data_dir
 
@@ -68,11 +68,8 @@ def designs(S, G, stages, T_ref, bound):
 def jump_pairs(folder, seeds):
     """[(i, j, distance m)]: the last scan before and the first after bench/node_latency.py's jump of each seed."""
     path = path_distances(KittiSequence(folder).poses)
-    out = []
-    for seed in range(seeds):
-        indices, at = jump(path, np.random.default_rng(seed))
-        out.append((indices[at - 1], indices[at], float(path[indices[at]] - path[indices[at - 1]])))
-    return out
+    return [(indices[at - 1], indices[at], float(path[indices[at]] - path[indices[at - 1]]))
+            for indices, at in seeded_jumps(path, seeds)]
 
 
 def main():

@@ -206,7 +206,7 @@ def selections(args, stamps, reference):
     n = len(stamps)
     if args.jump:
         distances = path_distances(reference)
-        return [(f'jump seed {s}', *rr.jump(distances, np.random.default_rng(s))) for s in range(args.jump)]
+        return [(f'jump seed {s}', *j) for s, j in enumerate(rr.seeded_jumps(distances, args.jump))]
     if args.drop_bursts:
         return [(f'drop bursts seed {args.seed}', rr.drop_bursts(n, np.random.default_rng(args.seed)), None)]
     return [(f'keep every {args.keep_every}', rr.keep_every(n, args.keep_every), None)]

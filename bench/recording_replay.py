@@ -55,6 +55,11 @@ def jump(distances, rng, before=10, after=10, low=20.0, high=50.0):
     return list(range(a - before + 1, a + 1)) + list(range(b, b + after)), before
 
 
+def seeded_jumps(distances, seeds: int):
+    """[jump(distances, rng of seed s) for s in 0..seeds-1]: the jumps bench/node_latency.py's --jump N replays."""
+    return [jump(distances, np.random.default_rng(seed)) for seed in range(seeds)]
+
+
 def step_scores(poses, reference, flagged):
     """Per step between consecutive answered scans: RRE, RTE against the reference, whether it registered (RRE < 5
     deg, RTE < 2 m), and the silent wrong steps (not registered, not flagged). poses (F, 4, 4) with None for the

@@ -57,7 +57,7 @@ def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cf
     geometric, optional: geometric_hypotheses' answer for the same arguments, which is then not computed again."""
     if geometric is None:
         geometric = geometric_hypotheses(source, target, initial, score, local_cfg, hypotheses)
-    named, solves, local_ms = list(geometric[0]), geometric[1], geometric[2]
+    named, solves, local_ms = list(geometric[0]), geometric[1], geometric[2]   # a copy: the decoder's pose joins it
     t1 = time.perf_counter()
     # read after the local solves: a deferred scan builds its pyramid and backbone features (and timings) there
     timings = {f'source_{k}': v for k, v in source.timings_ms.items()}
