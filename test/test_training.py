@@ -137,6 +137,26 @@ def test_init_weights_copies_matching_tensors(tmp_path):
         Trainer(load_train_config(write_config(tmp_path, 'missing', init_weights=str(tmp_path / 'nope.pt'))))
 
 
+def test_hold_term_starts_at_zero_from_its_teacher_and_needs_one(tmp_path):
+    """Warm-started from its teacher the student's hold term is zero at the first step and logged; the hold needs
+    the local features and a teacher file."""
+    model = dict(TINY_MODEL, lambda_local=1.0, local_stages=[1, 2])
+    teacher = Trainer(load_train_config(write_config(tmp_path, 'teacher', model=model)))
+    save_weights(teacher.model, tmp_path / 'teacher.pt')
+    held = Trainer(load_train_config(write_config(tmp_path, 'held', model=model, lambda_hold=5.0,
+                                                  init_weights=str(tmp_path / 'teacher.pt'),
+                                                  hold_weights=str(tmp_path / 'teacher.pt'))))
+    held.run(max_steps=3)
+    rows = [line.split(',') for line in (tmp_path / 'held' / 'log.csv').read_text().strip().splitlines()]
+    hold = [float(r[rows[0].index('hold')]) for r in rows[1:]]
+    assert hold[0] < 1e-5 and hold[-1] > hold[0]
+    with pytest.raises(UserError, match='needs hold_weights'):
+        Trainer(load_train_config(write_config(tmp_path, 'no_teacher', model=model, lambda_hold=1.0)))
+    with pytest.raises(UserError, match='lambda_local'):
+        Trainer(load_train_config(write_config(tmp_path, 'no_local', lambda_hold=1.0,
+                                               hold_weights=str(tmp_path / 'teacher.pt'))))
+
+
 def test_average_of_exports_is_their_mean_and_cli_errors_are_one_line(tmp_path):
     a = Trainer(load_train_config(write_config(tmp_path, 'a'))).model
     b = Trainer(load_train_config(write_config(tmp_path, 'b', seed=1))).model

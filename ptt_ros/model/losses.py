@@ -1,6 +1,6 @@
 """The paper's losses (overlap BCE, L1 correspondence on overlapping points, InfoNCE feature loss), and, not the
 paper, InfoNCE on the matching decoder's own logits (`PTTConfig.lambda_match`) and on one backbone stage's
-features (`PTTConfig.lambda_local`)."""
+features (`PTTConfig.lambda_local`), and a term that holds those features to a frozen teacher's (`hold_loss`)."""
 import torch
 import torch.nn.functional as F
 
@@ -53,3 +53,8 @@ def local_match_loss(feat_x, feat_y, xyz_x, xyz_y, T, voxel, temperature):
     r_p, r_n = 0.75 * voxel, 1.5 * voxel
     return (logits_nce_loss(logits, xyz_x, xyz_y, T, r_p, r_n)
             + logits_nce_loss(logits.t(), xyz_y, xyz_x, torch.linalg.inv(T), r_p, r_n))
+
+
+def hold_loss(feat, teacher):
+    """Mean cosine distance between feat (N, C) and the teacher's features of the same points (N, C)."""
+    return (1 - F.cosine_similarity(feat, teacher, dim=-1)).mean()

@@ -14,13 +14,14 @@ import torch.distributed as dist
 from ptt_ros.errors import UserError
 from ptt_ros.evaluation.pairwise import pair_errors, summarize_pairs
 from ptt_ros.model import PointTreeTransformer, prepare_first_stage, prepare_scan
+from ptt_ros.model import losses as model_losses
 from ptt_ros.model.device import resolve_device
 from ptt_ros.training.config import TrainConfig
 from ptt_ros.training.data import TrainPairs, moved, random_motion, resolve_sources, validation_pairs
-from ptt_ros.weights import save_weights
+from ptt_ros.weights import load_weights, save_weights
 
 LOG_FIELDS = ['step', 'wall_s', 'lr', 'loss', 'overlap', 'corr', 'feat', 'overlap_ratio', 'steps_per_s', 'match',
-              'local']
+              'local', 'hold']
 FINE_LOG_FIELDS = ['step', 'wall_s', 'lr', 'loss', 'fine_corr', 'fine_pose', 'fine_conf', 'steps_per_s']
 TRAIN_ONLY = ('', 'fine')
 
@@ -85,6 +86,7 @@ class Trainer:
             self._load_checkpoint()
         elif cfg.init_weights:
             self._warm_start(cfg.init_weights)
+        self.teacher = self._teacher()
         self.train_sources = resolve_sources(cfg.data.train, cfg.data.cache_dir)
         self.val_sources = resolve_sources(cfg.data.val, cfg.data.cache_dir) if cfg.data.val else []
 
@@ -126,6 +128,25 @@ class Trainer:
         if self.rank == 0:
             print(f'init_weights {path}: copied {len(copied)} of {len(own)} tensors; new: '
                   f'{sorted(set(own) - set(copied))}')
+
+    def _teacher(self):
+        """The frozen network of hold_weights (None without lambda_hold)."""
+        if self.cfg.lambda_hold <= 0:
+            return None
+        if self.fine_only or self.model_cfg.lambda_local <= 0:
+            raise UserError('lambda_hold holds the local_stages features: it needs model.lambda_local > 0')
+        if not self.cfg.hold_weights:
+            raise UserError('lambda_hold > 0 needs hold_weights (the teacher weights file)')
+        teacher = load_weights(self.cfg.hold_weights, device=self.device)
+        teacher.requires_grad_(False)
+        return teacher
+
+    def _hold(self, out, tgt) -> torch.Tensor:
+        """The hold term on the target's local_stages features."""
+        with torch.no_grad():
+            features = self.teacher.backbone.stage_features(tgt.pyramid)
+        return sum(model_losses.hold_loss(f, features[s])
+                   for s, f in zip(self.model_cfg.local_stages, out['tgt_local']))
 
     def _on_signal(self, signum, frame):
         self.stop_requested = True
@@ -262,6 +283,9 @@ class Trainer:
                 else:
                     out = self.net(src, tgt)
                     losses = self.model.loss(out, src, tgt, T.to(self.device))
+                    if self.teacher is not None:
+                        losses['hold'] = self._hold(out, tgt)
+                        losses['loss'] = losses['loss'] + self.cfg.lambda_hold * losses['hold']
                 self.optimizer.zero_grad(set_to_none=True)
                 losses['loss'].backward()
                 torch.nn.utils.clip_grad_norm_(self.trained_parameters, cfg.grad_clip)
