@@ -1,6 +1,7 @@
 # The paper-loss CPU model (training_state/ptt_cpu_base.pt; the start of config/train_local_far.yaml, whose
-# exports weights/ptt_cpu.pt averages), last coarse stage: config/train_cpu.yaml's matching run at step 10,000,
-# fine-tuned on pairs farther apart. `ptt train --config config/train_cpu_finetune.yaml [--resume]`.
+# weights config/train_local_hold.yaml continues into weights/ptt_cpu.pt), last coarse stage: config/train_cpu.yaml's
+# matching run at step 10,000, fine-tuned on pairs farther apart.
+#   ptt train --config config/train_cpu_finetune.yaml [--resume]
 name: ptt_cpu
 out_dir: runs/ptt_cpu_far
 model_profile: cpu

@@ -1,7 +1,8 @@
-# The shipped weights taught to match across headings while holding what they match far apart: InfoNCE on the
-# local hypothesis' stages (2 and 3) with sources turned by any yaw, and every target, kept in its sensor's heading,
-# held to the shipped weights' own features (hold_weights), on simulated drives alone.
+# The train_local_far weights taught to match across headings while holding what they match far apart: InfoNCE on
+# the local hypothesis' stages (2 and 3) with sources turned by any yaw, and every target, kept in its sensor's
+# heading, held to the train_local_far weights' own features (hold_weights), on simulated drives alone.
 # Validation: the real validation parts alone (the real training parts stay unseen and unchosen with).
+# weights/ptt_cpu.pt is the mean of this run's exports at steps 800-1,600 (ptt average; see weights/MODEL_CARD.md).
 #   ptt train --config config/train_local_hold.yaml [--resume]
 name: ptt_local_hold
 out_dir: runs/ptt_local_hold
@@ -15,7 +16,7 @@ model:
   fine: true          # the fine matcher's tensors come with init_weights and stay as they are (not trained here)
 init_weights: training_state/ptt_local_far_avg.pt   # train_local_far's weights (the mean of its steps 800-2,000)
 hold_weights: training_state/ptt_local_far_avg.pt   # the teacher: what it matches far apart, the jumps need
-lambda_hold: 10.0
+lambda_hold: 40.0   # 10 let the features drift from the teacher's: fewer far pairs right (weights/MODEL_CARD.md)
 data:
   cache_dir: runs/data
   train:

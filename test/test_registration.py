@@ -148,15 +148,15 @@ def test_the_local_hypothesis_registers_a_source_beyond_one_decoder_start(velody
 
 
 def test_a_rejected_pair_is_searched_again_at_several_headings(velodyne_pair):
-    """The source turned 210 degrees: the backbone's features, not quite free of the heading, give a wrong pose
-    from one start, with a confidence under search.retry_confidence; without a prior the Registrar then searches
+    """The source turned 225 degrees, the decoder's pose the only hypothesis: from one start it misses and is
+    rejected (the decoder is tied to the sensor's heading); without a prior the Registrar then searches
     search.retry_headings headings and finds the reference, confidently."""
     from ptt_ros.geometry import rotation
     src, tgt, T_ref = velodyne_pair
     M = np.eye(4)
-    M[:3, :3] = rotation(np.deg2rad(210.0))
+    M[:3, :3] = rotation(np.deg2rad(225.0))
     turned, T_expected = src[:, :3] @ M[:3, :3].T, T_ref @ np.linalg.inv(M)
-    registrar = Registrar.from_pretrained(device='cpu', refine='none')
+    registrar = Registrar.from_pretrained(device='cpu', refine='none', **{'search.hypotheses': ('decoder',)})
     once = registrar.configured(**{'search.retry_headings': 0}).register(turned, tgt)
     assert rte_m(once.transform, T_expected) > 2.0 and 'headings' not in once.timings_ms
     assert once.confidence < registrar.config.search.retry_confidence
