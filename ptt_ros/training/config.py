@@ -44,7 +44,8 @@ class TrainConfig:
     model: dict = field(default_factory=dict)   # overrides of the profile's fields
     init_weights: str = ''                # warm start (new runs only): copy the tensors whose name and shape match
     hold_weights: str = ''                # a frozen teacher: the trained backbone's local_stages features of each
-    #                                       target (in its sensor's heading) are held to the teacher's
+    #                                       target are held to the teacher's (data.pair_yaw_deg 0 keeps the targets
+    #                                       in their sensor's heading, where the teacher's match)
     lambda_hold: float = 0.0              # weight of that term (mean cosine distance over points and stages)
     train_only: str = ''                  # '' trains the whole network; 'fine': the fine matcher alone (model.fine
     #                                       must be on; every other tensor stays as init_weights left it)
