@@ -130,21 +130,19 @@ class Trainer:
                   f'{sorted(set(own) - set(copied))}')
 
     def _teacher(self):
-        """The frozen network of hold_weights (None without lambda_hold)."""
+        """The frozen backbone of hold_weights (None without lambda_hold): all the hold term runs."""
         if self.cfg.lambda_hold <= 0:
             return None
         if self.fine_only or self.model_cfg.lambda_local <= 0:
             raise UserError('lambda_hold holds the local_stages features: it needs model.lambda_local > 0')
         if not self.cfg.hold_weights:
             raise UserError('lambda_hold > 0 needs hold_weights (the teacher weights file)')
-        teacher = load_weights(self.cfg.hold_weights, device=self.device)
-        teacher.requires_grad_(False)
-        return teacher
+        return load_weights(self.cfg.hold_weights, device=self.device).backbone.requires_grad_(False)
 
     def _hold(self, out, tgt) -> torch.Tensor:
         """The hold term on the target's local_stages features."""
         with torch.no_grad():
-            features = self.teacher.backbone.stage_features(tgt.pyramid)
+            features = self.teacher.stage_features(tgt.pyramid)
         return sum(model_losses.hold_loss(f, features[s])
                    for s, f in zip(self.model_cfg.local_stages, out['tgt_local']))
 
