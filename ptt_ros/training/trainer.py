@@ -133,7 +133,9 @@ class Trainer:
         """The frozen backbone of hold_weights (None without lambda_hold): all the hold term runs."""
         if self.cfg.lambda_hold <= 0:
             return None
-        if self.fine_only or self.model_cfg.lambda_local <= 0:
+        if self.fine_only:
+            raise UserError('lambda_hold holds the backbone, which train_only: fine does not train')
+        if self.model_cfg.lambda_local <= 0:
             raise UserError('lambda_hold holds the local_stages features: it needs model.lambda_local > 0')
         if not self.cfg.hold_weights:
             raise UserError('lambda_hold > 0 needs hold_weights (the teacher weights file)')
