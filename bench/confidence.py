@@ -127,7 +127,6 @@ def collect(args, part, shared):
     weights = args.weights
     net = Registrar.from_pretrained(weights, refine='none')
     gicp = Registrar.from_pretrained(weights, refine='gicp')
-    global_net, global_gicp = net.configured(restarts=False), gicp.configured(restarts=False)
     baselines = {}
     if part == 'val':
         fpfh, kiss = FpfhRansac(), KissMatcher()
@@ -148,8 +147,8 @@ def collect(args, part, shared):
         # FPFH takes 2-7 s a pair: on the negatives KISS-Matcher stands for the classical methods
         others = {m: run for m, run in baselines.items() if m != 'fpfh' or not name.endswith('_negatives')}
         others = {} if turned else others
-        net_of = turned_net if turned else global_net if glob else net
-        gicp_of = turned_gicp if turned else global_gicp if glob else gicp
+        net_of = turned_net if turned else net
+        gicp_of = turned_gicp if turned else gicp
         methods = {'ptt': lambda s, t, T, r=net_of: ptt_row(r, s, t, T, args.headings * glob),
                    'ptt+gicp': lambda s, t, T, r=gicp_of: ptt_row(r, s, t, T, args.headings * glob)}
         todo = {m: run for m, run in {**methods, **others}.items() if done[(name, m)] < len(pairs)}

@@ -156,9 +156,8 @@ def print_rows(rows, header=True):
 
 
 def ablation_rows(net, global_net, shared, labels_dir, per_band, headings, only=None):
-    """The network alone with each hypothesis and search heuristic taken away (or, for the restarts and extra
-    passes, added where `net` has them off), on the same real validation pairs: its gain is the difference in RR
-    to 'all', its cost the difference in seconds a pair. only: the variants' names
+    """The network alone with each hypothesis and search heuristic taken away, on the same real validation pairs:
+    its gain is the difference in RR to 'all', its cost the difference in seconds a pair. only: the variants' names
     to run (None: all; the global sets only when a heading variant is among them)."""
     variants = {'all': net, 'decoder pose only': net.configured(**{'search.hypotheses': ('decoder',)}),
                 'with the decoder pose': net.configured(**{'search.hypotheses': ('local', 'decoder')}),
@@ -167,11 +166,6 @@ def ablation_rows(net, global_net, shared, labels_dir, per_band, headings, only=
                 'no landmarks': net.configured(landmark_min=10 ** 9)}
     variants.update({f'stage {s} only': net.configured(**{'local.stages': (s,)}) for s in net.config.local.stages}
                     if len(net.config.local.stages) > 1 else {})
-    search = net.config.search   # the multi-start heuristics: taken away when on, added when off
-    variants.update({'no restarts': net.configured(restarts=False)} if search.restarts else
-                    {'with restarts': net.configured(restarts=True)})
-    variants.update({'one pass': net.configured(passes=1)} if search.passes > 1 else
-                    {'8 passes': net.configured(passes=8)})
     global_variants = {f'{h} headings' if h > 1 else 'one heading': h
                        for h in sorted({headings, headings // 2, 4, 2, 1}, reverse=True)}
     if only is not None:

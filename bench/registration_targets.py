@@ -12,13 +12,12 @@
    test figure (the calibration was fitted there, so their accepted / wrong counts are not).
 
     .venv/bin/python bench/registration_targets.py [--weights weights/ptt_cpu.pt] [--json out.json] [--quick]
-        [--passes 1] [--headings 4] [--fine-iterations N] [--restarts 0|1]
+        [--headings 4] [--fine-iterations N]
         [--pairs-per-drive 10] [--sets sim,global,cost,real] [--labels runs/labels] [--per-band 10]
         [--ablate [--variants "all,one pass"]] [--part val|train]
 
-The global sets run the network at `--headings` source headings (Registrar.register(..., headings=N)), without
-restarts (the heading search is a multi-start of its own) and without a prior; the defaults are the Registrar's
-(search.passes, search.restarts) and config.GLOBAL_HEADINGS.
+The global sets run the network at `--headings` source headings (Registrar.register(..., headings=N)) without a
+prior; the default is config.GLOBAL_HEADINGS.
 """
 import argparse
 import json
@@ -37,7 +36,7 @@ from ptt_ros.data.kitti import KittiSequence
 from ptt_ros.evaluation.pairwise import pair_errors, summarize_pairs
 from ptt_ros.paths import shared_data_dir
 from ptt_ros import Registrar
-from ptt_ros.registrar.config import GLOBAL_HEADINGS, SearchConfig
+from ptt_ros.registrar.config import GLOBAL_HEADINGS
 from ptt_ros.training.data import moved, random_motion
 
 OBSERVABLE_MIN = 0.02   # travel_information below this: the shift along the road is not observable
@@ -46,7 +45,7 @@ OBSERVABLE_MIN = 0.02   # travel_information below this: the shift along the roa
 def evaluate(registrar, pairs, headings=0, observable=None):
     """pairs: [(src, tgt, T_gt)] -> summary dict with RR, mean/median errors, and per-hypothesis counts.
     observable: optional (K,) bool; the summary then also holds 'observable', the same figures on those pairs."""
-    est, gt, hyps, fine, restarted, flagged, degenerate, landmarks = [], [], [], 0, 0, 0, 0, 0
+    est, gt, hyps, fine, flagged, degenerate, landmarks = [], [], [], 0, 0, 0, 0
     t0 = time.perf_counter()
     for src, tgt, T in pairs:
         res = registrar.register(src, tgt, headings=headings)
@@ -54,7 +53,6 @@ def evaluate(registrar, pairs, headings=0, observable=None):
         gt.append(T)
         hyps.append(res.hypothesis)
         fine += res.fine
-        restarted += 'restarts' in res.timings_ms
         flagged += not res.success
         degenerate += res.degenerate
         landmarks += res.landmarks > 0
@@ -64,7 +62,6 @@ def evaluate(registrar, pairs, headings=0, observable=None):
     out['RTE_m_all_mean'] = float(rte.mean())
     out['hypotheses'] = {h: hyps.count(h) for h in sorted(set(hyps))}
     out['fine_kept'] = fine   # pairs where the fine matcher's correction was kept
-    out['restarted'] = restarted   # pairs where the Registrar's restarts ran
     out['flagged'] = flagged       # pairs the Registrar's quality gates rejected
     out['degenerate'] = degenerate   # pairs whose target cannot pin down a horizontal shift (a corridor)
     out['landmarks'] = landmarks     # low-observability targets whose shift the landmarks settled (not degenerate)
@@ -120,17 +117,12 @@ def main():
     parser.add_argument('--weights', default=None)
     parser.add_argument('--json', default=None)
     parser.add_argument('--quick', action='store_true', help='fewer pairs (smoke run)')
-    parser.add_argument('--passes', type=int, default=SearchConfig().passes,
-                        help='network passes, each from the previous estimate (Registrar passes)')
     parser.add_argument('--headings', type=int, default=GLOBAL_HEADINGS,
-                        help='global sets: network passes at this many source headings (Registrar.register)')
-    parser.add_argument('--restarts', type=int, default=int(SearchConfig().restarts), choices=(0, 1),
-                        help='1: the Registrar restarts the network from search.restart_offsets when a pose aligns '
-                             'little (one-start sets only; the heading search is a multi-start of its own)')
+                        help='global sets: the network at this many source headings (Registrar.register)')
     parser.add_argument('--pairs-per-drive', type=int, default=10,
                         help='simulated test pairs per HDL-64E test drive (frames 0-10, 10-20, ...)')
     parser.add_argument('--fine-iterations', type=int, default=None,
-                        help="iterations of the weights' fine matcher after the passes (default: the weights' own; "
+                        help="iterations of the weights' fine matcher (default: the weights' own; "
                              "0: the coarse network alone)")
     parser.add_argument('--sets', default='sim,global,cost,real',
                         help='which sets to run: sim, global, cost, real (comma-separated)')
@@ -143,19 +135,18 @@ def main():
                         help='real sets: the network alone with each search heuristic taken away, instead of the '
                              'method comparison')
     parser.add_argument('--variants', default=None,
-                        help="with --ablate: the variants to run, comma-separated ('all', 'one pass', "
-                             "'no restarts', 'no fine matcher', 'no landmarks', '24 headings', ...; default: every one)")
+                        help="with --ablate: the variants to run, comma-separated ('all', "
+                             "'no fine matcher', 'no landmarks', '24 headings', ...; default: every one)")
     args = parser.parse_args()
     sets = set(args.sets.split(','))
     torch.set_num_threads(2)
     data = shared_data_dir()
-    net = Registrar.from_pretrained(args.weights, device='cpu', refine='none', passes=args.passes,
-                                    fine_iterations=args.fine_iterations, restarts=bool(args.restarts))
+    net = Registrar.from_pretrained(args.weights, device='cpu', refine='none', fine_iterations=args.fine_iterations)
     rows = {}
     draws = 4 if args.quick else 20
 
     t0 = time.time()
-    global_net = net.configured(restarts=False, **{'search.retry_headings': 0})   # the heading count alone
+    global_net = net.configured(**{'search.retry_headings': 0})   # the heading count alone
     if 'sim' in sets:
         sim_pairs = sim_test_pairs(1 if args.quick else args.pairs_per_drive)
         observable = [travel_information(tgt, T) >= OBSERVABLE_MIN for _, tgt, T in sim_pairs]
@@ -178,9 +169,8 @@ def main():
     if real:
         print_rows(real)
     if args.json:
-        Path(args.json).write_text(json.dumps(dict(rows, real=real, headings=args.headings, passes=args.passes,
-                                                   fine_iterations=net.fine_iterations,
-                                                   restarts=bool(args.restarts)), indent=2))
+        Path(args.json).write_text(json.dumps(dict(rows, real=real, headings=args.headings,
+                                                   fine_iterations=net.fine_iterations), indent=2))
     return 0
 
 
@@ -205,35 +195,31 @@ def global_sets(rows, global_net, data, draws, args):
 
 
 def cost(rows, net, data, args):
-    """A KITTI-size pair, network alone: median latency and peak RSS, at one pass and at the bench's passes."""
+    """A KITTI-size pair, network alone, one start: median latency and peak RSS."""
     kitti = KittiSequence(data / 'kitti07_first4')
     a, b = kitti.scan(3), kitti.scan(0)
-    for passes in sorted({1, args.passes}):
-        # the cost of one start; a restart's is in the sets' seconds_per_pair
-        cost_net = net.configured(restarts=False, passes=passes)
-        times = []
-        for _ in range(2 if args.quick else 7):
-            t = time.perf_counter()
-            cost_net.register(a, b)
-            times.append((time.perf_counter() - t) * 1e3)
-        rows[f'cost_kitti_pair_{passes}_passes'] = {
-            'points': [len(a), len(b)], 'passes': passes, 'median_ms': statistics.median(times[1:]),
-            'peak_rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    times = []
+    for _ in range(2 if args.quick else 7):
+        t = time.perf_counter()
+        net.register(a, b)
+        times.append((time.perf_counter() - t) * 1e3)
+    rows['cost_kitti_pair'] = {'points': [len(a), len(b)], 'median_ms': statistics.median(times[1:]),
+                               'peak_rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
 
 def report(rows, net, args, seconds):
-    print(f'weights: {args.weights or "default"}   (network alone, no ICP; {args.passes} passes; '
-          f'{net.fine_iterations} fine-matcher iterations; restarts {"on" if args.restarts else "off"}; '
+    print(f'weights: {args.weights or "default"}   (network alone, no ICP; '
+          f'{net.fine_iterations} fine-matcher iterations; '
           f'global sets at {args.headings} headings; '
           f'{seconds:.0f} s)')
-    print(f"{'set':<28} {'pairs':>5} {'RR':>6} {'RRE_deg':>8} {'RTE_m':>7} {'fine':>5} {'restarted':>9} "
+    print(f"{'set':<28} {'pairs':>5} {'RR':>6} {'RRE_deg':>8} {'RTE_m':>7} {'fine':>5} "
           f"{'flagged':>7} {'degenerate':>10} {'landmarks':>9} {'s/pair':>6} {'hypotheses'}")
     for name, r in rows.items():
         if name.startswith('cost'):
             continue
         f = lambda v: f'{v:.3f}' if v is not None else '-'  # noqa: E731
         print(f"{name:<28} {r['pairs']:>5} {f(r['RR']):>6} {f(r['RRE_deg']):>8} {f(r['RTE_m']):>7} "
-              f"{r['fine_kept']:>5} {r['restarted']:>9} {r['flagged']:>7} {r['degenerate']:>10} "
+              f"{r['fine_kept']:>5} {r['flagged']:>7} {r['degenerate']:>10} "
               f"{r['landmarks']:>9} {r['seconds_per_pair']:>6.2f} {r['hypotheses']}")
         if 'observable' in r:
             o = r['observable']
@@ -241,7 +227,7 @@ def report(rows, net, args, seconds):
                   f"{f(o['RTE_m']):>7}")
     for name, c in rows.items():
         if name.startswith('cost'):
-            print(f"KITTI pair {c['points']}, {c['passes']} pass(es): median {c['median_ms']:.0f} ms, peak RSS "
+            print(f"KITTI pair {c['points']}, one start: median {c['median_ms']:.0f} ms, peak RSS "
                   f"{c['peak_rss_mb']:.0f} MB")
 
 

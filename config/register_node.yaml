@@ -70,8 +70,6 @@ register_node:
       # threads of the backbone pyramid (neighbour search, kernel weights)
       threads: 2
     search:
-      # network passes, each on the source moved by the previous estimate (kept when it aligns more structure)
-      passes: 1
       # global registration: the network also runs on the source turned in 360/headings degree steps, and the
       # pose that aligns the most structure wins (0 or 1: one start)
       headings: 0
@@ -81,14 +79,9 @@ register_node:
       retry_headings: 4
       # the confidence under which a one-start result without a prior is searched again
       retry_confidence: 0.9
-      # when the pose aligns under restart_below of the structure, start the network again from each of
-      # restart_offsets around the prior (seconds a scan on 2 cores)
-      restarts: false
-      # restarts run below this share of structure aligned
-      restart_below: 0.85
-      # how many of the best starts (headings, restarts) may get the extra passes
+      # how many of the best heading starts, by their local solves, the encoder and decoder may run on
       retry_starts: 6
-      # the next best start gets its passes while the best aligns under this
+      # the next best heading start gets its full estimate while the best aligns under this
       retry_below: 0.6
       # without the decoder among the hypotheses, a multi-start search stops at the first start whose local
       # solve has this many inliers and aligns retry_below (weak solves, 3-10 inliers, can align as much a few
@@ -97,7 +90,7 @@ register_node:
       # with a prior and GICP (odometry): GICP from the prior first, kept without the network when the
       # weights' 'prior' calibration is confident enough
       prior_first: true
-      # iterations of the weights' fine matcher after the passes; -1: the weights' own count without GICP, 0
+      # iterations of the weights' fine matcher after the estimate; -1: the weights' own count without GICP, 0
       # with it
       fine_iterations: -1
     local:
@@ -146,8 +139,8 @@ register_node:
       # confidence a pose needs to succeed; 0: the threshold chosen with the weights' calibration (without
       # one: 0.25 of structure alignment)
       min_confidence: 0.0
-      # share of overlap-weighted decoder correspondences that must agree (0: not gated; above 0 the encoder and
-      # decoder run on every pair)
+      # share of overlap-weighted decoder correspondences that must agree (0: not gated; above 0 the encoder
+      # and decoder run on every pair)
       min_inlier_ratio: 0.0
       # share of source points GICP must pair
       min_gicp_inlier_ratio: 0.3

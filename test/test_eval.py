@@ -196,15 +196,6 @@ def test_ptt_method_flags_a_scan_too_sparse_to_register(tmp_path):
     assert method.step(cloud).relative.shape == (4, 4)
 
 
-def test_eval_ptt_restarts_reach_the_registrar(sim_bag, tmp_path):
-    from ptt_ros.evaluation.methods import make_method
-    assert make_method('ptt', restarts=True).registrar.config.search.restarts is True
-    assert make_method('ptt+gicp').registrar.config.search.restarts is False
-    bag, _ = sim_bag
-    metrics, _ = _eval(tmp_path, bag, '--method', 'ptt', '--pairs', '5', '--ptt-restarts')
-    assert metrics['methods']['ptt']['pairs'] == 2 and metrics['methods']['ptt']['RR'] == 1.0
-
-
 def test_eval_global_baselines_on_real_scans_without_an_initial_guess(tmp_path):
     """fpfh and kiss-matcher register real KITTI scans to the previous one, from no guess at all."""
     metrics, _ = _eval(tmp_path, shared_data('kitti07_first4'), '--method', 'fpfh,kiss-matcher', '--pairs', '3')
@@ -217,15 +208,15 @@ def test_eval_global_baselines_on_real_scans_without_an_initial_guess(tmp_path):
 def test_eval_config_file_reaches_the_ptt_methods(sim_bag, tmp_path, capsys):
     from ptt_ros.evaluation.methods import make_method
     from ptt_ros.registrar.config import RegistrarConfig
-    config = RegistrarConfig().with_values({'search.passes': 2, 'gates.min_confidence': 0.3})
-    assert make_method('ptt', config=config).registrar.config.search.passes == 2
-    assert make_method('ptt+gicp', config=config, restarts=True).registrar.config.search.restarts is True
+    config = RegistrarConfig().with_values({'search.headings': 2, 'gates.min_confidence': 0.3})
+    assert make_method('ptt', config=config).registrar.config.search.headings == 2
+    assert make_method('ptt+gicp', config=config).registrar.config.gates.min_confidence == 0.3
     path = tmp_path / 'registrar.yaml'
-    path.write_text('search: {passes: two}\n')
+    path.write_text('search: {headings: two}\n')
     bag, _ = sim_bag
     assert main(['eval', str(bag), '--method', 'ptt', '--config', str(path), '--out', str(tmp_path / 'e')]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.startswith('ptt eval: error: search.passes') and '\n' not in err
+    assert err.startswith('ptt eval: error: search.headings') and '\n' not in err
 
 
 def test_eval_negatives_scores_scans_far_apart_and_needs_them(tmp_path, capsys):

@@ -59,7 +59,6 @@ def test_issue_names_are_all_declared():
     ({'input_topic': ' '}, 'empty topic'),
     ({'qos_reliability': 'reliable ', }, 'qos_reliability'),
     ({'mode': 'pair', 'source_topic': '/a', 'target_topic': '/a'}, 'both'),
-    ({'mode': 'pair', 'search.headings': 24, 'search.restarts': True}, 'cannot combine'),
     ({'voxel_size': 0.2}, 'unknown parameter voxel_size'),
 ])
 def test_bad_values_raise_one_line_user_errors(values, words):
@@ -72,8 +71,6 @@ def test_integers_are_accepted_for_doubles_and_cuda_index_for_device():
     config = validate({'preprocess.voxel_size': 1, 'network.device': 'cuda:1'})
     voxel = config.registrar.preprocess.voxel_size
     assert voxel == 1.0 and type(voxel) is float and config.registrar.network.device == 'cuda:1'
-    assert config.registrar.search.restarts is False
-    assert validate({'search.restarts': True}).registrar.search.restarts is True
     # the heading search is pair mode's: sequence mode registers one start per scan
     assert validate({'search.headings': 24}).registrar.search.headings == 0
     assert validate({'mode': 'pair', 'search.headings': 24}).registrar.search.headings == 24

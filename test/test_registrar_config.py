@@ -6,34 +6,33 @@ from ptt_ros.errors import UserError
 
 
 def test_a_yaml_round_trip_keeps_every_setting(tmp_path):
-    config = RegistrarConfig().with_values({'search.passes': 5, 'refine': 'none', 'voxel_size': 0.4,
-                                            'landmarks.reaches': [30, 50], 'search.restart_offsets': [[6, 0, 10]]})
+    config = RegistrarConfig().with_values({'search.headings': 5, 'refine': 'none', 'voxel_size': 0.4,
+                                            'landmarks.reaches': [30, 50], 'local.stages': [2]})
     path = tmp_path / 'registrar.yaml'
     config.to_yaml(path)
     again = RegistrarConfig.from_yaml(path)
     assert again == config
-    assert again.search.passes == 5 and again.refine.method == 'none' and again.preprocess.voxel_size == 0.4
-    assert again.landmarks.reaches == (30.0, 50.0) and again.search.restart_offsets == ((6.0, 0.0, 10.0),)
+    assert again.search.headings == 5 and again.refine.method == 'none' and again.preprocess.voxel_size == 0.4
+    assert again.landmarks.reaches == (30.0, 50.0) and again.local.stages == (2,)
 
 
 def test_from_pretrained_keywords_land_in_the_config():
-    registrar = Registrar.from_pretrained(device='cpu', refine='none', passes=3, min_confidence=0.4,
+    registrar = Registrar.from_pretrained(device='cpu', refine='none', headings=3, min_confidence=0.4,
                                           landmark_min=7, threads=1, fine_iterations=None)
     config = registrar.config
-    assert (config.refine.method, config.search.passes, config.gates.min_confidence) == ('none', 3, 0.4)
+    assert (config.refine.method, config.search.headings, config.gates.min_confidence) == ('none', 3, 0.4)
     assert config.landmarks.min_points == 7 and config.network.threads == config.refine.threads == 1
     assert registrar.fine_iterations == registrar.model.cfg.fine_iterations   # -1: the weights' own without GICP
     assert registrar.configured(refine='gicp').fine_iterations == 0           # and none with GICP
-    assert registrar.configured(passes=1).model is registrar.model
+    assert registrar.configured(headings=1).model is registrar.model
 
 
 @pytest.mark.parametrize('values, words', [
-    ({'search.headings': 24, 'search.restarts': True}, 'cannot combine'),
     ({'refine.method': 'icp'}, "refine.method: 'icp' is not one of gicp, none"),
-    ({'search.passes': 0}, 'search.passes: 0 must be >= 1'),
+    ({'search.retry_starts': 0}, 'search.retry_starts: 0 must be >= 1'),
     ({'preprocess.min_range': 5.0, 'preprocess.max_range': 2.0}, 'must be below'),
     ({'gates.nonsense': 1.0}, "unknown registrar setting 'gates.nonsense'"),
-    ({'search.restart_offsets': [[1, 2]]}, 'each offset is (x m, y m, yaw deg)'),
+    ({'refine.distances': []}, 'need at least one positive distance'),
 ])
 def test_bad_settings_are_one_line_errors(values, words):
     with pytest.raises(UserError) as error:
@@ -43,22 +42,8 @@ def test_bad_settings_are_one_line_errors(values, words):
 
 def test_a_bad_file_is_a_one_line_error(tmp_path):
     path = tmp_path / 'bad.yaml'
-    path.write_text('search: {passes: 2}\nsurch: {}\n')
+    path.write_text('search: {headings: 2}\nsurch: {}\n')
     with pytest.raises(UserError, match="unknown registrar config section 'surch'"):
         RegistrarConfig.from_yaml(path)
     with pytest.raises(UserError, match='cannot read'):
         RegistrarConfig.from_yaml(tmp_path / 'missing.yaml')
-
-
-def test_the_heading_search_and_restarts_cannot_combine_in_one_call(velodyne_scans):
-    source, target = velodyne_scans
-    with pytest.raises(UserError, match='cannot combine'):
-        Registrar.from_pretrained(device='cpu', restarts=True).register(source, target, headings=12)
-
-
-@pytest.fixture(scope='module')
-def velodyne_scans():
-    from conftest import shared_data
-    from ptt_ros.data.clouds import read_cloud
-    folder = shared_data('velodyne32_pair')
-    return read_cloud(folder / 'source.ply'), read_cloud(folder / 'target.ply')

@@ -9,7 +9,7 @@ from ptt_ros.data.clouds import read_cloud
 from ptt_ros.errors import UserError
 from ptt_ros.evaluation.confidence import roc_auc, true_overlap
 from ptt_ros.evaluation.pairwise import rre_deg, rte_m
-from ptt_ros.registrar.config import RefineConfig, SearchConfig
+from ptt_ros.registrar.config import RefineConfig
 from ptt_ros.registrar.gates import REJECTIONS
 from ptt_ros.registrar.landmarks import landmark_shift, weak_landmarks
 
@@ -50,13 +50,13 @@ def test_real_velodyne_pair_with_gicp(registrar, velodyne_pair):
 
 def test_the_shipped_fine_matcher_sharpens_the_network_pose(velodyne_pair):
     """Network alone (no ICP) on the real pair, the source moved by a known motion: the fine matcher's
-    correction lands nearer the reference than the passes' pose."""
+    correction lands nearer the reference than the network's pose."""
     from ptt_ros.training.data import moved, random_motion
     src, tgt, T_ref = velodyne_pair
     M = random_motion(np.random.default_rng(7), 20.0, 2.0, 5.0)
     src, T_ref = moved(M, src), T_ref @ np.linalg.inv(M)
-    coarse = Registrar.from_pretrained(device='cpu', refine='none', passes=8, fine_iterations=0).register(src, tgt)
-    fine = Registrar.from_pretrained(device='cpu', refine='none', passes=8).register(src, tgt)
+    coarse = Registrar.from_pretrained(device='cpu', refine='none', fine_iterations=0).register(src, tgt)
+    fine = Registrar.from_pretrained(device='cpu', refine='none').register(src, tgt)
     assert fine.fine and not coarse.fine
     assert rte_m(fine.transform, T_ref) < 0.2
     assert rte_m(fine.transform, T_ref) < rte_m(coarse.transform, T_ref)
@@ -101,17 +101,6 @@ def test_heading_search_registers_a_pair_turned_half_way_round(registrar, velody
     np.testing.assert_allclose(result.points_source.mean(0), given.mean(0), atol=0.5)
 
 
-def test_more_network_passes_never_align_less(velodyne_pair):
-    src, tgt, _ = velodyne_pair
-    # the passes alone: the fine matcher (kept within FINE_TOLERANCE of the structure) would blur the comparison
-    one = Registrar.from_pretrained(device='cpu', refine='none', fine_iterations=0).register(src, tgt)
-    three = Registrar.from_pretrained(device='cpu', refine='none', passes=3, fine_iterations=0).register(src, tgt)
-    assert three.confidence >= one.confidence
-    assert 'passes' in three.timings_ms and 'passes' not in one.timings_ms
-    with pytest.raises(UserError, match='passes'):
-        Registrar.from_pretrained(device='cpu', passes=0)
-
-
 def test_heading_search_retries_runner_up_headings_only_when_little_aligns(velodyne_pair):
     from ptt_ros.geometry import rotation
     src, tgt, _ = velodyne_pair
@@ -121,12 +110,11 @@ def test_heading_search_retries_runner_up_headings_only_when_little_aligns(velod
     moved = src[:, :3] @ M[:3, :3].T + M[:3, 3]
     results = {}
     for retry_below in (0.0, 1.01):   # never retry, always retry
-        registrar = Registrar.from_pretrained(device='cpu', refine='none', passes=2, retry_below=retry_below,
+        registrar = Registrar.from_pretrained(device='cpu', refine='none', retry_below=retry_below,
                                               fine_iterations=0)
         results[retry_below] = registrar.register(moved, tgt, headings=12)
-    # the retry takes the best aligned of a superset of candidates, and pays for the runners-up's passes
+    # the retry takes the best aligned of a superset of candidates
     assert results[1.01].alignment >= results[0.0].alignment
-    assert results[1.01].timings_ms['passes'] > results[0.0].timings_ms.get('passes', 0.0)
 
 
 def _far_source(velodyne_pair):
@@ -138,11 +126,10 @@ def _far_source(velodyne_pair):
 
 
 def test_the_local_hypothesis_registers_a_source_beyond_one_decoder_start(velodyne_pair):
-    """Moved 36 m back: backbone matches and the robust solver find the reference from one start, without
-    restarts."""
+    """Moved 36 m back: backbone matches and the robust solver find the reference from one start."""
     src, tgt, moved, T_expected = _far_source(velodyne_pair)
     result = Registrar.from_pretrained(device='cpu', refine='none').register(moved, tgt)
-    assert result.hypothesis == 'local' and result.success and 'restarts' not in result.timings_ms
+    assert result.hypothesis == 'local' and result.success and 'headings' not in result.timings_ms
     assert rte_m(result.transform, T_expected) < 0.3 and rre_deg(result.transform, T_expected) < 1.0
     assert result.timings_ms['local'] > 0
 
@@ -167,30 +154,6 @@ def test_a_rejected_pair_is_searched_again_at_several_headings(velodyne_pair):
     assert rte_m(found.transform, T_expected) < 0.3 and rre_deg(found.transform, T_expected) < 1.0
     with_prior = registrar.register(turned, tgt, initial=np.eye(4))   # a prior: odometry, no heading search
     assert 'headings' not in with_prior.timings_ms
-
-
-def test_restarts_recover_a_source_beyond_one_start(velodyne_pair):
-    """Moved 36 m back, the source lies outside what one start of the decoder's pose converges from (the pose
-    misses and aligns little); the restarts search again around the prior and find the reference (to the decoder's
-    precision: no fine matcher or GICP here). A pose that already aligns well is returned without restarting."""
-    src, tgt, moved, T_expected = _far_source(velodyne_pair)
-    results = {}
-    for restarts in (False, True):
-        registrar = Registrar.from_pretrained(device='cpu', refine='none', passes=3, restarts=restarts,
-                                              **{'search.hypotheses': ('decoder',)})
-        results[restarts] = registrar.register(moved, tgt)
-    assert rte_m(results[False].transform, T_expected) > 2.0
-    assert results[False].confidence < registrar.config.search.restart_below
-    assert 'restarts' not in results[False].timings_ms
-    found = results[True]
-    assert rte_m(found.transform, T_expected) < 0.75 and rre_deg(found.transform, T_expected) < 1.5
-    assert found.confidence > results[False].confidence and found.timings_ms['restarts'] == len(SearchConfig().restart_offsets)
-    assert found.timings_ms['total'] > found.timings_ms['restart_search'] > 0
-    # the overlap points are reported in the frame of the source as given
-    given = registrar.prepare(moved).scan.first_points.numpy()
-    np.testing.assert_allclose(found.points_source.mean(0), given.mean(0), atol=0.5)
-    easy = registrar.register(src, tgt)
-    assert easy.confidence >= registrar.config.search.restart_below and 'restarts' not in easy.timings_ms
 
 
 @pytest.mark.parametrize('style', ['walls', 'urban'])

@@ -58,7 +58,7 @@ def run(args):
     print(f'evaluating {methods} on {out / "drive"}')
     eval_args = argparse.Namespace(input=str(out / 'drive'), method=methods, pairs='consecutive', topic=None,
                                    gt_topic=None, gt_poses=None, gt_calib=None, rre_max=5.0, rte_max=2.0,
-                                   weights=args.weights, device=args.device, ptt_restarts=False, out=str(out / 'eval'),
+                                   weights=args.weights, device=args.device, out=str(out / 'eval'),
                                    quiet=args.quiet)
     metrics, eval_dir = evaluate.evaluate(eval_args)
     print()

@@ -28,9 +28,6 @@ def add_arguments(parser):
                              'landmarks, gates; see RegistrarConfig.to_yaml); the flags below override it')
     parser.add_argument('--weights', help='PTT checkpoint (default: the config\'s, else the shipped one)')
     parser.add_argument('--device', help='PTT device: auto, cpu, cuda (default: the config\'s, auto)')
-    parser.add_argument('--ptt-restarts', action='store_true', default=None,
-                        help='PTT: when a pose aligns little, restart the network from the search.restart_offsets '
-                             'around the identity (for pairs farther apart than one start reaches)')
     parser.add_argument('--negatives', type=int, default=0, metavar='N',
                         help='also register N pairs of evaluated scans more than 100 m apart (they share nothing) '
                              'and report how many each method rejects')
@@ -67,7 +64,7 @@ def evaluate(args, methods=None):
     source = open_source(args.input, args.topic, args.gt_topic, args.gt_poses, args.gt_calib)
     try:
         methods = methods if methods is not None else [
-            make_method(n, weights=args.weights, device=args.device, restarts=args.ptt_restarts, config=config)
+            make_method(n, weights=args.weights, device=args.device, config=config)
             for n in names]
         evaluation = run_methods(source, names, spec, progress=not args.quiet, methods=methods)
         rejected = run_negatives(source, evaluation, methods, negatives, progress=not args.quiet) if negatives \

@@ -120,11 +120,11 @@ class GlobalMethod:
 class PttMethod:
     """The Point Tree Transformer (`ptt`, `ptt+gicp`): scan to previous scan, no initial guess."""
 
-    def __init__(self, refine='gicp', weights=None, device=None, restarts=None, config=None):
-        """weights, device, restarts: None keeps the config's (RegistrarConfig, None: the defaults)."""
+    def __init__(self, refine='gicp', weights=None, device=None, config=None):
+        """weights, device: None keeps the config's (RegistrarConfig, None: the defaults)."""
         from ptt_ros.registrar.registrar import Registrar
         self.name = 'ptt+gicp' if refine == 'gicp' else 'ptt'
-        options = dict(weights=None if weights is None else str(weights), device=device, restarts=restarts)
+        options = dict(weights=None if weights is None else str(weights), device=device)
         self.registrar = Registrar.from_config(config, refine=refine,
                                                **{k: v for k, v in options.items() if v is not None})
         self.reset()
@@ -158,8 +158,8 @@ def parse_methods(text):
     return names
 
 
-def make_method(name, weights=None, device=None, restarts=None, config=None):
-    """An evaluation method by name (see METHODS); weights, device, restarts and config (a RegistrarConfig, or None
+def make_method(name, weights=None, device=None, config=None):
+    """An evaluation method by name (see METHODS); weights, device and config (a RegistrarConfig, or None
     for the defaults) are the PTT methods'."""
     if name == 'gicp':
         return GicpMethod()
@@ -169,4 +169,4 @@ def make_method(name, weights=None, device=None, restarts=None, config=None):
         from ptt_ros.evaluation.global_methods import FpfhRansac, KissMatcher
         return GlobalMethod(FpfhRansac() if name == 'fpfh' else KissMatcher())
     return PttMethod(refine='gicp' if name == 'ptt+gicp' else 'none', weights=weights, device=device,
-                     restarts=restarts, config=config)
+                     config=config)

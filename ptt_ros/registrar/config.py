@@ -23,14 +23,6 @@ DEFAULT_HYPOTHESES = ('local',)
 GLOBAL_HEADINGS = 4
 
 
-def _offsets():
-    """Restart offsets (x m, y m, yaw deg), x forward: a grid of 6 m and 10 deg up to 12 m and 20 deg, 6 m sideways,
-    and 18 and 24 m straight ahead or back for highways; one start converges from a few metres and about 10 deg."""
-    grid = tuple((float(x), 0.0, float(yaw)) for x in (0, 6, -6, 12, -12) for yaw in (0, 10, -10, 20, -20)
-                 if (x, yaw) != (0, 0))
-    return grid + ((0.0, 6.0, 0.0), (0.0, -6.0, 0.0)) + tuple((float(x), 0.0, 0.0) for x in (18, -18, 24, -24))
-
-
 @dataclass(frozen=True)
 class PreprocessConfig:
     voxel_size: float = setting(0.3, 'voxel grid (m) applied before the network; 0 disables it', minimum=0.0)
@@ -55,8 +47,6 @@ class SearchConfig:
                                                     "prior, when given): 'local' (backbone matches + robust "
                                                     "solver), 'decoder' (the paper's weighted Procrustes); the "
                                                     "decoder's pose stands in when none gives one")
-    passes: int = setting(1, 'network passes, each on the source moved by the previous estimate (kept when it '
-                             'aligns more structure)', minimum=1)
     headings: int = setting(0, 'global registration: the network also runs on the source turned in 360/headings '
                                'degree steps, and the pose that aligns the most structure wins (0 or 1: one start)',
                             minimum=0)
@@ -67,20 +57,16 @@ class SearchConfig:
                                   minimum=0)
     retry_confidence: float = setting(0.9, 'the confidence under which a one-start result without a prior is '
                                            'searched again', minimum=0.0)
-    restarts: bool = setting(False, 'when the pose aligns under restart_below of the structure, start the network '
-                                    'again from each of restart_offsets around the prior (seconds a scan on 2 cores)')
-    restart_below: float = setting(0.85, 'restarts run below this share of structure aligned', minimum=0.0)
-    restart_offsets: tuple = setting(_offsets(), 'restart starts (x m, y m, yaw deg) around the prior, x forward')
-    retry_starts: int = setting(6, 'how many of the best starts (headings, restarts) may get the extra passes',
-                                minimum=1)
-    retry_below: float = setting(0.6, 'the next best start gets its passes while the best aligns under this',
-                                 minimum=0.0)
+    retry_starts: int = setting(6, 'how many of the best heading starts, by their local solves, the encoder and '
+                                   'decoder may run on', minimum=1)
+    retry_below: float = setting(0.6, 'the next best heading start gets its full estimate while the best aligns '
+                                      'under this', minimum=0.0)
     enough_inliers: int = setting(20, 'without the decoder among the hypotheses, a multi-start search stops at the '
                                       'first start whose local solve has this many inliers and aligns retry_below '
                                       '(weak solves, 3-10 inliers, can align as much a few degrees off)', minimum=1)
     prior_first: bool = setting(True, "with a prior and GICP (odometry): GICP from the prior first, kept without "
                                       "the network when the weights' 'prior' calibration is confident enough")
-    fine_iterations: int = setting(-1, "iterations of the weights' fine matcher after the passes; -1: the weights' "
+    fine_iterations: int = setting(-1, "iterations of the weights' fine matcher after the estimate; -1: the weights' "
                                        "own count without GICP, 0 with it", minimum=-1)
 
 
@@ -157,9 +143,8 @@ FLAT_NAMES = dict(
     weights=('network', 'weights'), device=('network', 'device'), refine=('refine', 'method'),
     voxel_size=('preprocess', 'voxel_size'), min_range=('preprocess', 'min_range'),
     max_range=('preprocess', 'max_range'), max_points=('preprocess', 'max_points'),
-    gicp_resolution=('refine', 'resolution'), headings=('search', 'headings'), passes=('search', 'passes'),
-    fine_iterations=('search', 'fine_iterations'), restarts=('search', 'restarts'),
-    retry_below=('search', 'retry_below'), restart_below=('search', 'restart_below'),
+    gicp_resolution=('refine', 'resolution'), headings=('search', 'headings'),
+    fine_iterations=('search', 'fine_iterations'), retry_below=('search', 'retry_below'),
     min_confidence=('gates', 'min_confidence'), min_inlier_ratio=('gates', 'min_inlier_ratio'),
     min_gicp_inlier_ratio=('gates', 'min_gicp_inlier_ratio'), min_observability=('gates', 'min_observability'),
     inlier_radius=('scoring', 'inlier_radius'), align_radius=('scoring', 'align_radius'),
@@ -284,14 +269,9 @@ def validate(config: RegistrarConfig):
     if pre.min_range >= pre.max_range:
         raise UserError(f'preprocess.min_range {pre.min_range:g} must be below preprocess.max_range '
                         f'{pre.max_range:g}')
-    if config.search.headings > 1 and config.search.restarts:
-        raise UserError('search.headings > 1 and search.restarts cannot combine: the heading search already '
-                        'starts from every heading; turn one of them off')
     if not config.refine.distances or min(config.refine.distances) <= 0:
         raise UserError('refine.distances: need at least one positive distance')
     unknown = sorted(set(config.search.hypotheses) - set(HYPOTHESES))
     if unknown or not config.search.hypotheses:
         raise UserError(f'search.hypotheses: {unknown[0]!r} is not one of {", ".join(HYPOTHESES)}' if unknown else
                         f'search.hypotheses: name at least one of {", ".join(HYPOTHESES)}')
-    if any(len(o) != 3 for o in config.search.restart_offsets):
-        raise UserError('search.restart_offsets: each offset is (x m, y m, yaw deg)')

@@ -2,7 +2,7 @@
 
 points -> preprocess -> prepared scan (backbone features, cached per scan) -> estimate (the local hypothesis:
 backbone matches through a robust solver; the prior; the decoder's pose where the encoder and decoder run; scored
-by structure alignment) -> search (extra passes; restarts or headings) -> fine correction -> degeneracy and
+by structure alignment) -> heading search (global registration) -> fine correction -> degeneracy and
 landmarks -> GICP refinement -> gates -> RegistrationResult.
 """
 import time
@@ -36,7 +36,7 @@ class Registrar:
     """Registers LiDAR scans with a PointTreeTransformer `model` under a RegistrarConfig.
 
     Registrar(model, config, **options): options are settings by from_pretrained's names (refine='none',
-    passes=8, ...) or as 'section.field', applied on top of `config`."""
+    headings=4, ...) or as 'section.field', applied on top of `config`."""
 
     def __init__(self, model, config: RegistrarConfig = None, calibrations: dict = None, **options):
         config = (config or RegistrarConfig()).with_values(_expand(options))
@@ -75,8 +75,8 @@ class Registrar:
     @classmethod
     def from_pretrained(cls, weights=None, **options) -> 'Registrar':
         """weights: path of a `.pt` with its `.json` card; None = the shipped default in weights/. options: device,
-        refine, voxel_size, min_range, max_range, max_points, gicp_resolution, threads, headings, passes,
-        fine_iterations (None: the weights' own count without GICP, 0 with it), restarts and the gates' and
+        refine, voxel_size, min_range, max_range, max_points, gicp_resolution, threads, headings,
+        fine_iterations (None: the weights' own count without GICP, 0 with it) and the gates' and
         scoring's settings (config.FLAT_NAMES), or 'section.field' names."""
         return cls.from_config(weights='' if weights is None else str(weights), **options)
 
@@ -190,7 +190,7 @@ class Registrar:
             target_scan = self.prepare(target)
             result = self.register_prepared(source_scan, target_scan, initial)
             unsure = not result.success or result.confidence < search_cfg.retry_confidence
-            if unsure and initial is None and search_cfg.retry_headings > 1 and not search_cfg.restarts:
+            if unsure and initial is None and search_cfg.retry_headings > 1:
                 t1 = time.perf_counter()
                 turned = self._register_headings(np.asarray(source), target_scan, None,
                                                  search_cfg.retry_headings, unturned=source_scan)
@@ -221,53 +221,23 @@ class Registrar:
                 result.timings_ms['total'] = sum(v for k, v in result.timings_ms.items() if k.startswith('source_')) \
                     + (time.perf_counter() - t0) * 1e3
                 return result
-        est = self._estimate_with_passes(source, target, initial)
-        found = self._restart(source, target, initial, est)
-        if found is None:
-            result = self._finish(source, target, est, initial is not None, refined_initial)
-        else:
-            moved, alt, start, search_ms = found
-            if alt.confidence <= est.confidence:
-                result = self._finish(source, target, est, initial is not None, refined_initial)
-            else:
-                result = from_start(self._finish(moved, target, alt, initial is not None), start)
-                result.timings_ms.update({k: v for k, v in est.timings.items() if k.startswith('source_')})
-            result.timings_ms.update(restarts=float(len(self.config.search.restart_offsets)),
-                                     restart_search=search_ms)   # the one-pass stage over all starts
+        est = self._fine(source, target, self.estimate(source, target, initial))
+        result = self._finish(source, target, est, initial is not None, refined_initial)
         result.prior_refinement = refined_initial
         timings = result.timings_ms
         prepared = sum(v for k, v in timings.items() if k.startswith(('source_', 'target_')))
         timings['total'] = prepared + (time.perf_counter() - t0) * 1e3
         return result
 
-    def _estimate_with_passes(self, source, target, initial):
-        est = self.estimate(source, target, initial)
-        est = search.more_passes(self, source, target, est, self.config.search.passes)
-        return self._fine(source, target, est)
-
     def _fine(self, source, target, est):
         return fine_correction(self.model, source, target, est, self.score, self.fine_iterations,
                                self.config.scoring.fine_tolerance, self.device)
 
-    def _restart(self, source, target, initial, est):
-        """With search.restarts and an estimate that aligns under restart_below: the search from the restart
-        offsets around the prior, (moved source, its estimate after the fine correction, start, ms); else None."""
-        cfg = self.config.search
-        if not cfg.restarts or est.confidence >= cfg.restart_below:
-            return None
-        starts = search.restart_starts(cfg.restart_offsets, initial)
-        moved, alt, start, search_ms = search.multi_start(
-            self, lambda M: self.prepare_preprocessed(transform_points(source.points, M)), target, starts,
-            [np.eye(4)] * len(starts), cfg.restart_below)   # each start also competes as it is
-        return moved, self._fine(moved, target, alt), start, search_ms
-
     def register_global(self, source: PreparedScan, target: PreparedScan, headings: int) -> RegistrationResult:
-        """Global registration of prepared scans at `headings` relative headings, no prior (the search's restarts
-        left out: the headings are starts of their own). The source's preprocessed points are turned and gridded
-        again."""
+        """Global registration of prepared scans at `headings` relative headings, no prior. The source's
+        preprocessed points are turned and gridded again."""
         t0 = time.perf_counter()
-        registrar = self.configured(restarts=False) if self.config.search.restarts else self
-        result = registrar._register_headings(source.points, target, None, max(int(headings), 2))
+        result = self._register_headings(source.points, target, None, max(int(headings), 2))
         result.timings_ms['total'] = (time.perf_counter() - t0) * 1e3
         return result
 
@@ -275,9 +245,6 @@ class Registrar:
     def _register_headings(self, points, target_scan, initial, headings, unturned=None):
         """points (N, >=3) turned to each heading, then prepared; target_scan: a PreparedScan. unturned, optional:
         `points` already prepared as they are, which the first heading (no turn) uses instead of preparing again."""
-        if self.config.search.restarts:
-            raise UserError('headings > 1 and search.restarts cannot combine: the heading search already starts '
-                            'from every heading; use a Registrar without restarts')
         turns = search.heading_starts(headings)
         # the raw cloud turned, then preprocessed: turning the already gridded cloud costs accuracy
         def prepare_turned(M):

@@ -1,5 +1,5 @@
 """The parameters of `register_node` (pure Python, no rclpy): the node's own settings (NodeSettings) and every
-scalar setting of RegistrarConfig under its nested name (`refine.method`, `search.passes`, ...).
+scalar setting of RegistrarConfig under its nested name (`refine.method`, `search.headings`, ...).
 
 `PARAMETERS` is the single list the node declares, `--help` prints and `config/register_node.yaml` holds (see
 `yaml_text`). `validate(values)` turns a {name: value} dict into a NodeConfig or raises UserError in one line.
