@@ -2,9 +2,10 @@
 by each yaw, one start, no fine matcher, no heading search, for one or more weights files.
 
     .venv/bin/python bench/local_yaw.py [--weights weights/ptt_cpu.pt runs/ptt_local_sim/best.pt] \
-        [--yaws 0 45 90 135 180] [--per-band 5] [--json bench/results/local_yaw.json]
+        [--yaws 0 45 90 135 180] [--per-band 5] [--part val] [--json bench/results/local_yaw.json]
 
-Pairs: the d0-5, d5-10 and d10+ bands of bench/real_sets.py (the validation parts of the real recordings). The
+Pairs: the d0-5, d5-10 and d10+ bands of bench/real_sets.py (the validation parts of the real recordings, or
+`--part train`). Each yaw's RR is given for all pairs and for each recording. The
 source is turned about the sensor's up axis; the pose is right when RRE < 5 deg and RTE < 2 m. Each weights file's
 local hypothesis is the Registrar's (local.stages, the solver), so a file with its own calibration changes nothing
 here: only the features and the solve count.
@@ -47,12 +48,17 @@ def main():
     parser.add_argument('--yaws', nargs='+', type=float, default=[0, 45, 90, 135, 180])
     parser.add_argument('--per-band', type=int, default=5)
     parser.add_argument('--labels', default='runs/labels')
+    parser.add_argument('--part', default='val', choices=('val', 'train'), help='which part of config/splits.yaml real:')
     parser.add_argument('--json', default=None)
     args = parser.parse_args()
     torch.set_num_threads(2)
-    pairs = [p for name, ps in real_sets(shared_data_dir(), args.labels, args.per_band)
-             if not name.endswith('_global') for p in ps]
-    rows = {}
+    pairs, recordings = [], []
+    for name, ps in real_sets(shared_data_dir(), args.labels, args.per_band, part=args.part):
+        if not name.endswith('_global'):
+            pairs += ps
+            recordings += [name.split(f'_{args.part}_')[0]] * len(ps)
+    recordings = np.array(recordings)
+    rows, by_recording = {}, {}
     for weights in args.weights:
         registrar = Registrar.from_pretrained(weights or None, device='cpu', refine='none')
         name = weights or 'shipped'
@@ -66,10 +72,17 @@ def main():
                 gt.append(T @ np.linalg.inv(M))
             ok = pair_errors(np.array(est), np.array(gt))[2]
             rows[name][f'{yaw:g}'] = float(ok.mean())
+            for recording in np.unique(recordings):
+                by_recording.setdefault(name, {}).setdefault(str(recording), {})[f'{yaw:g}'] = \
+                    float(ok[recordings == recording].mean())
         print(f"{name:<40} pairs {len(pairs)}  " + '  '.join(f'{y} deg {100 * r:5.1f} %' for y, r in rows[name].items())
               + f'  ({time.perf_counter() - t0:.0f} s)', flush=True)
+        for recording, rr in by_recording[name].items():
+            print(f"  {recording:<38} pairs {int((recordings == recording).sum())}  "
+                  + '  '.join(f'{y} deg {100 * r:5.1f} %' for y, r in rr.items()), flush=True)
     if args.json:
-        Path(args.json).write_text(json.dumps(dict(pairs=len(pairs), rows=rows), indent=1) + '\n')
+        Path(args.json).write_text(json.dumps(dict(pairs=len(pairs), part=args.part, rows=rows,
+                                                      by_recording=by_recording), indent=1) + '\n')
 
 
 if __name__ == '__main__':
