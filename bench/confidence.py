@@ -6,10 +6,10 @@ Three steps, each reading what the one before wrote under --work (runs/confidenc
   its defaults: their evidence, errors against the `ptt label` reference and the overlap scores' AUC; FPFH +
   RANSAC + ICP and KISS-Matcher on the same validation pairs. Sets per sequence and part: the distance bands 0-5,
   5-10 and >= 10 m, the global set (pairs under 10 m, the source moved by yaw +-180 deg, tilt <= 5 deg, shift <= 10
-  m; --headings headings), the same pairs at one heading without a heading search ('_turned': the hard negatives,
-  wrong local solves at headings they cannot match; our methods only, never pooled) and negatives: scans of two
-  different recordings, which share nothing (FPFH left out there, for its cost); beside them the simulated test
-  split (pairs 10 frames apart, not pooled). Resumes set by set and method by method.
+  m; --headings headings), the same pairs from one start without the retry on turned features ('_turned': the hard
+  negatives, wrong local solves at headings they cannot match; our methods only, never pooled) and negatives:
+  scans of two different recordings, which share nothing (FPFH left out there, for its cost); beside them the
+  simulated test split (pairs 10 frames apart, not pooled). Resumes set by set and method by method.
 - fit (--fit FILE): the calibration of each method on the *training* parts (scans the shipped weights never saw,
   and which the figures below do not use), threshold chosen there: wrong poses accepted on at most 1 % of pairs;
   and 'prior' (registrar/prior_first.py: GICP from an odometry prior, judged by what GICP alone tells, on the
@@ -137,18 +137,17 @@ def collect(args, part, shared):
     found = list(real_sets(shared, args.labels, args.per_band, part=part))
     sets += [s for s in found if not s[0].endswith('_global')] + [s for s in found if s[0].endswith('_global')]
     sets += [(name[:-len('_global')] + TURNED, pairs) for name, pairs in found if name.endswith('_global')]
-    one_start = {'search.retry_headings': 0}
-    turned_net, turned_gicp = net.configured(**one_start), gicp.configured(**one_start)
     if part == 'val' and args.sim_per_drive:   # the simulated test split, beside the real sets, never pooled
         from registration_targets import sim_test_pairs
         sets.append((SIM_SET, sim_test_pairs(args.sim_per_drive)))
+    plain = {'local.turns': 0}
+    one_start_net, one_start_gicp = net.configured(**plain), gicp.configured(**plain)
     for name, pairs in sets:
         glob, turned = name.endswith('_global'), name.endswith(TURNED)
         # FPFH takes 2-7 s a pair: on the negatives KISS-Matcher stands for the classical methods
         others = {m: run for m, run in baselines.items() if m != 'fpfh' or not name.endswith('_negatives')}
         others = {} if turned else others
-        net_of = turned_net if turned else net
-        gicp_of = turned_gicp if turned else gicp
+        net_of, gicp_of = (one_start_net, one_start_gicp) if turned else (net, gicp)
         methods = {'ptt': lambda s, t, T, r=net_of: ptt_row(r, s, t, T, args.headings * glob),
                    'ptt+gicp': lambda s, t, T, r=gicp_of: ptt_row(r, s, t, T, args.headings * glob)}
         todo = {m: run for m, run in {**methods, **others}.items() if done[(name, m)] < len(pairs)}

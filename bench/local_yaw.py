@@ -2,10 +2,16 @@
 by each yaw, one start, no fine matcher, no heading search, for one or more weights files.
 
     .venv/bin/python bench/local_yaw.py [--weights weights/ptt_cpu.pt runs/ptt_local_sim/best.pt] \
-        [--yaws 0 45 90 135 180] [--per-band 5] [--part val] [--json bench/results/local_yaw.json]
+        [--yaws 0 45 90 135 180] [--per-band 5] [--part val] [--turned] [--retries] \
+        [--json bench/results/local_yaw.json]
 
 Pairs: the d0-5, d5-10 and d10+ bands of bench/real_sets.py (the validation parts of the real recordings, or
-`--part train`). Each yaw's RR is given for all pairs and for each recording. The
+`--part train`). Each yaw's RR is given for all pairs and for each recording. With --turned each weights file
+also gets a row where the stages are solved on their features averaged over local.turns turns too (what the
+Registrar's retry of an unsure one-start result adds), every solve competing by structure alignment. With
+--retries the first weights file also registers the same turned pairs through Registrar.register (network alone,
+the gates) without a prior: from one start, with the retry of an unsure one-start result on the turned features
+(the default), and at 4 headings instead: RR, right and wrong poses accepted, and seconds a pair. The
 source is turned about the sensor's up axis; the pose is right when RRE < 5 deg and RTE < 2 m. Each weights file's
 local hypothesis is the Registrar's (local.stages, the solver), so a file with its own calibration changes nothing
 here: only the features and the solve count.
@@ -35,10 +41,11 @@ def turned(points, yaw_deg):
     return points[:, :3] @ M[:3, :3].T, M
 
 
-def local_pose(registrar, source, target):
+def local_pose(registrar, source, target, with_turned=False):
     """The best local solve by structure alignment, (4, 4) or identity when every solve drops."""
     named, _, _ = geometric_hypotheses(registrar.prepare(source), registrar.prepare(target), None,
-                                       registrar.score, registrar.config.local, ('local',))
+                                       registrar.score, registrar.config.local, ('local',),
+                                       registrar.turned_local if with_turned else None)
     return max(named, key=lambda n: n[1])[0] if named else np.eye(4)
 
 
@@ -48,7 +55,10 @@ def main():
     parser.add_argument('--yaws', nargs='+', type=float, default=[0, 45, 90, 135, 180])
     parser.add_argument('--per-band', type=int, default=5)
     parser.add_argument('--labels', default='runs/labels')
-    parser.add_argument('--part', default='val', choices=('val', 'train'), help='which part of config/splits.yaml real:')
+    parser.add_argument('--turned', action='store_true', help='also with the features averaged over turns')
+    parser.add_argument('--retries', action='store_true', help="the Registrar's retries of unsure results")
+    parser.add_argument('--part', default='val', choices=('val', 'train'),
+                        help='which part of config/splits.yaml real:')
     parser.add_argument('--json', default=None)
     args = parser.parse_args()
     torch.set_num_threads(2)
@@ -59,16 +69,17 @@ def main():
             recordings += [name.split(f'_{args.part}_')[0]] * len(ps)
     recordings = np.array(recordings)
     rows, by_recording = {}, {}
-    for weights in args.weights:
+    runs = [(w, with_turned) for w in args.weights for with_turned in ((False, True) if args.turned else (False,))]
+    for weights, with_turned in runs:
         registrar = Registrar.from_pretrained(weights or None, device='cpu', refine='none')
-        name = weights or 'shipped'
+        name = (weights or 'shipped') + (' + turned' if with_turned else '')
         rows[name] = {}
         t0 = time.perf_counter()
         for yaw in args.yaws:
             est, gt = [], []
             for src, tgt, T in pairs:
                 moved, M = turned(src, yaw)
-                est.append(local_pose(registrar, moved, tgt))
+                est.append(local_pose(registrar, moved, tgt, with_turned))
                 gt.append(T @ np.linalg.inv(M))
             ok = pair_errors(np.array(est), np.array(gt))[2]
             rows[name][f'{yaw:g}'] = float(ok.mean())
@@ -80,9 +91,43 @@ def main():
         for recording, rr in by_recording[name].items():
             print(f"  {recording:<38} pairs {int((recordings == recording).sum())}  "
                   + '  '.join(f'{y} deg {100 * r:5.1f} %' for y, r in rr.items()), flush=True)
+    retries = retry_rows(args.weights[0], pairs, args.yaws) if args.retries else None
     if args.json:
         Path(args.json).write_text(json.dumps(dict(pairs=len(pairs), part=args.part, rows=rows,
-                                                      by_recording=by_recording), indent=1) + '\n')
+                                                      by_recording=by_recording, retries=retries), indent=1) + '\n')
+
+
+RETRIES = {'one start': ({'local.turns': 0}, 1),               # variant: (settings, headings)
+           'turned retry (the default)': ({}, 1),
+           '4 headings': ({'local.turns': 0}, 4)}
+
+
+def retry_rows(weights, pairs, yaws):
+    """{variant: {yaw: {RR, accepted_right, accepted_wrong, seconds_per_pair}}} of Registrar.register on the
+    turned pairs, without a prior, under each of RETRIES."""
+    base = Registrar.from_pretrained(weights or None, device='cpu', refine='none')
+    rows = {}
+    for name, (settings, headings) in RETRIES.items():
+        registrar = base.configured(**settings)
+        rows[name] = {}
+        for yaw in yaws:
+            est, gt, accepted, seconds = [], [], [], []
+            for src, tgt, T in pairs:
+                moved, M = turned(src, yaw)
+                t0 = time.perf_counter()
+                result = registrar.register(moved, tgt, headings=headings)
+                seconds.append(time.perf_counter() - t0)
+                est.append(result.transform)
+                gt.append(T @ np.linalg.inv(M))
+                accepted.append(bool(result.success))
+            ok, accepted = pair_errors(np.array(est), np.array(gt))[2], np.array(accepted)
+            rows[name][f'{yaw:g}'] = dict(RR=float(ok.mean()), accepted_right=int((ok & accepted).sum()),
+                                          accepted_wrong=int((~ok & accepted).sum()),
+                                          seconds_per_pair=float(np.mean(seconds)))
+        print(f"{name:<22} " + '  '.join(f"{y} deg {100 * r['RR']:5.1f} % ({r['accepted_right']} / "
+                                          f"{r['accepted_wrong']}, {r['seconds_per_pair']:.2f} s)"
+                                          for y, r in rows[name].items()), flush=True)
+    return rows
 
 
 if __name__ == '__main__':

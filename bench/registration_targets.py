@@ -146,7 +146,7 @@ def main():
     draws = 4 if args.quick else 20
 
     t0 = time.time()
-    global_net = net.configured(**{'search.retry_headings': 0})   # the heading count alone
+    global_net = net
     if 'sim' in sets:
         sim_pairs = sim_test_pairs(1 if args.quick else args.pairs_per_drive)
         observable = [travel_information(tgt, T) >= OBSERVABLE_MIN for _, tgt, T in sim_pairs]

@@ -73,11 +73,8 @@ register_node:
       # global registration: the network also runs on the source turned in 360/headings degree steps, and the
       # pose that aligns the most structure wins (0 or 1: one start)
       headings: 0
-      # without a prior: a one-start result the gates reject, or less confident than retry_confidence, is
-      # searched again at this many source headings and the more confident result kept (the local features are
-      # tied to the heading; 0 or 1: never)
-      retry_headings: 4
-      # the confidence under which a one-start result without a prior is searched again
+      # without a prior, a one-start result the gates reject or less confident than this is solved again with
+      # local.turns
       retry_confidence: 0.9
       # how many of the best heading starts, by their local solves, the encoder and decoder may run on
       retry_starts: 6
@@ -100,6 +97,10 @@ register_node:
       min_matches: 10
       # fewer solver inliers drop the hypothesis
       min_inliers: 3
+      # without a prior, a one-start result the gates reject or less confident than search.retry_confidence is
+      # solved again with each stage's features also averaged over this many turns of both scans about the up
+      # axis (alike at any heading, weaker far apart; 3 more backbone runs a scan); 0 or 1: never
+      turns: 4
     refine:
       # refinement after the network: 'gicp' (small_gicp) or 'none'
       method: "gicp"

@@ -124,3 +124,18 @@ def build_pyramid(points: np.ndarray, cfg: BackboneConfig, threads: int = 1) -> 
     cells = [None if c is None else torch.from_numpy(c) for c in cells]
     return Pyramid([torch.from_numpy(p) for p in pts], [n for n, _ in conv], [w for _, w in conv],
                    [n for n, _ in pool], [w for _, w in pool], cells)
+
+
+def turned_pyramid(pyr: Pyramid, yaw: float, cfg: BackboneConfig) -> Pyramid:
+    """`pyr` turned by `yaw` (rad) about the up axis: the same points (turned), neighbours and cells, the kernel
+    influences computed again on the turned coordinates, so stage s of the turned scan holds the same points."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=np.float32)
+    device = pyr.points[0].device
+    pts = [p.cpu().numpy() @ R.T for p in pyr.points]
+    conv_w = [kernel_influence(pts[k], pts[k], pyr.conv_nbr[k].cpu().numpy(), cfg.first_voxel * 2 ** k, cfg)
+              for k in range(len(pts))]
+    pool_w = [None] + [kernel_influence(pts[k - 1], pts[k], pyr.pool_nbr[k].cpu().numpy(),
+                                        cfg.first_voxel * 2 ** (k - 1), cfg) for k in range(1, len(pts))]
+    return Pyramid([torch.from_numpy(p) for p in pts], pyr.conv_nbr, conv_w, pyr.pool_nbr, pool_w,
+                   pyr.cell).to(device)

@@ -50,13 +50,8 @@ class SearchConfig:
     headings: int = setting(0, 'global registration: the network also runs on the source turned in 360/headings '
                                'degree steps, and the pose that aligns the most structure wins (0 or 1: one start)',
                             minimum=0)
-    retry_headings: int = setting(GLOBAL_HEADINGS, 'without a prior: a one-start result the gates reject, or less '
-                                                   'confident than retry_confidence, is searched again at this '
-                                                   'many source headings and the more confident result kept (the '
-                                                   'local features are tied to the heading; 0 or 1: never)',
-                                  minimum=0)
-    retry_confidence: float = setting(0.9, 'the confidence under which a one-start result without a prior is '
-                                           'searched again', minimum=0.0)
+    retry_confidence: float = setting(0.9, 'without a prior, a one-start result the gates reject or less confident '
+                                           'than this is solved again with local.turns', minimum=0.0)
     retry_starts: int = setting(6, 'how many of the best heading starts, by their local solves, the encoder and '
                                    'decoder may run on', minimum=1)
     retry_below: float = setting(0.6, 'the next best heading start gets its full estimate while the best aligns '
@@ -81,6 +76,10 @@ class LocalConfig:
                                  minimum=0.0, exclusive=True)
     min_matches: int = setting(10, 'fewer mutual matches drop the hypothesis', minimum=3)
     min_inliers: int = setting(3, 'fewer solver inliers drop the hypothesis', minimum=3)
+    turns: int = setting(4, 'without a prior, a one-start result the gates reject or less confident than '
+                            'search.retry_confidence is solved again with each stage\'s features also averaged over '
+                            'this many turns of both scans about the up axis (alike at any heading, weaker far '
+                            'apart; 3 more backbone runs a scan); 0 or 1: never', minimum=0)
 
 
 @dataclass(frozen=True)

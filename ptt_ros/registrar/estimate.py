@@ -29,9 +29,12 @@ class Estimate:
     local: list = None        # the local hypothesis' solves (local.LocalSolve), one a stage ([] when it is off)
 
 
-def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig, hypotheses=DEFAULT_HYPOTHESES):
+def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig, hypotheses=DEFAULT_HYPOTHESES,
+                         turned=None):
     """The hypotheses that need no encoder or decoder: the local solves (when 'local' is named) and `initial` (4, 4)
-    or None as the 'prior'. Returns ([(T (4, 4), structure alignment, name)], [local.LocalSolve], local ms)."""
+    or None as the 'prior'. turned, optional: build(PreparedScan) -> its local stages' features averaged over turns
+    (PreparedScan.turned_local), each stage then also solved on those. Returns ([(T (4, 4), structure alignment,
+    name)], [local.LocalSolve], local ms)."""
     named, solves = [], []
     if initial is not None:
         T = np.asarray(initial, dtype=np.float64)
@@ -39,24 +42,30 @@ def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig,
     local = 'local' in hypotheses
     # read before the clock starts: a deferred scan builds its pyramid and backbone here, timed as its own
     src_local, tgt_local = (source.local, target.local) if local else (None, None)
+    sets = [] if src_local is None or tgt_local is None else [(src_local, tgt_local, False)]
+    if sets and turned is not None:   # built before the clock too: 3 backbone runs a scan, timed by the caller
+        sets.append((source.turned_local(turned), target.turned_local(turned), True))
     t0 = time.perf_counter()
-    if src_local is not None and tgt_local is not None:
-        for (src_points, src_feats), (tgt_points, tgt_feats) in zip(src_local, tgt_local):
-            solves.append(local_hypothesis(src_points, src_feats, tgt_points, tgt_feats, local_cfg))
-            if solves[-1].transform is not None:
-                named.append((solves[-1].transform, score(source, target, solves[-1].transform), 'local'))
+    for src_sets, tgt_sets, is_turned in sets:
+        for (src_points, src_feats), (tgt_points, tgt_feats) in zip(src_sets, tgt_sets):
+            solve = local_hypothesis(src_points, src_feats, tgt_points, tgt_feats, local_cfg)
+            solve.turned = is_turned
+            solves.append(solve)
+            if solve.transform is not None:
+                named.append((solve.transform, score(source, target, solve.transform), 'local'))
     return named, solves, (time.perf_counter() - t0) * 1e3
 
 
 @torch.no_grad()
 def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cfg: LocalConfig,
-             hypotheses=DEFAULT_HYPOTHESES, network=True, geometric=None) -> Estimate:
+             hypotheses=DEFAULT_HYPOTHESES, network=True, geometric=None, turned=None) -> Estimate:
     """The named `hypotheses` on PreparedScans source and target, `initial` (4, 4) or None as the 'prior' too;
     score(source, target, T) -> structure alignment. The encoder and decoder run when `network` is set, when
     'decoder' is named, or when no other hypothesis gives a pose (the decoder's pose then stands in).
-    geometric, optional: geometric_hypotheses' answer for the same arguments, which is then not computed again."""
+    geometric, optional: geometric_hypotheses' answer for the same arguments, which is then not computed again.
+    turned: as geometric_hypotheses'."""
     if geometric is None:
-        geometric = geometric_hypotheses(source, target, initial, score, local_cfg, hypotheses)
+        geometric = geometric_hypotheses(source, target, initial, score, local_cfg, hypotheses, turned)
     named, solves, local_ms = list(geometric[0]), geometric[1], geometric[2]   # a copy: the decoder's pose joins it
     t1 = time.perf_counter()
     # read after the local solves: a deferred scan builds its pyramid and backbone features (and timings) there

@@ -14,6 +14,7 @@ from ptt_ros.errors import UserError
 from ptt_ros.geometry import shift_along_from, transform_points, within
 from ptt_ros.model import prepare_scan
 from ptt_ros.model.network import first_grid
+from ptt_ros.model.pyramid import build_pyramid
 from ptt_ros.model.device import resolve_device
 from ptt_ros.registrar import evidence, refine, search
 from ptt_ros.registrar.calibration import Uncalibrated, calibration_path, load_calibrations
@@ -161,11 +162,26 @@ class Registrar:
         return max(self.config.preprocess.voxel_size, self.config.refine.resolution)
 
     # ---- registration -----------------------------------------------------------------------------------
-    def estimate(self, source: PreparedScan, target: PreparedScan, initial=None, geometric=None):
+    def estimate(self, source: PreparedScan, target: PreparedScan, initial=None, geometric=None, turned=False):
         """One network pass: estimate.Estimate of the hypothesis that aligns the most structure. geometric,
-        optional: the third item of geometric_alignment's answer for the same scans and prior (not solved again)."""
+        optional: the third item of geometric_alignment's answer for the same scans and prior (not solved again).
+        turned: the local stages are also solved on their features averaged over local.turns turns."""
         return estimate(self.model, source, target, initial, self.score, self.config.scoring, self.config.local,
-                        self.config.search.hypotheses, self.network_evidence, geometric)
+                        self.config.search.hypotheses, self.network_evidence, geometric,
+                        self.turned_local if turned else None)
+
+    @torch.no_grad()
+    def turned_local(self, prepared: PreparedScan) -> tuple:
+        """Per local stage of a PreparedScan: (points (N_s, 3), its features averaged over local.turns turns of
+        the scan about the up axis (N_s, C)) float32; the pyramid is rebuilt from the first-stage points where the
+        scan came without it (from register_node's preparation process)."""
+        pyramid = prepared.scan.pyramid
+        if not pyramid.conv_nbr:
+            pyramid = build_pyramid(prepared.first_points, self.model.cfg.backbone,
+                                    self.config.network.threads).to(self.device)
+        plain = [torch.from_numpy(f).to(self.device) for _, f in prepared.local]
+        feats = self.model.turned_stage_features(pyramid, self.local_stages, self.config.local.turns, plain)
+        return tuple((points, f.cpu().numpy()) for (points, _), f in zip(prepared.local, feats))
 
     def geometric_alignment(self, source: PreparedScan, target: PreparedScan, initial=None):
         """(the most structure that a hypothesis needing no encoder or decoder (the local solves, the prior)
@@ -180,8 +196,9 @@ class Registrar:
     def register(self, source, target, initial=None, headings=None) -> RegistrationResult:
         """source, target: (N, 3) or (N, 4) float arrays; initial (4, 4), optional: a prior pose. Returns
         T_target_source and its diagnostics. headings: global registration at any relative heading (None: the
-        config's search.headings; 0 or 1: one start, searched again at search.retry_headings headings when
-        there is no prior and the gates reject it or it is less confident than search.retry_confidence)."""
+        config's search.headings; 0 or 1: one start). Without a prior, a one-start result that the gates reject
+        or that is less confident than search.retry_confidence is solved again with the local stages' features
+        also averaged over local.turns turns, and the more confident result kept."""
         t0 = time.perf_counter()
         headings = self.config.search.headings if headings is None else int(headings)
         search_cfg = self.config.search
@@ -190,13 +207,13 @@ class Registrar:
             target_scan = self.prepare(target)
             result = self.register_prepared(source_scan, target_scan, initial)
             unsure = not result.success or result.confidence < search_cfg.retry_confidence
-            if unsure and initial is None and search_cfg.retry_headings > 1:
+            if unsure and initial is None and self.config.local.turns > 1 and self.local_stages \
+                    and 'local' in search_cfg.hypotheses:
                 t1 = time.perf_counter()
-                turned = self._register_headings(np.asarray(source), target_scan, None,
-                                                 search_cfg.retry_headings, unturned=source_scan)
+                turned = self.register_prepared(source_scan, target_scan, None, turned=True)
                 if (turned.success, turned.confidence) > (result.success, result.confidence):
                     result = turned
-                result.timings_ms['heading_retry'] = (time.perf_counter() - t1) * 1e3
+                result.timings_ms['turned_retry'] = (time.perf_counter() - t1) * 1e3
         else:
             points = np.asarray(source)
             if points.ndim != 2 or points.shape[1] < 3:   # before the target, as in one pass
@@ -207,12 +224,13 @@ class Registrar:
 
     @torch.no_grad()
     def register_prepared(self, source: PreparedScan, target: PreparedScan, initial=None,
-                          refined_initial=None) -> RegistrationResult:
+                          refined_initial=None, turned=False) -> RegistrationResult:
         """Registers prepared scans. `initial` (4, 4), optional: a prior pose that competes with the network's
         hypotheses; the network itself needs no guess. refined_initial, optional: refine_cloud()'s (T, inlier
         ratio, ms) of the source from `initial`, computed beforehand; used instead of refining again when the
         prior wins or the chosen pose lies within refine.reuse_m / reuse_deg of its T. The result's
-        prior_refinement is that GICP from `initial` wherever it ran (given or computed here)."""
+        prior_refinement is that GICP from `initial` wherever it ran (given or computed here). turned: the local
+        stages are also solved on their features averaged over local.turns turns (Registrar.estimate)."""
         t0 = time.perf_counter()
         if initial is not None:
             result, refined_initial = try_prior(self, source, target, initial, refined_initial)
@@ -221,7 +239,7 @@ class Registrar:
                 result.timings_ms['total'] = sum(v for k, v in result.timings_ms.items() if k.startswith('source_')) \
                     + (time.perf_counter() - t0) * 1e3
                 return result
-        est = self._fine(source, target, self.estimate(source, target, initial))
+        est = self._fine(source, target, self.estimate(source, target, initial, turned=turned))
         result = self._finish(source, target, est, initial is not None, refined_initial)
         result.prior_refinement = refined_initial
         timings = result.timings_ms
@@ -242,14 +260,11 @@ class Registrar:
         return result
 
     @torch.no_grad()
-    def _register_headings(self, points, target_scan, initial, headings, unturned=None):
-        """points (N, >=3) turned to each heading, then prepared; target_scan: a PreparedScan. unturned, optional:
-        `points` already prepared as they are, which the first heading (no turn) uses instead of preparing again."""
+    def _register_headings(self, points, target_scan, initial, headings):
+        """points (N, >=3) turned to each heading, then prepared; target_scan: a PreparedScan."""
         turns = search.heading_starts(headings)
         # the raw cloud turned, then preprocessed: turning the already gridded cloud costs accuracy
         def prepare_turned(M):
-            if unturned is not None and np.array_equal(M, np.eye(4)):
-                return unturned
             return self.prepare(transform_points(points[:, :3], M))
         scan, est, turn, network_ms = search.multi_start(
             self, prepare_turned, target_scan, turns,
