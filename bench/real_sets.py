@@ -128,14 +128,14 @@ def real_sets(shared, labels_dir, per_band, seed=7, part='val'):
         yield f'{name}_{part}_global', moved_pairs
 
 
-def real_rows(net, gicp_net, global_net, shared, labels_dir, per_band, headings, part='val'):
+def real_rows(net, gicp_net, shared, labels_dir, per_band, headings, part='val'):
     """{set name: {method: summary}} of real_sets(): the network alone, the paper's decoder pose instead of the
     local hypothesis ('ptt-decoder') and with GICP, next to GICP from identity, FPFH + RANSAC + ICP and
     KISS-Matcher; the global sets without GICP (the network at `headings` headings)."""
     decoder = net.configured(**{'search.hypotheses': ('decoder',)})
     local = [PttMethod('ptt', net), PttMethod('ptt-decoder', decoder),
              PttMethod('ptt+gicp', gicp_net), GicpFromIdentity(), Classical(FpfhRansac()), Classical(KissMatcher())]
-    global_methods = [PttMethod('ptt', global_net, headings), Classical(FpfhRansac()), Classical(KissMatcher())]
+    global_methods = [PttMethod('ptt', net, headings), Classical(FpfhRansac()), Classical(KissMatcher())]
     rows = {}
     for name, pairs in real_sets(shared, labels_dir, per_band, part=part):
         methods = global_methods if name.endswith('_global') else local
@@ -155,7 +155,7 @@ def print_rows(rows, header=True):
                   f"{f(r['RTE_m']):>7} {r['flagged']:>7} {r['wrong']:>5} {r['seconds_per_pair']:>6.2f}", flush=True)
 
 
-def ablation_rows(net, global_net, shared, labels_dir, per_band, headings, only=None):
+def ablation_rows(net, shared, labels_dir, per_band, headings, only=None):
     """The network alone with each hypothesis and search heuristic taken away, on the same real validation pairs:
     its gain is the difference in RR to 'all', its cost the difference in seconds a pair. only: the variants' names
     to run (None: all; the global sets only when a heading variant is among them)."""
@@ -166,9 +166,9 @@ def ablation_rows(net, global_net, shared, labels_dir, per_band, headings, only=
                 'no landmarks': net.configured(landmark_min=10 ** 9)}
     variants.update({f'stage {s} only': net.configured(**{'local.stages': (s,)}) for s in net.config.local.stages}
                     if len(net.config.local.stages) > 1 else {})
-    global_variants = {f'{h} headings' if h > 1 else 'one heading': (global_net, h)
+    global_variants = {f'{h} headings' if h > 1 else 'one heading': (net, h)
                        for h in sorted({headings, headings // 2, 4, 2, 1}, reverse=True)}
-    global_variants['one heading without turns'] = (global_net.configured(**{'local.turns': 0}), 1)
+    global_variants['one heading without turns'] = (net.configured(**{'local.turns': 0}), 1)
     if only is not None:
         variants = {v: r for v, r in variants.items() if v in only}
         global_variants = {v: h for v, h in global_variants.items() if v in only}

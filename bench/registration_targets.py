@@ -14,7 +14,7 @@
     .venv/bin/python bench/registration_targets.py [--weights weights/ptt_cpu.pt] [--json out.json] [--quick]
         [--headings 4] [--fine-iterations N]
         [--pairs-per-drive 10] [--sets sim,global,cost,real] [--labels runs/labels] [--per-band 10]
-        [--ablate [--variants "all,one pass"]] [--part val|train]
+        [--ablate [--variants "all,no turned retry"]] [--part val|train]
 
 The global sets run the network at `--headings` source headings (Registrar.register(..., headings=N)) without a
 prior; the default is config.GLOBAL_HEADINGS.
@@ -146,13 +146,12 @@ def main():
     draws = 4 if args.quick else 20
 
     t0 = time.time()
-    global_net = net
     if 'sim' in sets:
         sim_pairs = sim_test_pairs(1 if args.quick else args.pairs_per_drive)
         observable = [travel_information(tgt, T) >= OBSERVABLE_MIN for _, tgt, T in sim_pairs]
         rows['sim_test_hdl64_10frames'] = evaluate(net, sim_pairs, observable=observable)
     if 'global' in sets:
-        global_sets(rows, global_net, data, draws, args)
+        global_sets(rows, net, data, draws, args)
     if 'cost' in sets:
         cost(rows, net, data, args)
     real = {}
@@ -160,10 +159,10 @@ def main():
         from real_sets import ablation_rows, print_rows, real_rows   # bench/ is on sys.path as a script
         per_band = 2 if args.quick else args.per_band
         if args.ablate:
-            real = ablation_rows(net, global_net, data, args.labels, per_band, args.headings,
+            real = ablation_rows(net, data, args.labels, per_band, args.headings,
                                  None if args.variants is None else set(args.variants.split(',')))
         else:
-            real = real_rows(net, net.configured(refine='gicp'), global_net, data, args.labels, per_band,
+            real = real_rows(net, net.configured(refine='gicp'), data, args.labels, per_band,
                              args.headings, args.part)
     report(rows, net, args, time.time() - t0)
     if real:
@@ -174,12 +173,12 @@ def main():
     return 0
 
 
-def global_sets(rows, global_net, data, draws, args):
+def global_sets(rows, net, data, draws, args):
     """The real pairs close together under random global motions (velodyne32_pair, balm_realworld)."""
     vel = data / 'velodyne32_pair'
     src, tgt = read_cloud(vel / 'source.ply'), read_cloud(vel / 'target.ply')
     T_ref = np.loadtxt(vel / 'T_target_source.txt')
-    rows['velodyne32_pair_global'] = evaluate(global_net, moved_pairs(src, tgt, T_ref, draws, seed=1), args.headings)
+    rows['velodyne32_pair_global'] = evaluate(net, moved_pairs(src, tgt, T_ref, draws, seed=1), args.headings)
     balm = data / 'balm_realworld'
     poses, _ = read_balm_poses(balm / 'alidarPose.csv')
     frames = sorted(int(p.stem[4:]) for p in (balm / 'pcd').glob('full*.pcd'))
@@ -191,7 +190,7 @@ def global_sets(rows, global_net, data, draws, args):
             continue
         s, t = read_cloud(balm / 'pcd' / f'full{b}.pcd'), read_cloud(balm / 'pcd' / f'full{a}.pcd')
         pairs += moved_pairs(s, t, np.linalg.inv(poses[a]) @ poses[b], 1 if args.quick else 2, seed=b)
-    rows['balm_consecutive_global'] = evaluate(global_net, pairs, args.headings)
+    rows['balm_consecutive_global'] = evaluate(net, pairs, args.headings)
 
 
 def cost(rows, net, data, args):

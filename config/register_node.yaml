@@ -76,7 +76,8 @@ register_node:
       # without a prior, a one-start result the gates reject or less confident than this is solved again with
       # local.turns
       retry_confidence: 0.9
-      # how many of the best heading starts, by their local solves, the encoder and decoder may run on
+      # how many of the best heading starts (ranked by their local solves, or with 'decoder' among the
+      # hypotheses by the full estimate) are estimated in full
       retry_starts: 6
       # the next best heading start gets its full estimate while the best aligns under this
       retry_below: 0.6
@@ -99,7 +100,7 @@ register_node:
       min_inliers: 3
       # without a prior, a one-start result the gates reject or less confident than search.retry_confidence is
       # solved again with each stage's features also averaged over this many turns of both scans about the up
-      # axis (alike at any heading, weaker far apart; 3 more backbone runs a scan); 0 or 1: never
+      # axis (alike at any heading, weaker far apart; turns - 1 more backbone runs a scan); 0 or 1: never
       turns: 4
     refine:
       # refinement after the network: 'gicp' (small_gicp) or 'none'

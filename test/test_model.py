@@ -348,7 +348,7 @@ def test_features_averaged_over_turns_stay_when_the_scan_turns_a_quarter():
     of those turns only reorders the average, while the plain features change."""
     from ptt_ros.model.pyramid import build_pyramid, grid_subsample, turned_pyramid
     torch.manual_seed(0)
-    model = PointTreeTransformer(PTTConfig()).eval()
+    model = PointTreeTransformer(PTTConfig.cpu()).eval()
     cfg = model.cfg.backbone
     pts, _ = grid_subsample(random_cloud(4000, 11), cfg.first_voxel)
     pyr = build_pyramid(pts, cfg)

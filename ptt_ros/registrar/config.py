@@ -52,8 +52,9 @@ class SearchConfig:
                             minimum=0)
     retry_confidence: float = setting(0.9, 'without a prior, a one-start result the gates reject or less confident '
                                            'than this is solved again with local.turns', minimum=0.0)
-    retry_starts: int = setting(6, 'how many of the best heading starts, by their local solves, the encoder and '
-                                   'decoder may run on', minimum=1)
+    retry_starts: int = setting(6, 'how many of the best heading starts (ranked by their local solves, or with '
+                                   "'decoder' among the hypotheses by the full estimate) are estimated in full",
+                                minimum=1)
     retry_below: float = setting(0.6, 'the next best heading start gets its full estimate while the best aligns '
                                       'under this', minimum=0.0)
     enough_inliers: int = setting(20, 'without the decoder among the hypotheses, a multi-start search stops at the '
@@ -79,7 +80,7 @@ class LocalConfig:
     turns: int = setting(4, 'without a prior, a one-start result the gates reject or less confident than '
                             'search.retry_confidence is solved again with each stage\'s features also averaged over '
                             'this many turns of both scans about the up axis (alike at any heading, weaker far '
-                            'apart; 3 more backbone runs a scan); 0 or 1: never', minimum=0)
+                            'apart; turns - 1 more backbone runs a scan); 0 or 1: never', minimum=0)
 
 
 @dataclass(frozen=True)
@@ -210,10 +211,10 @@ class RegistrarConfig:
 
 
 def _converted(section_cls, name, value):
-    """`value` for field `name`: lists become tuples (of tuples), ints become floats where the default is a float."""
+    """`value` for field `name`: lists become tuples, ints become floats where the default is a float."""
     default = next(f for f in fields(section_cls) if f.name == name).default
     if isinstance(default, tuple):
-        return tuple(tuple(v) if isinstance(v, (list, tuple)) else v for v in value)
+        return tuple(value)
     if isinstance(default, float) and type(value) is int:
         return float(value)
     return value

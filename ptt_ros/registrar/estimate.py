@@ -42,14 +42,13 @@ def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig,
     local = 'local' in hypotheses
     # read before the clock starts: a deferred scan builds its pyramid and backbone here, timed as its own
     src_local, tgt_local = (source.local, target.local) if local else (None, None)
-    sets = [] if src_local is None or tgt_local is None else [(src_local, tgt_local, False)]
-    if sets and turned is not None:   # built before the clock too: 3 backbone runs a scan, timed by the caller
-        sets.append((source.turned_local(turned), target.turned_local(turned), True))
+    sets = [] if src_local is None or tgt_local is None else [(src_local, tgt_local)]
+    if sets and turned is not None:   # built before the clock too: more backbone runs, timed by the caller
+        sets.append((source.turned_local(turned), target.turned_local(turned)))
     t0 = time.perf_counter()
-    for src_sets, tgt_sets, is_turned in sets:
+    for src_sets, tgt_sets in sets:
         for (src_points, src_feats), (tgt_points, tgt_feats) in zip(src_sets, tgt_sets):
             solve = local_hypothesis(src_points, src_feats, tgt_points, tgt_feats, local_cfg)
-            solve.turned = is_turned
             solves.append(solve)
             if solve.transform is not None:
                 named.append((solve.transform, score(source, target, solve.transform), 'local'))

@@ -14,12 +14,11 @@ from ptt_ros.registrar.config import LocalConfig
 @dataclass
 class LocalSolve:
     """transform (4, 4) T_target_source or None (dropped, `reason` says why); matches: mutual matches;
-    inliers: the solver's inliers; turned: matched on the features averaged over turns."""
+    inliers: the solver's inliers."""
     transform: np.ndarray
     matches: int
     inliers: int
     reason: str = ''
-    turned: bool = False
 
 
 def cosine_similarity(fx: np.ndarray, fy: np.ndarray) -> np.ndarray:

@@ -3,7 +3,8 @@
 points -> preprocess -> prepared scan (backbone features, cached per scan) -> estimate (the local hypothesis:
 backbone matches through a robust solver; the prior; the decoder's pose where the encoder and decoder run; scored
 by structure alignment) -> heading search (global registration) -> fine correction -> degeneracy and
-landmarks -> GICP refinement -> gates -> RegistrationResult.
+landmarks -> GICP refinement -> gates -> RegistrationResult; without a prior, an unsure one-start result is solved
+again with the local features also averaged over turns of both scans.
 """
 import time
 
@@ -14,8 +15,8 @@ from ptt_ros.errors import UserError
 from ptt_ros.geometry import shift_along_from, transform_points, within
 from ptt_ros.model import prepare_scan
 from ptt_ros.model.network import first_grid
-from ptt_ros.model.pyramid import build_pyramid
 from ptt_ros.model.device import resolve_device
+from ptt_ros.model.pyramid import build_pyramid
 from ptt_ros.registrar import evidence, refine, search
 from ptt_ros.registrar.calibration import Uncalibrated, calibration_path, load_calibrations
 from ptt_ros.registrar.config import RegistrarConfig

@@ -17,7 +17,7 @@ def multi_start(registrar, prepare_moved, target, starts, priors, enough: float)
     hypotheses the starts are ranked by their local solves and the prior alone, the search stops at the first start
     that aligns `enough` with a local solve of search.enough_inliers inliers, and the encoder and decoder run on the
     best ones only (a start where none of them gives a pose ranks last).
-    Returns (moved source, its estimate, its start, ms of the one-pass stage over all starts)."""
+    Returns (moved source, its estimate, its start, ms of the search over all starts)."""
     keep = registrar.config.search.retry_starts
     geometric = 'decoder' not in registrar.config.search.hypotheses
     # (rank, scan, estimate or None, start, prior, geometric hypotheses or None) of the best few starts

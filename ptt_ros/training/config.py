@@ -25,7 +25,7 @@ class DataConfig:
     small_yaw_deg: float = 10.0           # yaw jitter of the other pairs
     pair_yaw_deg: float = 180.0           # both scans turned together about the up axis (0: keep the vehicle frame)
     prealign_prob: float = 0.0            # share of pairs (of the non-global ones) whose source is first moved by
-    #                                       the ground truth and a small error: what the Registrar's later passes see
+    #                                       the ground truth and a small error: what a refinement step sees
     prealign_m: float = 1.0               # that error: translation up to this (m), yaw up to prealign_deg
     prealign_deg: float = 3.0
     jitter_m: float = 0.01
