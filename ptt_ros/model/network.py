@@ -139,15 +139,13 @@ class PointTreeTransformer(nn.Module):
         """[stage s's features averaged over `turns` turns of the scan about the up axis, 360/turns degrees
         apart, each turn's features L2-normalised ((N_s, widths[s]) for s in `stages`)]: the same points, described
         nearly alike at any heading. plain, optional: the unturned features of `stages`, not computed again."""
-        runs = [None if plain is not None else self.backbone.stage_features(pyramid)]
-        runs += [self.backbone.stage_features(turned_pyramid(pyramid, 2 * np.pi * k / turns, self.cfg.backbone))
-                 for k in range(1, turns)]
-        out = []
-        for n, s in enumerate(stages):
-            first = plain[n] if plain is not None else runs[0][s]
-            turned = [first] + [run[s] for run in runs[1:]]
-            out.append(torch.stack([nn.functional.normalize(f.float(), dim=1) for f in turned]).mean(0))
-        return out
+        if plain is None:
+            unturned = self.backbone.stage_features(pyramid)
+            plain = [unturned[s] for s in stages]
+        runs = [self.backbone.stage_features(turned_pyramid(pyramid, 2 * np.pi * k / turns, self.cfg.backbone))
+                for k in range(1, turns)]
+        return [torch.stack([nn.functional.normalize(f.float(), dim=1) for f in [first, *(run[s] for run in runs)]])
+                .mean(0) for first, s in zip(plain, stages)]
 
     def forward(self, src: ScanInput, tgt: ScanInput, src_feats=None, tgt_feats=None) -> dict:
         """Registers src to tgt. Returns a dict (M source superpoints, N target superpoints):

@@ -10,6 +10,7 @@ import numpy as np
 import torch
 from pykdtree.kdtree import KDTree
 
+from ptt_ros.geometry import rotation
 from ptt_ros.model.config import BackboneConfig
 
 
@@ -77,6 +78,12 @@ def stage_weights(support: np.ndarray, queries: np.ndarray, voxel: float, cfg: B
     return torch.from_numpy(nbr), kernel_influence(support, queries, nbr, voxel, cfg)
 
 
+def support_of(pts: list, s: int, pool: bool, cfg: BackboneConfig):
+    """(support points, voxel m) of stage s's convolution (pool=False) or of its pooling from stage s-1; pts: every
+    stage's points."""
+    return (pts[s - 1], cfg.first_voxel * 2 ** (s - 1)) if pool else (pts[s], cfg.first_voxel * 2 ** s)
+
+
 @dataclass
 class Pyramid:
     """Per backbone stage s: points[s] (N_s, 3); conv_nbr[s] (N_s, K) into points[s] (pad N_s) with
@@ -110,7 +117,7 @@ def build_pyramid(points: np.ndarray, cfg: BackboneConfig, threads: int = 1) -> 
 
     def weights(s, pool):
         """(neighbours, influence) of stage s's convolution (pool=False) or of its pooling from stage s-1."""
-        support, voxel = (pts[s - 1], cfg.first_voxel * 2 ** (s - 1)) if pool else (pts[s], cfg.first_voxel * 2 ** s)
+        support, voxel = support_of(pts, s, pool, cfg)
         return stage_weights(support, pts[s], voxel, cfg)
 
     jobs = [(s, False) for s in range(cfg.num_stages)] + [(s, True) for s in range(1, cfg.num_stages)]
@@ -129,13 +136,15 @@ def build_pyramid(points: np.ndarray, cfg: BackboneConfig, threads: int = 1) -> 
 def turned_pyramid(pyr: Pyramid, yaw: float, cfg: BackboneConfig) -> Pyramid:
     """`pyr` turned by `yaw` (rad) about the up axis: the same points (turned), neighbours and cells, the kernel
     influences computed again on the turned coordinates, so stage s of the turned scan holds the same points."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=np.float32)
+    R = rotation(yaw).astype(np.float32)
     device = pyr.points[0].device
     pts = [p.cpu().numpy() @ R.T for p in pyr.points]
-    conv_w = [kernel_influence(pts[k], pts[k], pyr.conv_nbr[k].cpu().numpy(), cfg.first_voxel * 2 ** k, cfg)
-              for k in range(len(pts))]
-    pool_w = [None] + [kernel_influence(pts[k - 1], pts[k], pyr.pool_nbr[k].cpu().numpy(),
-                                        cfg.first_voxel * 2 ** (k - 1), cfg) for k in range(1, len(pts))]
+
+    def influence(s, pool):
+        support, voxel = support_of(pts, s, pool, cfg)
+        neighbours = (pyr.pool_nbr if pool else pyr.conv_nbr)[s].cpu().numpy()
+        return kernel_influence(support, pts[s], neighbours, voxel, cfg)
+    conv_w = [influence(s, False) for s in range(len(pts))]
+    pool_w = [None] + [influence(s, True) for s in range(1, len(pts))]
     return Pyramid([torch.from_numpy(p) for p in pts], pyr.conv_nbr, conv_w, pyr.pool_nbr, pool_w,
                    pyr.cell).to(device)
