@@ -41,6 +41,15 @@ def turned(points, yaw_deg):
     return points[:, :3] @ M[:3, :3].T, M
 
 
+def turned_pairs(pairs, yaw_deg):
+    """[(source turned by yaw_deg, target, T_target_source of the turned source)] of pairs [(src, tgt, T)]."""
+    out = []
+    for src, tgt, T in pairs:
+        moved, M = turned(src, yaw_deg)
+        out.append((moved, tgt, T @ np.linalg.inv(M)))
+    return out
+
+
 def local_pose(registrar, source, target, with_turned=False):
     """The best local solve by structure alignment, (4, 4) or identity when every solve drops."""
     named, _, _ = geometric_hypotheses(registrar.prepare(source), registrar.prepare(target), None,
@@ -76,12 +85,9 @@ def main():
         rows[name] = {}
         t0 = time.perf_counter()
         for yaw in args.yaws:
-            est, gt = [], []
-            for src, tgt, T in pairs:
-                moved, M = turned(src, yaw)
-                est.append(local_pose(registrar, moved, tgt, with_turned))
-                gt.append(T @ np.linalg.inv(M))
-            ok = pair_errors(np.array(est), np.array(gt))[2]
+            cases = turned_pairs(pairs, yaw)
+            est = [local_pose(registrar, moved, tgt, with_turned) for moved, tgt, _ in cases]
+            ok = pair_errors(np.array(est), np.array([T for *_, T in cases]))[2]
             rows[name][f'{yaw:g}'] = float(ok.mean())
             for recording in np.unique(recordings):
                 by_recording.setdefault(name, {}).setdefault(str(recording), {})[f'{yaw:g}'] = \
@@ -112,13 +118,12 @@ def retry_rows(weights, pairs, yaws):
         rows[name] = {}
         for yaw in yaws:
             est, gt, accepted, seconds = [], [], [], []
-            for src, tgt, T in pairs:
-                moved, M = turned(src, yaw)
+            for moved, tgt, T in turned_pairs(pairs, yaw):
                 t0 = time.perf_counter()
                 result = registrar.register(moved, tgt, headings=headings)
                 seconds.append(time.perf_counter() - t0)
                 est.append(result.transform)
-                gt.append(T @ np.linalg.inv(M))
+                gt.append(T)
                 accepted.append(bool(result.success))
             ok, accepted = pair_errors(np.array(est), np.array(gt))[2], np.array(accepted)
             rows[name][f'{yaw:g}'] = dict(RR=float(ok.mean()), accepted_right=int((ok & accepted).sum()),
