@@ -7,7 +7,9 @@ Three steps, each reading what the one before wrote under --work (runs/confidenc
   RANSAC + ICP and KISS-Matcher on the same validation pairs. Sets per sequence and part: the distance bands 0-5,
   5-10 and >= 10 m, the global set (pairs under 10 m, the source moved by yaw +-180 deg, tilt <= 5 deg, shift <= 10
   m; --headings headings), the same pairs from one start without the retry on turned features ('_turned': the hard
-  negatives, wrong local solves at headings they cannot match; our methods only, never pooled) and negatives:
+  negatives, wrong local solves at headings they cannot match; our methods only, never pooled), the far set ('_far':
+  pairs 20-50 m of path apart within the part, referenced as bench/long_range.py does, the global mode at
+  --headings headings as the node's recovery runs it; fitted on, reported apart, never pooled) and negatives:
   scans of two different recordings, which share nothing (FPFH left out there, for its cost); beside them the
   simulated test split (pairs 10 frames apart, not pooled). Resumes set by set and method by method.
 - fit (--fit FILE): the calibration of each method on the *training* parts (scans the shipped weights never saw,
@@ -42,19 +44,21 @@ from ptt_ros.paths import shared_data_dir
 from ptt_ros.registrar.calibration import calibration_path, choose_threshold, fit, save_calibrations
 from ptt_ros.registrar.evidence import FEATURES
 from ptt_ros.weights import default_weights_path
+from long_range import pairs as far_candidates, reference as far_reference
 from real_sets import labelled, real_sets
 
 SIM_SET = 'sim_test_hdl64_10frames'    # HDL-64E test drives of config/splits.yaml, pairs 10 frames apart
 # the global sets' pairs at one heading, no heading search: the local solves' wrong poses at a heading they cannot
 # match, the hard negatives a gate must reject (fitted on in the training part, reported apart, never pooled)
 TURNED = '_turned'
+FAR = '_far'
 METHODS = {'ptt': 'none', 'ptt+gicp': 'gicp'}   # our methods -> the refinement their calibration belongs to
 PRIOR_FEATURES = ('structure', 'overlap_share', 'gicp_ratio')   # what GICP from a prior alone tells
 # each calibration in the file: (the method whose training rows fit it, its features, the share of pairs it may
 # accept wrongly, its lowest threshold); 'prior' judges GICP from the odometry's prior before the network runs
-# (registrar/prior_first.py), so it may let no wrong pose through; the others need --floor at least, as the global
-# mode's poses of real pairs 32-34 m apart shifted along the road scored 0.5-0.9 (bench/long_range.py), a kind of
-# wrong pose no training pair shows
+# (registrar/prior_first.py), so it may let no wrong pose through; the others take the lowest threshold (at least
+# --floor) that accepts no wrong pose of the far sets, whose wrong poses (the source left on the target, 20-40 m
+# off) the near sets never show
 CALIBRATIONS = {'none': ('ptt', FEATURES, 0.01, None), 'gicp': ('ptt+gicp', FEATURES, 0.01, None),
                 'prior': ('ptt+gicp', PRIOR_FEATURES, 0.0, 0.9)}
 
@@ -71,6 +75,26 @@ def negative_pairs(shared, labels_dir, part, count, seed):
         (sa, (fa, la)), (sb, (fb, lb)) = seqs[names[a]], seqs[names[b]]
         pairs.append((sa.scan(int(rng.integers(fa, la + 1))), sb.scan(int(rng.integers(fb, lb + 1))), None))
     return pairs
+
+
+def far_sets(shared, labels_dir, part, count, seed):
+    """Yields (set name, [(source, target, T_target_source)]) per recording: up to `count` pairs 20-50 m of path
+    apart with both scans in `part`, each with a reference both directions of GICP agree on."""
+    rng = np.random.default_rng(seed)
+    for name, split in real_splits().items():
+        folder = labelled(name, labels_dir, shared)
+        seq, (first, last) = KittiSequence(folder), getattr(split, part)
+        chosen = []
+        for i, j, _ in far_candidates(folder, rng):
+            if len(chosen) == count:
+                break
+            if first <= i and j <= last:
+                target, source = seq.scan(i), seq.scan(j)
+                T = far_reference(target, source, np.linalg.inv(seq.poses[i]) @ seq.poses[j])
+                if T is not None:
+                    chosen.append((source, target, T))
+        if chosen:
+            yield f'{name}_{part}{FAR}', chosen
 
 
 def ptt_row(registrar, src, tgt, T_ref, headings):
@@ -137,13 +161,14 @@ def collect(args, part, shared):
     found = list(real_sets(shared, args.labels, args.per_band, part=part))
     sets += [s for s in found if not s[0].endswith('_global')] + [s for s in found if s[0].endswith('_global')]
     sets += [(name[:-len('_global')] + TURNED, pairs) for name, pairs in found if name.endswith('_global')]
+    sets += list(far_sets(shared, args.labels, part, args.far, seed=13)) if args.far else []
     if part == 'val' and args.sim_per_drive:   # the simulated test split, beside the real sets, never pooled
         from registration_targets import sim_test_pairs
         sets.append((SIM_SET, sim_test_pairs(args.sim_per_drive)))
     plain = {'local.turns': 0}
     one_start_net, one_start_gicp = net.configured(**plain), gicp.configured(**plain)
     for name, pairs in sets:
-        glob, turned = name.endswith('_global'), name.endswith(TURNED)
+        glob, turned = name.endswith(('_global', FAR)), name.endswith(TURNED)
         # FPFH takes 2-7 s a pair: on the negatives KISS-Matcher stands for the classical methods
         others = {m: run for m, run in baselines.items() if m != 'fpfh' or not name.endswith('_negatives')}
         others = {} if turned else others
@@ -162,18 +187,24 @@ def read_rows(work, part):
     return list({(r['set'], r['method'], r['pair']): r for r in rows}.values())
 
 
-def fit_calibrations(rows, out, works=(), lowest=0.8):
+def fit_calibrations(rows, out, works=(), lowest=0.5):
+    """The coefficients fitted on the near, turned and negative rows; the threshold chosen over every row, none of
+    the far sets' wrong poses accepted (their coefficients fitted with the far rows accept fewer right far poses
+    on the validation parts)."""
     calibrations = {}
     for name, (method, features, max_wrong_share, floor) in CALIBRATIONS.items():
         floor = lowest if floor is None else floor
         mine = [r for r in rows if r['method'] == method]
+        far = np.array([r['set'].endswith(FAR) for r in mine])
         right = np.array([r['right'] for r in mine])
-        cal = fit([r['evidence'] for r in mine], right, features=features)
+        cal = fit([r['evidence'] for r, f in zip(mine, far) if not f], right[~far], features=features)
         cal.threshold = choose_threshold(cal.probabilities([r['evidence'] for r in mine]), right, max_wrong_share,
-                                         floor)
-        cal.fitted_on.update(sets=sorted({r['set'] for r in mine}))
+                                         floor, strict=far)
+        cal.fitted_on.update(sets=sorted({r['set'] for r, f in zip(mine, far) if not f}),
+                             threshold_also_on=sorted({r['set'] for r, f in zip(mine, far) if f}))
         calibrations[name] = cal
-        print(f'calibration {name}: {len(mine)} pairs, {int(right.sum())} right, threshold {cal.threshold:.3f}')
+        print(f'calibration {name}: {len(mine)} pairs ({int(far.sum())} far), {int(right.sum())} right, '
+              f'threshold {cal.threshold:.3f}')
     save_calibrations(out, calibrations, note='fitted by bench/confidence.py on the training parts of '
                                               'config/splits.yaml real: (scans the shipped weights never saw); '
                                               f'rows of {", ".join(works)}')
@@ -214,7 +245,7 @@ def report(rows, calibrations):
         for method in dict.fromkeys(r['method'] for r in rows if r['set'] == name):
             mine = [r for r in rows if r['set'] == name and r['method'] == method]
             sets[name][method] = summary(mine, calibrations.get(METHODS.get(method)) if method in METHODS else None)
-    real = [r for r in rows if r['set'] != SIM_SET and not r['set'].endswith(TURNED)]
+    real = [r for r in rows if r['set'] != SIM_SET and not r['set'].endswith((TURNED, FAR))]
     for method, refine in METHODS.items():
         mine = [r for r in real if r['method'] == method]
         cal = calibrations[refine]
@@ -279,6 +310,7 @@ def main():
     parser.add_argument('--per-band', type=int, default=15, help='pairs per distance band and recording')
     parser.add_argument('--negatives', type=int, default=300, help='negative pairs in the validation part '
                                                                    '(half as many in the training part)')
+    parser.add_argument('--far', type=int, default=24, help='far sets: pairs a recording (0: none)')
     parser.add_argument('--headings', type=int, default=24, help='global sets: headings of the network')
     parser.add_argument('--sim-per-drive', type=int, default=2,
                         help='simulated test split: pairs a HDL-64E test drive (0: none), reported beside the real '
@@ -287,7 +319,7 @@ def main():
     parser.add_argument('--fit-also', nargs='*', default=[], metavar='WORK',
                         help="other --work folders whose training rows join the fit (an earlier runtime's rows: "
                              "its wrong poses are hard negatives the current one rarely makes)")
-    parser.add_argument('--floor', type=float, default=0.8,
+    parser.add_argument('--floor', type=float, default=0.5,
                         help="with --fit: the lowest threshold of the 'none' and 'gicp' calibrations ('prior': 0.9)")
     parser.add_argument('--json', default=None, help='write the report here')
     parser.add_argument('--png', default='bench/results/confidence_reliability.png')

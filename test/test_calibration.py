@@ -38,6 +38,15 @@ def test_the_fit_separates_right_from_wrong_and_its_threshold_keeps_wrong_poses_
     assert np.allclose(again.probabilities(rows), p)
 
 
+def test_the_threshold_rises_above_every_wrong_pose_of_the_strict_rows():
+    p = np.array([0.95, 0.9, 0.85, 0.8, 0.7, 0.6] + [0.1] * 94)
+    right = np.array([True, True, False, True, False, True] + [False] * 94)
+    assert choose_threshold(p, right, max_wrong_share=0.05) == pytest.approx(0.5)    # the floor: 2 wrong of 100
+    strict = np.zeros(100, dtype=bool)
+    strict[2] = True                                                                   # the wrong pose at 0.85
+    assert choose_threshold(p, right, max_wrong_share=0.05, strict=strict) == pytest.approx(0.9)
+
+
 def test_a_fit_without_both_kinds_of_pose_and_a_broken_file_are_user_errors(tmp_path):
     rows, _ = evidence_rows(20)
     with pytest.raises(UserError, match='right and wrong'):
