@@ -3,7 +3,7 @@ made the chain, nor small_gicp nor the network) between scans s apart, started f
 with the translation 10 % longer: per spacing, the ICP translation's length against the chain's (median, min,
 max). A ratio far from 1 that both starts reach is a minimum the chain does not lie in.
 
-    .venv/bin/python bench/chain_spacing.py ../shared/data/real/lidar128_drive --json bench/results/chain_spacing_lidar128.json
+    .venv/bin/python bench/chain_spacing.py ../shared/data/real/lidar128_drive [--json J]
 """
 import argparse
 import json

@@ -8,12 +8,13 @@ Three steps, each reading what the one before wrote under --work (runs/confidenc
   5-10 and >= 10 m, the global set (pairs under 10 m, the source moved by yaw +-180 deg, tilt <= 5 deg, shift <= 10
   m; --headings headings), the same pairs from one start without the retry on turned features ('_turned': the hard
   negatives, wrong local solves at headings they cannot match; our methods only, never pooled), the far set ('_far':
-  pairs 20-50 m of path apart within the part, referenced as bench/long_range.py does, the global mode at
-  --headings headings as the node's recovery runs it; fitted on, reported apart, never pooled) and negatives:
+  up to --far pairs 20-50 m of path apart within the part, referenced as bench/long_range.py does, the global set's
+  --headings headings; they choose the threshold, are reported apart and never pooled) and negatives:
   scans of two different recordings, which share nothing (FPFH left out there, for its cost); beside them the
   simulated test split (pairs 10 frames apart, not pooled). Resumes set by set and method by method.
 - fit (--fit FILE): the calibration of each method on the *training* parts (scans the shipped weights never saw,
-  and which the figures below do not use), threshold chosen there: wrong poses accepted on at most 1 % of pairs;
+  and which the figures below do not use), threshold chosen there: wrong poses accepted on at most 1 % of pairs
+  and none of the far sets' wrong poses;
   and 'prior' (registrar/prior_first.py: GICP from an odometry prior, judged by what GICP alone tells, on the
   'ptt+gicp' rows), threshold at least 0.9 and no wrong pose accepted there.
 - report: the validation parts under that calibration: accepted right / wrong, negatives rejected, the reliability
@@ -57,7 +58,7 @@ PRIOR_FEATURES = ('structure', 'overlap_share', 'gicp_ratio')   # what GICP from
 # each calibration in the file: (the method whose training rows fit it, its features, the share of pairs it may
 # accept wrongly, its lowest threshold); 'prior' judges GICP from the odometry's prior before the network runs
 # (registrar/prior_first.py), so it may let no wrong pose through; the others take the lowest threshold (at least
-# --floor) that accepts no wrong pose of the far sets, whose wrong poses (the source left on the target, 20-40 m
+# --floor) that accepts no wrong pose of the far sets, whose wrong poses (the source left on the target, 24-41 m
 # off) the near sets never show
 CALIBRATIONS = {'none': ('ptt', FEATURES, 0.01, None), 'gicp': ('ptt+gicp', FEATURES, 0.01, None),
                 'prior': ('ptt+gicp', PRIOR_FEATURES, 0.0, 0.9)}
@@ -187,16 +188,16 @@ def read_rows(work, part):
     return list({(r['set'], r['method'], r['pair']): r for r in rows}.values())
 
 
-def fit_calibrations(rows, out, works=(), lowest=0.5):
+def fit_calibrations(rows, out, works, lowest):
     """The coefficients fitted on the near, turned and negative rows; the threshold chosen over every row, none of
-    the far sets' wrong poses accepted (their coefficients fitted with the far rows accept fewer right far poses
-    on the validation parts)."""
+    the far sets' wrong poses accepted (coefficients fitted with the far rows too accept as many right far poses of
+    the validation parts without GICP and fewer with it)."""
     calibrations = {}
     for name, (method, features, max_wrong_share, floor) in CALIBRATIONS.items():
         floor = lowest if floor is None else floor
         mine = [r for r in rows if r['method'] == method]
-        far = np.array([r['set'].endswith(FAR) for r in mine])
-        right = np.array([r['right'] for r in mine])
+        far = np.array([r['set'].endswith(FAR) for r in mine], dtype=bool)
+        right = np.array([r['right'] for r in mine], dtype=bool)
         cal = fit([r['evidence'] for r, f in zip(mine, far) if not f], right[~far], features=features)
         cal.threshold = choose_threshold(cal.probabilities([r['evidence'] for r in mine]), right, max_wrong_share,
                                          floor, strict=far)
@@ -310,8 +311,10 @@ def main():
     parser.add_argument('--per-band', type=int, default=15, help='pairs per distance band and recording')
     parser.add_argument('--negatives', type=int, default=300, help='negative pairs in the validation part '
                                                                    '(half as many in the training part)')
-    parser.add_argument('--far', type=int, default=24, help='far sets: pairs a recording (0: none)')
-    parser.add_argument('--headings', type=int, default=24, help='global sets: headings of the network')
+    parser.add_argument('--far', type=int, default=24, help='far sets: at most this many pairs a recording and part '
+                                                           '(0: none)')
+    parser.add_argument('--headings', type=int, default=24, help='global and far sets: headings of the network '
+                                                                 "(the node's recovery uses 4)
     parser.add_argument('--sim-per-drive', type=int, default=2,
                         help='simulated test split: pairs a HDL-64E test drive (0: none), reported beside the real '
                              'sets and left out of the pooled figures')

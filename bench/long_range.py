@@ -34,7 +34,7 @@ from ptt_ros.registrar.refine import align, gicp_cloud
 
 RECORDINGS = ('hdl64_city', 'lidar128_drive', 'hdl32_campus')
 LOW_M, HIGH_M = 20.0, 50.0
-REFERENCE_DISTANCES = (3.0, 1.0)   # m: GICP rounds from the chain, which runs 6-10 % short on lidar128_drive
+REFERENCE_DISTANCES = (3.0, 1.0)   # m: GICP rounds from the chain, 6-10 % shorter on lidar128_drive than far pairs
 REFERENCE_RESOLUTION = 0.25        # m, as `ptt label` refines
 AGREE_M, AGREE_DEG, MIN_RATIO = 0.3, 1.0, 0.4   # a reference good to a sixth of the 2 m RTE bound
 

@@ -45,6 +45,8 @@ def test_the_threshold_rises_above_every_wrong_pose_of_the_strict_rows():
     strict = np.zeros(100, dtype=bool)
     strict[2] = True                                                                   # the wrong pose at 0.85
     assert choose_threshold(p, right, max_wrong_share=0.05, strict=strict) == pytest.approx(0.9)
+    strict[0] = right[0] = False                                                       # now the top pose is wrong
+    assert choose_threshold(p, right, max_wrong_share=0.05, strict=strict | (p > 0.9)) > p.max()  # accepts nothing
 
 
 def test_a_fit_without_both_kinds_of_pose_and_a_broken_file_are_user_errors(tmp_path):

@@ -42,7 +42,7 @@ class LabelConfig:
     threads: int = 2
     # Chain vs refined, measured over 20 m on the three real recordings: up to 1.34 deg (hdl32_campus's keyframes
     # at 8 deg turns) and 0.27-0.38 m, but 1.92 m on lidar128_drive, whose chain is 6-10 % shorter than GICP,
-    # point-to-plane ICP and FPFH + RANSAC all measure: so the translation bound grows with the pair's distance.
+    # point-to-plane ICP and FPFH + RANSAC measure on scans 5 or more apart: so the bound grows with the distance.
     max_chain_deg: float = 2.0
     max_chain_m: float = 0.5
     max_chain_drift: float = 0.1  # plus this share of the pair's distance (lidar128_drive: 0.1 * d + 0.28 m spare)

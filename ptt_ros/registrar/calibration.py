@@ -75,16 +75,17 @@ def fit(rows, right, features=FEATURES, l2=1.0, iterations=50) -> Calibration:
 
 def choose_threshold(probabilities: np.ndarray, right: np.ndarray, max_wrong_share=0.01, floor=0.5,
                      strict=None) -> float:
-    """The lowest threshold (at least `floor`) at which wrong poses accepted stay within `max_wrong_share` of all
-    pairs and none of the pairs marked in `strict` ((N,) bool; None: none) is accepted wrongly: as many right poses
-    accepted as that allows."""
+    """The lowest of `floor` and the pairs' probabilities above it at which wrong poses accepted stay within
+    `max_wrong_share` of all pairs and none of the pairs marked in `strict` ((N,) bool; None: none) is accepted
+    wrongly: as many right poses accepted as that allows, the threshold on a pair's own score rather than just
+    above the highest wrong one. Above every probability (nothing accepted) where no such threshold exists."""
     probabilities, right = np.asarray(probabilities), np.asarray(right, dtype=bool)
     strict = np.zeros(len(right), dtype=bool) if strict is None else np.asarray(strict, dtype=bool)
     for t in np.unique(np.concatenate([[floor], probabilities[probabilities > floor]])):
         wrong = (probabilities >= t) & ~right
         if wrong.sum() <= max_wrong_share * len(right) and not (wrong & strict).any():
             return float(t)
-    return 1.0
+    return float(np.nextafter(1.0, 2.0))
 
 
 def calibration_path(weights) -> Path:
