@@ -314,7 +314,7 @@ def main():
     parser.add_argument('--far', type=int, default=24, help='far sets: at most this many pairs a recording and part '
                                                            '(0: none)')
     parser.add_argument('--headings', type=int, default=24, help='global and far sets: headings of the network '
-                                                                 "(the node's recovery uses 4)
+                                                                 "(the node's recovery uses 4)")
     parser.add_argument('--sim-per-drive', type=int, default=2,
                         help='simulated test split: pairs a HDL-64E test drive (0: none), reported beside the real '
                              'sets and left out of the pooled figures')
