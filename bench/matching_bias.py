@@ -22,7 +22,6 @@ import torch
 
 from ptt_ros import Registrar
 from ptt_ros.geometry import transform_points
-from ptt_ros.registrar.estimate import decoder_transform
 from registration_targets import hdl64_test_drives   # bench/ is on sys.path when run as a script
 
 
@@ -39,7 +38,7 @@ def pair_bias(registrar, source, target, T):
     along_axis = displacement / max(distance, 1e-9)
     along = error @ along_axis
     across = np.linalg.norm(error - along[:, None] * along_axis, axis=1)
-    returned = float(np.linalg.norm(decoder_transform(out, registrar.config.scoring).double().numpy()[:3, 3]))
+    returned = float(np.linalg.norm(out['transform'].double().cpu().numpy()[:3, 3]))   # the decoder's pose
     return along, across, distance, returned
 
 
