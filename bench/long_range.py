@@ -8,12 +8,13 @@ Per pair (scans i < j of one recording, 20-50 m of path apart; the source j into
 - 'reference as prior': the Registrar with GICP handed the reference itself as its prior: how often the gate
   accepts the right pose when a recovery proposes it;
 - 'global N headings': the network's global mode with GICP (`Registrar.register_global`), what ScanOdometry tries;
+  'global N headings, network alone': the same without GICP, judged by its own calibration;
 - 'fpfh' / 'kiss-matcher': the classical global registrations on their own (raw) and their pose handed to the
   Registrar as a prior (verified).
 Right: RRE < 5 deg and RTE < 2 m against the reference. The pairs span whole recordings (training and validation
 parts), so this diagnoses the jump case; it is no test figure.
 
-    .venv/bin/python bench/long_range.py [--per-recording 8] [--headings 12] [--json bench/results/long_range.json]
+    .venv/bin/python bench/long_range.py [--per-recording 8] [--headings 4] [--json bench/results/long_range.json]
 """
 import argparse
 import json
@@ -30,6 +31,7 @@ from ptt_ros.evaluation.global_methods import FpfhRansac, KissMatcher
 from ptt_ros.evaluation.odometry import path_distances
 from ptt_ros.evaluation.pairwise import pair_errors, rre_deg, rte_m
 from ptt_ros.paths import shared_data_dir
+from ptt_ros.registrar.config import GLOBAL_HEADINGS
 from ptt_ros.registrar.refine import align, gicp_cloud
 
 RECORDINGS = ('hdl64_city', 'lidar128_drive', 'hdl32_campus')
@@ -62,8 +64,8 @@ def right(T, T_ref):
     return bool(pair_errors(np.asarray(T)[None], T_ref[None])[2][0])
 
 
-def run_pair(registrar, source, target, T_ref, headings, classical):
-    """{method: dict(right, accepted, ms)} for one pair."""
+def run_pair(registrar, network_alone, source, target, T_ref, headings, classical):
+    """{method: dict(right, accepted, ms)} for one pair; network_alone: `registrar` without GICP."""
     S, G = registrar.prepare(source), registrar.prepare(target)
     out = {}
     t0 = time.perf_counter()
@@ -73,7 +75,12 @@ def run_pair(registrar, source, target, T_ref, headings, classical):
     t0 = time.perf_counter()
     r = registrar.register_global(S, G, headings)
     out[f'global {headings} headings'] = dict(right=right(r.transform, T_ref), accepted=bool(r.success),
-                                              ms=(time.perf_counter() - t0) * 1e3)
+                                              confidence=r.confidence, ms=(time.perf_counter() - t0) * 1e3)
+    t0 = time.perf_counter()
+    r = network_alone.register_global(S, G, headings)
+    out[f'global {headings} headings, network alone'] = dict(right=right(r.transform, T_ref), accepted=bool(r.success),
+                                                             confidence=r.confidence,
+                                                             ms=(time.perf_counter() - t0) * 1e3)
     for method in classical:
         t0 = time.perf_counter()
         g = method.register(source, target)
@@ -98,7 +105,8 @@ def main():
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--labels', default='runs/labels', help='`ptt label` folders of the real recordings')
     parser.add_argument('--per-recording', type=int, default=8, help='pairs drawn from each recording')
-    parser.add_argument('--headings', type=int, default=12, help="the global mode's headings (ScanOdometry's)")
+    parser.add_argument('--headings', type=int, default=GLOBAL_HEADINGS,
+                        help="the global mode's headings (default: the node's recovery's)")
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--weights', default=None, help='weights file (default: the shipped one; without a '
                                                         'calibration beside it the accepted columns mean little)')
@@ -110,6 +118,7 @@ def main():
         sys.exit(f'no `ptt label` folder for {", ".join(missing)} under {labels}: run `ptt label '
                  f'{shared_data_dir() / "real" / missing[0]} --out {labels / missing[0]}` first')
     registrar = Registrar.from_pretrained(args.weights, refine='gicp')
+    network_alone = registrar.configured(**{'refine.method': 'none'})
     classical = (FpfhRansac(), KissMatcher())
     rng = np.random.default_rng(args.seed)
     rows, dropped = [], {}
@@ -125,7 +134,7 @@ def main():
                 dropped[name] = dropped.get(name, 0) + 1
                 continue
             kept += 1
-            found = run_pair(registrar, source, target, T_ref, args.headings, classical)
+            found = run_pair(registrar, network_alone, source, target, T_ref, args.headings, classical)
             rows.append(dict(recording=name, i=i, j=j, distance_m=distance, methods=found))
             print(f'{name:<15} {i:>3} {j:>3} {distance:5.1f} m  ' + '  '.join(
                 f"{m}: {'R' if f['right'] else '-'}{'A' if f['accepted'] else '-'}" for m, f in found.items()),
@@ -138,9 +147,9 @@ def main():
                     for n in RECORDINGS if any(r['recording'] == n for r in rows)}
     print(f"\n{len(rows)} pairs {LOW_M:g}-{HIGH_M:g} m apart (draws replaced for an inconsistent reference: "
           f"{sum(dropped.values())})")
-    print(f"{'method':<22} {'pairs':>5} {'right':>5} {'acc right':>9} {'acc wrong':>9} {'ms':>7}")
+    print(f"{'method':<34} {'pairs':>5} {'right':>5} {'acc right':>9} {'acc wrong':>9} {'ms':>7}")
     for m, s in table.items():
-        print(f"{m:<22} {s['pairs']:>5} {s['right']:>5} {s['accepted_right']:>9} {s['accepted_wrong']:>9} "
+        print(f"{m:<34} {s['pairs']:>5} {s['right']:>5} {s['accepted_right']:>9} {s['accepted_wrong']:>9} "
               f"{s['ms_median']:>7.0f}")
     if args.json:
         Path(args.json).write_text(json.dumps(dict(summary=table, by_recording=by_recording, dropped=dropped,
