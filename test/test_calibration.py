@@ -120,3 +120,25 @@ def test_the_shipped_calibration_rejects_real_scans_that_share_nothing():
         else:
             assert result.network_overlap_source is None
             assert result.overlap_source.shape == (len(result.points_source),)
+
+
+def test_real_scans_20_m_apart_the_global_mode_accepts_right_and_rejects_wrong():
+    """Two hdl32_campus validation pairs 21-22 m apart through the global mode (4 headings), the network alone: the
+    shipped threshold accepts the right pose of 95 into 69, scored under the 0.9 it replaced, and leaves no wrong
+    pose of 96 into 67 accepted."""
+    from ptt_ros import Registrar
+    from ptt_ros.data.kitti import KittiSequence
+    from ptt_ros.evaluation.pairwise import pair_errors
+    campus = KittiSequence(shared_data('real/hdl32_campus'))
+    registrar = Registrar.from_pretrained(refine='none')
+    found = {}
+    for target, source in ((69, 95), (67, 96)):
+        result = registrar.register_global(registrar.prepare(campus.scan(source)),
+                                           registrar.prepare(campus.scan(target)), 4)
+        chained = np.linalg.inv(campus.poses[target]) @ campus.poses[source]
+        right = bool(pair_errors(result.transform[None], chained[None])[2][0])
+        found[source] = (right, result.success, result.confidence)
+    right, accepted, confidence = found[95]
+    assert right and accepted and confidence < 0.9, found
+    right, accepted, _ = found[96]
+    assert right or not accepted, found
