@@ -78,24 +78,28 @@ def negative_pairs(shared, labels_dir, part, count, seed):
     return pairs
 
 
-def far_sets(shared, labels_dir, part, count, seed):
+def far_sets(shared, labels_dir, part, count, seed, cache):
     """Yields (set name, [(source, target, T_target_source)]) per recording: up to `count` pairs 20-50 m of path
-    apart with both scans in `part`, each with a reference both directions of GICP agree on."""
+    apart with both scans in `part`, each with a reference both directions of GICP agree on. The chosen pairs are
+    kept in the JSON file `cache` and read back from it, so that a resumed run scores the same pairs."""
+    cache = Path(cache)
+    chosen = json.loads(cache.read_text()) if cache.is_file() else {}
     rng = np.random.default_rng(seed)
     for name, split in real_splits().items():
         folder = labelled(name, labels_dir, shared)
         seq, (first, last) = KittiSequence(folder), getattr(split, part)
-        chosen = []
-        for i, j, _ in far_candidates(folder, rng):
-            if len(chosen) == count:
-                break
-            if first <= i and j <= last:
-                target, source = seq.scan(i), seq.scan(j)
-                T = far_reference(target, source, np.linalg.inv(seq.poses[i]) @ seq.poses[j])
-                if T is not None:
-                    chosen.append((source, target, T))
-        if chosen:
-            yield f'{name}_{part}{FAR}', chosen
+        if name not in chosen:
+            chosen[name] = []
+            for i, j, _ in far_candidates(folder, rng):
+                if len(chosen[name]) == count:
+                    break
+                if first <= i and j <= last:
+                    T = far_reference(seq.scan(i), seq.scan(j), np.linalg.inv(seq.poses[i]) @ seq.poses[j])
+                    if T is not None:
+                        chosen[name].append(dict(i=i, j=j, T=T.tolist()))
+            cache.write_text(json.dumps(chosen))
+        if chosen[name]:
+            yield f'{name}_{part}{FAR}', [(seq.scan(p['j']), seq.scan(p['i']), np.array(p['T'])) for p in chosen[name]]
 
 
 def ptt_row(registrar, src, tgt, T_ref, headings):
@@ -162,7 +166,8 @@ def collect(args, part, shared):
     found = list(real_sets(shared, args.labels, args.per_band, part=part))
     sets += [s for s in found if not s[0].endswith('_global')] + [s for s in found if s[0].endswith('_global')]
     sets += [(name[:-len('_global')] + TURNED, pairs) for name, pairs in found if name.endswith('_global')]
-    sets += list(far_sets(shared, args.labels, part, args.far, seed=13)) if args.far else []
+    sets += list(far_sets(shared, args.labels, part, args.far, 13, Path(args.work) / f'far_{part}.json')) \
+        if args.far else []
     if part == 'val' and args.sim_per_drive:   # the simulated test split, beside the real sets, never pooled
         from registration_targets import sim_test_pairs
         sets.append((SIM_SET, sim_test_pairs(args.sim_per_drive)))
