@@ -99,8 +99,9 @@ register_node:
       # fewer solver inliers drop the hypothesis
       min_inliers: 3
       # without a prior, a one-start result the gates reject or less confident than search.retry_confidence is
-      # solved again with each stage's features also averaged over this many turns of both scans about the up
-      # axis (alike at any heading, weaker far apart; turns - 1 more backbone runs a scan); 0 or 1: never
+      # solved again on each stage's features averaged over this many turns of both scans about the up axis
+      # (alike at any heading, weaker far apart; turns - 1 more backbone runs a scan), the more confident result
+      # kept; 0 or 1: never
       turns: 4
     refine:
       # refinement after the network: 'gicp' (small_gicp) or 'none'

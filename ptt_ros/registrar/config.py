@@ -78,9 +78,10 @@ class LocalConfig:
     min_matches: int = setting(10, 'fewer mutual matches drop the hypothesis', minimum=3)
     min_inliers: int = setting(3, 'fewer solver inliers drop the hypothesis', minimum=3)
     turns: int = setting(4, 'without a prior, a one-start result the gates reject or less confident than '
-                            'search.retry_confidence is solved again with each stage\'s features also averaged over '
+                            'search.retry_confidence is solved again on each stage\'s features averaged over '
                             'this many turns of both scans about the up axis (alike at any heading, weaker far '
-                            'apart; turns - 1 more backbone runs a scan); 0 or 1: never', minimum=0)
+                            'apart; turns - 1 more backbone runs a scan), the more confident result kept; 0 or 1: '
+                            'never', minimum=0)
 
 
 @dataclass(frozen=True)

@@ -33,8 +33,8 @@ def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig,
                          turned=None):
     """The hypotheses that need no encoder or decoder: the local solves (when 'local' is named) and `initial` (4, 4)
     or None as the 'prior'. turned, optional: build(PreparedScan) -> its local stages' features averaged over turns
-    (PreparedScan.turned_local), each stage then also solved on those. Returns ([(T (4, 4), structure alignment,
-    name)], [local.LocalSolve], local ms)."""
+    (PreparedScan.turned_local), each stage then solved on those instead of the plain ones. Returns ([(T (4, 4),
+    structure alignment, name)], [local.LocalSolve], local ms)."""
     named, solves = [], []
     if initial is not None:
         T = np.asarray(initial, dtype=np.float64)
@@ -44,7 +44,7 @@ def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig,
     src_local, tgt_local = (source.local, target.local) if local else (None, None)
     sets = [] if src_local is None or tgt_local is None else [(src_local, tgt_local)]
     if sets and turned is not None:   # built before the clock too: more backbone runs, timed by the caller
-        sets.append((source.turned_local(turned), target.turned_local(turned)))
+        sets = [(source.turned_local(turned), target.turned_local(turned))]
     t0 = time.perf_counter()
     for src_sets, tgt_sets in sets:
         for (src_points, src_feats), (tgt_points, tgt_feats) in zip(src_sets, tgt_sets):

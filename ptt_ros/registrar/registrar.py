@@ -4,7 +4,7 @@ points -> preprocess -> prepared scan (backbone features, cached per scan) -> es
 backbone matches through a robust solver; the prior; the decoder's pose where the encoder and decoder run; scored
 by structure alignment) -> heading search (global registration) -> fine correction -> degeneracy and
 landmarks -> GICP refinement -> gates -> RegistrationResult; without a prior, an unsure one-start result is solved
-again with the local features also averaged over turns of both scans.
+again on the local features averaged over turns of both scans, the more confident result kept.
 """
 import time
 
@@ -166,7 +166,7 @@ class Registrar:
     def estimate(self, source: PreparedScan, target: PreparedScan, initial=None, geometric=None, turned=False):
         """One network pass: estimate.Estimate of the hypothesis that aligns the most structure. geometric,
         optional: the third item of geometric_alignment's answer for the same scans and prior (not solved again).
-        turned: the local stages are also solved on their features averaged over local.turns turns."""
+        turned: the local stages are solved on their features averaged over local.turns turns instead."""
         return estimate(self.model, source, target, initial, self.score, self.config.scoring, self.config.local,
                         self.config.search.hypotheses, self.network_evidence, geometric,
                         self.turned_local if turned else None)
@@ -198,8 +198,8 @@ class Registrar:
         """source, target: (N, 3) or (N, 4) float arrays; initial (4, 4), optional: a prior pose. Returns
         T_target_source and its diagnostics. headings: global registration at any relative heading (None: the
         config's search.headings; 0 or 1: one start). Without a prior, a one-start result that the gates reject
-        or that is less confident than search.retry_confidence is solved again with the local stages' features
-        also averaged over local.turns turns, and the more confident result kept."""
+        or that is less confident than search.retry_confidence is solved again on the local stages' features
+        averaged over local.turns turns, and the more confident result kept."""
         t0 = time.perf_counter()
         headings = self.config.search.headings if headings is None else int(headings)
         search_cfg = self.config.search
@@ -231,7 +231,7 @@ class Registrar:
         ratio, ms) of the source from `initial`, computed beforehand; used instead of refining again when the
         prior wins or the chosen pose lies within refine.reuse_m / reuse_deg of its T. The result's
         prior_refinement is that GICP from `initial` wherever it ran (given or computed here). turned: the local
-        stages are also solved on their features averaged over local.turns turns (Registrar.estimate)."""
+        stages are solved on their features averaged over local.turns turns instead (Registrar.estimate)."""
         t0 = time.perf_counter()
         if initial is not None:
             result, refined_initial = try_prior(self, source, target, initial, refined_initial)
