@@ -42,12 +42,12 @@ def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig,
     local = 'local' in hypotheses
     # read before the clock starts: a deferred scan builds its pyramid and backbone here, timed as its own
     src_local, tgt_local = (source.local, target.local) if local else (None, None)
-    sets = [] if src_local is None or tgt_local is None else [(src_local, tgt_local)]
-    if sets and turned is not None:   # built before the clock too: more backbone runs, timed by the caller
-        sets = [(source.turned_local(turned), target.turned_local(turned))]
+    solvable = src_local is not None and tgt_local is not None
+    if solvable and turned is not None:   # built before the clock too: more backbone runs, timed by the caller
+        src_local, tgt_local = source.turned_local(turned), target.turned_local(turned)
     t0 = time.perf_counter()
-    for src_sets, tgt_sets in sets:
-        for (src_points, src_feats), (tgt_points, tgt_feats) in zip(src_sets, tgt_sets):
+    if solvable:
+        for (src_points, src_feats), (tgt_points, tgt_feats) in zip(src_local, tgt_local):
             solve = local_hypothesis(src_points, src_feats, tgt_points, tgt_feats, local_cfg)
             solves.append(solve)
             if solve.transform is not None:
