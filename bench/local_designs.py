@@ -2,7 +2,7 @@
 putative matches it hands the solver, how many of them are true, and whether the solve is right.
 
     .venv/bin/python bench/local_designs.py [--per-recording 8 | --jumps N] [--low 20 --high 50] [--weights W] \
-        [--json J]
+        [--grid-scale S] [--json J]
 
 Pairs and references as bench/long_range.py (GICP from the chained pose, both ways); with --jumps N instead the
 pairs of bench/node_latency.py's `--jump` seeds 0..N-1 on each recording (the last scan before the jump and the
@@ -82,10 +82,13 @@ def main():
                         help="the node's jump pairs of seeds 0..N-1 a recording instead of --per-recording pairs")
     parser.add_argument('--stages', type=int, nargs='+', default=[1, 2, 3])
     parser.add_argument('--weights', default=None)
+    parser.add_argument('--grid-scale', type=float, default=None,
+                        help="the backbone's grids at this multiple of the weights' (default: network.grid_scale)")
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--json', default='')
     args = parser.parse_args()
-    registrar = Registrar.from_pretrained(args.weights, refine='none', **{'local.stages': tuple(args.stages)})
+    registrar = Registrar.from_pretrained(args.weights, refine='none', **{'local.stages': tuple(args.stages),
+                                                                       'network.grid_scale': args.grid_scale})
     stages = list(registrar.local_stages)
     bound = registrar.config.local.noise_bound
     rng = np.random.default_rng(args.seed)

@@ -69,6 +69,9 @@ register_node:
       device: "auto"
       # threads of the backbone pyramid (neighbour search, kernel weights)
       threads: 2
+      # the backbone's voxel grids at this multiple of the weights' own (their first voxel, 0.6 m in the
+      # shipped weights); the scoring and overlap radii follow
+      grid_scale: 0.8
     search:
       # global registration: the network also runs on the source turned in 360/headings degree steps, and the
       # pose that aligns the most structure wins (0 or 1: one start)
@@ -94,14 +97,18 @@ register_node:
     local:
       # max-clique and solver noise bound (m): matches agree within it
       noise_bound: 1.2
+      # stage points nearer than this (m, horizontally) to the sensor are not matched (unless that leaves
+      # under half a scan's): the vehicle's own returns and the first ground rings lie alike in every scan and
+      # pull the solve to the identity
+      min_range: 8.0
       # fewer mutual matches drop the hypothesis
       min_matches: 10
       # fewer solver inliers drop the hypothesis
       min_inliers: 3
       # without a prior, a one-start result the gates reject or less confident than search.retry_confidence is
       # solved again on each stage's features averaged over this many turns of both scans about the up axis
-      # (alike at any heading, weaker far apart; turns - 1 more backbone runs a scan), the more confident result
-      # kept; 0 or 1: never
+      # (alike at any heading, weaker far apart; turns - 1 more backbone runs a scan), the more confident
+      # result kept; 0 or 1: never
       turns: 4
     refine:
       # refinement after the network: 'gicp' (small_gicp) or 'none'

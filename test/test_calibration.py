@@ -124,15 +124,15 @@ def test_the_shipped_calibration_rejects_real_scans_that_share_nothing():
 
 def test_real_scans_20_m_apart_the_global_mode_accepts_right_and_rejects_wrong():
     """Two hdl32_campus validation pairs 21-22 m apart through the global mode (4 headings), the network alone: the
-    shipped threshold accepts the right pose of 95 into 69, scored under the 0.9 it replaced, and leaves no wrong
-    pose of 96 into 67 accepted."""
+    shipped threshold accepts the right pose of 95 into 65, scored under the 0.9 of an earlier rule, and leaves no
+    wrong pose of 96 into 67 accepted."""
     from ptt_ros import Registrar
     from ptt_ros.data.kitti import KittiSequence
     from ptt_ros.evaluation.pairwise import pair_errors
     campus = KittiSequence(shared_data('real/hdl32_campus'))
     registrar = Registrar.from_pretrained(refine='none')
     found = {}
-    for target, source in ((69, 95), (67, 96)):
+    for target, source in ((65, 95), (67, 96)):
         result = registrar.register_global(registrar.prepare(campus.scan(source)),
                                            registrar.prepare(campus.scan(target)), 4)
         chained = np.linalg.inv(campus.poses[target]) @ campus.poses[source]

@@ -60,3 +60,27 @@ def test_a_plane_of_matches_still_gives_the_pose():
     moved = (points @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
     solve = local_hypothesis(points, feats, moved, feats, LocalConfig())
     np.testing.assert_allclose(solve.transform, T, atol=1e-3)
+
+
+def test_points_near_the_sensor_do_not_pull_the_solve_to_the_identity():
+    """Returns that lie alike in every scan (the vehicle, the first ground rings) match at the identity, and far
+    apart they outnumber the true matches beyond: left out within local.min_range, the scene beyond gives the
+    pose; a scan with most of its points near keeps them all."""
+    rng = np.random.default_rng(4)
+    _, _, T = _scene()
+    angle, radius = rng.uniform(0, 2 * np.pi, 30), rng.uniform(2.0, 6.0, 30)
+    near = np.stack([radius * np.cos(angle), radius * np.sin(angle), rng.uniform(-1.8, 0.5, 30)], 1)
+    far = rng.uniform(-30, 30, (100, 3))
+    far[:, :2] += 12.0 * np.sign(far[:, :2])   # at least 12 m out in x and y
+    src = np.concatenate([near, far]).astype(np.float32)
+    tgt = np.concatenate([near, far @ T[:3, :3].T + T[:3, 3]]).astype(np.float32)
+    feats = rng.normal(size=(len(src), 32)).astype(np.float32)
+    tgt_feats = feats.copy()
+    wrong = 30 + rng.permutation(100)[:80]     # 80 of the far targets' features shuffled: 20 true far matches
+    tgt_feats[wrong] = tgt_feats[np.roll(wrong, 1)]
+    trapped = local_hypothesis(src, feats, tgt, tgt_feats, LocalConfig(min_range=0.0))
+    np.testing.assert_allclose(trapped.transform, np.eye(4), atol=1e-3)
+    solve = local_hypothesis(src, feats, tgt, tgt_feats, LocalConfig(min_range=8.0))
+    np.testing.assert_allclose(solve.transform, T, atol=1e-3)
+    room = local_hypothesis(src[:40], feats[:40], tgt[:40], feats[:40], LocalConfig(min_range=8.0))
+    assert room.reason == '' and room.matches == 40

@@ -27,6 +27,22 @@ def test_from_pretrained_keywords_land_in_the_config():
     assert registrar.configured(headings=1).model is registrar.model
 
 
+def test_the_grid_scale_moves_the_backbone_grids_and_keeps_the_parameters():
+    registrar = Registrar.from_pretrained(device='cpu', refine='none', **{'network.grid_scale': 1.0})
+    trained = registrar.model.cfg.backbone.first_voxel
+    assert Registrar.from_pretrained(device='cpu').model.cfg.backbone.first_voxel == pytest.approx(
+        trained * RegistrarConfig().network.grid_scale)
+    finer = registrar.configured(**{'network.grid_scale': 0.5})
+    assert finer.model.cfg.backbone.first_voxel == pytest.approx(trained * 0.5)
+    assert finer.score.radius == pytest.approx(registrar.score.radius * 0.5)
+    assert registrar.model.cfg.backbone.first_voxel == trained            # the shared model is not changed
+    assert next(finer.model.parameters()) is next(registrar.model.parameters())
+    # a scale is of the trained grid, however often the registrar is configured again
+    again = finer.configured(**{'network.grid_scale': 1.0})
+    assert again.model.cfg.backbone.first_voxel == trained
+    assert finer.configured(headings=1).model is finer.model
+
+
 @pytest.mark.parametrize('values, words', [
     ({'refine.method': 'icp'}, "refine.method: 'icp' is not one of gicp, none"),
     ({'search.retry_starts': 0}, 'search.retry_starts: 0 must be >= 1'),

@@ -1,5 +1,6 @@
 """The Point Tree Transformer: KPConv backbone -> tree encoder -> decoder -> weighted Procrustes."""
-from dataclasses import dataclass
+import copy
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -95,6 +96,20 @@ def prepare_scan(points: np.ndarray, cfg: PTTConfig, seed: int = 0, threads: int
     rank = torch.empty_like(tree.order)
     rank[tree.order] = torch.arange(len(tree.order))
     return ScanInput(pyr, tree, rank[owner])
+
+
+def at_grid(model: 'PointTreeTransformer', scale: float) -> 'PointTreeTransformer':
+    """The model with its backbone's grids at `scale` times the first voxel it was trained on: the same
+    parameters under a copied config (the model itself when the grid is already that). The fine matcher keeps its
+    trained search radius."""
+    trained = getattr(model, 'trained_first_voxel', model.cfg.backbone.first_voxel)
+    voxel = trained * scale
+    if voxel == model.cfg.backbone.first_voxel:
+        return model
+    scaled = copy.copy(model)   # shares the parameters and submodules
+    scaled.cfg = replace(model.cfg, backbone=replace(model.cfg.backbone, first_voxel=voxel))
+    scaled.trained_first_voxel = trained
+    return scaled
 
 
 class PointTreeTransformer(nn.Module):

@@ -39,6 +39,11 @@ class NetworkConfig:
     device: str = setting('auto', "inference device: 'cpu', 'cuda' (or 'cuda:N'), or 'auto' (cuda when available)",
                           choices=('cpu', 'cuda', 'auto'))
     threads: int = setting(2, 'threads of the backbone pyramid (neighbour search, kernel weights)', minimum=1)
+    # 0.8 (0.48 m): real pairs 20-24 m apart of the validation parts, global mode: 24 of 32 right against 21 at
+    # 1.0 (0.7: 23); the near and global sets the same (bench/confidence.py, model card)
+    grid_scale: float = setting(0.8, "the backbone's voxel grids at this multiple of the weights' own (their first "
+                                     "voxel, 0.6 m in the shipped weights); the scoring and overlap radii follow",
+                                minimum=0.0, exclusive=True)
 
 
 @dataclass(frozen=True)
@@ -75,6 +80,12 @@ class LocalConfig:
                                     'parts 2 and 3 together registered pairs that each alone missed')
     noise_bound: float = setting(1.2, 'max-clique and solver noise bound (m): matches agree within it',
                                  minimum=0.0, exclusive=True)
+    # 8: the validation parts' far pairs 25 of 32 right and none accepted wrong, against 24 and 1 at 0 (4: 22 and
+    # 2; 6: 23 and 2; 10: 26 and 0); their near and global pairs 75 of 75 at each (bench/setting_sweep.py)
+    min_range: float = setting(8.0, 'stage points nearer than this (m, horizontally) to the sensor are not matched '
+                                    '(unless that leaves under half a scan\'s): the vehicle\'s own returns and '
+                                    'the first ground rings lie alike in every scan and pull the solve to the '
+                                    'identity', minimum=0.0)
     min_matches: int = setting(10, 'fewer mutual matches drop the hypothesis', minimum=3)
     min_inliers: int = setting(3, 'fewer solver inliers drop the hypothesis', minimum=3)
     turns: int = setting(4, 'without a prior, a one-start result the gates reject or less confident than '

@@ -58,9 +58,20 @@ def solve(src: np.ndarray, dst: np.ndarray, noise_bound: float):
     return T, int(matcher.get_num_final_inliers())
 
 
+def beyond(points: np.ndarray, feats: np.ndarray, radius: float):
+    """The points (K, 3) and features (K, C) at least `radius` m from the sensor's vertical axis; all of them where
+    fewer than half lie that far (a scan of a small room)."""
+    keep = np.hypot(points[:, 0], points[:, 1]) >= radius
+    return (points[keep], feats[keep]) if 2 * keep.sum() >= len(points) else (points, feats)
+
+
 def local_hypothesis(src_points: np.ndarray, src_feats: np.ndarray, tgt_points: np.ndarray,
                      tgt_feats: np.ndarray, cfg: LocalConfig) -> LocalSolve:
-    """Points (M, 3), (N, 3) of the matched stage with their features (M, C), (N, C) -> LocalSolve."""
+    """Points (M, 3), (N, 3) of the matched stage with their features (M, C), (N, C), each in its sensor's frame
+    -> LocalSolve."""
+    if cfg.min_range > 0:
+        src_points, src_feats = beyond(src_points, src_feats, cfg.min_range)
+        tgt_points, tgt_feats = beyond(tgt_points, tgt_feats, cfg.min_range)
     if len(src_points) < cfg.min_matches or len(tgt_points) < cfg.min_matches:
         return LocalSolve(None, 0, 0, f'too few points on the stage grid ({len(src_points)}, {len(tgt_points)})')
     if not all(np.isfinite(a).all() for a in (src_points, src_feats, tgt_points, tgt_feats)):

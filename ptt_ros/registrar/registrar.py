@@ -14,7 +14,7 @@ import torch
 from ptt_ros.errors import UserError
 from ptt_ros.geometry import shift_along_from, transform_points, within
 from ptt_ros.model import prepare_scan
-from ptt_ros.model.network import first_grid
+from ptt_ros.model.network import at_grid, first_grid
 from ptt_ros.model.device import resolve_device
 from ptt_ros.model.pyramid import build_pyramid
 from ptt_ros.registrar import evidence, refine, search
@@ -50,7 +50,7 @@ class Registrar:
         self.network_evidence = (any(f in evidence.NETWORK_FEATURES for f in self.calibration.features)
                                  or config.gates.min_inlier_ratio > 0)
         self.device = resolve_device(config.network.device)
-        self.model = model.to(self.device).eval()
+        self.model = at_grid(model, config.network.grid_scale).to(self.device).eval()
         has_fine = getattr(self.model, 'fine', None) is not None
         iterations = config.search.fine_iterations
         if iterations < 0:   # GICP, when it runs, needs no sharper start

@@ -1,0 +1,102 @@
+"""One Registrar setting against real pairs far apart and near: right and accepted poses of the network alone at
+each value, on the same pairs in the same run.
+
+    .venv/bin/python bench/setting_sweep.py --setting network.grid_scale --values 1.0 0.9 0.8 0.7 --parts val \
+        [--per-band 5] [--json J]
+
+Sets per part of config/splits.yaml `real:`: the far sets of bench/confidence.py (pairs 20-50 m of path apart
+within the part, the global mode at --headings headings; the pairs kept in --far-pairs, as that bench keeps them)
+and the near sets of bench/registration_targets.py (distance bands from one start, the global sets at --headings).
+Right: RRE < 5 deg and RTE < 2 m; accepted: under the shipped calibration (fitted at the defaults). The seconds
+share the CPU with nothing else only when nothing else runs.
+"""
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import ptt_ros  # noqa: F401  (first: it sets OMP_WAIT_POLICY=PASSIVE, which only works before torch loads)
+import numpy as np
+import torch
+
+from ptt_ros import Registrar
+from ptt_ros.errors import UserError
+from ptt_ros.evaluation.pairwise import pair_errors
+from ptt_ros.paths import shared_data_dir
+from confidence import far_sets
+from real_sets import real_sets
+
+
+def run_set(registrar, pairs, headings):
+    """dict(pairs, right, accepted_right, accepted_wrong, rre / rte (means of the right ones), s_median) of
+    (source, target, T) pairs."""
+    found, accepted, seconds = [], [], []
+    for source, target, _ in pairs:
+        t0 = time.perf_counter()
+        result = registrar.register(source, target, headings=headings)
+        seconds.append(time.perf_counter() - t0)
+        found.append(result.transform)
+        accepted.append(result.success)
+    rre, rte, right = pair_errors(np.array(found), np.array([T for _, _, T in pairs]))
+    accepted = np.array(accepted, dtype=bool)
+    return dict(pairs=len(pairs), right=int(right.sum()), accepted_right=int((right & accepted).sum()),
+                accepted_wrong=int((~right & accepted).sum()),
+                rre=float(rre[right].mean()) if right.any() else None,
+                rte=float(rte[right].mean()) if right.any() else None, s_median=float(np.median(seconds)))
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--setting', required=True, help="a RegistrarConfig setting, 'section.field'")
+    parser.add_argument('--values', type=float, nargs='+', required=True, help='its values')
+    parser.add_argument('--parts', default='val', help="comma-separated parts: 'val', 'train'")
+    parser.add_argument('--labels', default='runs/labels', help='`ptt label` folders of the real recordings')
+    parser.add_argument('--far', type=int, default=24, help='far pairs a recording and part, at most')
+    parser.add_argument('--far-pairs', default='runs/confidence_far',
+                        help="folder of bench/confidence.py's far_{part}.json (written when missing)")
+    parser.add_argument('--per-band', type=int, default=5, help='near pairs a distance band and recording (0: none)')
+    parser.add_argument('--headings', type=int, default=4, help='headings of the far and global sets')
+    parser.add_argument('--json', default='', help='write the table here')
+    args = parser.parse_args()
+    torch.set_num_threads(2)
+    shared = shared_data_dir()
+    Path(args.far_pairs).mkdir(parents=True, exist_ok=True)
+    sets = []
+    for part in filter(None, args.parts.split(',')):
+        sets += list(far_sets(shared, args.labels, part, args.far, 13, Path(args.far_pairs) / f'far_{part}.json'))
+        if args.per_band:
+            sets += list(real_sets(shared, args.labels, args.per_band, part=part))
+    base = Registrar.from_pretrained(refine='none')
+    table = {}
+    try:
+        registrars = {value: base.configured(**{args.setting: value}) for value in args.values}
+    except UserError as error:
+        sys.exit(f'error: {error}')
+    print(f"{'set':<28} {args.setting:>20} {'right':>9} {'acc R/W':>8} {'RRE / RTE':>14} {'s':>5}")
+    for name, pairs in sets:
+        headings = args.headings if name.endswith(('_far', '_global')) else 0
+        for value, registrar in registrars.items():
+            row = run_set(registrar, pairs, headings)
+            table.setdefault(name, {})[str(value)] = row
+            errors = f"{row['rre']:.2f}° / {row['rte']:.2f} m" if row['right'] else '-'
+            print(f"{name:<28} {value:>20g} {row['right']:>4} / {row['pairs']:<3} "
+                  f"{row['accepted_right']:>4}/{row['accepted_wrong']:<3} {errors:>14} {row['s_median']:>5.2f}",
+                  flush=True)
+    totals = {}
+    for value in map(str, args.values):
+        for kind, far in (('far', True), ('near', False)):
+            rows = [t[value] for n, t in table.items() if n.endswith('_far') == far]
+            totals.setdefault(value, {})[kind] = {k: sum(r[k] for r in rows)
+                                                  for k in ('pairs', 'right', 'accepted_right', 'accepted_wrong')}
+        print(f'{args.setting} {value}: ' + '; '.join(
+            f"{kind} {t['right']} of {t['pairs']} right, {t['accepted_right']} accepted, {t['accepted_wrong']} wrong "
+            f"accepted" for kind, t in totals[value].items()))
+    if args.json:
+        Path(args.json).write_text(json.dumps(dict(setting=args.setting, sets=table, totals=totals,
+                                                   headings=args.headings), indent=1) + '\n')
+
+
+if __name__ == '__main__':
+    sys.exit(main())
