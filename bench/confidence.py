@@ -327,8 +327,9 @@ def main():
     parser.add_argument('--fit-also', nargs='*', default=[], metavar='WORK',
                         help="other --work folders whose training rows join the fit (an earlier runtime's rows: "
                              "its wrong poses are hard negatives the current one rarely makes)")
-    parser.add_argument('--floor', type=float, default=0.5,
-                        help="with --fit: the lowest threshold of the 'none' and 'gicp' calibrations ('prior': 0.9)")
+    parser.add_argument('--floor', type=float, default=0.7,
+                        help="with --fit: the lowest threshold of the 'none' and 'gicp' calibrations ('prior': 0.9; "
+                             "0.7: bench/local_yaw.py --retries accepted wrong turned poses at 0.54-0.65)")
     parser.add_argument('--json', default=None, help='write the report here')
     parser.add_argument('--png', default='bench/results/confidence_reliability.png')
     args = parser.parse_args()

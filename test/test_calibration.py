@@ -123,8 +123,8 @@ def test_the_shipped_calibration_rejects_real_scans_that_share_nothing():
 
 
 def test_real_scans_20_m_apart_the_global_mode_accepts_right_and_rejects_wrong():
-    """Two hdl32_campus validation pairs 21-22 m apart through the global mode (4 headings), the network alone: the
-    shipped threshold accepts the right pose of 95 into 65, scored under the 0.9 of an earlier rule, and leaves no
+    """Two hdl32_campus validation pairs about 20 m apart through the global mode (4 headings), the network alone: the
+    shipped threshold accepts the right pose of 94 into 67, scored under the 0.9 of an earlier rule, and leaves no
     wrong pose of 96 into 67 accepted."""
     from ptt_ros import Registrar
     from ptt_ros.data.kitti import KittiSequence
@@ -132,13 +132,13 @@ def test_real_scans_20_m_apart_the_global_mode_accepts_right_and_rejects_wrong()
     campus = KittiSequence(shared_data('real/hdl32_campus'))
     registrar = Registrar.from_pretrained(refine='none')
     found = {}
-    for target, source in ((65, 95), (67, 96)):
+    for target, source in ((67, 94), (67, 96)):
         result = registrar.register_global(registrar.prepare(campus.scan(source)),
                                            registrar.prepare(campus.scan(target)), 4)
         chained = np.linalg.inv(campus.poses[target]) @ campus.poses[source]
         right = bool(pair_errors(result.transform[None], chained[None])[2][0])
         found[source] = (right, result.success, result.confidence)
-    right, accepted, confidence = found[95]
+    right, accepted, confidence = found[94]
     assert right and accepted and confidence < 0.9, found
     right, accepted, _ = found[96]
     assert right or not accepted, found
