@@ -6,7 +6,7 @@ Three steps, each reading what the one before wrote under --work (runs/confidenc
   its defaults: their evidence, errors against the `ptt label` reference and the overlap scores' AUC; FPFH +
   RANSAC + ICP and KISS-Matcher on the same validation pairs. Sets per sequence and part: the distance bands 0-5,
   5-10 and >= 10 m, the global set (pairs under 10 m, the source moved by yaw +-180 deg, tilt <= 5 deg, shift <= 10
-  m; --headings headings), the same pairs from one start without the retry on turned features ('_turned': the hard
+  m; --headings headings), the same pairs from one start without the heading retry ('_turned': the hard
   negatives, wrong local solves at headings they cannot match; our methods only, never pooled), the far set ('_far':
   up to --far pairs 20-50 m of path apart within the part, referenced as bench/long_range.py does, the global set's
   --headings headings; they choose the threshold, are reported apart and never pooled) and negatives:
@@ -171,7 +171,7 @@ def collect(args, part, shared):
     if part == 'val' and args.sim_per_drive:   # the simulated test split, beside the real sets, never pooled
         from registration_targets import sim_test_pairs
         sets.append((SIM_SET, sim_test_pairs(args.sim_per_drive)))
-    plain = {'local.turns': 0}
+    plain = {'search.retry_headings': 0}
     one_start_net, one_start_gicp = net.configured(**plain), gicp.configured(**plain)
     for name, pairs in sets:
         glob, turned = name.endswith(('_global', FAR)), name.endswith(TURNED)

@@ -2,16 +2,14 @@
 by each yaw, one start, no fine matcher, no heading search, for one or more weights files.
 
     .venv/bin/python bench/local_yaw.py [--weights weights/ptt_cpu.pt runs/ptt_local_sim/best.pt] \
-        [--yaws 0 45 90 135 180] [--per-band 5] [--part val] [--turned] [--retries] \
+        [--yaws 0 45 90 135 180] [--per-band 5] [--part val] [--retries] \
         [--json bench/results/local_yaw.json]
 
 Pairs: the d0-5, d5-10 and d10+ bands of bench/real_sets.py (the validation parts of the real recordings, or
-`--part train`). Each yaw's RR is given for all pairs and for each recording. With --turned each weights file
-also gets a row where the stages are solved on their features averaged over local.turns turns too (what the
-Registrar's retry of an unsure one-start result adds), every solve competing by structure alignment. With
---retries the first weights file also registers the same turned pairs through Registrar.register (network alone,
-the gates) without a prior: from one start, with the retry of an unsure one-start result on the turned features
-(the default), and at 4 headings instead: RR, right and wrong poses accepted, and seconds a pair. The
+`--part train`). Each yaw's RR is given for all pairs and for each recording. With --retries the first weights
+file also registers the same turned pairs through Registrar.register (network alone, the gates) without a prior:
+from one start, with the retry of an unsure one-start result at the other headings (the default), and at 4
+headings from the start: RR, right and wrong poses accepted, and seconds a pair. The
 source is turned about the sensor's up axis; the pose is right when RRE < 5 deg and RTE < 2 m. Each weights file's
 local hypothesis is the Registrar's (local.stages, the solver), so a file with its own calibration changes nothing
 here: only the features and the solve count.
@@ -50,11 +48,10 @@ def turned_pairs(pairs, yaw_deg):
     return out
 
 
-def local_pose(registrar, source, target, with_turned=False):
+def local_pose(registrar, source, target):
     """The best local solve by structure alignment, (4, 4) or identity when every solve drops."""
     named, _, _ = geometric_hypotheses(registrar.prepare(source), registrar.prepare(target), None,
-                                       registrar.score, registrar.config.local, ('local',),
-                                       registrar.turned_local if with_turned else None)
+                                       registrar.score, registrar.config.local, ('local',))
     return max(named, key=lambda n: n[1])[0] if named else np.eye(4)
 
 
@@ -64,7 +61,6 @@ def main():
     parser.add_argument('--yaws', nargs='+', type=float, default=[0, 45, 90, 135, 180])
     parser.add_argument('--per-band', type=int, default=5)
     parser.add_argument('--labels', default='runs/labels')
-    parser.add_argument('--turned', action='store_true', help='also with the features averaged over turns')
     parser.add_argument('--retries', action='store_true', help="the Registrar's retries of unsure results")
     parser.add_argument('--part', default='val', choices=('val', 'train'),
                         help='which part of config/splits.yaml real:')
@@ -78,15 +74,14 @@ def main():
             recordings += [name.split(f'_{args.part}_')[0]] * len(ps)
     recordings = np.array(recordings)
     rows, by_recording = {}, {}
-    runs = [(w, with_turned) for w in args.weights for with_turned in ((False, True) if args.turned else (False,))]
-    for weights, with_turned in runs:
+    for weights in args.weights:
         registrar = Registrar.from_pretrained(weights or None, device='cpu', refine='none')
-        name = (weights or 'shipped') + (' + turned' if with_turned else '')
+        name = weights or 'shipped'
         rows[name] = {}
         t0 = time.perf_counter()
         for yaw in args.yaws:
             cases = turned_pairs(pairs, yaw)
-            est = [local_pose(registrar, moved, tgt, with_turned) for moved, tgt, _ in cases]
+            est = [local_pose(registrar, moved, tgt) for moved, tgt, _ in cases]
             ok = pair_errors(np.array(est), np.array([T for *_, T in cases]))[2]
             rows[name][f'{yaw:g}'] = float(ok.mean())
             for recording in np.unique(recordings):
@@ -103,9 +98,9 @@ def main():
                                                       by_recording=by_recording, retries=retries), indent=1) + '\n')
 
 
-RETRIES = {'one start': ({'local.turns': 0}, 1),               # variant: (settings, headings)
-           'turned retry (the default)': ({}, 1),
-           '4 headings': ({'local.turns': 0}, 4)}
+RETRIES = {'one start': ({'search.retry_headings': 0}, 1),               # variant: (settings, headings)
+           'heading retry (the default)': ({}, 1),
+           '4 headings': ({'search.retry_headings': 0}, 4)}
 
 
 def retry_rows(weights, pairs, yaws):

@@ -162,13 +162,13 @@ def ablation_rows(net, shared, labels_dir, per_band, headings, only=None):
     variants = {'all': net, 'decoder pose only': net.configured(**{'search.hypotheses': ('decoder',)}),
                 'with the decoder pose': net.configured(**{'search.hypotheses': ('local', 'decoder')}),
                 'no fine matcher': net.configured(fine_iterations=0),
-                'no turned retry': net.configured(**{'local.turns': 0}),
+                'no heading retry': net.configured(**{'search.retry_headings': 0}),
                 'no landmarks': net.configured(landmark_min=10 ** 9)}
     variants.update({f'stage {s} only': net.configured(**{'local.stages': (s,)}) for s in net.config.local.stages}
                     if len(net.config.local.stages) > 1 else {})
     global_variants = {f'{h} headings' if h > 1 else 'one heading': (net, h)
                        for h in sorted({headings, headings // 2, 4, 2, 1}, reverse=True)}
-    global_variants['one heading without turns'] = (net.configured(**{'local.turns': 0}), 1)
+    global_variants['one heading without the retry'] = (net.configured(**{'search.retry_headings': 0}), 1)
     if only is not None:
         variants = {v: r for v, r in variants.items() if v in only}
         global_variants = {v: h for v, h in global_variants.items() if v in only}

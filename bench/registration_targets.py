@@ -14,7 +14,7 @@
     .venv/bin/python bench/registration_targets.py [--weights weights/ptt_cpu.pt] [--json out.json] [--quick]
         [--headings 4] [--fine-iterations N]
         [--pairs-per-drive 10] [--sets sim,global,cost,real] [--labels runs/labels] [--per-band 10]
-        [--ablate [--variants "all,no turned retry"]] [--part val|train]
+        [--ablate [--variants "all,no heading retry"]] [--part val|train]
 
 The global sets run the network at `--headings` source headings (Registrar.register(..., headings=N)) without a
 prior; the default is config.GLOBAL_HEADINGS.

@@ -76,9 +76,11 @@ register_node:
       # global registration: the network also runs on the source turned in 360/headings degree steps, and the
       # pose that aligns the most structure wins (0 or 1: one start)
       headings: 0
-      # without a prior, a one-start result the gates reject or less confident than this is solved again with
-      # local.turns
+      # without a prior, a one-start result the gates reject or less confident than this is searched again at
+      # retry_headings headings
       retry_confidence: 0.9
+      # headings of that retry, the other starts of a global search (0 or 1: no retry)
+      retry_headings: 4
       # how many of the best heading starts (ranked by their local solves, or with 'decoder' among the
       # hypotheses by the full estimate) are estimated in full
       retry_starts: 6
@@ -105,11 +107,6 @@ register_node:
       min_matches: 10
       # fewer solver inliers drop the hypothesis
       min_inliers: 3
-      # without a prior, a one-start result the gates reject or less confident than search.retry_confidence is
-      # solved again on each stage's features averaged over this many turns of both scans about the up axis
-      # (alike at any heading, weaker far apart; turns - 1 more backbone runs a scan), the more confident
-      # result kept; 0 or 1: never
-      turns: 4
     refine:
       # refinement after the network: 'gicp' (small_gicp) or 'none'
       method: "gicp"

@@ -341,26 +341,3 @@ def test_local_loss_rewards_features_that_tell_true_partners_apart():
     same = local_match_loss(feats, feats, x, y, T, 2.4, 0.1)
     shuffled = local_match_loss(feats, feats[torch.randperm(80)], x, y, T, 2.4, 0.1)
     assert float(same) < 0.5 < 2.0 < float(shuffled)
-
-
-def test_features_averaged_over_turns_stay_when_the_scan_turns_a_quarter():
-    """turned_stage_features averages a stage's features over 4 turns of the same points: turning the scan by one
-    of those turns only reorders the average, while the plain features change."""
-    from ptt_ros.model.pyramid import build_pyramid, grid_subsample, turned_pyramid
-    torch.manual_seed(0)
-    model = PointTreeTransformer(PTTConfig.cpu()).eval()
-    cfg = model.cfg.backbone
-    pts, _ = grid_subsample(random_cloud(4000, 11), cfg.first_voxel)
-    pyr = build_pyramid(pts, cfg)
-    quarter = turned_pyramid(pyr, np.pi / 2, cfg)
-    assert all(torch.equal(a, b) for a, b in zip(pyr.conv_nbr, quarter.conv_nbr))
-    with torch.no_grad():
-        plain, turned_plain = model.backbone.stage_features(pyr), model.backbone.stage_features(quarter)
-        averaged = model.turned_stage_features(pyr, (2, 3), 4)
-        averaged_quarter = model.turned_stage_features(quarter, (2, 3), 4)
-        given = model.turned_stage_features(pyr, (2, 3), 4, plain=[plain[2], plain[3]])
-    for s, a, b, c in zip((2, 3), averaged, averaged_quarter, given):
-        assert a.shape == (len(pyr.points[s]), cfg.widths[s])
-        torch.testing.assert_close(a, b, atol=1e-4, rtol=1e-4)
-        torch.testing.assert_close(a, c)
-        assert not torch.allclose(plain[s], turned_plain[s], atol=1e-2)

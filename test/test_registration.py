@@ -134,9 +134,9 @@ def test_the_local_hypothesis_registers_a_source_beyond_one_decoder_start(velody
     assert result.timings_ms['local'] > 0
 
 
-def test_a_real_pair_turned_half_way_round_registers_from_one_start_on_turned_features():
-    """hdl32_campus scans 8 and 54 (8 m apart), the source turned 180 degrees: the plain local features miss and the
-    gates reject the pose; the retry on the features averaged over turns finds the reference, confidently."""
+def test_a_real_pair_turned_half_way_round_registers_from_one_start_by_the_heading_retry():
+    """hdl32_campus scans 8 and 54 (8 m apart), the source turned 180 degrees: from one start the local features miss
+    and the gates reject the pose; the retry at the other headings finds the reference, confidently."""
     from ptt_ros.data.kitti import KittiSequence
     from ptt_ros.geometry import rotation
     seq = KittiSequence(shared_data('real/hdl32_campus'))
@@ -145,20 +145,20 @@ def test_a_real_pair_turned_half_way_round_registers_from_one_start_on_turned_fe
     turned, tgt = seq.scan(54)[:, :3] @ M[:3, :3].T, seq.scan(8)
     T_expected = seq.relative_pose(8, 54) @ np.linalg.inv(M)
     registrar = Registrar.from_pretrained(device='cpu', refine='none')
-    plain = registrar.configured(**{'local.turns': 0}).register(turned, tgt)
+    plain = registrar.configured(**{'search.retry_headings': 0}).register(turned, tgt)
     assert not plain.success and rte_m(plain.transform, T_expected) > 2.0
     found = registrar.register(turned, tgt)
-    assert found.success and found.timings_ms['turned_retry'] > 0
+    assert found.success and found.timings_ms['heading_retry'] > 0
     assert found.confidence >= registrar.config.search.retry_confidence
     assert rte_m(found.transform, T_expected) < 0.5 and rre_deg(found.transform, T_expected) < 1.5
     with_prior = registrar.register(turned, tgt, initial=np.eye(4))   # a prior: odometry, no retry
-    assert 'turned_retry' not in with_prior.timings_ms
+    assert 'heading_retry' not in with_prior.timings_ms
 
 
-def test_an_unsure_result_is_solved_again_on_features_averaged_over_turns(velodyne_pair):
-    """Without a prior, a one-start result under search.retry_confidence (here every one) is solved again with the
-    local stages' features also averaged over local.turns turns; the source turned 135 degrees still comes out
-    right. With a prior, or with local.turns 0, there is no such retry."""
+def test_an_unsure_result_is_searched_again_at_the_other_headings(velodyne_pair):
+    """Without a prior, a one-start result under search.retry_confidence (here every one) is searched again at the
+    other search.retry_headings headings; the source turned 135 degrees comes out right. With a prior, or with
+    retry_headings 0, there is no such retry."""
     from ptt_ros.geometry import rotation
     src, tgt, T_ref = velodyne_pair
     M = np.eye(4)
@@ -166,29 +166,10 @@ def test_an_unsure_result_is_solved_again_on_features_averaged_over_turns(velody
     turned, T_expected = src[:, :3] @ M[:3, :3].T, T_ref @ np.linalg.inv(M)
     registrar = Registrar.from_pretrained(device='cpu', refine='none', **{'search.retry_confidence': 1.01})
     result = registrar.register(turned, tgt)
-    assert result.timings_ms['turned_retry'] > 0 and result.hypothesis == 'local'
+    assert result.timings_ms['heading_retry'] > 0 and result.hypothesis == 'local'
     assert rte_m(result.transform, T_expected) < 0.3 and rre_deg(result.transform, T_expected) < 1.0
-    assert 'turned_retry' not in registrar.configured(**{'local.turns': 0}).register(turned, tgt).timings_ms
-    assert 'turned_retry' not in registrar.register(turned, tgt, initial=T_expected).timings_ms
-
-
-def test_turned_features_of_a_scan_without_its_pyramid_are_rebuilt_alike(velodyne_pair):
-    """A PreparedScan whose pyramid holds only the first-stage points (as register_node's preparation process
-    sends it) gets the same features averaged over turns as the scan prepared here."""
-    from ptt_ros.model.network import ScanInput
-    from ptt_ros.model.pyramid import Pyramid
-    from ptt_ros.registrar.scan import PreparedScan
-    registrar = Registrar.from_pretrained(device='cpu', refine='none')
-    full = registrar.prepare(velodyne_pair[0])
-    scan = full.scan
-    stripped = PreparedScan(full.points, ScanInput(Pyramid([scan.first_points], [], [], [], [], []), scan.tree,
-                                                   scan.dense_of_first), full.feats, {}, _local=full.local)
-    a, b = full.turned_local(registrar.turned_local), stripped.turned_local(registrar.turned_local)
-    assert len(a) == len(registrar.local_stages)
-    for s, (pa, fa), (_, fb), (_, plain) in zip(registrar.local_stages, a, b, full.local):
-        np.testing.assert_array_equal(pa, scan.pyramid.points[s].numpy())
-        np.testing.assert_allclose(fa, fb, atol=1e-5)
-        assert fa.shape == plain.shape and not np.allclose(fa, plain, atol=1e-2)
+    assert 'heading_retry' not in registrar.configured(**{'search.retry_headings': 0}).register(turned, tgt).timings_ms
+    assert 'heading_retry' not in registrar.register(turned, tgt, initial=T_expected).timings_ms
 
 
 @pytest.mark.parametrize('style', ['walls', 'urban'])

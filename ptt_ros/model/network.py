@@ -14,7 +14,7 @@ from ptt_ros.model.encoder import TreeEncoder
 from ptt_ros.model.fine import FineMatcher
 from ptt_ros.model.kpconv import KPConvBackbone
 from ptt_ros.model.procrustes import apply_transform, weighted_procrustes
-from ptt_ros.model.pyramid import Pyramid, build_pyramid, grid_subsample, stage_weights, turned_pyramid
+from ptt_ros.model.pyramid import Pyramid, build_pyramid, grid_subsample, stage_weights
 from ptt_ros.model.tree import Tree, build_tree
 
 
@@ -149,18 +149,6 @@ class PointTreeTransformer(nn.Module):
         features = self.backbone.stage_features(scan.pyramid)
         feats = self.backbone.project(features[-1])[scan.tree.order]
         return feats, features[0], [features[s] for s in stages]
-
-    def turned_stage_features(self, pyramid: Pyramid, stages, turns: int, plain=None) -> list:
-        """[stage s's features averaged over `turns` turns of the scan about the up axis, 360/turns degrees
-        apart, each turn's features L2-normalised ((N_s, widths[s]) for s in `stages`)]: the same points, described
-        nearly alike at any heading. plain, optional: the unturned features of `stages`, not computed again."""
-        if plain is None:
-            unturned = self.backbone.stage_features(pyramid)
-            plain = [unturned[s] for s in stages]
-        runs = [self.backbone.stage_features(turned_pyramid(pyramid, 2 * np.pi * k / turns, self.cfg.backbone))
-                for k in range(1, turns)]
-        return [torch.stack([nn.functional.normalize(f.float(), dim=1) for f in [first, *(run[s] for run in runs)]])
-                .mean(0) for first, s in zip(plain, stages)]
 
     def forward(self, src: ScanInput, tgt: ScanInput, src_feats=None, tgt_feats=None) -> dict:
         """Registers src to tgt. Returns a dict (M source superpoints, N target superpoints):

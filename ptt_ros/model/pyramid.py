@@ -10,7 +10,6 @@ import numpy as np
 import torch
 from pykdtree.kdtree import KDTree
 
-from ptt_ros.geometry import rotation
 from ptt_ros.model.config import BackboneConfig
 
 
@@ -131,20 +130,3 @@ def build_pyramid(points: np.ndarray, cfg: BackboneConfig, threads: int = 1) -> 
     cells = [None if c is None else torch.from_numpy(c) for c in cells]
     return Pyramid([torch.from_numpy(p) for p in pts], [n for n, _ in conv], [w for _, w in conv],
                    [n for n, _ in pool], [w for _, w in pool], cells)
-
-
-def turned_pyramid(pyr: Pyramid, yaw: float, cfg: BackboneConfig) -> Pyramid:
-    """`pyr` turned by `yaw` (rad) about the up axis: the same points (turned), neighbours and cells, the kernel
-    influences computed again on the turned coordinates, so stage s of the turned scan holds the same points."""
-    R = rotation(yaw).astype(np.float32)
-    device = pyr.points[0].device
-    pts = [p.cpu().numpy() @ R.T for p in pyr.points]
-
-    def influence(s, pool):
-        support, voxel = support_of(pts, s, pool, cfg)
-        neighbours = (pyr.pool_nbr if pool else pyr.conv_nbr)[s].cpu().numpy()
-        return kernel_influence(support, pts[s], neighbours, voxel, cfg)
-    conv_w = [influence(s, False) for s in range(len(pts))]
-    pool_w = [None] + [influence(s, True) for s in range(1, len(pts))]
-    return Pyramid([torch.from_numpy(p) for p in pts], pyr.conv_nbr, conv_w, pyr.pool_nbr, pool_w,
-                   pyr.cell).to(device)

@@ -56,7 +56,9 @@ class SearchConfig:
                                'degree steps, and the pose that aligns the most structure wins (0 or 1: one start)',
                             minimum=0)
     retry_confidence: float = setting(0.9, 'without a prior, a one-start result the gates reject or less confident '
-                                           'than this is solved again with local.turns', minimum=0.0)
+                                           'than this is searched again at retry_headings headings', minimum=0.0)
+    retry_headings: int = setting(GLOBAL_HEADINGS, 'headings of that retry, the other starts of a global search '
+                                                   '(0 or 1: no retry)', minimum=0)
     retry_starts: int = setting(6, 'how many of the best heading starts (ranked by their local solves, or with '
                                    "'decoder' among the hypotheses by the full estimate) are estimated in full",
                                 minimum=1)
@@ -88,11 +90,6 @@ class LocalConfig:
                                     'identity', minimum=0.0)
     min_matches: int = setting(10, 'fewer mutual matches drop the hypothesis', minimum=3)
     min_inliers: int = setting(3, 'fewer solver inliers drop the hypothesis', minimum=3)
-    turns: int = setting(4, 'without a prior, a one-start result the gates reject or less confident than '
-                            'search.retry_confidence is solved again on each stage\'s features averaged over '
-                            'this many turns of both scans about the up axis (alike at any heading, weaker far '
-                            'apart; turns - 1 more backbone runs a scan), the more confident result kept; 0 or 1: '
-                            'never', minimum=0)
 
 
 @dataclass(frozen=True)

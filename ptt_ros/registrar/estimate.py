@@ -29,12 +29,9 @@ class Estimate:
     local: list = None        # the local hypothesis' solves (local.LocalSolve), one a stage ([] when it is off)
 
 
-def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig, hypotheses=DEFAULT_HYPOTHESES,
-                         turned=None):
+def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig, hypotheses=DEFAULT_HYPOTHESES):
     """The hypotheses that need no encoder or decoder: the local solves (when 'local' is named) and `initial` (4, 4)
-    or None as the 'prior'. turned, optional: build(PreparedScan) -> its local stages' features averaged over turns
-    (PreparedScan.turned_local), each stage then solved on those instead of the plain ones. Returns ([(T (4, 4),
-    structure alignment, name)], [local.LocalSolve], local ms)."""
+    or None as the 'prior'. Returns ([(T (4, 4), structure alignment, name)], [local.LocalSolve], local ms)."""
     named, solves = [], []
     if initial is not None:
         T = np.asarray(initial, dtype=np.float64)
@@ -43,8 +40,6 @@ def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig,
     # read before the clock starts: a deferred scan builds its pyramid and backbone here, timed as its own
     src_local, tgt_local = (source.local, target.local) if local else (None, None)
     solvable = src_local is not None and tgt_local is not None
-    if solvable and turned is not None:   # built before the clock too: more backbone runs, timed by the caller
-        src_local, tgt_local = source.turned_local(turned), target.turned_local(turned)
     t0 = time.perf_counter()
     if solvable:
         for (src_points, src_feats), (tgt_points, tgt_feats) in zip(src_local, tgt_local):
@@ -57,14 +52,13 @@ def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig,
 
 @torch.no_grad()
 def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cfg: LocalConfig,
-             hypotheses=DEFAULT_HYPOTHESES, network=True, geometric=None, turned=None) -> Estimate:
+             hypotheses=DEFAULT_HYPOTHESES, network=True, geometric=None) -> Estimate:
     """The named `hypotheses` on PreparedScans source and target, `initial` (4, 4) or None as the 'prior' too;
     score(source, target, T) -> structure alignment. The encoder and decoder run when `network` is set, when
     'decoder' is named, or when no other hypothesis gives a pose (the decoder's pose then stands in).
-    geometric, optional: geometric_hypotheses' answer for the same arguments, which is then not computed again.
-    turned: as geometric_hypotheses'."""
+    geometric, optional: geometric_hypotheses' answer for the same arguments, which is then not computed again."""
     if geometric is None:
-        geometric = geometric_hypotheses(source, target, initial, score, local_cfg, hypotheses, turned)
+        geometric = geometric_hypotheses(source, target, initial, score, local_cfg, hypotheses)
     named, solves, local_ms = list(geometric[0]), geometric[1], geometric[2]   # a copy: the decoder's pose joins it
     t1 = time.perf_counter()
     # read after the local solves: a deferred scan builds its pyramid and backbone features (and timings) there

@@ -3,8 +3,8 @@
 points -> preprocess -> prepared scan (backbone features, cached per scan) -> estimate (the local hypothesis:
 backbone matches through a robust solver; the prior; the decoder's pose where the encoder and decoder run; scored
 by structure alignment) -> heading search (global registration) -> fine correction -> degeneracy and
-landmarks -> GICP refinement -> gates -> RegistrationResult; without a prior, an unsure one-start result is solved
-again on the local features averaged over turns of both scans, the more confident result kept.
+landmarks -> GICP refinement -> gates -> RegistrationResult; without a prior, an unsure one-start result is searched
+again at the other headings, the more confident result kept.
 """
 import time
 
@@ -16,7 +16,6 @@ from ptt_ros.geometry import shift_along_from, transform_points, within
 from ptt_ros.model import prepare_scan
 from ptt_ros.model.network import at_grid, first_grid
 from ptt_ros.model.device import resolve_device
-from ptt_ros.model.pyramid import build_pyramid
 from ptt_ros.registrar import evidence, refine, search
 from ptt_ros.registrar.calibration import Uncalibrated, calibration_path, load_calibrations
 from ptt_ros.registrar.config import RegistrarConfig
@@ -163,26 +162,11 @@ class Registrar:
         return max(self.config.preprocess.voxel_size, self.config.refine.resolution)
 
     # ---- registration -----------------------------------------------------------------------------------
-    def estimate(self, source: PreparedScan, target: PreparedScan, initial=None, geometric=None, turned=False):
+    def estimate(self, source: PreparedScan, target: PreparedScan, initial=None, geometric=None):
         """One network pass: estimate.Estimate of the hypothesis that aligns the most structure. geometric,
-        optional: the third item of geometric_alignment's answer for the same scans and prior (not solved again).
-        turned: the local stages are solved on their features averaged over local.turns turns instead."""
+        optional: the third item of geometric_alignment's answer for the same scans and prior (not solved again)."""
         return estimate(self.model, source, target, initial, self.score, self.config.scoring, self.config.local,
-                        self.config.search.hypotheses, self.network_evidence, geometric,
-                        self.turned_local if turned else None)
-
-    @torch.no_grad()
-    def turned_local(self, prepared: PreparedScan) -> tuple:
-        """Per local stage of a PreparedScan: (points (N_s, 3), its features averaged over local.turns turns of
-        the scan about the up axis (N_s, C)) float32; the pyramid is rebuilt from the first-stage points where the
-        scan came without it (from register_node's preparation process)."""
-        pyramid = prepared.scan.pyramid
-        if not pyramid.conv_nbr:
-            pyramid = build_pyramid(prepared.first_points, self.model.cfg.backbone,
-                                    self.config.network.threads).to(self.device)
-        plain = [torch.from_numpy(f).to(self.device) for _, f in prepared.local]
-        feats = self.model.turned_stage_features(pyramid, self.local_stages, self.config.local.turns, plain)
-        return tuple((points, f.cpu().numpy()) for (points, _), f in zip(prepared.local, feats))
+                        self.config.search.hypotheses, self.network_evidence, geometric)
 
     def geometric_alignment(self, source: PreparedScan, target: PreparedScan, initial=None):
         """(the most structure that a hypothesis needing no encoder or decoder (the local solves, the prior)
@@ -198,8 +182,8 @@ class Registrar:
         """source, target: (N, 3) or (N, 4) float arrays; initial (4, 4), optional: a prior pose. Returns
         T_target_source and its diagnostics. headings: global registration at any relative heading (None: the
         config's search.headings; 0 or 1: one start). Without a prior, a one-start result that the gates reject
-        or that is less confident than search.retry_confidence is solved again on the local stages' features
-        averaged over local.turns turns, and the more confident result kept."""
+        or that is less confident than search.retry_confidence is searched again at the other of
+        search.retry_headings headings, and the more confident result kept."""
         t0 = time.perf_counter()
         headings = self.config.search.headings if headings is None else int(headings)
         search_cfg = self.config.search
@@ -208,13 +192,13 @@ class Registrar:
             target_scan = self.prepare(target)
             result = self.register_prepared(source_scan, target_scan, initial)
             unsure = not result.success or result.confidence < search_cfg.retry_confidence
-            if unsure and initial is None and self.config.local.turns > 1 and self.local_stages \
-                    and 'local' in search_cfg.hypotheses:
+            if unsure and initial is None and search_cfg.retry_headings > 1:
                 t1 = time.perf_counter()
-                turned = self.register_prepared(source_scan, target_scan, None, turned=True)
-                if (turned.success, turned.confidence) > (result.success, result.confidence):
-                    result = turned
-                result.timings_ms['turned_retry'] = (time.perf_counter() - t1) * 1e3
+                retried = self._register_headings(np.asarray(source), target_scan, None, search_cfg.retry_headings,
+                                                  skip_first=True)
+                if (retried.success, retried.confidence) > (result.success, result.confidence):
+                    result = retried
+                result.timings_ms['heading_retry'] = (time.perf_counter() - t1) * 1e3
         else:
             points = np.asarray(source)
             if points.ndim != 2 or points.shape[1] < 3:   # before the target, as in one pass
@@ -225,13 +209,12 @@ class Registrar:
 
     @torch.no_grad()
     def register_prepared(self, source: PreparedScan, target: PreparedScan, initial=None,
-                          refined_initial=None, turned=False) -> RegistrationResult:
+                          refined_initial=None) -> RegistrationResult:
         """Registers prepared scans. `initial` (4, 4), optional: a prior pose that competes with the network's
         hypotheses; the network itself needs no guess. refined_initial, optional: refine_cloud()'s (T, inlier
         ratio, ms) of the source from `initial`, computed beforehand; used instead of refining again when the
         prior wins or the chosen pose lies within refine.reuse_m / reuse_deg of its T. The result's
-        prior_refinement is that GICP from `initial` wherever it ran (given or computed here). turned: the local
-        stages are solved on their features averaged over local.turns turns instead (Registrar.estimate)."""
+        prior_refinement is that GICP from `initial` wherever it ran (given or computed here)."""
         t0 = time.perf_counter()
         if initial is not None:
             result, refined_initial = try_prior(self, source, target, initial, refined_initial)
@@ -240,7 +223,7 @@ class Registrar:
                 result.timings_ms['total'] = sum(v for k, v in result.timings_ms.items() if k.startswith('source_')) \
                     + (time.perf_counter() - t0) * 1e3
                 return result
-        est = self._fine(source, target, self.estimate(source, target, initial, turned=turned))
+        est = self._fine(source, target, self.estimate(source, target, initial))
         result = self._finish(source, target, est, initial is not None, refined_initial)
         result.prior_refinement = refined_initial
         timings = result.timings_ms
@@ -261,9 +244,10 @@ class Registrar:
         return result
 
     @torch.no_grad()
-    def _register_headings(self, points, target_scan, initial, headings):
-        """points (N, >=3) turned to each heading, then prepared; target_scan: a PreparedScan."""
-        turns = search.heading_starts(headings)
+    def _register_headings(self, points, target_scan, initial, headings, skip_first=False):
+        """points (N, >=3) turned to each heading, then prepared; target_scan: a PreparedScan. skip_first: the
+        source as it is (heading 0) was solved already."""
+        turns = search.heading_starts(headings)[1 if skip_first else 0:]
         # the raw cloud turned, then preprocessed: turning the already gridded cloud costs accuracy
         def prepare_turned(M):
             return self.prepare(transform_points(points[:, :3], M))

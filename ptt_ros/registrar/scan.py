@@ -32,7 +32,6 @@ class PreparedScan:
     _dense_structure: tuple = None  # (above-ground preprocessed points, their KDTree)
     _landmarks: dict = field(default_factory=dict)   # reach -> (landmarks along the weak direction, KDTree)
     _first_tree: object = None    # KDTree of the first-stage points
-    _turned: tuple = None         # per local stage: (points (N_s, 3), features averaged over turns (N_s, C))
 
     @classmethod
     def deferred(cls, points: np.ndarray, first_points: np.ndarray, network: Callable, timings_ms: dict):
@@ -67,13 +66,6 @@ class PreparedScan:
         deferred)."""
         self._build()
         return self._local
-
-    def turned_local(self, build: Callable):
-        """Like `local`, the features averaged over turns of the scan about the up axis: build(self) makes them on
-        first use."""
-        if self._turned is None:
-            self._turned = build(self)
-        return self._turned
 
     @property
     def has_network_input(self) -> bool:
