@@ -7,9 +7,12 @@ putative matches it hands the solver, how many of them are true, and whether the
 Pairs and references as bench/long_range.py (GICP from the chained pose, both ways); with --jumps N instead the
 pairs of bench/node_latency.py's `--jump` seeds 0..N-1 on each recording (the last scan before the jump and the
 first after it, 20-50 m of path apart). A match is true when the reference maps its source point within the
-solver's noise bound of its target point. Designs: 'mutual' (the Registrar's), 'top2' (each point's two nearest
-features, both ways), and 'stages 2+3' (both stages' mutual matches in one solve); 'stage 2 or 3 mutual' counts the
-pairs where either stage's solve is right. Right: RRE < 5 deg and RTE < 2 m. The pairs span whole recordings: a
+solver's noise bound of its target point. Every design leaves out the points within local.min_range of the sensor,
+as the Registrar does. Designs: 'mutual' (the Registrar's, GNC), 'quatro' (the same matches, Quatro's yaw-only
+solve), 'top2' (each point's two nearest features, both ways), 'ratio R' (the mutual matches whose feature distance
+is under R times the second nearest), 'bound B voxel' (the mutual matches solved with a noise bound of B times the
+stage's grid) and 'stages 2+3' (both stages' mutual matches in one solve); 'stage 2 or 3 mutual' counts the pairs
+where either stage's solve is right. Right: RRE < 5 deg and RTE < 2 m. The pairs span whole recordings: a
 diagnosis, no test figure.
 """
 import argparse
@@ -22,7 +25,7 @@ import numpy as np
 
 from ptt_ros import Registrar
 from ptt_ros.data.kitti import KittiSequence
-from ptt_ros.registrar.local import cosine_similarity, mutual_matches, solve
+from ptt_ros.registrar.local import beyond, cosine_similarity, mutual_matches, solve
 from long_range import RECORDINGS, pairs, reference, right
 from recording_replay import seeded_jumps
 from ptt_ros.evaluation.odometry import path_distances
@@ -39,24 +42,41 @@ def top_matches(fx, fy, k):
     return ij[:, 0], ij[:, 1]
 
 
-def measure(src_points, tgt_points, i, j, T_ref, bound):
+def measure(src_points, tgt_points, i, j, T_ref, bound, quatro=False):
     """dict(matches, true, right, inliers) of one design's matches i <-> j."""
     src, dst = src_points[i], tgt_points[j]
     moved = src @ T_ref[:3, :3].T + T_ref[:3, 3]
     true = int((np.linalg.norm(moved - dst, axis=1) < bound).sum())
-    T, inliers = solve(src, dst, bound) if len(i) >= 3 else (None, 0)
+    T, inliers = solve(src, dst, bound, quatro) if len(i) >= 3 else (None, 0)
     return dict(matches=int(len(i)), true=true, right=bool(T is not None and right(T, T_ref)), inliers=int(inliers))
 
 
-def designs(S, G, stages, T_ref, bound):
+def ratio_matches(fx, fy, ratio):
+    """The mutual matches whose feature distance is under `ratio` times the source point's second nearest: (i, j)."""
+    i, j = mutual_matches(fx, fy)
+    distance = np.sqrt(np.maximum(2.0 - 2.0 * np.sort(cosine_similarity(fx[i], fy), axis=1)[:, ::-1][:, :2], 0.0))
+    keep = distance[:, 0] < ratio * distance[:, 1]
+    return i[keep], j[keep]
+
+
+def designs(S, G, stages, T_ref, bound, min_range, voxels):
+    """{design: measure()} of one pair; every stage's points within min_range m of the sensor left out as the
+    Registrar does (local.beyond); voxels: each stage's grid (m)."""
+    local = [[beyond(p, f, min_range) for p, f in scan.local] for scan in (S, G)]
     out = {}
     for k, s in enumerate(stages):
-        (ps, fs), (pt, ft) = S.local[k], G.local[k]
+        (ps, fs), (pt, ft) = local[0][k], local[1][k]
         out[f'stage {s} mutual'] = measure(ps, pt, *mutual_matches(fs, ft), T_ref, bound)
+        out[f'stage {s} quatro'] = measure(ps, pt, *mutual_matches(fs, ft), T_ref, bound, quatro=True)
         out[f'stage {s} top2'] = measure(ps, pt, *top_matches(fs, ft, 2), T_ref, bound)
+        for ratio in (0.95, 0.9):
+            out[f'stage {s} ratio {ratio:g}'] = measure(ps, pt, *ratio_matches(fs, ft, ratio), T_ref, bound)
+        for share in (0.5, 0.75):
+            out[f'stage {s} bound {share:g} voxel'] = measure(ps, pt, *mutual_matches(fs, ft), T_ref,
+                                                              share * voxels[k])
     if 2 in stages and 3 in stages:
-        (p2, f2), (q2, g2) = S.local[stages.index(2)], G.local[stages.index(2)]
-        (p3, f3), (q3, g3) = S.local[stages.index(3)], G.local[stages.index(3)]
+        (p2, f2), (q2, g2) = local[0][stages.index(2)], local[1][stages.index(2)]
+        (p3, f3), (q3, g3) = local[0][stages.index(3)], local[1][stages.index(3)]
         i2, j2 = mutual_matches(f2, g2)
         i3, j3 = mutual_matches(f3, g3)
         ps, pt = np.concatenate([p2[i2], p3[i3]]), np.concatenate([q2[j2], q3[j3]])
@@ -91,6 +111,7 @@ def main():
                                                                        'network.grid_scale': args.grid_scale})
     stages = list(registrar.local_stages)
     bound = registrar.config.local.noise_bound
+    voxels = [registrar.model.cfg.backbone.first_voxel * 2 ** s for s in stages]
     rng = np.random.default_rng(args.seed)
     rows = []
     for name in RECORDINGS:
@@ -109,7 +130,8 @@ def main():
             if T_ref is None:
                 continue
             kept += 1
-            found = designs(registrar.prepare(source), registrar.prepare(target), stages, T_ref, bound)
+            found = designs(registrar.prepare(source), registrar.prepare(target), stages, T_ref, bound,
+                            registrar.config.local.min_range, voxels)
             rows.append(dict(recording=name, i=i, j=j, distance_m=distance, designs=found))
             print(f'{name:<15} {i:>3} {j:>3} {distance:5.1f} m  ' + '  '.join(
                 f"{d}: {f['true']}/{f['matches']} {'R' if f['right'] else '-'}" for d, f in found.items()), flush=True)

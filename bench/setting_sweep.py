@@ -28,6 +28,14 @@ from confidence import far_sets
 from real_sets import real_sets
 
 
+def number_or_word(text):
+    """A --values item: a number where it reads as one, else the word (a setting with choices)."""
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
 def run_set(registrar, pairs, headings):
     """dict(pairs, right, accepted_right, accepted_wrong, rre / rte (means of the right ones), s_median) of
     (source, target, T) pairs."""
@@ -50,7 +58,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--setting', required=True, help="a RegistrarConfig setting, 'section.field'")
-    parser.add_argument('--values', type=float, nargs='+', required=True, help='its values')
+    parser.add_argument('--values', type=number_or_word, nargs='+', required=True, help='its values')
     parser.add_argument('--parts', default='val', help="comma-separated parts: 'val', 'train'")
     parser.add_argument('--labels', default='runs/labels', help='`ptt label` folders of the real recordings')
     parser.add_argument('--far', type=int, default=24, help='far pairs a recording and part, at most')
@@ -81,7 +89,7 @@ def main():
             row = run_set(registrar, pairs, headings)
             table.setdefault(name, {})[str(value)] = row
             errors = f"{row['rre']:.2f}° / {row['rte']:.2f} m" if row['right'] else '-'
-            print(f"{name:<28} {value:>20g} {row['right']:>4} / {row['pairs']:<3} "
+            print(f"{name:<28} {str(value):>20} {row['right']:>4} / {row['pairs']:<3} "
                   f"{row['accepted_right']:>4}/{row['accepted_wrong']:<3} {errors:>14} {row['s_median']:>5.2f}",
                   flush=True)
     totals = {}

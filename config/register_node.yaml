@@ -103,6 +103,9 @@ register_node:
       # under half a scan's): the vehicle's own returns and the first ground rings lie alike in every scan and
       # pull the solve to the identity
       min_range: 8.0
+      # the robust solver after max-clique pruning: 'gnc' (GNC-TLS, any rotation), 'quatro' (yaw and
+      # translation only: both scans level, as on a ground vehicle) or 'both' (each a hypothesis)
+      solver: "gnc"
       # fewer mutual matches drop the hypothesis
       min_matches: 10
       # fewer solver inliers drop the hypothesis

@@ -88,6 +88,9 @@ class LocalConfig:
                                     '(unless that leaves under half a scan\'s): the vehicle\'s own returns and '
                                     'the first ground rings lie alike in every scan and pull the solve to the '
                                     'identity', minimum=0.0)
+    solver: str = setting('gnc', "the robust solver after max-clique pruning: 'gnc' (GNC-TLS, any rotation), "
+                                 "'quatro' (yaw and translation only: both scans level, as on a ground vehicle) "
+                                 "or 'both' (each a hypothesis)", choices=('gnc', 'quatro', 'both'))
     min_matches: int = setting(10, 'fewer mutual matches drop the hypothesis', minimum=3)
     min_inliers: int = setting(3, 'fewer solver inliers drop the hypothesis', minimum=3)
 

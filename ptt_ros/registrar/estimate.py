@@ -26,7 +26,7 @@ class Estimate:
     timings: dict
     fine: bool = False        # the fine matcher's correction was kept
     rivals: list = None       # every hypothesis of the pass as (T (4, 4), its structure alignment)
-    local: list = None        # the local hypothesis' solves (local.LocalSolve), one a stage ([] when it is off)
+    local: list = None        # the local hypothesis' solves (local.LocalSolve), one a stage and solver ([]: off)
 
 
 def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig, hypotheses=DEFAULT_HYPOTHESES):
@@ -43,10 +43,10 @@ def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig,
     t0 = time.perf_counter()
     if solvable:
         for (src_points, src_feats), (tgt_points, tgt_feats) in zip(src_local, tgt_local):
-            solve = local_hypothesis(src_points, src_feats, tgt_points, tgt_feats, local_cfg)
-            solves.append(solve)
-            if solve.transform is not None:
-                named.append((solve.transform, score(source, target, solve.transform), 'local'))
+            for solve in local_hypothesis(src_points, src_feats, tgt_points, tgt_feats, local_cfg):
+                solves.append(solve)
+                if solve.transform is not None:
+                    named.append((solve.transform, score(source, target, solve.transform), 'local'))
     return named, solves, (time.perf_counter() - t0) * 1e3
 
 

@@ -43,11 +43,13 @@ def collinear(points: np.ndarray, tolerance: float) -> bool:
     return bool(len(spread) < 2 or spread[1] < tolerance)
 
 
-def solve(src: np.ndarray, dst: np.ndarray, noise_bound: float):
-    """KISS-Matcher's max clique + GNC on putative matches src[k] <-> dst[k] (K, 3): (T (4, 4) or None, inliers)."""
+def solve(src: np.ndarray, dst: np.ndarray, noise_bound: float, quatro: bool = False):
+    """KISS-Matcher's max clique + GNC (with `quatro`: Quatro, yaw and translation only) on putative matches
+    src[k] <-> dst[k] (K, 3): (T (4, 4) or None, inliers)."""
     import kiss_matcher
     # no clamping: the clamp prints a warning on every call and shrinks the bound to 1 m
     config = kiss_matcher.KISSMatcherConfig(noise_bound, enable_noise_bound_clamping=False)
+    config.use_quatro = bool(quatro)
     matcher = kiss_matcher.KISSMatcher(config)
     solution = matcher.prune_and_solve(np.ascontiguousarray(src, dtype=np.float32),
                                        np.ascontiguousarray(dst, dtype=np.float32))
@@ -65,27 +67,36 @@ def beyond(points: np.ndarray, feats: np.ndarray, radius: float):
     return (points[keep], feats[keep]) if 2 * keep.sum() >= len(points) else (points, feats)
 
 
+SOLVERS = {'gnc': (False,), 'quatro': (True,), 'both': (False, True)}   # local.solver: use_quatro of each solve
+
+
 def local_hypothesis(src_points: np.ndarray, src_feats: np.ndarray, tgt_points: np.ndarray,
-                     tgt_feats: np.ndarray, cfg: LocalConfig) -> LocalSolve:
+                     tgt_feats: np.ndarray, cfg: LocalConfig) -> list:
     """Points (M, 3), (N, 3) of the matched stage with their features (M, C), (N, C), each in its sensor's frame
-    -> LocalSolve."""
+    -> [LocalSolve] of each solver of cfg.solver, on the same matches."""
+    solvers = SOLVERS[cfg.solver]
     if cfg.min_range > 0:
         src_points, src_feats = beyond(src_points, src_feats, cfg.min_range)
         tgt_points, tgt_feats = beyond(tgt_points, tgt_feats, cfg.min_range)
     if len(src_points) < cfg.min_matches or len(tgt_points) < cfg.min_matches:
-        return LocalSolve(None, 0, 0, f'too few points on the stage grid ({len(src_points)}, {len(tgt_points)})')
+        return [LocalSolve(None, 0, 0, f'too few points on the stage grid ({len(src_points)}, {len(tgt_points)})')]
     if not all(np.isfinite(a).all() for a in (src_points, src_feats, tgt_points, tgt_feats)):
-        return LocalSolve(None, 0, 0, 'non-finite points or features')
+        return [LocalSolve(None, 0, 0, 'non-finite points or features')]
     i, j = mutual_matches(src_feats, tgt_feats)
     if len(i) < cfg.min_matches:
-        return LocalSolve(None, len(i), 0, f'too few mutual matches ({len(i)}, needs {cfg.min_matches})')
+        return [LocalSolve(None, len(i), 0, f'too few mutual matches ({len(i)}, needs {cfg.min_matches})')]
     src, dst = src_points[i], tgt_points[j]
     if collinear(src, cfg.noise_bound) or collinear(dst, cfg.noise_bound):
-        return LocalSolve(None, len(i), 0, 'the matches lie on one line')
+        return [LocalSolve(None, len(i), 0, 'the matches lie on one line')]
+    return [solved(src, dst, cfg, quatro) for quatro in solvers]
+
+
+def solved(src: np.ndarray, dst: np.ndarray, cfg: LocalConfig, quatro: bool) -> LocalSolve:
+    """One solve of the matches src[k] <-> dst[k] (K, 3) as a LocalSolve, dropped with its reason."""
     try:
-        T, inliers = solve(src, dst, cfg.noise_bound)
+        T, inliers = solve(src, dst, cfg.noise_bound, quatro)
     except (RuntimeError, ValueError) as error:   # the binding's errors; the other hypotheses still compete
-        return LocalSolve(None, len(i), 0, f'solver error: {error}')
+        return LocalSolve(None, len(src), 0, f'solver error: {error}')
     if T is None or inliers < cfg.min_inliers or not np.isfinite(T).all():
-        return LocalSolve(None, len(i), inliers, f'too few solver inliers ({inliers}, needs {cfg.min_inliers})')
-    return LocalSolve(T, len(i), inliers)
+        return LocalSolve(None, len(src), inliers, f'too few solver inliers ({inliers}, needs {cfg.min_inliers})')
+    return LocalSolve(T, len(src), inliers)

@@ -201,10 +201,11 @@ class Trainer:
         from ptt_ros.registrar.local import local_hypothesis
         best, best_inliers = np.eye(4), -1
         for s, fa_s, fb_s in zip(self.model_cfg.local_stages, fa, fb):
-            solve = local_hypothesis(a.pyramid.points[s].cpu().numpy(), fa_s.float().cpu().numpy(),
-                                     b.pyramid.points[s].cpu().numpy(), fb_s.float().cpu().numpy(), LocalConfig())
-            if solve.transform is not None and solve.inliers > best_inliers:
-                best, best_inliers = solve.transform, solve.inliers
+            for solve in local_hypothesis(a.pyramid.points[s].cpu().numpy(), fa_s.float().cpu().numpy(),
+                                          b.pyramid.points[s].cpu().numpy(), fb_s.float().cpu().numpy(),
+                                          LocalConfig()):
+                if solve.transform is not None and solve.inliers > best_inliers:
+                    best, best_inliers = solve.transform, solve.inliers
         return best
 
     @torch.no_grad()
