@@ -88,7 +88,10 @@ class LocalConfig:
                                     '(unless that leaves under half a scan\'s): the vehicle\'s own returns and '
                                     'the first ground rings lie alike in every scan and pull the solve to the '
                                     'identity', minimum=0.0)
-    solver: str = setting('gnc', "the robust solver after max-clique pruning: 'gnc' (GNC-TLS, any rotation), "
+    # 'both': the validation parts' far pairs 27 of 32 right, 24 accepted, against 25 and 22 with 'gnc' alone
+    # ('quatro': 27 and 25, less precise on tilted pairs); their near and global pairs 75 of 75 at each
+    # (bench/setting_sweep.py)
+    solver: str = setting('both', "the robust solver after max-clique pruning: 'gnc' (GNC-TLS, any rotation), "
                                  "'quatro' (yaw and translation only: both scans level, as on a ground vehicle) "
                                  "or 'both' (each a hypothesis)", choices=('gnc', 'quatro', 'both'))
     min_matches: int = setting(10, 'fewer mutual matches drop the hypothesis', minimum=3)
