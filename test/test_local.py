@@ -30,26 +30,26 @@ def test_the_solver_finds_the_pose_through_most_matches_wrong():
     wrong = np.random.default_rng(2).permutation(len(points))[:240]   # 80 % of the targets' features shuffled
     tgt_feats = feats.copy()
     tgt_feats[wrong] = tgt_feats[np.roll(wrong, 1)]
-    solve, = local_hypothesis(points, feats, moved.astype(np.float32), tgt_feats, LocalConfig())
+    solve, *_ = local_hypothesis(points, feats, moved.astype(np.float32), tgt_feats, LocalConfig())
     assert solve.reason == '' and solve.inliers >= 50
     np.testing.assert_allclose(solve.transform, T, atol=1e-3)
 
 
 def test_failures_drop_the_hypothesis_with_a_reason():
     points, feats, T = _scene()
-    few, = local_hypothesis(points[:5], feats[:5], points[:5], feats[:5], LocalConfig())
+    few, *_ = local_hypothesis(points[:5], feats[:5], points[:5], feats[:5], LocalConfig())
     assert few.transform is None and 'too few points' in few.reason
     rng = np.random.default_rng(3)
-    unrelated, = local_hypothesis(points, feats, rng.uniform(-30, 30, (300, 3)).astype(np.float32),
+    unrelated, *_ = local_hypothesis(points, feats, rng.uniform(-30, 30, (300, 3)).astype(np.float32),
                                  rng.normal(size=(300, 32)).astype(np.float32), LocalConfig(min_inliers=10))
     assert unrelated.transform is None and 'inliers' in unrelated.reason
     line = np.zeros((50, 3), np.float32)
     line[:, 0] = np.arange(50)
-    on_line, = local_hypothesis(line, feats[:50], line + 1.0, feats[:50], LocalConfig())
+    on_line, *_ = local_hypothesis(line, feats[:50], line + 1.0, feats[:50], LocalConfig())
     assert on_line.transform is None and 'one line' in on_line.reason
     nan = points.copy()
     nan[:] = np.nan
-    broken, = local_hypothesis(nan, feats, points, feats, LocalConfig())
+    broken, *_ = local_hypothesis(nan, feats, points, feats, LocalConfig())
     assert broken.transform is None and broken.reason
 
 
@@ -58,7 +58,7 @@ def test_a_plane_of_matches_still_gives_the_pose():
     points, feats, T = _scene()
     points[:, 2] = 0.0
     moved = (points @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
-    solve, = local_hypothesis(points, feats, moved, feats, LocalConfig())
+    solve, *_ = local_hypothesis(points, feats, moved, feats, LocalConfig())
     np.testing.assert_allclose(solve.transform, T, atol=1e-3)
 
 
@@ -78,11 +78,11 @@ def test_points_near_the_sensor_do_not_pull_the_solve_to_the_identity():
     tgt_feats = feats.copy()
     wrong = 30 + rng.permutation(100)[:80]     # 80 of the far targets' features shuffled: 20 true far matches
     tgt_feats[wrong] = tgt_feats[np.roll(wrong, 1)]
-    trapped, = local_hypothesis(src, feats, tgt, tgt_feats, LocalConfig(min_range=0.0))
+    trapped, *_ = local_hypothesis(src, feats, tgt, tgt_feats, LocalConfig(min_range=0.0))
     np.testing.assert_allclose(trapped.transform, np.eye(4), atol=1e-3)
-    solve, = local_hypothesis(src, feats, tgt, tgt_feats, LocalConfig(min_range=8.0))
+    solve, *_ = local_hypothesis(src, feats, tgt, tgt_feats, LocalConfig(min_range=8.0))
     np.testing.assert_allclose(solve.transform, T, atol=1e-3)
-    room, = local_hypothesis(src[:40], feats[:40], tgt[:40], feats[:40], LocalConfig(min_range=8.0))
+    room, *_ = local_hypothesis(src[:40], feats[:40], tgt[:40], feats[:40], LocalConfig(min_range=8.0))
     assert room.reason == '' and room.matches == 40
 
 

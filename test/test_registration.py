@@ -135,8 +135,9 @@ def test_the_local_hypothesis_registers_a_source_beyond_one_decoder_start(velody
 
 
 def test_a_real_pair_turned_half_way_round_registers_from_one_start_by_the_heading_retry():
-    """hdl32_campus scans 8 and 54 (8 m apart), the source turned 180 degrees: from one start the local features miss
-    and the gates reject the pose; the retry at the other headings finds the reference, confidently."""
+    """hdl32_campus scans 8 and 54 (8 m apart), the source turned 180 degrees: from one start the local features
+    solved by GNC alone miss and the gates reject the pose; the retry at the other headings finds the reference,
+    confidently."""
     from ptt_ros.data.kitti import KittiSequence
     from ptt_ros.geometry import rotation
     seq = KittiSequence(shared_data('real/hdl32_campus'))
@@ -144,7 +145,7 @@ def test_a_real_pair_turned_half_way_round_registers_from_one_start_by_the_headi
     M[:3, :3] = rotation(np.pi)
     turned, tgt = seq.scan(54)[:, :3] @ M[:3, :3].T, seq.scan(8)
     T_expected = seq.relative_pose(8, 54) @ np.linalg.inv(M)
-    registrar = Registrar.from_pretrained(device='cpu', refine='none')
+    registrar = Registrar.from_pretrained(device='cpu', refine='none', **{'local.solver': 'gnc'})
     plain = registrar.configured(**{'search.retry_headings': 0}).register(turned, tgt)
     assert not plain.success and rte_m(plain.transform, T_expected) > 2.0
     found = registrar.register(turned, tgt)
