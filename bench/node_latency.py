@@ -4,7 +4,7 @@ Runs the installed node in a subprocess (PTT alone, then PTT + GICP; --gicp-only
 Fast DDS large-data profile and the real-time queue (queue_size 1: the newest scan wins), publishing the scans at
 their recorded rate; then KISS-ICP on the same scans in this process. Reports per method: scans answered, latency
 median and p95, peak RSS (the node and its preparation process), steps registered against the reference (RRE < 5
-deg, RTE < 2 m between consecutive answered scans), flagged (~/step_status: fallback) and silent wrong ones
+deg, RTE < 2 m into each answered scan from the last one not flagged), flagged (~/step_status: fallback) and silent wrong ones
 (neither), ATE after rigid alignment and end-point drift (% of the path).
 
 Real recordings (--input: a KITTI folder or a bag from `ptt bag from-kitti`; the reference is its poses):

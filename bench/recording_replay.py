@@ -61,13 +61,18 @@ def seeded_jumps(distances, seeds: int):
 
 
 def step_scores(poses, reference, flagged):
-    """Per step between consecutive answered scans: RRE, RTE against the reference, whether it registered (RRE < 5
-    deg, RTE < 2 m), and the silent wrong steps (not registered, not flagged). poses (F, 4, 4) with None for the
-    scans not answered; flagged (F,) bool (the node's ~/step_status said fallback)."""
+    """Per step into each answered scan from the last answered scan the node trusted (not flagged: a scan after
+    fallback scans is measured from the pose they fell back from, not from their guesses): RRE, RTE against the
+    reference, whether it registered (RRE < 5 deg, RTE < 2 m), and the silent wrong steps (not registered, not
+    flagged). poses (F, 4, 4) with None for the scans not answered; flagged (F,) bool (~/step_status said fallback)."""
     answered = [i for i, p in enumerate(poses) if p is not None]
     if len(answered) < 2:
         return dict(steps=0)
-    a, b = np.array(answered[:-1]), np.array(answered[1:])
+    a, trusted = [], answered[0]
+    for j in answered[1:]:
+        a.append(trusted)
+        trusted = trusted if flagged[j] else j
+    a, b = np.array(a), np.array(answered[1:])
     est = np.stack([np.linalg.inv(poses[i]) @ poses[j] for i, j in zip(a, b)])
     ref = np.stack([np.linalg.inv(reference[i]) @ reference[j] for i, j in zip(a, b)])
     rre, rte, ok = pair_errors(est, ref)
