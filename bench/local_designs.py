@@ -93,19 +93,19 @@ def jump_pairs(folder, seeds):
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--labels', default='runs/labels')
-    parser.add_argument('--per-recording', type=int, default=8)
-    parser.add_argument('--low', type=float, default=20.0)
-    parser.add_argument('--high', type=float, default=50.0)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--labels', default='runs/labels', help='the recordings labelled by `ptt label`')
+    parser.add_argument('--per-recording', type=int, default=8, help='pairs a recording')
+    parser.add_argument('--low', type=float, default=20.0, help='the least path between a pair (m)')
+    parser.add_argument('--high', type=float, default=50.0, help='the most path between a pair (m)')
     parser.add_argument('--jumps', type=int, default=0, metavar='N',
                         help="the node's jump pairs of seeds 0..N-1 a recording instead of --per-recording pairs")
-    parser.add_argument('--stages', type=int, nargs='+', default=[1, 2, 3])
-    parser.add_argument('--weights', default=None)
+    parser.add_argument('--stages', type=int, nargs='+', default=[1, 2, 3], help='the backbone stages matched')
+    parser.add_argument('--weights', default=None, help='a checkpoint (default: the shipped weights)')
     parser.add_argument('--grid-scale', type=float, default=None,
                         help="the backbone's grids at this multiple of the weights' (default: network.grid_scale)")
-    parser.add_argument('--seed', type=int, default=0)
-    parser.add_argument('--json', default='')
+    parser.add_argument('--seed', type=int, default=0, help='the pairs drawn')
+    parser.add_argument('--json', default='', help='write the figures here')
     args = parser.parse_args()
     registrar = Registrar.from_pretrained(args.weights, refine='none', **{'local.stages': tuple(args.stages),
                                                                        'network.grid_scale': args.grid_scale})

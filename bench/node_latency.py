@@ -45,6 +45,7 @@ from rclpy.node import Node  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
 
 from ptt_ros.data.sim import Simulator  # noqa: E402
+from ptt_ros.errors import UserError  # noqa: E402
 from ptt_ros.ros.pointcloud import to_pointcloud2  # noqa: E402
 from ptt_ros.ros.qos import input_qos, output_qos  # noqa: E402
 
@@ -320,4 +321,7 @@ def main():
 
 
 if __name__ == '__main__':
-    main()
+    try:
+        main()
+    except UserError as error:
+        sys.exit(f'error: {error}')

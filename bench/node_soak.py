@@ -9,6 +9,7 @@ last.
 """
 import argparse
 import json
+import sys
 import threading
 import time
 from pathlib import Path
@@ -16,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from node_latency import run_node, to_messages   # sets the DDS environment before rclpy starts
+from ptt_ros.errors import UserError
 from recording_replay import load_recording
 
 
@@ -109,4 +111,7 @@ def main():
 
 
 if __name__ == '__main__':
-    main()
+    try:
+        main()
+    except UserError as error:
+        sys.exit(f'error: {error}')

@@ -35,7 +35,7 @@ def test_the_solver_finds_the_pose_through_most_matches_wrong():
     np.testing.assert_allclose(solve.transform, T, atol=1e-3)
 
 
-def test_failures_drop_the_hypothesis_with_a_reason():
+def test_failures_drop_the_hypothesis_with_a_reason(capfd):
     points, feats, T = _scene()
     few, *_ = local_hypothesis(points[:5], feats[:5], points[:5], feats[:5], LocalConfig())
     assert few.transform is None and 'too few points' in few.reason
@@ -51,6 +51,7 @@ def test_failures_drop_the_hypothesis_with_a_reason():
     nan[:] = np.nan
     broken, *_ = local_hypothesis(nan, feats, points, feats, LocalConfig())
     assert broken.transform is None and broken.reason
+    assert capfd.readouterr() == ('', '')    # the solver's own console output stays out of the node's log
 
 
 def test_a_plane_of_matches_still_gives_the_pose():
