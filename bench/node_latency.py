@@ -4,8 +4,9 @@ Runs the installed node in a subprocess (PTT alone, then PTT + GICP; --gicp-only
 Fast DDS large-data profile and the real-time queue (queue_size 1: the newest scan wins), publishing the scans at
 their recorded rate; then KISS-ICP on the same scans in this process. Reports per method: scans answered, latency
 median and p95, peak RSS (the node and its preparation process), steps registered against the reference (RRE < 5
-deg, RTE < 2 m into each answered scan from the last one not flagged), flagged (~/step_status: fallback) and silent wrong ones
-(neither), ATE after rigid alignment and end-point drift (% of the path).
+deg, RTE < 2 m into each answered scan from the last one not flagged), flagged (~/step_status: fallback), silent
+wrong ones (neither) and re-anchors after fallback scans not marked 'recovered', ATE after rigid alignment and
+end-point drift (% of the path).
 
 Real recordings (--input: a KITTI folder or a bag from `ptt bag from-kitti`; the reference is its poses):
   --keep-every K    every K-th scan only (a driver dropping frames, keyframe-only recordings)
@@ -94,7 +95,7 @@ def worker_idle(values, sent):
 def run_node(label, parameters, messages, offsets, log_dir, on_started=None):
     """Publish `messages`, message k at offsets[k] s after the start, to a fresh register_node. Returns its
     figures (with `latency_ms`: per message, None when unanswered) and, per message, the published pose (4, 4) or
-    None and whether ~/step_status flagged it. on_started(pid), optional: called once the node is ready."""
+    None and its ~/step_status message ('' where none). on_started(pid), optional: called once the node is ready."""
     args = ['--ros-args'] + [a for name, value in parameters.items() for a in ('-p', f'{name}:={value}')]
     log_path = log_dir / f'node_{label.replace(" ", "").replace("+", "_")}.log'
     with open(log_path, 'wb') as log:
@@ -116,11 +117,10 @@ def run_node(label, parameters, messages, offsets, log_dir, on_started=None):
         with lock:
             answered[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec] = (time.monotonic(), msg)
     node.create_subscription(Odometry, '/register_node/odometry', on_odometry, output_qos())
-    flagged = {}
+    status = {}
 
     def on_step(array):
-        flagged[array.header.stamp.sec * 10**9 + array.header.stamp.nanosec] = array.status[0].message.startswith(
-            'fallback')
+        status[array.header.stamp.sec * 10**9 + array.header.stamp.nanosec] = array.status[0].message
     node.create_subscription(DiagnosticArray, '/register_node/step_status', on_step, output_qos())
     publisher = node.create_publisher(PointCloud2, '/points', input_qos('best_effort', depth=5))
     executor = SingleThreadedExecutor(context=context)
@@ -169,7 +169,7 @@ def run_node(label, parameters, messages, offsets, log_dir, on_started=None):
                 exit_code=proc.returncode,
                 latency_ms=[1e3 * (answered[k][0] - published[k]) if k in answered else None for k in keys]), \
         [pose_of(answered[k][1].pose.pose) if k in answered else None for k in keys], \
-        [flagged.get(k, False) for k in keys]
+        [status.get(k, '') for k in keys]
 
 
 def run_kiss_icp(scans, max_range):
@@ -188,7 +188,7 @@ def run_kiss_icp(scans, max_range):
     times = np.array(times[1:])  # the first scan only fills the map
     return dict(method='KISS-ICP (in process)', scans=len(scans), answered=len(scans), drops=0,
                 median_ms=float(np.median(times)), p95_ms=float(np.percentile(times, 95)),
-                peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024), poses, [False] * len(scans)
+                peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024), poses, [''] * len(scans)
 
 
 def to_messages(scans, stamps):
@@ -227,11 +227,11 @@ def recording_rows(args, common, log_dir):
         runs = [run_node(label, {**common, 'refine.method': refine}, to_messages(picked, stamps[indices]), offsets,
                          log_dir) for label, refine in args.methods]
         runs.append(run_kiss_icp(picked, max_range))
-        for row, poses, flagged in runs:
+        for row, poses, status in runs:
             row.pop('latency_ms', None)
-            row.update(case=name, steps=rr.step_scores(poses, ref, flagged), trajectory=rr.trajectory_scores(poses, ref))
+            row.update(case=name, steps=rr.step_scores(poses, ref, status), trajectory=rr.trajectory_scores(poses, ref))
             if at is not None:
-                row['jump'] = rr.jump_recovery(poses, ref, flagged, at)
+                row['jump'] = rr.jump_recovery(poses, ref, status, at)
             cases.append(row)
             print_row(row)
     return cases
@@ -244,6 +244,8 @@ def print_row(r):
           f'{r["p95_ms"]:8.1f} {r["peak_rss_mb"]:8.0f} {steps.get("registered", 0):>4}/{steps.get("steps", 0):<4} '
           f'{steps.get("flagged", 0):>4} {steps.get("silent_wrong", 0):>5} {f(traj.get("ate_m"), 3):>7} '
           f'{f(traj.get("end_drift_pct")):>7} {r.get("jump", {}).get("recovered_after", "")!s:>5}', flush=True)
+    if steps.get('unmarked_reanchors'):
+        print(f"  re-anchored after fallback scans without 'recovered': scans {steps['unmarked_reanchors']}", flush=True)
 
 
 HEADER = (f'{"case":<20} {"method":24} {"scans":>5} {"answered":>8} {"median ms":>9} {"p95 ms":>8} {"RSS MB":>8} '
@@ -261,9 +263,9 @@ def sim_rows(args, common, log_dir):
             for label, refine in args.methods]
     runs.append(run_kiss_icp(scans, sim.sensor.max_range))
     rows = []
-    for row, poses, flagged in runs:
+    for row, poses, status in runs:
         row.pop('latency_ms', None)
-        row.update(case=f'sim {args.sensor}', steps=rr.step_scores(poses, sim.poses, flagged),
+        row.update(case=f'sim {args.sensor}', steps=rr.step_scores(poses, sim.poses, status),
                    trajectory=rr.trajectory_scores(poses, sim.poses))
         rows.append(row)
         print_row(row)
@@ -290,7 +292,8 @@ def main():
     parser.add_argument('--no-prepare-process', dest='prepare_process', action='store_false',
                         help="the node's prepare_process parameter off (the pipeline's first stage on a thread)")
     parser.add_argument('--threads', type=int, default=1, help="the node's threads parameter (torch)")
-    parser.add_argument('--gicp-threads', type=int, default=2, help="the node's network.threads and refine.threads parameters")
+    parser.add_argument('--gicp-threads', type=int, default=2,
+                        help="the node's network.threads and refine.threads parameters")
     parser.add_argument('--rate', type=float, default=0.0,
                         help="simulated drive: publishing rate (Hz); 0: the sensor's (10 Hz)")
     parser.add_argument('--json', default=None, help='write the results to this JSON file')

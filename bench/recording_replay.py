@@ -60,26 +60,33 @@ def seeded_jumps(distances, seeds: int):
     return [jump(distances, np.random.default_rng(seed)) for seed in range(seeds)]
 
 
-def step_scores(poses, reference, flagged):
+def step_scores(poses, reference, status):
     """Per step into each answered scan from the last answered scan the node trusted (not flagged: a scan after
     fallback scans is measured from the pose they fell back from, not from their guesses): RRE, RTE against the
-    reference, whether it registered (RRE < 5 deg, RTE < 2 m), and the silent wrong steps (not registered, not
-    flagged). poses (F, 4, 4) with None for the scans not answered; flagged (F,) bool (~/step_status said fallback)."""
+    reference, whether it registered (RRE < 5 deg, RTE < 2 m), the silent wrong steps (not registered, not
+    flagged) and the unmarked re-anchors (a scan after fallback scans whose jump from them is not marked
+    'recovered'). poses (F, 4, 4) with None for the scans not answered; status (F,) the ~/step_status messages
+    ('' where none: 'fallback ...' flags the scan, 'recovered ...' marks a re-anchor)."""
     answered = [i for i, p in enumerate(poses) if p is not None]
     if len(answered) < 2:
         return dict(steps=0)
-    a, trusted = [], answered[0]
-    for j in answered[1:]:
+    flagged = [status[i].startswith('fallback') for i in range(len(poses))]
+    a, trusted, unmarked = [], answered[0], []
+    for previous, j in zip(answered, answered[1:]):
         a.append(trusted)
+        jumped = not pair_errors((np.linalg.inv(poses[previous]) @ poses[j])[None],
+                                 (np.linalg.inv(reference[previous]) @ reference[j])[None])[2][0]
+        if trusted != previous and not flagged[j] and jumped and not status[j].startswith('recovered'):
+            unmarked.append(j)
         trusted = trusted if flagged[j] else j
     a, b = np.array(a), np.array(answered[1:])
     est = np.stack([np.linalg.inv(poses[i]) @ poses[j] for i, j in zip(a, b)])
     ref = np.stack([np.linalg.inv(reference[i]) @ reference[j] for i, j in zip(a, b)])
     rre, rte, ok = pair_errors(est, ref)
-    flag = np.array([bool(flagged[j]) for j in b])
+    flag = np.array([flagged[j] for j in b])
     return dict(steps=len(ok), registered=int(ok.sum()), flagged=int(flag.sum()),
                 silent_wrong=int((~ok & ~flag).sum()), wrong_steps=[int(j) for j in b[~ok & ~flag]],
-                rre_deg_max=float(rre.max()), rte_m_max=float(rte.max()))
+                unmarked_reanchors=unmarked, rre_deg_max=float(rre.max()), rte_m_max=float(rte.max()))
 
 
 def trajectory_scores(poses, reference):
@@ -96,14 +103,15 @@ def trajectory_scores(poses, reference):
                 t_rel_pct=t_rel, r_rel_deg_per_100m=r_rel)
 
 
-def jump_recovery(poses, reference, flagged, at, within=3):
+def jump_recovery(poses, reference, status, at, within=3):
     """Around a jump landing at position `at`: among the first `within` scans after it, the first (1-based) whose
-    pose relative to the last answered scan before the jump is right (RRE < 5 deg, RTE < 2 m), or None; and
-    whether any step from that scan on was accepted (not flagged) while wrong."""
+    pose relative to the last answered scan the node trusted before the jump is right (RRE < 5 deg, RTE < 2 m), or
+    None; and whether any step from that scan on was accepted (not flagged) while wrong. status as step_scores'."""
     before = [i for i in range(at) if poses[i] is not None]
     if not before:
         return dict(recovered_after=None, wrong_accepted=None)
-    base = before[-1]
+    trusted = [i for i in before if not status[i].startswith('fallback')]
+    base = (trusted or before)[-1]
     recovered = None
     for k in range(at, min(at + within, len(poses))):
         if poses[k] is None:
@@ -113,5 +121,5 @@ def jump_recovery(poses, reference, flagged, at, within=3):
         if pair_errors(est[None], ref[None])[2][0]:
             recovered = k - at + 1
             break
-    steps = step_scores(poses[base:], reference[base:], flagged[base:])
+    steps = step_scores(poses[base:], reference[base:], status[base:])
     return dict(recovered_after=recovered, wrong_accepted=steps.get('silent_wrong', 0) > 0)

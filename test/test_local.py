@@ -1,5 +1,7 @@
 """The local hypothesis (registrar/local.py): matches of backbone features through the robust solver, and every
 way it drops out with a reason instead of raising."""
+import ctypes
+
 import numpy as np
 
 from ptt_ros.geometry import rotation
@@ -51,7 +53,13 @@ def test_failures_drop_the_hypothesis_with_a_reason(capfd):
     nan[:] = np.nan
     broken, *_ = local_hypothesis(nan, feats, points, feats, LocalConfig())
     assert broken.transform is None and broken.reason
+    ctypes.CDLL(None).fflush(None)           # the solver's C++ output sits in libc's buffer until flushed
     assert capfd.readouterr() == ('', '')    # the solver's own console output stays out of the node's log
+    import kiss_matcher
+    clamped = kiss_matcher.KISSMatcher(kiss_matcher.KISSMatcherConfig(1.2))   # its default clamp prints a warning
+    clamped.prune_and_solve(points, points)
+    ctypes.CDLL(None).fflush(None)
+    assert capfd.readouterr().out != ''      # so the capture above would have seen it
 
 
 def test_a_plane_of_matches_still_gives_the_pose():

@@ -7,28 +7,36 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'bench'))
 from recording_replay import jump_recovery, step_scores  # noqa: E402
 
+REFERENCE = np.tile(np.eye(4), (5, 1, 1))
+REFERENCE[:, 0, 3] = [0.0, 1.0, 2.0, 30.0, 31.0]   # a jump of 28 m into scan 3
+
 
 def along_x(xs):
-    """(F, 4, 4) poses at x = xs on a straight line."""
+    """[(4, 4)] poses at x = xs on a straight line."""
     poses = np.tile(np.eye(4), (len(xs), 1, 1))
     poses[:, 0, 3] = xs
-    return poses
+    return list(poses)
 
 
 def test_a_scan_after_a_fallback_is_scored_from_the_pose_before_it():
-    reference = along_x([0.0, 1.0, 2.0, 30.0, 31.0])
-    poses = list(along_x([0.0, 1.0, 2.0, 3.0, 31.0]))  # scan 3 fell back (3 m), scan 4 re-anchored right
-    steps = step_scores(poses, reference, [False, False, False, True, False])
-    assert steps['steps'] == 4 and steps['registered'] == 3 and steps['flagged'] == 1
-    assert steps['silent_wrong'] == 0
-    assert jump_recovery(poses, reference, [False, False, False, True, False], at=3) == dict(
-        recovered_after=2, wrong_accepted=False)
+    poses = along_x([0.0, 1.0, 2.0, 3.0, 31.0])    # scan 3 fell back (3 m), scan 4 re-anchored right
+    status = ['', '', '', 'fallback: low confidence', 'recovered (the global mode)']
+    steps = step_scores(poses, REFERENCE, status)
+    assert (steps['steps'], steps['registered'], steps['flagged'], steps['silent_wrong']) == (4, 3, 1, 0)
+    assert steps['unmarked_reanchors'] == []
+    assert jump_recovery(poses, REFERENCE, status, at=3) == dict(recovered_after=2, wrong_accepted=False)
+    status[4] = ''                                   # the same re-anchor, not marked on ~/step_status
+    assert step_scores(poses, REFERENCE, status)['unmarked_reanchors'] == [4]
 
 
-def test_a_wrong_step_the_node_did_not_flag_is_silent():
-    reference = along_x([0.0, 1.0, 2.0, 30.0, 31.0])
-    poses = list(along_x([0.0, 1.0, 2.0, 3.0, 4.0]))  # the jump missed and nothing flagged
-    steps = step_scores(poses, reference, [False] * 5)
-    assert steps['silent_wrong'] == 1 and steps['wrong_steps'] == [3]
-    poses[1] = None  # an unanswered scan: the step into scan 2 starts at scan 0
-    assert step_scores(poses, reference, [False] * 5)['steps'] == 3
+def test_a_wrong_step_is_silent_unless_flagged_and_a_fallback_hides_no_error():
+    poses = along_x([0.0, 1.0, 2.0, 3.0, 4.0])      # the jump missed
+    steps = step_scores(poses, REFERENCE, [''] * 5)
+    assert steps['silent_wrong'] == 1 and steps['wrong_steps'] == [3] and steps['registered'] == 3
+    flagged = ['', '', '', 'fallback: low confidence', '']
+    steps = step_scores(poses, REFERENCE, flagged)   # scan 4 goes on from the guess: wrong from scan 2
+    assert steps['silent_wrong'] == 1 and steps['wrong_steps'] == [4]
+    assert jump_recovery(poses, REFERENCE, flagged, at=3) == dict(recovered_after=None, wrong_accepted=True)
+    poses[1] = None                                  # an unanswered scan: the step into scan 2 starts at scan 0
+    steps = step_scores(poses, REFERENCE, [''] * 5)
+    assert (steps['steps'], steps['registered'], steps['wrong_steps']) == (3, 2, [3])
