@@ -51,9 +51,10 @@ def measure(src_points, tgt_points, i, j, T_ref, bound, quatro=False):
     return dict(matches=int(len(i)), true=true, right=bool(T is not None and right(T, T_ref)), inliers=int(inliers))
 
 
-def ratio_matches(fx, fy, ratio):
-    """The mutual matches whose feature distance is under `ratio` times the source point's second nearest: (i, j)."""
-    i, j = mutual_matches(fx, fy)
+def ratio_matches(fx, fy, mutual, ratio):
+    """Of the mutual matches (i, j) of features fx, fy, those whose feature distance is under `ratio` times the
+    source point's second nearest: (i, j)."""
+    i, j = mutual
     distance = np.sqrt(np.maximum(2.0 - 2.0 * np.sort(cosine_similarity(fx[i], fy), axis=1)[:, ::-1][:, :2], 0.0))
     keep = distance[:, 0] < ratio * distance[:, 1]
     return i[keep], j[keep]
@@ -63,23 +64,23 @@ def designs(S, G, stages, T_ref, bound, min_range, voxels):
     """{design: measure()} of one pair; every stage's points within min_range m of the sensor left out as the
     Registrar does (local.beyond); voxels: each stage's grid (m)."""
     local = [[beyond(p, f, min_range) for p, f in scan.local] for scan in (S, G)]
+    mutual = [mutual_matches(fs, ft) for (_, fs), (_, ft) in zip(*local)]   # each stage's, shared by the designs
     out = {}
     for k, s in enumerate(stages):
         (ps, fs), (pt, ft) = local[0][k], local[1][k]
-        out[f'stage {s} mutual'] = measure(ps, pt, *mutual_matches(fs, ft), T_ref, bound)
-        out[f'stage {s} quatro'] = measure(ps, pt, *mutual_matches(fs, ft), T_ref, bound, quatro=True)
+        out[f'stage {s} mutual'] = measure(ps, pt, *mutual[k], T_ref, bound)
+        out[f'stage {s} quatro'] = measure(ps, pt, *mutual[k], T_ref, bound, quatro=True)
         out[f'stage {s} top2'] = measure(ps, pt, *top_matches(fs, ft, 2), T_ref, bound)
         for ratio in (0.95, 0.9):
-            out[f'stage {s} ratio {ratio:g}'] = measure(ps, pt, *ratio_matches(fs, ft, ratio), T_ref, bound)
+            out[f'stage {s} ratio {ratio:g}'] = measure(ps, pt, *ratio_matches(fs, ft, mutual[k], ratio), T_ref,
+                                                        bound)
         for share in (0.5, 0.75):
-            out[f'stage {s} bound {share:g} voxel'] = measure(ps, pt, *mutual_matches(fs, ft), T_ref,
-                                                              share * voxels[k])
+            out[f'stage {s} bound {share:g} voxel'] = measure(ps, pt, *mutual[k], T_ref, share * voxels[k])
     if 2 in stages and 3 in stages:
-        (p2, f2), (q2, g2) = local[0][stages.index(2)], local[1][stages.index(2)]
-        (p3, f3), (q3, g3) = local[0][stages.index(3)], local[1][stages.index(3)]
-        i2, j2 = mutual_matches(f2, g2)
-        i3, j3 = mutual_matches(f3, g3)
-        ps, pt = np.concatenate([p2[i2], p3[i3]]), np.concatenate([q2[j2], q3[j3]])
+        k2, k3 = stages.index(2), stages.index(3)
+        (i2, j2), (i3, j3) = mutual[k2], mutual[k3]
+        ps = np.concatenate([local[0][k2][0][i2], local[0][k3][0][i3]])
+        pt = np.concatenate([local[1][k2][0][j2], local[1][k3][0][j3]])
         idx = np.arange(len(ps))
         out['stages 2+3'] = measure(ps, pt, idx, idx, T_ref, bound)
     return out

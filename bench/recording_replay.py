@@ -74,10 +74,10 @@ def step_scores(poses, reference, status):
     a, trusted, unmarked = [], answered[0], []
     for previous, j in zip(answered, answered[1:]):
         a.append(trusted)
-        jumped = not pair_errors((np.linalg.inv(poses[previous]) @ poses[j])[None],
-                                 (np.linalg.inv(reference[previous]) @ reference[j])[None])[2][0]
-        if trusted != previous and not flagged[j] and jumped and not status[j].startswith('recovered'):
-            unmarked.append(j)
+        if trusted != previous and not flagged[j] and not status[j].startswith('recovered') and not pair_errors(
+                (np.linalg.inv(poses[previous]) @ poses[j])[None],
+                (np.linalg.inv(reference[previous]) @ reference[j])[None])[2][0]:
+            unmarked.append(j)   # it left the fallback poses by a jump, unmarked
         trusted = trusted if flagged[j] else j
     a, b = np.array(a), np.array(answered[1:])
     est = np.stack([np.linalg.inv(poses[i]) @ poses[j] for i, j in zip(a, b)])
