@@ -56,39 +56,46 @@ class MultiHeadAttention(nn.Module):
         out, amap = self.attend_full(q, k, v, need_map)
         return self.out(out), amap
 
-    def attend_full(self, q, k, v, need_map=False):
-        """Global attention on projected heads q (Nq, H, dh), k and v (Nk, H, dh) -> (out (Nq, D) before W^O,
-        head-averaged map (Nq, Nk) or None)."""
+    def attend_full(self, q, k, v, need_map=False, bias=None):
+        """Global attention on projected heads q (Nq, H, dh), k and v (Nk, H, dh), plus an optional logit bias
+        (H, Nq, Nk) -> (out (Nq, D) before W^O, head-averaged map (Nq, Nk) or None)."""
         q, k, v = q.transpose(0, 1), k.transpose(0, 1), v.transpose(0, 1)
         if need_map:
-            attn = torch.softmax(q @ k.transpose(1, 2) / math.sqrt(self.dh), dim=-1)   # (H, Nq, Nk)
+            logits = q @ k.transpose(1, 2) / math.sqrt(self.dh)
+            attn = torch.softmax(logits if bias is None else logits + bias, dim=-1)   # (H, Nq, Nk)
             out, amap = attn @ v, attn.mean(0)
         else:
             # 4D input: the CPU flash kernel is only chosen for (B, H, N, dh); 3D falls back to the math path
-            out = F.scaled_dot_product_attention(q[None], k[None], v[None])[0]
+            mask = None if bias is None else bias[None]
+            out = F.scaled_dot_product_attention(q[None], k[None], v[None], attn_mask=mask)[0]
             amap = None
         return out.transpose(0, 1).flatten(1), amap
 
-    def attend_masked(self, q, k, v, allowed, need_map=False):
+    def attend_masked(self, q, k, v, allowed, need_map=False, bias=None):
         """Attention of q (Nq, H, dh) to the keys k, v (Nk, H, dh) that `allowed` (Nq, Nk) bool permits (at least
-        one per query). Returns out (Nq, D) before W^O and, when need_map, the head-averaged map (Nq, Nk), zero
-        where not allowed. Equals attend_grouped on the same key sets; quadratic, so only for small layers."""
+        one per query), plus an optional logit bias (H, Nq, Nk). Returns out (Nq, D) before W^O and, when
+        need_map, the head-averaged map (Nq, Nk), zero where not allowed. Equals attend_grouped on the same key
+        sets; quadratic, so only for small layers."""
         qh, kh, vh = q.transpose(0, 1), k.transpose(0, 1), v.transpose(0, 1)
+        if bias is not None:
+            bias = bias.masked_fill(~allowed, float('-inf'))
         if not need_map:
             # the fused kernel with a boolean mask: 0.45 ms on (4 heads, 210, 222), the product, mask and softmax
             # below 0.65 ms
-            out = F.scaled_dot_product_attention(qh[None], kh[None], vh[None], attn_mask=allowed)[0]
+            mask = allowed if bias is None else bias[None]
+            out = F.scaled_dot_product_attention(qh[None], kh[None], vh[None], attn_mask=mask)[0]
             return out.transpose(0, 1).flatten(1), None
+        if bias is None:
+            bias = torch.zeros(allowed.shape, dtype=q.dtype, device=q.device).masked_fill_(~allowed, float('-inf'))
         # scale, product and mask in one call (baddbmm adds the -inf bias): 0.40 ms on the same sizes, 0.65 apart
-        bias = torch.zeros(allowed.shape, dtype=q.dtype, device=q.device).masked_fill_(~allowed, float('-inf'))
         attn = torch.baddbmm(bias, qh, kh.transpose(1, 2), alpha=1.0 / math.sqrt(self.dh)).softmax(dim=-1)
         out = (attn @ vh).transpose(0, 1).flatten(1)
         return out, attn.mean(0)
 
-    def attend_grouped(self, q, k, v, q_index, k_index, need_map=False):
+    def attend_grouped(self, q, k, v, q_index, k_index, need_map=False, bias=None):
         """Attention inside groups, on projected heads q (Nq, H, dh), k and v (Nk, H, dh); q_index (G, Cq) into
         q, padded with Nq, every valid query appearing once, in increasing order; k_index (G, Kg) into k, padded
-        with Nk.
+        with Nk; an optional logit bias (G, H, Cq, Kg).
 
         Returns out (Nq, D) before W^O and, when need_map, the head-averaged map (Nq, Kg) over the group's keys.
         """
@@ -99,10 +106,13 @@ class MultiHeadAttention(nn.Module):
         key_ok = (k_index < nk)[:, None, None, :]          # (G, 1, 1, Kg)
         if need_map:
             logits = (qg @ kg.transpose(-1, -2)) / math.sqrt(self.dh)
+            if bias is not None:
+                logits = logits + bias
             attn = torch.softmax(logits.masked_fill(~key_ok, float('-inf')), dim=-1)
             out = attn @ vg                                # (G, H, Cq, dh)
         else:
-            out = F.scaled_dot_product_attention(qg, kg, vg, attn_mask=key_ok)
+            mask = key_ok if bias is None else bias.masked_fill(~key_ok, float('-inf'))
+            out = F.scaled_dot_product_attention(qg, kg, vg, attn_mask=mask)
         q_ok = q_index < nq
         out = out.permute(0, 2, 1, 3)[q_ok]                # (Nq, H, dh), queries in increasing order
         amap = attn.mean(1)[q_ok] if need_map else None    # (Nq, Kg)
@@ -132,16 +142,21 @@ class PointTreeAttention(nn.Module):
         self.mha = MultiHeadAttention(d_model, num_heads)
         self.top_s, self.mode = top_s, mode
 
-    def forward(self, tree_x: Tree, feats_x: list, tree_y: Tree, feats_y: list, cross=True):
-        """feats_*: per tree layer (N_l, D), coarsest first. Returns (Φ_X dense (N_X, D), Φ_Y dense (N_Y, D))."""
+    def forward(self, tree_x: Tree, feats_x: list, tree_y: Tree, feats_y: list, cross=True, geometry=None):
+        """feats_*: per tree layer (N_l, D), coarsest first. geometry (self-attention only): a callable
+        (coords_q (..., 3), coords_k (..., 3)) -> logit bias (..., H) of each query-key pair, e.g. GeometricBias.
+        Returns (Φ_X dense (N_X, D), Φ_Y dense (N_Y, D))."""
         mha = self.mha
         layers = tree_x.num_layers
         trees = (tree_x, tree_y)
+        if cross:
+            geometry = None
         # keys (tree, projected heads) of each cloud's queries: the other cloud's, or its own
         keys_of = (lambda heads: (heads[1], heads[0])) if cross else (lambda heads: heads)
         heads = self._project(feats_x[0], feats_y[0])
         need = layers > 1 and self.mode == 'pta'
-        outs, maps = zip(*(mha.attend_full(h[0], kv[1], kv[2], need) for h, kv in zip(heads, keys_of(heads))))
+        outs, maps = zip(*(mha.attend_full(h[0], kv[1], kv[2], need, _dense_bias(geometry, t, 0))
+                           for h, kv, t in zip(heads, keys_of(heads), trees)))
         phi = both(mha.out, *outs)
         cands = (None, None)
         for d in range(1, layers):
@@ -149,10 +164,11 @@ class PointTreeAttention(nn.Module):
             psi = (feats_x[d] + phi[0][tree_x.parent[d]], feats_y[d] + phi[1][tree_y.parent[d]])
             heads = self._project(*psi)
             if self.mode == 'full':
-                outs = [mha.attend_full(h[0], kv[1], kv[2])[0] for h, kv in zip(heads, keys_of(heads))]
+                outs = [mha.attend_full(h[0], kv[1], kv[2], bias=_dense_bias(geometry, t, d))[0]
+                        for h, kv, t in zip(heads, keys_of(heads), trees)]
             else:
                 need_map = d < layers - 1
-                results = [self._tree_layer(amap, cand, tree_q, tree_k, c, h[0], kv[1], kv[2], need_map)
+                results = [self._tree_layer(amap, cand, tree_q, tree_k, c, h[0], kv[1], kv[2], need_map, geometry)
                            for amap, cand, tree_q, tree_k, h, kv
                            in zip(maps, cands, trees, keys_of(trees), heads, keys_of(heads))]
                 outs, maps, cands = zip(*results)
@@ -164,9 +180,9 @@ class PointTreeAttention(nn.Module):
         heads = self.mha.project(torch.cat([x, y]))
         return tuple(h[:len(x)] for h in heads), tuple(h[len(x):] for h in heads)
 
-    def _tree_layer(self, amap, cand, tree_q, tree_k, c, q, k, v, need_map):
+    def _tree_layer(self, amap, cand, tree_q, tree_k, c, q, k, v, need_map, geometry=None):
         """One dense layer d = c+1 on projected heads q (N_d^q, H, dh), k and v (N_d^k, H, dh). amap (N_c^q, K_c)
-        scores over candidates cand (N_c^q, K_c) (None: all keys).
+        scores over candidates cand (N_c^q, K_c) (None: all keys). geometry: see forward (self-attention only).
 
         Returns Φ_d^q (N_d^q, D) before W^O, the map (N_d^q, K_d) and candidates (N_d^q, K_d) for the next
         layer."""
@@ -182,13 +198,26 @@ class PointTreeAttention(nn.Module):
             coarse_ok = torch.zeros(len(top), n_kc + 1, dtype=torch.bool, device=top.device)
             coarse_ok.scatter_(1, top, True)
             allowed = coarse_ok[:, :n_kc][tree_q.parent[c + 1]][:, tree_k.parent[c + 1]]   # (N_d^q, N_d^k)
-            out, new_map = self.mha.attend_masked(q, k, v, allowed, need_map)
+            out, new_map = self.mha.attend_masked(q, k, v, allowed, need_map, _dense_bias(geometry, tree_q, c + 1))
             new_cand = None
             if need_map:   # candidates in the grouped layout: every key, padding where not allowed
                 new_cand = torch.where(allowed, torch.arange(n_k, device=allowed.device), n_k)
             return out, new_map, new_cand
         key_index = tree_k.children[c][top].flatten(1)          # (N_c^q, S*C_k) dense keys
         query_index = tree_q.children[c][:-1]                   # (N_c^q, C_q)
-        out, new_map = self.mha.attend_grouped(q, k, v, query_index, key_index, need_map)
+        bias = None
+        if geometry is not None:   # only the attended pairs: (G, Cq, Kg, H) -> (G, H, Cq, Kg)
+            xq = _gather_padded(tree_q.coords[c + 1], query_index)
+            xk = _gather_padded(tree_k.coords[c + 1], key_index)
+            bias = geometry(xq[:, :, None], xk[:, None]).permute(0, 3, 1, 2)
+        out, new_map = self.mha.attend_grouped(q, k, v, query_index, key_index, need_map, bias)
         new_cand = key_index[tree_q.parent[c + 1]] if need_map else None
         return out, new_map, new_cand
+
+
+def _dense_bias(geometry, tree: Tree, layer: int):
+    """The self-attention bias (H, N_l, N_l) of every pair of one tree layer's nodes, or None."""
+    if geometry is None:
+        return None
+    xyz = tree.coords[layer]
+    return geometry(xyz[:, None], xyz[None]).permute(2, 0, 1)

@@ -32,6 +32,8 @@ class PTTConfig:
     #                                on the m grid, so V = m would make the middle layer a copy of the densest
     group_factor: int = 2         # each coarser tree layer uses a grid `group_factor` times larger (N <= 8)
     attention: str = 'pta'        # 'pta' (Point Tree Attention) or 'standard' (the paper's PTT_ST ablation)
+    positional: str = 'sinusoidal'   # the encoder's positions: 'sinusoidal' (the paper), 'geometric' or 'none';
+    #                                  see model/positions.py
     ffn_factor: int = 2
     decoder: str = 'coords'       # 'coords' (the paper's MLP), 'offsets' or 'matching'; see model/decoder.py
     coord_scale: float = 10.0     # the MLP decoders predict coordinates in units of this many metres
@@ -52,6 +54,8 @@ class PTTConfig:
     lambda_match: float = 0.0     # not the paper: InfoNCE on the matching decoder's logits (decoder 'matching')
     lambda_local: float = 0.0     # not the paper: InfoNCE on the features of backbone stages `local_stages` (what
     #                               the Registrar's local hypothesis matches), summed over the stages
+    lambda_attention: float = 0.0   # not the paper: the same InfoNCE on the encoder's conditioned superpoint
+    #                                 features (what the attention hypothesis matches), weighted by overlap
     local_stages: tuple = (2,)
     local_temperature: float = 0.1   # cosine similarity / this = the InfoNCE logits
 

@@ -1,43 +1,35 @@
-"""Tree transformer encoder: positional encoding, feature pooling, L_e layers of self and cross PTA."""
-import math
-
+"""Tree transformer encoder: positional information (model/positions.py), feature pooling, L_e layers of self and
+cross PTA."""
 import torch
 from torch import nn
 
 from ptt_ros.model.attention import MultiHeadAttention, PointTreeAttention, both
+from ptt_ros.model.positions import POSITIONAL, GeometricBias, SinusoidalPE
 from ptt_ros.model.tree import Tree
 
 
-class SinusoidalPE(nn.Module):
-    """Sinusoidal encoding of 3D coordinates: (N, 3) metres -> (N, D); wavelengths from `min_wavelength` up to
-    `max_wavelength` metres, D/6 frequencies per axis (remaining dims zero)."""
-
-    def __init__(self, d_model, min_wavelength=1.0, max_wavelength=400.0):
-        super().__init__()
-        self.d = d_model
-        n = max(d_model // 6, 1)
-        wl = min_wavelength * (max_wavelength / min_wavelength) ** (torch.arange(n) / max(n - 1, 1))
-        self.register_buffer('freq', 2 * math.pi / wl, persistent=False)
-
-    def forward(self, xyz):
-        ang = xyz[:, :, None] * self.freq                          # (N, 3, n)
-        pe = torch.cat([ang.sin(), ang.cos()], dim=-1).flatten(1)  # (N, 6n)
-        return nn.functional.pad(pe, (0, self.d - pe.shape[1]))
-
-
 class FeaturePooling(nn.Module):
-    """Builds the feature tree: F_c = mean over children of MLP(concat(F_child, (C_child - C_parent) / voxel_c))."""
+    """Builds the feature tree: F_c = mean over children of MLP(concat(F_child, (C_child - C_parent) / voxel_c)).
+    With `invariant` the offset enters as (horizontal length, height, length), which no yaw or translation
+    changes."""
 
-    def __init__(self, d_model):
+    def __init__(self, d_model, invariant=False):
         super().__init__()
         self.mlp = nn.Sequential(nn.Linear(d_model + 3, d_model), nn.ReLU(), nn.Linear(d_model, d_model))
+        self.invariant = invariant
+
+    def offset(self, delta):
+        """(N, 3) child-minus-parent offsets in voxels -> (N, 3) MLP input."""
+        if not self.invariant:
+            return delta
+        return torch.stack([torch.hypot(delta[:, 0], delta[:, 1]), delta[:, 2], delta.norm(dim=1)], dim=1)
 
     def forward(self, dense_x: torch.Tensor, tree_x: Tree, dense_y: torch.Tensor, tree_y: Tree):
         """Both clouds' trees, the MLP run once a layer on both. dense_* (N_dense, D) in tree order ->
         ([F_0 (N_0, D), ..., F_{L-1} = dense_x], the same list for Y)."""
         feats = ([dense_x], [dense_y])
         for c in range(tree_x.num_layers - 2, -1, -1):
-            inputs = [torch.cat([f[0], (t.coords[c + 1] - t.coords[c][t.parent[c + 1]]) / t.voxel[c]], dim=1)
+            inputs = [torch.cat([f[0], self.offset((t.coords[c + 1] - t.coords[c][t.parent[c + 1]]) / t.voxel[c])], 1)
                       for f, t in zip(feats, (tree_x, tree_y))]
             msgs = both(self.mlp, *inputs)
             for f, t, msg in zip(feats, (tree_x, tree_y), msgs):
@@ -61,13 +53,14 @@ class AttentionSublayer(nn.Module):
     """Pooling + attention + residual/LayerNorm + FFN. attention: 'pta', 'full' (tree, full per layer) or
     'standard' (plain global attention on the dense features, the PTT_ST ablation)."""
 
-    def __init__(self, d_model, num_heads, top_s, ffn_factor, attention):
+    def __init__(self, d_model, num_heads, top_s, ffn_factor, attention, geometry=None, positional='sinusoidal'):
         super().__init__()
         self.attention = attention
+        self.geometry = geometry   # a GeometricBias for self-attention, or None
         if attention == 'standard':
             self.mha = MultiHeadAttention(d_model, num_heads)
         else:
-            self.pool = FeaturePooling(d_model)
+            self.pool = FeaturePooling(d_model, invariant=positional != 'sinusoidal')
             self.pta = PointTreeAttention(d_model, num_heads, top_s, mode=attention)
         self.norm1 = nn.LayerNorm(d_model)
         self.ffn = FeedForward(d_model, ffn_factor)
@@ -81,29 +74,39 @@ class AttentionSublayer(nn.Module):
         return both(finish, fx + phi_x, fy + phi_y)
 
     def forward(self, fx, fy, pe_x, pe_y, tree_x, tree_y, same):
-        """fx (N_X, D), fy (N_Y, D) dense features; pe_* their encodings. Returns updated (fx, fy)."""
-        ix, iy = fx + pe_x, fy + pe_y
+        """fx (N_X, D), fy (N_Y, D) dense features; pe_* their encodings (None: none). Returns updated (fx, fy)."""
+        ix, iy = (fx, fy) if pe_x is None else (fx + pe_x, fy + pe_y)
         if self.attention == 'standard':
             phi_x = self.mha.full(ix, ix if same else iy)[0]
             phi_y = self.mha.full(iy, iy if same else ix)[0]
         else:
             tx, ty = self.pool(ix, tree_x, iy, tree_y)
-            phi_x, phi_y = self.pta(tree_x, tx, tree_y, ty, cross=not same)
+            phi_x, phi_y = self.pta(tree_x, tx, tree_y, ty, cross=not same, geometry=self.geometry)
         return self._finish(fx, phi_x, fy, phi_y)
 
 
 class TreeEncoder(nn.Module):
     """L_e layers, each a self-PTA and a cross-PTA sub-layer. (N_X, D), (N_Y, D) -> conditioned features."""
 
-    def __init__(self, d_model, num_heads, num_layers, top_s, ffn_factor, attention):
+    def __init__(self, d_model, num_heads, num_layers, top_s, ffn_factor, attention, positional='sinusoidal',
+                 unit=1.0):
         super().__init__()
-        self.pe = SinusoidalPE(d_model)
-        make = lambda: AttentionSublayer(d_model, num_heads, top_s, ffn_factor, attention)  # noqa: E731
-        self.self_layers = nn.ModuleList(make() for _ in range(num_layers))
-        self.cross_layers = nn.ModuleList(make() for _ in range(num_layers))
+        if positional not in POSITIONAL:
+            raise ValueError(f'unknown positional {positional!r} ({", ".join(POSITIONAL)})')
+        if positional == 'geometric' and attention == 'standard':
+            raise ValueError("positional 'geometric' needs tree attention ('pta' or 'full')")
+        self.positional = positional
+        self.pe = SinusoidalPE(d_model) if positional == 'sinusoidal' else None
+        geometric = positional == 'geometric'
+        make = lambda geo: AttentionSublayer(d_model, num_heads, top_s, ffn_factor, attention,  # noqa: E731
+                                             GeometricBias(num_heads, unit) if geo else None, positional)
+        self.self_layers = nn.ModuleList(make(geometric) for _ in range(num_layers))
+        self.cross_layers = nn.ModuleList(make(False) for _ in range(num_layers))
 
     def forward(self, fx, fy, tree_x: Tree, tree_y: Tree):
-        pe_x, pe_y = self.pe(tree_x.coords[-1]), self.pe(tree_y.coords[-1])
+        pe_x = pe_y = None
+        if self.pe is not None:
+            pe_x, pe_y = self.pe(tree_x.coords[-1]), self.pe(tree_y.coords[-1])
         for self_layer, cross_layer in zip(self.self_layers, self.cross_layers):
             fx, fy = self_layer(fx, fy, pe_x, pe_y, tree_x, tree_y, same=True)
             fx, fy = cross_layer(fx, fy, pe_x, pe_y, tree_x, tree_y, same=False)

@@ -27,9 +27,10 @@ def info_nce_loss(feat_x, feat_y, xyz_x, xyz_y, T, w_f, r_p, r_n):
     return logits_nce_loss((feat_x @ w_f) @ feat_y.t(), xyz_x, xyz_y, T, r_p, r_n)
 
 
-def logits_nce_loss(logits, xyz_x, xyz_y, T, r_p, r_n):
+def logits_nce_loss(logits, xyz_x, xyz_y, T, r_p, r_n, weights=None):
     """InfoNCE on given similarity logits (Nx, Ny): each point of X with a positive in Y (its nearest within
-    r_p) against all Y beyond r_n (r_n = r_p: every other point is a negative)."""
+    r_p) against all Y beyond r_n (r_n = r_p: every other point is a negative); weights (Nx,): each point's share
+    of the mean (None: equal)."""
     with torch.no_grad():
         dist = torch.cdist(apply_transform(T, xyz_x), xyz_y)      # (Nx, Ny)
         nearest, pos_idx = dist.min(dim=1)
@@ -41,18 +42,22 @@ def logits_nce_loss(logits, xyz_x, xyz_y, T, r_p, r_n):
     pos = logits.gather(1, pos_idx[has_pos, None]).squeeze(1)
     neg = logits.masked_fill(~negative[has_pos], float('-inf'))
     denom = torch.logsumexp(torch.cat([pos[:, None], neg], dim=1), dim=1)
-    return (denom - pos).mean()
+    if weights is None:
+        return (denom - pos).mean()
+    w = weights[has_pos]
+    return ((denom - pos) * w).sum() / w.sum().clamp(min=1e-6)
 
 
-def local_match_loss(feat_x, feat_y, xyz_x, xyz_y, T, voxel, temperature):
-    """Symmetric InfoNCE on cosine similarities of backbone stage features: each point's nearest true partner
-    within 0.75 voxel against every point beyond 1.5 voxels. feat_* (N, C) raw, xyz_* (N, 3) their stage's points
-    in their own frames, T (4, 4) maps X into Y's frame."""
+def local_match_loss(feat_x, feat_y, xyz_x, xyz_y, T, voxel, temperature, weights_x=None, weights_y=None):
+    """Symmetric InfoNCE on cosine similarities (what mutual matching ranks by): each point's nearest true partner
+    within 0.75 voxel against every point beyond 1.5 voxels. feat_* (N, C) raw, xyz_* (N, 3) their points in
+    their own frames, T (4, 4) maps X into Y's frame; weights_* (N,): each point's weight (None: equal), e.g. its
+    overlap label, so that the overlapping points lead the loss as in GeoTransformer."""
     fx, fy = F.normalize(feat_x, dim=-1), F.normalize(feat_y, dim=-1)
     logits = fx @ fy.t() / temperature
     r_p, r_n = 0.75 * voxel, 1.5 * voxel
-    return (logits_nce_loss(logits, xyz_x, xyz_y, T, r_p, r_n)
-            + logits_nce_loss(logits.t(), xyz_y, xyz_x, torch.linalg.inv(T), r_p, r_n))
+    return (logits_nce_loss(logits, xyz_x, xyz_y, T, r_p, r_n, weights_x)
+            + logits_nce_loss(logits.t(), xyz_y, xyz_x, torch.linalg.inv(T), r_p, r_n, weights_y))
 
 
 def hold_loss(feat, teacher):

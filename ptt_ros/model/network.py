@@ -120,7 +120,8 @@ class PointTreeTransformer(nn.Module):
         if c.attention not in ('pta', 'full', 'standard'):
             raise ValueError(f'unknown attention {c.attention!r} (pta, full, standard)')
         self.backbone = KPConvBackbone(c.backbone, c.d_model)
-        self.encoder = TreeEncoder(c.d_model, c.num_heads, c.num_layers, c.top_s, c.ffn_factor, c.attention)
+        self.encoder = TreeEncoder(c.d_model, c.num_heads, c.num_layers, c.top_s, c.ffn_factor, c.attention,
+                                   c.positional, unit=c.m)
         self.decoder = Decoder(c.d_model, c.coord_scale, c.decoder)
         self.feat_proj = nn.Parameter(torch.eye(c.d_model))   # W_f of the InfoNCE loss
         self.fine = (FineMatcher(c.backbone.widths[0], c.backbone.kernel_points, c.fine_dim, c.fine_neighbors,
@@ -263,6 +264,11 @@ class PointTreeTransformer(nn.Module):
                                             out['src_xyz'], T_inv, c.m / 2, c.m / 2))
             total = total + c.lambda_match * l_m
             parts['match'] = l_m.detach()
+        if c.lambda_attention > 0:
+            l_a = losses.local_match_loss(out['src_feats'], out['tgt_feats'], out['src_xyz'], out['tgt_xyz'], T, c.m,
+                                          c.local_temperature, lab_x, lab_y)
+            total = total + c.lambda_attention * l_a
+            parts['attention'] = l_a.detach()
         if c.lambda_local > 0 and out.get('src_local') is not None and out.get('tgt_local') is not None:
             l_l = sum(losses.local_match_loss(fx_s, fy_s, src.pyramid.points[s], tgt.pyramid.points[s], T,
                                               c.backbone.first_voxel * 2 ** s, c.local_temperature)

@@ -16,7 +16,8 @@ def setting(default, help, choices=None, minimum=None, exclusive=False):
 
 # the hypotheses a registration can name; the local one alone by default: on the real validation parts the decoder's
 # pose changed no pair beside it (bench/registration_targets.py --sets real --ablate)
-HYPOTHESES = ('local', 'decoder')
+HYPOTHESES = ('local', 'attention', 'decoder')   # attention: the encoder's conditioned features, matched and solved
+#                                                  as the local ones
 DEFAULT_HYPOTHESES = ('local',)
 # headings of a global registration of two scans (any relative yaw): with the local hypothesis 4 registered all 30
 # such pairs of the real validation parts, 2 of them 28 (bench/registration_targets.py --sets real --ablate)

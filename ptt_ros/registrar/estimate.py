@@ -1,5 +1,5 @@
-"""One network pass -> the pose hypotheses (local matches of backbone features with a robust solver, the decoder's
-pose, the caller's prior) and the one that aligns the most structure; where the encoder and decoder run, how many
+"""One network pass -> the pose hypotheses (local matches of backbone features with a robust solver, the same
+matching and solver on the encoder's conditioned features ('attention'), the decoder's pose, the caller's prior) and the one that aligns the most structure; where the encoder and decoder run, how many
 decoder correspondences agree with it."""
 import time
 from dataclasses import dataclass
@@ -19,14 +19,14 @@ class Estimate:
     out: dict                 # the network's output (model.PointTreeTransformer.forward); None where it did not run
     transform: np.ndarray     # (4, 4) T_target_source
     confidence: float         # its structure alignment (scoring.Scorer)
-    hypothesis: str           # 'local', 'decoder' or 'prior'
+    hypothesis: str           # 'local', 'attention', 'decoder' or 'prior'
     inlier_ratio: float       # overlap-weighted share of decoder correspondences within the inlier radius (None
     #                           without the network)
     inliers: int              # those correspondences, or without the network the chosen local solve's inliers
     timings: dict
     fine: bool = False        # the fine matcher's correction was kept
     rivals: list = None       # every hypothesis of the pass as (T (4, 4), its structure alignment)
-    local: list = None        # the local hypothesis' solves (local.LocalSolve), one a stage and solver ([]: off)
+    local: list = None        # the local and attention solves (local.LocalSolve), one a stage and solver ([]: off)
 
 
 def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig, hypotheses=DEFAULT_HYPOTHESES):
@@ -50,16 +50,23 @@ def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig,
     return named, solves, (time.perf_counter() - t0) * 1e3
 
 
+def attention_hypothesis(out: dict, local_cfg: LocalConfig) -> list:
+    """The encoder's conditioned superpoint features of a network output (model.PointTreeTransformer.forward)
+    through the local hypothesis' mutual matching and solvers: [local.LocalSolve]."""
+    return local_hypothesis(out['src_xyz'].cpu().numpy(), out['src_feats'].float().cpu().numpy(),
+                            out['tgt_xyz'].cpu().numpy(), out['tgt_feats'].float().cpu().numpy(), local_cfg)
+
+
 @torch.no_grad()
 def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cfg: LocalConfig,
              hypotheses=DEFAULT_HYPOTHESES, network=True, geometric=None) -> Estimate:
     """The named `hypotheses` on PreparedScans source and target, `initial` (4, 4) or None as the 'prior' too;
     score(source, target, T) -> structure alignment. The encoder and decoder run when `network` is set, when
-    'decoder' is named, or when no other hypothesis gives a pose (the decoder's pose then stands in).
+    'attention' or 'decoder' is named, or when no other hypothesis gives a pose (the decoder's pose then stands in).
     geometric, optional: geometric_hypotheses' answer for the same arguments, which is then not computed again."""
     if geometric is None:
         geometric = geometric_hypotheses(source, target, initial, score, local_cfg, hypotheses)
-    named, solves, local_ms = list(geometric[0]), geometric[1], geometric[2]   # a copy: the decoder's pose joins it
+    named, solves, local_ms = list(geometric[0]), list(geometric[1]), geometric[2]   # copies: the network's join
     t1 = time.perf_counter()
     # read after the local solves: a deferred scan builds its pyramid and backbone features (and timings) there
     timings = {f'source_{k}': v for k, v in source.timings_ms.items()}
@@ -67,10 +74,18 @@ def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cf
     if solves:
         timings['local'] = local_ms
     out = None
-    if network or 'decoder' in hypotheses or not named:
+    attention = 'attention' in hypotheses
+    if network or attention or 'decoder' in hypotheses or not named:
         out = model(source.scan, target.scan, source.feats, target.feats)
         T_dec = out['transform'].double().cpu().numpy()
         timings['network'] = (time.perf_counter() - t1) * 1e3
+        if attention:
+            t = time.perf_counter()
+            for solve in attention_hypothesis(out, local_cfg):
+                solves.append(solve)
+                if solve.transform is not None:
+                    named.append((solve.transform, score(source, target, solve.transform), 'attention'))
+            timings['attention'] = (time.perf_counter() - t) * 1e3
         if 'decoder' in hypotheses or not named:   # the decoder's pose stands in when nothing else gives one
             named.insert(0, (T_dec, score(source, target, T_dec), 'decoder'))
     t2 = time.perf_counter()

@@ -21,9 +21,9 @@ from ptt_ros.training.data import TrainPairs, moved, random_motion, resolve_sour
 from ptt_ros.weights import load_weights, save_weights
 
 LOG_FIELDS = ['step', 'wall_s', 'lr', 'loss', 'overlap', 'corr', 'feat', 'overlap_ratio', 'steps_per_s', 'match',
-              'local', 'hold']
+              'local', 'hold', 'attention']
 FINE_LOG_FIELDS = ['step', 'wall_s', 'lr', 'loss', 'fine_corr', 'fine_pose', 'fine_conf', 'steps_per_s']
-TRAIN_ONLY = ('', 'fine')
+TRAIN_ONLY = ('', 'fine', 'attention')   # attention: the encoder and decoder, the backbone frozen
 
 
 def _rng_state():
@@ -67,14 +67,21 @@ class Trainer:
         self.fine_only = cfg.train_only == 'fine'
         if self.fine_only and self.model.fine is None:
             raise UserError("train_only: fine needs the fine matcher (model: {fine: true})")
-        trained = self.model.fine if self.fine_only else self.model
+        self.attention_only = cfg.train_only == 'attention'
         self.model.requires_grad_(False)
-        trained.requires_grad_(True)
+        if self.fine_only:
+            self.model.fine.requires_grad_(True)
+        elif self.attention_only:
+            self.model.encoder.requires_grad_(True)
+            self.model.decoder.requires_grad_(True)
+            self.model.feat_proj.requires_grad_(True)
+        else:
+            self.model.requires_grad_(True)
         self.net = self.model
         if self.distributed:
             self.net = torch.nn.parallel.DistributedDataParallel(
                 self.model, device_ids=[self.device.index] if self.device.type == 'cuda' else None)
-        self.trained_parameters = list(trained.parameters())
+        self.trained_parameters = [p for p in self.model.parameters() if p.requires_grad]
         self.optimizer = torch.optim.AdamW(self.trained_parameters, lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.scheduler = torch.optim.lr_scheduler.StepLR(self.optimizer, step_size=cfg.halve_every, gamma=0.5)
         self.step = 0
@@ -162,10 +169,17 @@ class Trainer:
         pairs = validation_pairs(self.val_sources, self.cfg.data)
         local = self.model_cfg.lambda_local > 0
         est, local_est, gt, kinds = [], [], [], []
+        attention_est, attention_inliers = [], []
         for src, tgt, T, is_global in pairs:
             a = prepare_scan(src, self.model_cfg).to(self.device)
             b = prepare_scan(tgt, self.model_cfg).to(self.device)
-            if local:   # one backbone run a scan serves both the network and the local hypothesis
+            if self.attention_only:
+                out = self.model(a, b)
+                est.append(out['transform'].double().cpu().numpy())
+                pose, ratio = self._attention_pose(out, T)
+                attention_est.append(pose)
+                attention_inliers.append(ratio)
+            elif local:   # one backbone run a scan serves both the network and the local hypothesis
                 (fa, la), (fb, lb) = self._local_features(a), self._local_features(b)
                 local_est.append(self._local_pose(a, la, b, lb))
                 est.append(self.model(a, b, fa, fb)['transform'].double().cpu().numpy())
@@ -181,12 +195,34 @@ class Trainer:
             summary = summarize_pairs(rre[mask], rte[mask], ok[mask])
             result.update({f'{name}_{k}': v for k, v in summary.items() if k in ('RR', 'RRE_deg', 'RTE_m')})
             result[f'{name}_RTE_all_median'] = float(np.median(rte[mask])) if mask.any() else None
+        if self.attention_only:
+            result.update(_local_rr(attention_est, gt, kinds, 'val_attention'))
+            result['val_attention_inlier_ratio'] = float(np.mean(attention_inliers)) if attention_inliers else 0.0
         if local:
             result.update(_local_rr(local_est, gt, kinds, 'val'))
             real_train = [s for s in self.train_sources if s.pairs is not None]
             if real_train:   # beside the validation figure: memorisation shows as a gap
                 result.update(self.local_rr(validation_pairs(real_train, self.cfg.data), 'train'))
         return result
+
+    def _attention_pose(self, out, T):
+        """The attention hypothesis alone: the encoder's conditioned superpoint features through the Registrar's
+        mutual matching and solver. Returns (pose (4, 4), identity where dropped; the share of the mutual matches
+        within the solver's noise bound under the reference T)."""
+        from ptt_ros.registrar.config import LocalConfig
+        from ptt_ros.registrar.local import beyond, local_hypothesis, mutual_matches
+        cfg = LocalConfig()
+        xs, fs = (out['src_xyz'].cpu().numpy(), out['src_feats'].float().cpu().numpy())
+        xt, ft = (out['tgt_xyz'].cpu().numpy(), out['tgt_feats'].float().cpu().numpy())
+        best, best_inliers = np.eye(4), -1
+        for solve in local_hypothesis(xs, fs, xt, ft, cfg):
+            if solve.transform is not None and solve.inliers > best_inliers:
+                best, best_inliers = solve.transform, solve.inliers
+        (ps, fs), (pt, ft) = beyond(xs, fs, cfg.min_range), beyond(xt, ft, cfg.min_range)
+        i, j = mutual_matches(fs, ft)
+        moved = ps[i] @ T[:3, :3].T + T[:3, 3]
+        ratio = float((np.linalg.norm(moved - pt[j], axis=1) < cfg.noise_bound).mean()) if len(i) else 0.0
+        return best, ratio
 
     def _local_features(self, scan):
         """(superpoint features (M, D), [stage s's features (N_s, C_s) for s in local_stages]) of a ScanInput: one
@@ -282,7 +318,11 @@ class Trainer:
                 if self.fine_only:
                     losses = self.model.fine_loss(src, tgt, T.to(self.device))
                 else:
-                    out = self.net(src, tgt)
+                    feats = (None, None)
+                    if self.attention_only:   # the frozen backbone runs without a graph
+                        with torch.no_grad():
+                            feats = (self.model.embed(src), self.model.embed(tgt))
+                    out = self.net(src, tgt, *feats)
                     losses = self.model.loss(out, src, tgt, T.to(self.device))
                     if self.teacher is not None:
                         losses['hold'] = self._hold(out, tgt)
@@ -343,6 +383,9 @@ class Trainer:
             return
         if self.fine_only:
             score = -metrics.get('fine_after_RTE_mean', 0.0)
+        elif self.attention_only:   # what the attention hypothesis registers, its inlier ratio breaking ties
+            score = ((metrics.get('val_attention_local_odom_RR') or 0) + (metrics.get('val_attention_local_global_RR') or 0)
+                     + metrics.get('val_attention_inlier_ratio', 0.0))
         elif self.model_cfg.lambda_local > 0:   # the runtime's core hypothesis chooses the checkpoint
             score = (metrics.get('val_local_odom_RR') or 0) + (metrics.get('val_local_global_RR') or 0)
         else:

@@ -1,0 +1,167 @@
+"""What each set of features hands the robust solver on real pairs: the backbone's stage features against the
+encoder's conditioned superpoint features (the attention hypothesis), per distance band, with the source as
+recorded and moved by a known turn and shift.
+
+    .venv/bin/python bench/attention_features.py [--weights W ...] [--parts val|train] [--per-band 4] \
+        [--move 90,20] [--json bench/results/attention_features.json]
+
+Pairs: the labelled pairs (`ptt label --max-distance 50`, runs/labels/<recording>) with both scans in the chosen
+parts of config/splits.yaml, up to --per-band a band and recording (bands 0-10, 10-20, 20-35, 35-50 m). Per pair
+and feature set: the mutual matches beyond local.min_range, the share of them within the solver's noise bound
+under the reference (inlier ratio), and whether one of the Registrar's solves (GNC, Quatro) is right (RRE < 5 deg,
+RTE < 2 m). 'moved': the source turned by the yaw and shifted by the distance given, the reference moved with it:
+features that carry absolute positions change, invariant ones do not. 'both': either set right.
+"""
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import ptt_ros  # noqa: F401  (first: it sets OMP_WAIT_POLICY=PASSIVE, which only works before torch loads)
+import numpy as np
+import torch
+
+from ptt_ros import Registrar
+from ptt_ros.data.kitti import KittiSequence
+from ptt_ros.data.labelled_pairs import read_pairs
+from ptt_ros.data.splits import real_splits
+from ptt_ros.evaluation.pairwise import pair_errors
+from ptt_ros.geometry import rotation, transform_points
+from ptt_ros.registrar.local import beyond, local_hypothesis, mutual_matches
+
+RECORDINGS = ('hdl64_city', 'lidar128_drive', 'hdl32_campus')
+BANDS = ((0.0, 10.0), (10.0, 20.0), (20.0, 35.0), (35.0, 50.0))
+
+
+def band_of(distance):
+    for low, high in BANDS:
+        if low <= distance < high:
+            return f'{low:g}-{high:g} m'
+    return None
+
+
+def select_pairs(labels: Path, parts: str, per_band: int, seed=0):
+    """[(recording, LabelledPair, band)]: up to per_band pairs a band and recording, both scans in `parts`."""
+    rng = np.random.default_rng(seed)
+    splits = real_splits()
+    chosen = []
+    for name in RECORDINGS:
+        folder = labels / name
+        if not (folder / 'pairs.csv').is_file():
+            sys.exit(f'no labels in {folder}: run `ptt label ../shared/data/real/{name} --out {folder} '
+                     f'--max-distance 50` first')
+        first, last = getattr(splits[name], parts)
+        pairs = [p for p in read_pairs(folder) if first <= min(p.i, p.j) and max(p.i, p.j) <= last]
+        for low, high in BANDS:
+            band = [p for p in pairs if low <= p.distance < high]
+            for k in rng.permutation(len(band))[:per_band]:
+                chosen.append((name, band[k], band_of(band[k].distance)))
+    return chosen
+
+
+def right(T, T_ref):
+    return T is not None and bool(pair_errors(np.asarray(T)[None], T_ref[None])[2][0])
+
+
+def measure(src_xyz, src_feats, tgt_xyz, tgt_feats, T_ref, local_cfg):
+    """dict(matches, inlier_ratio, right) of one feature set on one pair."""
+    (ps, fs), (pt, ft) = beyond(src_xyz, src_feats, local_cfg.min_range), beyond(tgt_xyz, tgt_feats,
+                                                                                 local_cfg.min_range)
+    i, j = mutual_matches(fs, ft)
+    moved = transform_points(ps[i], T_ref) if len(i) else np.zeros((0, 3))
+    ratio = float((np.linalg.norm(moved - pt[j], axis=1) < local_cfg.noise_bound).mean()) if len(i) else 0.0
+    solves = local_hypothesis(src_xyz, src_feats, tgt_xyz, tgt_feats, local_cfg)
+    return dict(matches=int(len(i)), inlier_ratio=ratio, right=any(right(s.transform, T_ref) for s in solves))
+
+
+def feature_sets(registrar, S, G, stages):
+    """{name: (src_xyz, src_feats, tgt_xyz, tgt_feats)}: each backbone stage's and the encoder's superpoints."""
+    out = {}
+    for s, (src, tgt) in zip(stages, zip(S.local, G.local)):
+        out[f'backbone stage {s}'] = (src[0], src[1], tgt[0], tgt[1])
+    with torch.inference_mode():
+        fx, fy = registrar.model.encoder(S.feats, G.feats, S.scan.tree, G.scan.tree)
+    out['attention'] = (S.scan.xyz.cpu().numpy(), fx.float().cpu().numpy(), G.scan.xyz.cpu().numpy(),
+                        fy.float().cpu().numpy())
+    return out
+
+
+def run(weights, pairs, move, data_dir):
+    registrar = Registrar.from_pretrained(weights, **{'refine.method': 'none'})
+    cfg = registrar.config.local
+    stages = tuple(s for s in cfg.stages)
+    M = np.eye(4)
+    M[:3, :3] = rotation(np.deg2rad(move[0]), 0.0, 0.0)
+    M[:3, 3] = [move[1], 0.0, 0.0]
+    rows = []
+    for name, pair, band in pairs:
+        seq = KittiSequence(data_dir / name)
+        target, source = seq.scan(pair.i)[:, :3], seq.scan(pair.j)[:, :3]
+        G = registrar.prepare(target)
+        for condition, src_pts, T_ref in (('as recorded', source, pair.T),
+                                          ('moved', transform_points(source, M), pair.T @ np.linalg.inv(M))):
+            S = registrar.prepare(np.ascontiguousarray(src_pts, dtype=np.float32))
+            sets = feature_sets(registrar, S, G, stages)
+            result = {k: measure(*v, T_ref, cfg) for k, v in sets.items()}
+            result['both'] = dict(right=any(r['right'] for r in result.values()))
+            rows.append(dict(recording=name, i=pair.i, j=pair.j, distance=pair.distance, band=band,
+                             condition=condition, sets=result))
+    return rows
+
+
+def summary(rows):
+    table = {}
+    for r in rows:
+        for name, m in r['sets'].items():
+            key = (r['condition'], r['band'], name)
+            t = table.setdefault(key, dict(pairs=0, right=0, inlier_ratio=[], matches=[]))
+            t['pairs'] += 1
+            t['right'] += int(m['right'])
+            if 'inlier_ratio' in m:
+                t['inlier_ratio'].append(m['inlier_ratio'])
+                t['matches'].append(m['matches'])
+    out = []
+    for (condition, band, name), t in sorted(table.items()):
+        out.append(dict(condition=condition, band=band, features=name, pairs=t['pairs'], right=t['right'],
+                        inlier_ratio=float(np.mean(t['inlier_ratio'])) if t['inlier_ratio'] else None,
+                        matches=float(np.mean(t['matches'])) if t['matches'] else None))
+    return out
+
+
+def main(argv=None):
+    from ptt_ros.paths import shared_data_dir
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--weights', nargs='+', default=[None], help='weights files (default: the shipped ones)')
+    ap.add_argument('--parts', choices=('val', 'train'), default='val')
+    ap.add_argument('--per-band', type=int, default=4)
+    ap.add_argument('--move', default='90,20', help='yaw deg,shift m of the moved source (default 90,20)')
+    ap.add_argument('--labels', default='runs/labels')
+    ap.add_argument('--json', default='')
+    args = ap.parse_args(argv)
+    try:
+        move = tuple(float(v) for v in args.move.split(','))
+        if len(move) != 2:
+            raise ValueError
+    except ValueError:
+        sys.exit(f'--move: expected yaw,shift (two numbers), got {args.move!r}')
+    pairs = select_pairs(Path(args.labels), args.parts, args.per_band)
+    data_dir = shared_data_dir() / 'real'
+    report = dict(parts=args.parts, move=dict(yaw_deg=move[0], shift_m=move[1]), runs=[])
+    for weights in args.weights:
+        rows = run(weights, pairs, move, data_dir)
+        table = summary(rows)
+        report['runs'].append(dict(weights=weights or 'shipped', summary=table, pairs=rows))
+        print(f'\nweights: {weights or "shipped"} ({args.parts} parts)')
+        print(f'{"condition":12s} {"band":9s} {"features":18s} {"right":>7s} {"inlier ratio":>13s} {"matches":>8s}')
+        for t in table:
+            ratio = '' if t['inlier_ratio'] is None else f'{t["inlier_ratio"]:.3f}'
+            matches = '' if t['matches'] is None else f'{t["matches"]:.0f}'
+            print(f'{t["condition"]:12s} {t["band"]:9s} {t["features"]:18s} {t["right"]:>3d}/{t["pairs"]:<3d} '
+                  f'{ratio:>13s} {matches:>8s}')
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(report, indent=1))
+
+
+if __name__ == '__main__':
+    main()
