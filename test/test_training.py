@@ -257,3 +257,20 @@ def test_labelled_sources_give_their_pairs_within_their_scans_and_weights_mix_so
         resolve_sources([{'kitti': str(folder), 'weight': 0}], 'unused')
     with pytest.raises(UserError, match='outside'):
         resolve_sources([{'kitti': str(folder), 'scans': [0, 9]}], 'unused')
+
+
+def test_attention_training_leaves_the_backbone_as_it_was_and_validates_the_attention(tmp_path):
+    model = dict(TINY_MODEL, positional='geometric', lambda_attention=1.0, decoder='matching')
+    trainer = Trainer(load_train_config(write_config(tmp_path, 'attention', model=model, train_only='attention')))
+    before = {k: v.clone() for k, v in trainer.model.state_dict().items()}
+    trainer.run(max_steps=3)
+    after = trainer.model.state_dict()
+    changed = {k for k in before if not torch.equal(before[k], after[k])}
+    assert changed and all(k.startswith(('encoder.', 'decoder.', 'feat_proj')) for k in changed)
+    assert any(k.startswith('encoder.') for k in changed)
+    rows = (tmp_path / 'attention' / 'log.csv').read_text().strip().splitlines()
+    header = rows[0].split(',')
+    assert 'attention' in header and rows[-1].split(',')[header.index('attention')] != ''
+    metrics = trainer.validate()
+    assert 0.0 <= metrics['val_attention_local_odom_RR'] <= 1.0
+    assert 0.0 <= metrics['val_attention_inlier_ratio'] <= 1.0

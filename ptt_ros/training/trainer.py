@@ -12,12 +12,12 @@ import torch
 import torch.distributed as dist
 
 from ptt_ros.errors import UserError
-from ptt_ros.evaluation.pairwise import pair_errors, summarize_pairs
-from ptt_ros.model import PointTreeTransformer, prepare_first_stage, prepare_scan
+from ptt_ros.model import PointTreeTransformer
 from ptt_ros.model import losses as model_losses
 from ptt_ros.model.device import resolve_device
 from ptt_ros.training.config import TrainConfig
-from ptt_ros.training.data import TrainPairs, moved, random_motion, resolve_sources, validation_pairs
+from ptt_ros.training.data import TrainPairs, resolve_sources
+from ptt_ros.training.validation import validate
 from ptt_ros.weights import load_weights, save_weights
 
 LOG_FIELDS = ['step', 'wall_s', 'lr', 'loss', 'overlap', 'corr', 'feat', 'overlap_ratio', 'steps_per_s', 'match',
@@ -35,13 +35,6 @@ def _set_rng_state(state):
     torch.set_rng_state(state['torch'])
     np.random.set_state(('MT19937', np.array(state['numpy'], dtype=np.uint32), state['numpy_pos']))
     random.setstate((3, tuple(state['python']), None))
-
-
-def _local_rr(est, gt, kinds, name: str) -> dict:
-    """RR of the local poses est (N of (4, 4)) against gt, plain and global (kinds (N,) bool) apart."""
-    ok = pair_errors(np.array(est), np.array(gt))[2]
-    return {f'{name}_local_{kind}_RR': float(ok[mask].mean()) if mask.any() else None
-            for kind, mask in (('odom', ~kinds), ('global', kinds))}
 
 
 class Trainer:
@@ -159,127 +152,11 @@ class Trainer:
         self.stop_requested = True
 
     # ---- validation --------------------------------------------------------------------------------------
-    @torch.no_grad()
     def validate(self) -> dict:
-        if not self.val_sources:
-            return {}
-        if self.fine_only:
-            return self.validate_fine()
-        self.model.eval()
-        pairs = validation_pairs(self.val_sources, self.cfg.data)
-        local = self.model_cfg.lambda_local > 0
-        est, local_est, gt, kinds = [], [], [], []
-        attention_est, attention_inliers = [], []
-        for src, tgt, T, is_global in pairs:
-            a = prepare_scan(src, self.model_cfg).to(self.device)
-            b = prepare_scan(tgt, self.model_cfg).to(self.device)
-            if self.attention_only:
-                out = self.model(a, b)
-                est.append(out['transform'].double().cpu().numpy())
-                pose, ratio = self._attention_pose(out, T)
-                attention_est.append(pose)
-                attention_inliers.append(ratio)
-            elif local:   # one backbone run a scan serves both the network and the local hypothesis
-                (fa, la), (fb, lb) = self._local_features(a), self._local_features(b)
-                local_est.append(self._local_pose(a, la, b, lb))
-                est.append(self.model(a, b, fa, fb)['transform'].double().cpu().numpy())
-            else:
-                est.append(self.model(a, b)['transform'].double().cpu().numpy())
-            gt.append(T)
-            kinds.append(is_global)
-        self.model.train()
-        kinds = np.array(kinds)
-        result = {}
-        rre, rte, ok = pair_errors(np.array(est), np.array(gt))
-        for name, mask in (('odom', ~kinds), ('global', kinds)):
-            summary = summarize_pairs(rre[mask], rte[mask], ok[mask])
-            result.update({f'{name}_{k}': v for k, v in summary.items() if k in ('RR', 'RRE_deg', 'RTE_m')})
-            result[f'{name}_RTE_all_median'] = float(np.median(rte[mask])) if mask.any() else None
-        if self.attention_only:
-            result.update(_local_rr(attention_est, gt, kinds, 'val_attention'))
-            result['val_attention_inlier_ratio'] = float(np.mean(attention_inliers)) if attention_inliers else 0.0
-        if local:
-            result.update(_local_rr(local_est, gt, kinds, 'val'))
-            real_train = [s for s in self.train_sources if s.pairs is not None]
-            if real_train:   # beside the validation figure: memorisation shows as a gap
-                result.update(self.local_rr(validation_pairs(real_train, self.cfg.data), 'train'))
-        return result
-
-    def _attention_pose(self, out, T):
-        """The attention hypothesis alone: the encoder's conditioned superpoint features through the Registrar's
-        mutual matching and solver. Returns (pose (4, 4), identity where dropped; the share of the mutual matches
-        within the solver's noise bound under the reference T)."""
-        from ptt_ros.registrar.config import LocalConfig
-        from ptt_ros.registrar.local import beyond, local_hypothesis, mutual_matches
-        cfg = LocalConfig()
-        xs, fs = (out['src_xyz'].cpu().numpy(), out['src_feats'].float().cpu().numpy())
-        xt, ft = (out['tgt_xyz'].cpu().numpy(), out['tgt_feats'].float().cpu().numpy())
-        best, best_inliers = np.eye(4), -1
-        for solve in local_hypothesis(xs, fs, xt, ft, cfg):
-            if solve.transform is not None and solve.inliers > best_inliers:
-                best, best_inliers = solve.transform, solve.inliers
-        (ps, fs), (pt, ft) = beyond(xs, fs, cfg.min_range), beyond(xt, ft, cfg.min_range)
-        i, j = mutual_matches(fs, ft)
-        moved = ps[i] @ T[:3, :3].T + T[:3, 3]
-        ratio = float((np.linalg.norm(moved - pt[j], axis=1) < cfg.noise_bound).mean()) if len(i) else 0.0
-        return best, ratio
-
-    def _local_features(self, scan):
-        """(superpoint features (M, D), [stage s's features (N_s, C_s) for s in local_stages]) of a ScanInput: one
-        backbone run."""
-        feats, _, stage_feats = self.model.embed_stages(scan, tuple(self.model_cfg.local_stages))
-        return feats, stage_feats
-
-    def _local_pose(self, a, fa, b, fb) -> np.ndarray:
-        """The Registrar's local hypothesis alone on ScanInputs a, b with their local_stages' features: the pose of
-        the stage solve with the most inliers (4, 4), identity when every stage drops out."""
-        from ptt_ros.registrar.config import LocalConfig
-        from ptt_ros.registrar.local import local_hypothesis
-        best, best_inliers = np.eye(4), -1
-        for s, fa_s, fb_s in zip(self.model_cfg.local_stages, fa, fb):
-            for solve in local_hypothesis(a.pyramid.points[s].cpu().numpy(), fa_s.float().cpu().numpy(),
-                                          b.pyramid.points[s].cpu().numpy(), fb_s.float().cpu().numpy(),
-                                          LocalConfig()):
-                if solve.transform is not None and solve.inliers > best_inliers:
-                    best, best_inliers = solve.transform, solve.inliers
-        return best
-
-    @torch.no_grad()
-    def local_rr(self, pairs, name: str) -> dict:
-        """The local hypothesis alone (local_stages' mutual matches, the robust solver) on
-        validation_pairs()-style `pairs`: {name_local_odom_RR, name_local_global_RR}."""
-        self.model.eval()
-        est = []
-        for src, tgt, _, _ in pairs:
-            a = prepare_scan(src, self.model_cfg).to(self.device)
-            b = prepare_scan(tgt, self.model_cfg).to(self.device)
-            est.append(self._local_pose(a, self._local_features(a)[1], b, self._local_features(b)[1]))
-        self.model.train()
-        return _local_rr(est, [T for _, _, T, _ in pairs], np.array([g for *_, g in pairs], dtype=bool), name)
-
-    @torch.no_grad()
-    def validate_fine(self) -> dict:
-        """The fine matcher on the validation pairs (the plain ones), each source moved into the target's frame up
-        to a seeded error of the training's prealign size: errors before and after its correction."""
-        self.model.eval()
-        rng = np.random.default_rng(54321)
-        d = self.cfg.data
-        truth, after = [], []
-        for src, tgt, T, is_global in validation_pairs(self.val_sources, d):
-            if is_global:
-                continue
-            M = random_motion(rng, d.prealign_deg, 0.5, d.prealign_m) @ T
-            a = prepare_first_stage(moved(M, src), self.model_cfg).to(self.device)
-            b = prepare_first_stage(tgt, self.model_cfg).to(self.device)
-            truth.append(T @ np.linalg.inv(M))
-            after.append(self.model.fine_transform(a, b).double().cpu().numpy())
-        self.model.train()
-        result = {}
-        for name, est in (('before', [np.eye(4)] * len(truth)), ('after', after)):
-            rre, rte, _ = pair_errors(np.array(est), np.array(truth))
-            result.update({f'fine_{name}_RTE_mean': float(rte.mean()), f'fine_{name}_RTE_median': float(np.median(rte)),
-                           f'fine_{name}_RRE_mean': float(rre.mean())})
-        return result
+        """The validation figures of the model now (training/validation.py), on the validation sources."""
+        real_train = [s for s in self.train_sources if s.pairs is not None]
+        mode = 'fine' if self.fine_only else 'attention' if self.attention_only else ''
+        return validate(self.model, self.model_cfg, self.cfg.data, self.val_sources, real_train, self.device, mode)
 
     # ---- loop --------------------------------------------------------------------------------------------
     def run(self, max_steps=None, max_minutes=None):

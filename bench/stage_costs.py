@@ -1,0 +1,131 @@
+"""Where the time of a registration goes: the median and share of every stage on real scans (64-beam city,
+128-beam drive, 32-beam campus), for a pair of raw scans (`Registrar.register`), the node's step (one new scan
+prepared and registered to the odometry's keyframe with its prior, `ScanOdometry.add`) and global mode at 4
+headings (`Registrar.register_global`).
+
+    .venv/bin/python bench/stage_costs.py [--pairs 20] [--steps 100] [--global-pairs 10] [--gap 10] \
+        [--recordings hdl64_city,lidar128_drive,hdl32_campus] [--json bench/results/stage_costs.json]
+
+Pairs: scan k and k + --gap of each recording, spread over the whole recording (a cost figure, not an accuracy
+one). The node's step: --steps consecutive scans through ScanOdometry (the default runtime, the node's settings).
+Stages are the RegistrationResult's timings_ms (source_* / target_* the scans' preparation); 'other' is the total
+less the named stages. Pause anything else running on the machine first.
+"""
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import ptt_ros  # noqa: F401  (first: it sets OMP_WAIT_POLICY=PASSIVE, which only works before torch loads)
+import numpy as np
+
+from ptt_ros import Registrar
+from ptt_ros.data.kitti import KittiSequence
+from ptt_ros.odometry import ScanOdometry
+from ptt_ros.paths import shared_data_dir
+
+RECORDINGS = ('hdl64_city', 'lidar128_drive', 'hdl32_campus')
+SKIP = ('total', 'headings', 'all_headings')   # totals and counts, not stages
+
+
+def stages_of(timings: dict) -> dict:
+    """{stage: ms} of one result, with 'other' the total less the named stages."""
+    stages = {k: float(v) for k, v in timings.items() if k not in SKIP and not k.endswith('_total')}
+    total = float(timings['total'])
+    if 'all_headings' in timings:   # global mode: the heading search holds the preparation of every turned source
+        stages = {k: v for k, v in stages.items() if k.startswith('target_') or not k.startswith('source_')}
+        stages['heading search'] = float(timings['all_headings'])
+    stages['other'] = max(total - sum(stages.values()), 0.0)
+    return dict(stages, total=total)
+
+
+def table(rows: list) -> list:
+    """[{stage: ms}] -> [(stage, median ms, share of the median total)] by descending median."""
+    keys = sorted({k for r in rows for k in r if k != 'total'})
+    total = statistics.median(r['total'] for r in rows)
+    out = [(k, statistics.median(r.get(k, 0.0) for r in rows)) for k in keys]
+    out = sorted(out, key=lambda kv: -kv[1])
+    return [(k, v, v / total if total else 0.0) for k, v in out] + [('total', total, 1.0)]
+
+
+def run_pairs(registrar, seq, pairs, gap):
+    idx = np.linspace(0, len(seq) - gap - 1, pairs).astype(int)
+    rows = []
+    for k in idx:
+        r = registrar.register(seq.scan(k + gap), seq.scan(k))
+        rows.append(stages_of(r.timings_ms))
+    return rows
+
+
+def run_steps(registrar, seq, steps):
+    odometry = ScanOdometry(registrar)
+    rows = []
+    for k in range(min(steps + 1, len(seq))):
+        t0 = time.perf_counter()
+        step = odometry.add(seq.scan(k), stamp=0.1 * k)
+        wall = (time.perf_counter() - t0) * 1e3
+        if step.result is not None:
+            row = stages_of(step.result.timings_ms)
+            row['other'] = max(wall - sum(v for key, v in row.items() if key != 'total'), 0.0)
+            row['total'] = wall
+            rows.append(row)
+    return rows
+
+
+def run_global(registrar, seq, pairs, gap, headings=4):
+    idx = np.linspace(0, len(seq) - gap - 1, pairs).astype(int)
+    rows = []
+    for k in idx:
+        target = registrar.prepare(seq.scan(k))
+        source = registrar.prepare(seq.scan(k + gap))
+        r = registrar.register_global(source, target, headings)
+        rows.append(stages_of(r.timings_ms))
+    return rows
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--pairs', type=int, default=20)
+    ap.add_argument('--steps', type=int, default=100)
+    ap.add_argument('--global-pairs', type=int, default=10)
+    ap.add_argument('--gap', type=int, default=10, help='scans between source and target (default 10)')
+    ap.add_argument('--recordings', default=','.join(RECORDINGS))
+    ap.add_argument('--weights', default=None)
+    ap.add_argument('--json', default='')
+    args = ap.parse_args(argv)
+    names = [n for n in args.recordings.split(',') if n]
+    unknown = [n for n in names if n not in RECORDINGS]
+    if unknown:
+        sys.exit(f'--recordings: unknown {unknown[0]!r} (known: {", ".join(RECORDINGS)})')
+    root = shared_data_dir() / 'real'
+    if not root.is_dir():
+        sys.exit(f'no real recordings at {root}')
+    registrar = Registrar.from_pretrained(args.weights)
+    report = dict(config=vars(args), results={})
+    for name in names:
+        seq = KittiSequence(root / name)
+        runs = {}
+        if args.pairs:
+            runs['pair of raw scans'] = run_pairs(registrar, seq, args.pairs, args.gap)
+        if args.steps:
+            runs["node's step"] = run_steps(registrar, seq, args.steps)
+        if args.global_pairs:
+            runs['global, 4 headings'] = run_global(registrar, seq, args.global_pairs, args.gap)
+        report['results'][name] = {}
+        for kind, rows in runs.items():
+            t = table(rows)
+            report['results'][name][kind] = dict(n=len(rows), stages=[dict(stage=k, median_ms=v, share=s)
+                                                                      for k, v, s in t])
+            print(f'\n{name}: {kind} ({len(rows)} runs)')
+            print(f'  {"stage":28s} {"median ms":>10s} {"share":>7s}')
+            for k, v, s in t:
+                print(f'  {k:28s} {v:10.1f} {100 * s:6.1f}%')
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(report, indent=1))
+
+
+if __name__ == '__main__':
+    main()
