@@ -5,7 +5,6 @@ with the nearest stamp). Publishes ~/transform, ~/odometry (sequence), ~/overlap
 imports and publish_tf is true, /tf. Callbacks only check and queue; a worker thread converts, registers and
 publishes, the newest scan winning when scans arrive faster than they are processed.
 """
-import argparse
 import sys
 import threading
 import time
@@ -253,18 +252,6 @@ class RegisterNode(SequenceStages, PairStages, Node):
             self._preparer.close()
 
 
-def build_parser():
-    parser = argparse.ArgumentParser(
-        prog=NODE_NAME, formatter_class=argparse.RawDescriptionHelpFormatter,
-        description='Register LiDAR scans with the Point Tree Transformer: odometry from one PointCloud2 topic '
-                    '(mode sequence) or the transform between two (mode pair).',
-        usage=f'{NODE_NAME} [-h] [--ros-args -p name:=value ... | --params-file FILE]',
-        epilog=params.help_text() + '\n\npublishes: ~/transform, ~/odometry, ~/overlap, /diagnostics, /tf; '
-               'service: ~/reset (std_srvs/Trigger)\nlarge clouds over DDS: export '
-               'FASTRTPS_DEFAULT_PROFILES_FILE=<share>/ptt_ros/config/fastdds_large_data.xml')
-    return parser
-
-
 def main(argv=None):
     """Console script `register_node`; returns the exit status (2 for a bad parameter or weights file)."""
     argv = list(sys.argv if argv is None else argv)
@@ -272,7 +259,7 @@ def main(argv=None):
         plain = argv[1:argv.index('--ros-args')]
     else:
         plain = argv[1:]
-    build_parser().parse_args(plain)  # --help exits here, before ROS starts
+    params.command_line_parser(NODE_NAME).parse_args(plain)  # --help exits here, before ROS starts
     rclpy.init(args=argv)
     node = None
     try:

@@ -4,6 +4,7 @@ scalar setting of RegistrarConfig under its nested name (`refine.method`, `searc
 `PARAMETERS` is the single list the node declares, `--help` prints and `config/register_node.yaml` holds (see
 `yaml_text`). `validate(values)` turns a {name: value} dict into a NodeConfig or raises UserError in one line.
 """
+import argparse
 from dataclasses import MISSING, dataclass, fields
 
 from ptt_ros.errors import UserError
@@ -162,3 +163,15 @@ def yaml_text():
 
 if __name__ == '__main__':
     print(yaml_text(), end='')
+
+
+def command_line_parser(prog: str) -> argparse.ArgumentParser:
+    """The node's --help: what it does, every parameter (help_text), its topics and service."""
+    return argparse.ArgumentParser(
+        prog=prog, formatter_class=argparse.RawDescriptionHelpFormatter,
+        description='Register LiDAR scans with the Point Tree Transformer: odometry from one PointCloud2 topic '
+                    '(mode sequence) or the transform between two (mode pair).',
+        usage=f'{prog} [-h] [--ros-args -p name:=value ... | --params-file FILE]',
+        epilog=help_text() + '\n\npublishes: ~/transform, ~/odometry, ~/overlap, /diagnostics, /tf; '
+               'service: ~/reset (std_srvs/Trigger)\nlarge clouds over DDS: export '
+               'FASTRTPS_DEFAULT_PROFILES_FILE=<share>/ptt_ros/config/fastdds_large_data.xml')

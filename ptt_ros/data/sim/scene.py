@@ -10,7 +10,9 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 import ptt_ros.data.sim.mesh as mesh
+from ptt_ros.data.sim.buildings import Buildings
 from ptt_ros.data.sim.route import STYLE_NAMES
+from ptt_ros.data.sim.street_objects import StreetObjects
 
 
 class Parts:
@@ -70,8 +72,9 @@ def _gables(centres, sizes, yaws):
     return mesh._batch(local, faces, centres, yaws)
 
 
-class SceneBuilder:
-    """Places everything along route samples with s in s_range; objects never stand on any part of the road."""
+class SceneBuilder(StreetObjects, Buildings):
+    """Places everything along route samples with s in s_range; objects never stand on any part of the road.
+    The street objects (sim/street_objects.py) and buildings (sim/buildings.py) are placed by its mixins."""
 
     def __init__(self, route, terrain, rng, s_range):
         self.route, self.terrain, self.rng = route, terrain, rng
@@ -213,245 +216,6 @@ class SceneBuilder:
                 self.quads_along('sidewalk', s0, s1, side * half, side * (half + walk), curb, curb, ds=1.0,
                                  refl=refl)
 
-    # --- objects ------------------------------------------------------------------------------------------------
-    def box_local(self, material, xy, t, n, side, u, v, z, su, sv, sz, heading, refl=None):
-        """Boxes in object frames: u along the road, v away from it (side-aware), z up from z (absolute)."""
-        centre = xy + u[:, None] * t + (side * v)[:, None] * n
-        self.parts.add('box', material, refl=refl, centres=np.concatenate([centre, z[:, None]], 1),
-                       sizes=np.stack([su, sv, sz], 1), yaws=heading)
-
-    def cars(self, s, side, lateral):
-        rng, k = self.rng, len(s)
-        lateral = np.broadcast_to(np.asarray(lateral, dtype=np.float64), np.shape(s)).copy()
-        if k == 0:
-            return
-        length = rng.uniform(3.8, 5.0, k)
-        width = rng.uniform(1.7, 2.0, k)
-        van = rng.random(k) < 0.12
-        length[van] = rng.uniform(5.0, 7.0, van.sum())
-        width[van] = rng.uniform(2.0, 2.4, van.sum())
-        keep = self.accept(s, side, lateral - width / 2, length / 2, width, -3.0)
-        s, lateral, length, width, van = s[keep], lateral[keep], length[keep], width[keep], van[keep]
-        k = len(s)
-        xy, t, n, heading = self.frame(s, side * lateral)
-        heading = heading + rng.normal(0, np.radians(2.0), k) + np.pi * (rng.random(k) < 0.3)
-        t = np.stack([np.cos(heading), np.sin(heading)], -1)
-        n = np.stack([-t[:, 1], t[:, 0]], -1)
-        g = self.ground(xy)
-        body_h = np.where(van, rng.uniform(1.6, 2.2, k), rng.uniform(0.6, 0.8, k))
-        refl = rng.uniform(0.1, 0.9, k)
-        zero = np.zeros(k)
-        self.box_local('car', xy, t, n, 1, zero, zero, g + 0.3 + body_h / 2, length, width, body_h, heading, refl)
-        cabin = ~van
-        c_len = length[cabin] * rng.uniform(0.45, 0.6, cabin.sum())
-        c_h = rng.uniform(0.45, 0.65, cabin.sum())
-        self.box_local('glass', xy[cabin], t[cabin], n[cabin], 1, -0.05 * length[cabin], zero[cabin],
-                       g[cabin] + 0.3 + body_h[cabin] + c_h / 2, c_len, width[cabin] - 0.2, c_h, heading[cabin])
-        for fu in (-0.33, 0.33):
-            for fv in (-1, 1):
-                self.box_local('car', xy, t, n, 1, fu * length, fv * (width / 2 - 0.12), g + 0.3,
-                               np.full(k, 0.62), np.full(k, 0.22), np.full(k, 0.6), heading, np.full(k, 0.1))
-
-    def trees(self, s, side, lateral, scale=1.0):
-        rng, k = self.rng, len(s)
-        lateral = np.broadcast_to(np.asarray(lateral, dtype=np.float64), np.shape(s)).copy()
-        if k == 0:
-            return
-        s = s + rng.uniform(-1, 1, k)
-        lateral = lateral + rng.uniform(-0.3, 0.3, k)
-        radius = rng.uniform(1.2, 3.5, k) * scale
-        keep = self.accept(s, side, lateral, np.full(k, 0.3), np.full(k, 0.3), 0.0)
-        s, lateral, radius = s[keep], lateral[keep], radius[keep]
-        k = len(s)
-        xy, _, _, _ = self.frame(s, side * lateral)
-        g = self.ground(xy)
-        trunk_h = rng.uniform(1.5, 3.5, k) * scale
-        self.parts.add('prism', 'facade', refl=rng.uniform(0.3, 0.5, k), bases=np.c_[xy, g - 0.2],
-                       radii=rng.uniform(0.1, 0.3, k) * scale, heights=trunk_h + 0.2 + radius)
-        n_blobs = rng.integers(1, 4, k)
-        owner = np.repeat(np.arange(k), n_blobs)
-        m = len(owner)
-        r = radius[owner][:, None] * rng.uniform(0.6, 1.0, (m, 3)) * [1, 1, rng.uniform(0.8, 1.3)]
-        offset = rng.normal(0, 0.35, (m, 2)) * radius[owner][:, None]
-        centre = np.c_[xy[owner] + offset, g[owner] + trunk_h[owner] + r[:, 2] * 0.9]
-        self.parts.add('blob', 'vegetation', centres=centre, radii=r)
-
-    def placed(self, s, side, lateral, half_u, depth):
-        """Objects of one footprint (+-half_u along the road, depth outward) at arcs s (K,) and offsets lateral that
-        clear the road -> their frames (xy, t, n, heading), or None when none is asked for."""
-        lateral = np.broadcast_to(np.asarray(lateral, dtype=np.float64), np.shape(s)).copy()
-        k = len(s)
-        if k == 0:
-            return None
-        keep = self.accept(s, side, lateral, np.full(k, half_u), np.full(k, depth), 0.0)
-        return self.frame(s[keep], side * lateral[keep])
-
-    def bushes(self, s, side, lateral):
-        rng = self.rng
-        placed = self.placed(s, side, lateral, 0.8, 0.8)
-        if placed is None:
-            return
-        xy = placed[0]
-        r = rng.uniform(0.4, 1.3, (len(xy), 3))
-        r[:, 2] *= 0.7
-        self.parts.add('blob', 'vegetation', centres=np.c_[xy, self.ground(xy) + r[:, 2] * 0.6], radii=r)
-
-    def poles(self, s, side, lateral, height=(5.0, 9.0), arm=True):
-        rng = self.rng
-        placed = self.placed(s, side, lateral, 0.2, 0.2)
-        if placed is None:
-            return
-        xy, t, n, heading = placed
-        k = len(xy)
-        g = self.ground(xy)
-        h = rng.uniform(*height, k)
-        self.parts.add('prism', 'metal', bases=np.c_[xy, g - 0.2], radii=rng.uniform(0.08, 0.15, k), heights=h + 0.2)
-        if arm:
-            arm_len = rng.uniform(1.2, 2.5, k)
-            zero = np.zeros(k)
-            self.box_local('metal', xy, t, n, side, zero, -arm_len / 2, g + h - 0.1, np.full(k, 0.12), arm_len,
-                           np.full(k, 0.12), heading)
-            self.box_local('metal', xy, t, n, side, zero, -arm_len, g + h - 0.25, np.full(k, 0.35), np.full(k, 0.6),
-                           np.full(k, 0.2), heading)
-
-    def signs(self, s, side, lateral):
-        rng = self.rng
-        placed = self.placed(s, side, lateral, 0.5, 0.1)
-        if placed is None:
-            return
-        xy, t, n, heading = placed
-        k = len(xy)
-        g = self.ground(xy)
-        h = rng.uniform(2.2, 3.0, k)
-        self.parts.add('prism', 'metal', bases=np.c_[xy, g - 0.1], radii=np.full(k, 0.04), heights=h + 0.1)
-        size = rng.uniform(0.6, 1.0, k)
-        zero = np.zeros(k)
-        self.box_local('sign', xy, t, n, side, zero, zero, g + h, np.full(k, 0.04), size, size, heading)
-
-    FURNITURE = np.array([[0.6, 0.6, 1.0], [0.15, 0.15, 0.9], [0.9, 0.5, 1.4], [1.8, 0.5, 0.5], [2.0, 0.6, 1.0],
-                          [1.2, 1.2, 2.4]])    # bin, bollard, utility box, bench, bike rack, kiosk
-
-    def furniture(self, s, side, lateral):
-        """Small street furniture boxes on the sidewalk."""
-        rng, k = self.rng, len(s)
-        if k == 0:
-            return
-        lateral = np.broadcast_to(np.asarray(lateral, dtype=np.float64), np.shape(s)).copy()
-        size = self.FURNITURE[rng.integers(0, len(self.FURNITURE), k)] * rng.uniform(0.8, 1.2, (k, 1))
-        keep = self.accept(s, side, lateral, size[:, 0] / 2, size[:, 1], 0.0)
-        s, lateral, size = s[keep], lateral[keep], size[keep]
-        k = len(s)
-        xy, t, n, heading = self.frame(s, side * lateral)
-        zero = np.zeros(k)
-        material = 'metal' if rng.random() < 0.5 else 'concrete'
-        self.box_local(material, xy, t, n, side, zero, size[:, 1] / 2, self.ground(xy) + size[:, 2] / 2 + 0.1,
-                       size[:, 0], size[:, 1], size[:, 2], heading)
-
-    def buildings(self, s0, s1, side, front, style):
-        """Rows of buildings (urban: contiguous facades with relief; suburban: houses with gable roofs)."""
-        rng = self.rng
-        urban = style == 'urban'
-        s = s0
-        while s < s1:
-            width = rng.uniform(8.0, 30.0) if urban else rng.uniform(8.0, 14.0)
-            gap = (0.0 if rng.random() < 0.7 else rng.uniform(3.0, 15.0)) if urban else rng.uniform(6.0, 20.0)
-            centre = s + width / 2
-            s += width + gap
-            if centre > s1:
-                break
-            setback = rng.uniform(0.0, 1.5) if urban else rng.uniform(3.0, 9.0)
-            depth = rng.uniform(10.0, 20.0) if urban else rng.uniform(7.0, 11.0)
-            lateral = front + setback
-            if not self.accept(np.array([centre]), side, np.array([lateral]), np.array([width / 2]),
-                               np.array([depth]), front - self._road_half(centre))[0]:
-                continue
-            if urban:
-                self._facade_building(centre, side, lateral, width, depth)
-            else:
-                self._house(centre, side, lateral, width, depth, front)
-
-    def _road_half(self, s):
-        return float(self.route.value(s, self.route.road_half))
-
-    def _facade_building(self, centre, side, lateral, width, depth):
-        rng = self.rng
-        xy, t, n, heading = self.frame(np.array([centre]), side * lateral)
-        corners = xy + np.array([[-1, 0], [1, 0], [-1, 1], [1, 1]]) @ np.stack([t[0] * width / 2, side * n[0] * depth])
-        base = self.ground(corners).min() - 0.3
-        height = rng.uniform(6.0, 28.0)
-        floor = rng.uniform(2.8, 3.6)
-        bay = rng.uniform(3.0, 6.0)
-        colour = rng.uniform(0.3, 0.75)
-        one = lambda v: np.atleast_1d(np.asarray(v, dtype=np.float64))
-        ground_z = base + 0.3
-
-        def box(material, u, v, z, su, sv, sz, refl=None):
-            u, v, z, su, sv, sz = np.broadcast_arrays(one(u), one(v), one(z), one(su), one(sv), one(sz))
-            k = len(u)
-            self.box_local(material, np.repeat(xy, k, 0), np.repeat(t, k, 0), np.repeat(n, k, 0), side, u, v, z,
-                           su, sv, sz, np.repeat(heading, k), refl)
-        box('facade', 0.0, depth / 2, base + (height + 0.3) / 2, width, depth, height + 0.3, colour)
-        n_bays = max(1, int(width / bay))
-        bay = width / n_bays
-        bay_u = -width / 2 + bay * (np.arange(n_bays) + 0.5)
-        floors = np.arange(1, max(2, int(height / floor)))
-        if rng.random() < 0.6:                                    # pilasters
-            pu = -width / 2 + bay * np.arange(n_bays + 1)
-            p = rng.uniform(0.15, 0.35)
-            box('facade', pu, -p / 2, ground_z + height / 2, rng.uniform(0.3, 0.6), p, height, colour * 1.1)
-        if rng.random() < 0.5:                                    # floor bands
-            box('facade', 0.0, -0.1, ground_z + floors * floor, width, 0.2, 0.25, colour * 0.9)
-        ww, wh = rng.uniform(0.9, min(1.8, bay - 0.6)), rng.uniform(1.2, 1.8)
-        fu, ff = np.meshgrid(bay_u, floors, indexing='ij')
-        box('glass', fu.ravel(), -0.03, ground_z + ff.ravel() * floor + floor * 0.45, ww, 0.06, wh)
-        if rng.random() < 0.5:                                    # shop windows
-            box('glass', bay_u, -0.03, ground_z + 1.5, bay - 0.8, 0.06, 2.4)
-        if rng.random() < 0.4 and len(floors) > 1:                # balconies
-            pick = rng.random(fu.size) < 0.5
-            bu, bf = fu.ravel()[pick], ff.ravel()[pick]
-            bw, bd = min(bay - 0.4, rng.uniform(2.0, 3.5)), rng.uniform(0.9, 1.5)
-            box('concrete', bu, -bd / 2, ground_z + bf * floor, bw, bd, 0.18)
-            box('fence', bu, -bd, ground_z + bf * floor + 0.55, bw, 0.05, 1.0)
-
-    def _house(self, centre, side, lateral, width, depth, front):
-        rng = self.rng
-        xy, t, n, heading = self.frame(np.array([centre]), side * lateral)
-        mid = xy + side * n * depth / 2
-        base = self.ground(mid)[0] - 0.3
-        height = rng.uniform(2.8, 6.0)
-        colour = rng.uniform(0.3, 0.75)
-        yaw = heading + (np.pi / 2 if rng.random() < 0.3 else 0.0)
-        size = np.array([[width, depth, height + 0.3]]) if yaw[0] == heading[0] else np.array(
-            [[depth, width, height + 0.3]])
-        self.parts.add('box', 'facade', refl=colour, centres=np.c_[mid, [base + (height + 0.3) / 2]], sizes=size,
-                       yaws=yaw)
-        roof = size.copy()
-        roof[0, :2] += 0.6
-        roof[0, 2] = rng.uniform(1.5, 3.5)
-        self.parts.add('gable', 'facade', refl=rng.uniform(0.15, 0.5), centres=np.c_[mid, [base + height + 0.3]],
-                       sizes=roof, yaws=yaw)
-        k = rng.integers(2, 5)
-        u = np.linspace(-width / 2 + 1.5, width / 2 - 1.5, k)
-        self.box_local('glass', np.repeat(xy, k, 0), np.repeat(t, k, 0), np.repeat(n, k, 0), side, u,
-                       np.full(k, -0.03), np.full(k, base + 0.3 + 1.6), np.full(k, 1.2), np.full(k, 0.06),
-                       np.full(k, 1.3), np.repeat(heading, k))
-        # front boundary: hedge or fence with a gap for the drive, a yard tree, a car on the drive
-        s0, s1 = centre - width / 2 - 2, centre + width / 2 + 2
-        edge = side * (front + 0.5)
-        kind = rng.random()
-        if kind < 0.4:
-            h = rng.uniform(0.8, 1.8)
-            self.slab_along('vegetation', s0, centre - 1.5, edge, edge + side * rng.uniform(0.5, 1.0), -0.1, h)
-        elif kind < 0.7:
-            self.quads_along('fence', s0, centre - 1.5, edge, edge, -0.1, rng.uniform(1.0, 1.6), ds=2.0)
-        if rng.random() < 0.7:
-            self.trees(np.array([centre + rng.uniform(-width / 2, width / 2)]), side,
-                       np.array([lateral - rng.uniform(1.5, 3.0)]) if lateral - front > 4.5 else
-                       np.array([lateral + depth + 3.0]))
-        if rng.random() < 0.4 and lateral - front > 5.5:
-            self.cars(np.array([centre + 0.35 * width]), side, np.array([front + 3.0]))
-
-    # --- styles -------------------------------------------------------------------------------------------------
     def district(self, s0, s1, style):
         rng, r = self.rng, self.route
         i = int(s0 / r.step)
