@@ -1,7 +1,7 @@
-# The coarse network of weights/ptt_cpu.pt, first stage: simulated drives of several sensors, on 2 CPU cores.
-# `ptt train --config config/train_cpu.yaml [--resume]`; simulated sequences are generated once into cache_dir.
+# Stage 2 of config/train.yaml: the matching decoder (the softmax mean of the other cloud's superpoints), from
+# stage 1's offsets network, simulated drives of several sensors.
 name: ptt_cpu
-out_dir: runs/ptt_cpu_match
+out_dir: runs/recipe/match
 model_profile: cpu
 model:
   # the decoder matches superpoints (a softmax-weighted mean of the other cloud's): on 2 cores the paper's
@@ -9,7 +9,7 @@ model:
   decoder: matching
   # InfoNCE on the decoder's own matching logits, against matches that lean toward the sensor's own position
   lambda_match: 0.5
-init_weights: training_state/ptt_cpu_offsets_step5474.pt
+init_weights: runs/recipe/offsets.pt
 data:
   cache_dir: runs/data
   train:   # seeds from the train split of config/splits.yaml; many short drives for scene variety
@@ -31,7 +31,7 @@ data:
   pair_yaw_deg: 0.0
   val_offset: 10
   val_pairs: 24
-steps: 200000
+steps: 10000
 lr: 0.0001   # the paper's value
 weight_decay: 0.0001
 halve_every: 40000

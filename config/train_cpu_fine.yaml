@@ -1,17 +1,16 @@
-# The fine matcher (model/fine.py, not the paper) on top of the paper-loss CPU model: only its tensors train; the
-# backbone, encoder and decoder stay as the coarse network (training_state/ptt_cpu_coarse.pt) left them.
-# `ptt train --config config/train_cpu_fine.yaml [--resume]`.
+# Stage 4 of config/train.yaml: the fine matcher (model/fine.py, not the paper) on top of stage 3's coarse
+# network: only its tensors train; the backbone, encoder and decoder stay as the coarse network left them. The
+# paper-loss weights are the mean of its exports at steps 5,000-10,000.
 # Why: the superpoints (4.8 m grid) lean with the sensor's view, so poses from them alone stop near 0.6 m; the
 # fine matcher corresponds first-stage points (0.6 m grid) of the nearly aligned pair the Registrar's passes leave.
 name: ptt_cpu_fine
-out_dir: runs/ptt_cpu_fine
+out_dir: runs/recipe/base
 model_profile: cpu
 model:
   decoder: matching
   lambda_match: 0.5
   fine: true
-init_weights: training_state/ptt_cpu_coarse.pt   # the coarse network alone (sha256 259ee694...); the fine
-#                                                  matcher starts fresh
+init_weights: runs/recipe/coarse.pt   # the fine matcher starts fresh
 train_only: fine
 data:
   cache_dir: runs/data
@@ -36,7 +35,7 @@ data:
   pair_yaw_deg: 0.0
   val_offset: 10
   val_pairs: 24
-steps: 100000
+steps: 10314
 lr: 0.0005   # a small fresh head; the coarse network's 1e-4 is for the whole network
 weight_decay: 0.0001
 halve_every: 10000

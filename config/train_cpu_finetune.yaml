@@ -1,9 +1,7 @@
-# The paper-loss CPU model (training_state/ptt_cpu_base.pt; the start of config/train_local_far.yaml, whose
-# weights config/train_local_hold.yaml continues into weights/ptt_cpu.pt), last coarse stage: config/train_cpu.yaml's
-# matching run at step 10,000, fine-tuned on pairs farther apart.
-#   ptt train --config config/train_cpu_finetune.yaml [--resume]
+# Stage 3 of config/train.yaml: stage 2's matching network fine-tuned on pairs farther apart; the coarse network
+# is the mean of its exports at steps 2,000-4,500.
 name: ptt_cpu
-out_dir: runs/ptt_cpu_far
+out_dir: runs/recipe/coarse
 model_profile: cpu
 model:
   # the decoder matches superpoints (a softmax-weighted mean of the other cloud's): on 2 cores the paper's
@@ -11,7 +9,7 @@ model:
   decoder: matching
   # InfoNCE on the decoder's own matching logits, against matches that lean toward the sensor's own position
   lambda_match: 0.5
-init_weights: training_state/ptt_cpu_match_step10000.pt   # the matching run's step-10,000 export
+init_weights: runs/recipe/match.pt
 data:
   cache_dir: runs/data
   train:   # seeds from the train split of config/splits.yaml; many short drives for scene variety
@@ -34,7 +32,7 @@ data:
   pair_yaw_deg: 0.0
   val_offset: 10
   val_pairs: 24
-steps: 200000
+steps: 4500
 lr: 0.0001   # the paper's value
 weight_decay: 0.0001
 halve_every: 40000

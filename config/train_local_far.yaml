@@ -1,11 +1,9 @@
-# The local features trained for any heading and for pairs far apart, on simulated drives alone: InfoNCE on both
-# stages the Registrar's local hypothesis matches (2 and 3), warm-started from the paper-loss weights, pairs 6-36
-# frames (about 5-50 m) apart, for the real pairs 20-50 m apart of the node's jumps and bench/long_range.py.
-# Validation: the real validation parts alone (the real training parts stay unseen and unchosen with).
-# weights/ptt_cpu.pt is the mean of this run's exports at steps 800-2,000 (ptt average; see weights/MODEL_CARD.md).
-#   ptt train --config config/train_local_far.yaml [--resume]
+# Stage 5 of config/train.yaml: the local features trained for any heading and for pairs far apart, on simulated
+# drives alone: InfoNCE on both stages the Registrar's local hypothesis matches (2 and 3), from stage 4's paper-loss
+# weights, pairs 6-36 frames (about 5-50 m) apart. The stage's weights are the mean of its exports at steps 800,
+# 1,200, 1,600 and 2,000. Validation: the real validation parts alone.
 name: ptt_local_far
-out_dir: runs/ptt_local_far
+out_dir: runs/recipe/local_far
 model_profile: cpu
 model:
   decoder: matching
@@ -14,7 +12,7 @@ model:
   lambda_corr: 0.1   # the decoder's L1 on sources turned by any yaw is large and says little to the backbone
   local_stages: [2, 3]
   fine: true          # the fine matcher's tensors come with init_weights and stay as they are (not trained here)
-init_weights: training_state/ptt_cpu_base.pt   # the paper-loss weights these runs start from
+init_weights: runs/recipe/base.pt
 data:
   cache_dir: runs/data
   train:
@@ -40,7 +38,7 @@ data:
   range_cut_prob: 0.3
   range_cut_m: [25.0, 80.0]
   val_pairs: 48
-steps: 200000
+steps: 3200
 lr: 0.0001
 weight_decay: 0.0001
 halve_every: 40000

@@ -1,11 +1,10 @@
-# The train_local_far weights taught to match across headings while holding what they match far apart: InfoNCE on
-# the local hypothesis' stages (2 and 3) with sources turned by any yaw, and every target, kept in its sensor's
-# heading, held to the train_local_far weights' own features (hold_weights), on simulated drives alone.
-# Validation: the real validation parts alone (the real training parts stay unseen and unchosen with).
-# weights/ptt_cpu.pt is the mean of this run's exports at steps 800-1,600 (ptt average; see weights/MODEL_CARD.md).
-#   ptt train --config config/train_local_hold.yaml [--resume]
+# Stage 6 of config/train.yaml, the last: stage 5's weights taught to match across headings while holding what
+# they match far apart: InfoNCE on the local hypothesis' stages (2 and 3) with sources turned by any yaw, and every
+# target, kept in its sensor's heading, held to stage 5's own features (hold_weights), on simulated drives alone.
+# weights/ptt_cpu.pt is the mean of its exports at steps 800, 1,200 and 1,600. Validation: the real validation
+# parts alone.
 name: ptt_local_hold
-out_dir: runs/ptt_local_hold
+out_dir: runs/recipe/ptt_cpu
 model_profile: cpu
 model:
   decoder: matching
@@ -14,8 +13,8 @@ model:
   lambda_corr: 0.1   # the decoder's L1 on sources turned by any yaw is large and says little to the backbone
   local_stages: [2, 3]
   fine: true          # the fine matcher's tensors come with init_weights and stay as they are (not trained here)
-init_weights: training_state/ptt_local_far_avg.pt   # train_local_far's weights (the mean of its steps 800-2,000)
-hold_weights: training_state/ptt_local_far_avg.pt   # the teacher: what it matches far apart, the jumps need
+init_weights: runs/recipe/local_far.pt
+hold_weights: runs/recipe/local_far.pt   # the teacher: what it matches far apart, the jumps need
 lambda_hold: 40.0   # 10 let the features drift from the teacher's: fewer far pairs right (weights/MODEL_CARD.md)
 data:
   cache_dir: runs/data
@@ -42,7 +41,7 @@ data:
   range_cut_prob: 0.3
   range_cut_m: [25.0, 80.0]
   val_pairs: 48
-steps: 200000
+steps: 2140
 lr: 0.0001
 weight_decay: 0.0001
 halve_every: 40000

@@ -274,3 +274,36 @@ def test_attention_training_leaves_the_backbone_as_it_was_and_validates_the_atte
     metrics = trainer.validate()
     assert 0.0 <= metrics['val_attention_local_odom_RR'] <= 1.0
     assert 0.0 <= metrics['val_attention_inlier_ratio'] <= 1.0
+
+
+def test_the_recipe_runs_its_stages_in_order_and_resumes_where_it_stopped(tmp_path, capsys):
+    from ptt_ros.training.recipe import load_recipe, run_recipe
+    first = write_config(tmp_path, 'first', steps=2)
+    second = write_config(tmp_path, 'second', steps=2, val_every=1)
+    recipe_path = tmp_path / 'recipe.yaml'
+    recipe_path.write_text(yaml.safe_dump(dict(out_dir=str(tmp_path / 'recipe'), stages=[
+        dict(name='a', config=str(first), steps=2),
+        dict(name='b', config=str(second), steps=2, init='a', average=[1, 2])])))
+    recipe = load_recipe(recipe_path)
+    assert not run_recipe(recipe, max_minutes=1e-6)     # stopped after a step of the first stage
+    assert not (tmp_path / 'recipe' / 'a.pt').exists()
+    assert run_recipe(recipe)
+    a, b = load_weights(tmp_path / 'recipe' / 'a.pt'), load_weights(tmp_path / 'recipe' / 'b.pt')
+    exports = [load_weights(tmp_path / 'recipe' / 'b' / 'exports' / f'step{s}.pt') for s in (1, 2)]
+    name = 'feat_proj'
+    assert torch.allclose(b.state_dict()[name], (exports[0].state_dict()[name] + exports[1].state_dict()[name]) / 2)
+    assert not torch.equal(a.state_dict()[name], b.state_dict()[name])
+    assert run_recipe(recipe)                           # done: every stage is skipped
+    assert capsys.readouterr().out.count('done (') == 2
+
+
+def test_a_recipe_refuses_a_stage_it_cannot_run(tmp_path):
+    from ptt_ros.training.recipe import load_recipe
+    stage = write_config(tmp_path, 'stage', steps=2, val_every=2)
+    for stages, message in (([dict(name='a', config=str(stage), steps=2, init='missing')], 'neither'),
+                            ([dict(name='a', config=str(stage), steps=4, average=[3])], 'not an export'),
+                            ([], 'no stages')):
+        path = tmp_path / 'recipe.yaml'
+        path.write_text(yaml.safe_dump(dict(stages=stages)))
+        with pytest.raises(UserError, match=message):
+            load_recipe(path)
