@@ -3,14 +3,17 @@ encoder's conditioned superpoint features (the attention hypothesis), per distan
 recorded and moved by a known turn and shift.
 
     .venv/bin/python bench/attention_features.py [--weights W ...] [--parts val|train] [--per-band 4] \
-        [--move 90,20] [--json bench/results/attention_features.json]
+        [--move 90,20 | --move any,20] [--registrar] [--global] [--json bench/results/attention_features.json]
 
 Pairs: the labelled pairs (`ptt label --max-distance 50`, runs/labels/<recording>) with both scans in the chosen
 parts of config/splits.yaml, up to --per-band a band and recording (bands 0-10, 10-20, 20-35, 35-50 m). Per pair
 and feature set: the mutual matches beyond local.min_range, the share of them within the solver's noise bound
 under the reference (inlier ratio), and whether one of the Registrar's solves (GNC, Quatro) is right (RRE < 5 deg,
-RTE < 2 m). 'moved': the source turned by the yaw and shifted by the distance given, the reference moved with it:
-features that carry absolute positions change, invariant ones do not. 'both': either set right.
+RTE < 2 m). 'moved': the source turned by the yaw (`any`: a seeded uniform draw a pair) and shifted by the
+distance given, the reference moved with it: features that carry absolute positions change, invariant ones do
+not. 'both': either set right (an oracle). With --registrar, also the Registrar itself from one start (no
+heading retry, no GICP) with the hypotheses 'local', 'attention' and both competing under the Scorer: right and
+accepted by the weights' calibration; with --global, its global mode at 4 headings with 'local' and with both.
 """
 import argparse
 import json
@@ -86,15 +89,35 @@ def feature_sets(registrar, S, G, stages):
     return out
 
 
-def run(weights, pairs, move, data_dir):
+HYPOTHESES = {'registrar local': ('local',), 'registrar attention': ('attention',),
+              'registrar local+attention': ('local', 'attention')}
+GLOBAL = {'global local': ('local',), 'global local+attention': ('local', 'attention')}
+
+
+def registrar_runs(registrar, S, G, T_ref, global_mode):
+    """{name: dict(right, accepted)} of the Registrar from one start with each hypothesis set (and in global mode)."""
+    out = {}
+    for name, hyps in HYPOTHESES.items():
+        r = registrar.configured(**{'search.hypotheses': hyps}).register_prepared(S, G)
+        out[name] = dict(right=right(r.transform, T_ref), accepted=bool(r.success), hypothesis=r.hypothesis)
+    if global_mode:
+        for name, hyps in GLOBAL.items():
+            r = registrar.configured(**{'search.hypotheses': hyps}).register_global(S, G, 4)
+            out[name] = dict(right=right(r.transform, T_ref), accepted=bool(r.success), hypothesis=r.hypothesis)
+    return out
+
+
+def run(weights, pairs, move, data_dir, with_registrar=False, global_mode=False, seed=0):
     registrar = Registrar.from_pretrained(weights, **{'refine.method': 'none'})
     cfg = registrar.config.local
     stages = tuple(s for s in cfg.stages)
-    M = np.eye(4)
-    M[:3, :3] = rotation(np.deg2rad(move[0]), 0.0, 0.0)
-    M[:3, 3] = [move[1], 0.0, 0.0]
+    rng = np.random.default_rng(seed)
     rows = []
     for name, pair, band in pairs:
+        yaw = rng.uniform(-180.0, 180.0) if move[0] is None else move[0]
+        M = np.eye(4)
+        M[:3, :3] = rotation(np.deg2rad(yaw), 0.0, 0.0)
+        M[:3, 3] = [move[1], 0.0, 0.0]
         seq = KittiSequence(data_dir / name)
         target, source = seq.scan(pair.i)[:, :3], seq.scan(pair.j)[:, :3]
         G = registrar.prepare(target)
@@ -104,8 +127,11 @@ def run(weights, pairs, move, data_dir):
             sets = feature_sets(registrar, S, G, stages)
             result = {k: measure(*v, T_ref, cfg) for k, v in sets.items()}
             result['both'] = dict(right=any(r['right'] for r in result.values()))
+            if with_registrar:
+                result.update(registrar_runs(registrar, S, G, T_ref, global_mode))
             rows.append(dict(recording=name, i=pair.i, j=pair.j, distance=pair.distance, band=band,
-                             condition=condition, sets=result))
+                             condition=condition, yaw_deg=float(yaw) if condition == 'moved' else 0.0,
+                             sets=result))
     return rows
 
 
@@ -114,15 +140,20 @@ def summary(rows):
     for r in rows:
         for name, m in r['sets'].items():
             key = (r['condition'], r['band'], name)
-            t = table.setdefault(key, dict(pairs=0, right=0, inlier_ratio=[], matches=[]))
+            t = table.setdefault(key, dict(pairs=0, right=0, accepted=0, wrong_accepted=0, inlier_ratio=[],
+                                           matches=[]))
             t['pairs'] += 1
             t['right'] += int(m['right'])
+            if 'accepted' in m:
+                t['accepted'] += int(m['accepted'] and m['right'])
+                t['wrong_accepted'] += int(m['accepted'] and not m['right'])
             if 'inlier_ratio' in m:
                 t['inlier_ratio'].append(m['inlier_ratio'])
                 t['matches'].append(m['matches'])
     out = []
     for (condition, band, name), t in sorted(table.items()):
         out.append(dict(condition=condition, band=band, features=name, pairs=t['pairs'], right=t['right'],
+                        accepted=t['accepted'], wrong_accepted=t['wrong_accepted'],
                         inlier_ratio=float(np.mean(t['inlier_ratio'])) if t['inlier_ratio'] else None,
                         matches=float(np.mean(t['matches'])) if t['matches'] else None))
     return out
@@ -134,30 +165,37 @@ def main(argv=None):
     ap.add_argument('--weights', nargs='+', default=[None], help='weights files (default: the shipped ones)')
     ap.add_argument('--parts', choices=('val', 'train'), default='val')
     ap.add_argument('--per-band', type=int, default=4)
-    ap.add_argument('--move', default='90,20', help='yaw deg,shift m of the moved source (default 90,20)')
+    ap.add_argument('--move', default='90,20',
+                    help="yaw deg,shift m of the moved source; yaw 'any': a seeded draw a pair (default 90,20)")
+    ap.add_argument('--registrar', action='store_true', help='also the Registrar from one start, per hypothesis set')
+    ap.add_argument('--global', dest='global_mode', action='store_true',
+                    help='with --registrar: also its global mode at 4 headings')
     ap.add_argument('--labels', default='runs/labels')
     ap.add_argument('--json', default='')
     args = ap.parse_args(argv)
     try:
-        move = tuple(float(v) for v in args.move.split(','))
-        if len(move) != 2:
-            raise ValueError
+        yaw, shift = args.move.split(',')
+        move = (None if yaw.strip() == 'any' else float(yaw), float(shift))
     except ValueError:
         sys.exit(f'--move: expected yaw,shift (two numbers), got {args.move!r}')
     pairs = select_pairs(Path(args.labels), args.parts, args.per_band)
     data_dir = shared_data_dir() / 'real'
-    report = dict(parts=args.parts, move=dict(yaw_deg=move[0], shift_m=move[1]), runs=[])
+    report = dict(parts=args.parts, move=dict(yaw_deg=move[0] if move[0] is not None else 'any', shift_m=move[1]),
+                  runs=[])
     for weights in args.weights:
-        rows = run(weights, pairs, move, data_dir)
+        rows = run(weights, pairs, move, data_dir, args.registrar, args.global_mode)
         table = summary(rows)
         report['runs'].append(dict(weights=weights or 'shipped', summary=table, pairs=rows))
         print(f'\nweights: {weights or "shipped"} ({args.parts} parts)')
-        print(f'{"condition":12s} {"band":9s} {"features":18s} {"right":>7s} {"inlier ratio":>13s} {"matches":>8s}')
+        print(f'{"condition":12s} {"band":9s} {"features":26s} {"right":>7s} {"inlier ratio":>13s} {"matches":>8s} '
+              f'{"accepted":>9s} {"wrong acc.":>10s}')
         for t in table:
             ratio = '' if t['inlier_ratio'] is None else f'{t["inlier_ratio"]:.3f}'
             matches = '' if t['matches'] is None else f'{t["matches"]:.0f}'
-            print(f'{t["condition"]:12s} {t["band"]:9s} {t["features"]:18s} {t["right"]:>3d}/{t["pairs"]:<3d} '
-                  f'{ratio:>13s} {matches:>8s}')
+            accepted = f'{t["accepted"]:>9d} {t["wrong_accepted"]:>10d}' if t['features'].startswith(
+                ('registrar', 'global')) else ''
+            print(f'{t["condition"]:12s} {t["band"]:9s} {t["features"]:26s} {t["right"]:>3d}/{t["pairs"]:<3d} '
+                  f'{ratio:>13s} {matches:>8s} {accepted}')
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(report, indent=1))
