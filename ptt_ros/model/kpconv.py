@@ -49,10 +49,7 @@ class KPConv(nn.Module):
         nn.init.kaiming_uniform_(self.weight, a=5 ** 0.5)
 
     def forward(self, feats, nbr, influence):
-        # padded neighbours have zero influence, so any real row may stand in for them: half the cost of a
-        # gather from a padded copy of feats (11.7k points, 20 neighbours: 8 ms against 16)
-        index = nbr.clamp(max=len(feats) - 1).reshape(-1)
-        neighbours = feats.index_select(0, index).view(*nbr.shape, feats.shape[1])   # (Q, K, Cin)
+        neighbours = gather_padded(feats, nbr)                       # (Q, K, Cin)
         per_kernel = torch.bmm(influence.transpose(1, 2), neighbours)  # (Q, P, Cin)
         return per_kernel.flatten(1) @ self.weight
 
