@@ -7,6 +7,7 @@ landmarks -> GICP refinement -> gates -> RegistrationResult; without a prior, an
 again at the other headings, the more confident result kept.
 """
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import torch
@@ -104,6 +105,18 @@ class Registrar:
             return self.prepare_deferred(xyz, started)
         return self.prepare_preprocessed(xyz, started)
 
+    def prepare_pair(self, source, target, network=True):
+        """prepare() of both scans at once, on two threads (a scan's pyramid and backbone gain little from a second
+        thread); network: build a deferred network input now too (a registration without a prior needs it).
+        Returns (source PreparedScan, target PreparedScan)."""
+        def prepared(points):
+            scan = self.prepare(points)
+            if network:
+                scan.local   # noqa: B018  (builds a deferred scan's network input here, on this thread)
+            return scan
+        with ThreadPoolExecutor(2) as pool:
+            return tuple(pool.map(prepared, (source, target)))
+
     def prepare_deferred(self, xyz: np.ndarray, started=None) -> PreparedScan:
         """prepare() from preprocess()'s points (K, 3) with only the first-stage grid now: the pyramid and the
         backbone run when a stage first asks for them."""
@@ -187,8 +200,7 @@ class Registrar:
         headings = self.config.search.headings if headings is None else int(headings)
         search_cfg = self.config.search
         if headings <= 1:
-            source_scan = self.prepare(source)
-            target_scan = self.prepare(target)
+            source_scan, target_scan = self.prepare_pair(source, target, network=initial is None)
             result = self.register_prepared(source_scan, target_scan, initial)
             unsure = not result.success or result.confidence < search_cfg.retry_confidence
             if unsure and initial is None and search_cfg.retry_headings > 1:
