@@ -7,7 +7,8 @@ headings (`Registrar.register_global`).
         [--recordings hdl64_city,lidar128_drive,hdl32_campus] [--json bench/results/stage_costs.json]
 
 Pairs: scan k and k + --gap of each recording, spread over the whole recording (a cost figure, not an accuracy
-one). The node's step: --steps consecutive scans through ScanOdometry (the default runtime, the node's settings).
+one). The node's step: --steps consecutive scans through ScanOdometry (the default runtime, the node's settings),
+and KISS-ICP's odometry on the same scans in the same run.
 Stages are the RegistrationResult's timings_ms (source_* / target_* the scans' preparation); 'other' is the total
 less the named stages. Pause anything else running on the machine first.
 """
@@ -74,6 +75,18 @@ def run_steps(registrar, seq, steps):
     return rows
 
 
+def run_kiss_icp(seq, steps):
+    """KISS-ICP's odometry on the node step's scans, the same run: [{'total': ms}] a scan after the first."""
+    from ptt_ros.evaluation.methods import KissIcpMethod
+    method = KissIcpMethod()
+    rows = []
+    for k in range(min(steps + 1, len(seq))):
+        step = method.step(seq.scan(k), 0.1 * k)
+        if k:
+            rows.append({'kiss-icp register_frame': step.latency_ms, 'total': step.latency_ms})
+    return rows
+
+
 def run_global(registrar, seq, pairs, gap, headings=4):
     idx = np.linspace(0, len(seq) - gap - 1, pairs).astype(int)
     rows = []
@@ -111,6 +124,7 @@ def main(argv=None):
             runs['pair of raw scans'] = run_pairs(registrar, seq, args.pairs, args.gap)
         if args.steps:
             runs["node's step"] = run_steps(registrar, seq, args.steps)
+            runs['KISS-ICP on the same scans'] = run_kiss_icp(seq, args.steps)
         if args.global_pairs:
             runs['global, 4 headings'] = run_global(registrar, seq, args.global_pairs, args.gap)
         report['results'][name] = {}
