@@ -115,3 +115,19 @@ def test_quatro_solves_yaw_only_and_both_give_each_solvers_pose():
     gnc, quatro = solves(tilted, 'both')
     np.testing.assert_allclose(gnc.transform, tilted, atol=1e-3)
     assert gnc.matches == quatro.matches
+
+
+def test_the_attention_hypothesis_solves_the_encoders_features_as_the_local_ones():
+    import torch
+    from ptt_ros.registrar.estimate import attention_hypothesis
+    points, feats, T = _scene()
+    moved = (points @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
+    order = np.random.default_rng(3).permutation(len(points))
+    out = dict(src_xyz=torch.from_numpy(points), src_feats=torch.from_numpy(feats),
+               tgt_xyz=torch.from_numpy(moved[order]), tgt_feats=torch.from_numpy(feats[order]))
+    solves = attention_hypothesis(out, LocalConfig())
+    assert len(solves) == 2 and all(s.reason == '' for s in solves)   # GNC and Quatro, the default 'both'
+    np.testing.assert_allclose(solves[0].transform, T, atol=1e-3)
+    out['tgt_feats'] = torch.from_numpy(np.random.default_rng(4).normal(size=feats.shape).astype(np.float32))
+    assert all(s.transform is None or not np.allclose(s.transform, T, atol=0.1)
+               for s in attention_hypothesis(out, LocalConfig()))

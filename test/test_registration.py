@@ -326,3 +326,15 @@ def test_the_encoder_and_decoder_run_only_where_the_evidence_or_a_hypothesis_nee
     np.testing.assert_allclose(a.transform, b.transform, atol=1e-9)
     decoder = lean.configured(**{'search.hypotheses': ('local', 'decoder')}).register(src, tgt)
     assert 'network' in decoder.timings_ms
+
+
+def test_the_attention_hypothesis_runs_the_encoder_and_competes_with_the_local_one(registrar, velodyne_pair):
+    """'attention' among the hypotheses runs the encoder on every pair and solves its features; its solves join the
+    local ones, and the chosen pose is still right on a real pair."""
+    src, tgt, T_ref = velodyne_pair
+    both = registrar.configured(**{'search.hypotheses': ('local', 'attention')}).register(src, tgt)
+    assert 'network' in both.timings_ms and 'attention' in both.timings_ms
+    assert both.success and rte_m(both.transform, T_ref) < 0.05
+    alone = registrar.configured(**{'search.hypotheses': ('attention',), 'refine.method': 'none'})
+    result = alone.register(src, tgt, headings=1)
+    assert result.hypothesis in ('attention', 'decoder') and 'local' not in result.timings_ms
