@@ -5,6 +5,9 @@ recorded and moved by a known turn and shift.
     .venv/bin/python bench/attention_features.py [--weights W ...] [--parts val|train] [--per-band 4] \
         [--move 90,20 | --move any,20] [--registrar] [--global] [--json bench/results/attention_features.json]
 
+Feature sets: backbone stage 2 and 3 (the local hypothesis), the last stage projected to the encoder's width
+(the encoder's input), the encoder's conditioned output (the attention hypothesis) and both side by side (each
+unit length: 'encoder input+output'), on the same pairs.
 Pairs: the labelled pairs (`ptt label --max-distance 50`, runs/labels/<recording>) with both scans in the chosen
 parts of config/splits.yaml, up to --per-band a band and recording (bands 0-10, 10-20, 20-35, 35-50 m). Per pair
 and feature set: the mutual matches beyond local.min_range, the share of them within the solver's noise bound
@@ -78,14 +81,20 @@ def measure(src_xyz, src_feats, tgt_xyz, tgt_feats, T_ref, local_cfg):
 
 
 def feature_sets(registrar, S, G, stages):
-    """{name: (src_xyz, src_feats, tgt_xyz, tgt_feats)}: each backbone stage's and the encoder's superpoints."""
+    """{name: (src_xyz, src_feats, tgt_xyz, tgt_feats)}: each backbone stage's, the last stage's projection into
+    the encoder (its input) and the encoder's output, the last two on the superpoints."""
     out = {}
     for s, (src, tgt) in zip(stages, zip(S.local, G.local)):
         out[f'backbone stage {s}'] = (src[0], src[1], tgt[0], tgt[1])
+    out['encoder input'] = (S.scan.xyz.cpu().numpy(), S.feats.float().cpu().numpy(), G.scan.xyz.cpu().numpy(),
+                            G.feats.float().cpu().numpy())
     with torch.inference_mode():
         fx, fy = registrar.model.encoder(S.feats, G.feats, S.scan.tree, G.scan.tree)
     out['attention'] = (S.scan.xyz.cpu().numpy(), fx.float().cpu().numpy(), G.scan.xyz.cpu().numpy(),
                         fy.float().cpu().numpy())
+    unit = lambda f: f / np.maximum(np.linalg.norm(f, axis=1, keepdims=True), 1e-12)  # noqa: E731
+    out['encoder input+output'] = (out['attention'][0], np.hstack([unit(out['encoder input'][1]), unit(out['attention'][1])]),
+                                   out['attention'][2], np.hstack([unit(out['encoder input'][3]), unit(out['attention'][3])]))
     return out
 
 
