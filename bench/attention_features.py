@@ -93,8 +93,9 @@ def feature_sets(registrar, S, G, stages):
     out['attention'] = (S.scan.xyz.cpu().numpy(), fx.float().cpu().numpy(), G.scan.xyz.cpu().numpy(),
                         fy.float().cpu().numpy())
     unit = lambda f: f / np.maximum(np.linalg.norm(f, axis=1, keepdims=True), 1e-12)  # noqa: E731
-    out['encoder input+output'] = (out['attention'][0], np.hstack([unit(out['encoder input'][1]), unit(out['attention'][1])]),
-                                   out['attention'][2], np.hstack([unit(out['encoder input'][3]), unit(out['attention'][3])]))
+    (xs, fin_s, xt, fin_t), (_, fout_s, _, fout_t) = out['encoder input'], out['attention']
+    out['encoder input+output'] = (xs, np.hstack([unit(fin_s), unit(fout_s)]), xt,
+                                   np.hstack([unit(fin_t), unit(fout_t)]))
     return out
 
 
