@@ -1,6 +1,7 @@
 """One network pass -> the pose hypotheses (local matches of backbone features with a robust solver, the same
-matching and solver on the encoder's conditioned features ('attention'), the decoder's pose, the caller's prior) and the one that aligns the most structure; where the encoder and decoder run, how many
-decoder correspondences agree with it."""
+matching and solver on the encoder's conditioned features ('attention'), the decoder's pose, the caller's prior)
+and the one that aligns the most structure; where the encoder and decoder run, how many decoder correspondences
+agree with it."""
 import time
 from dataclasses import dataclass
 
