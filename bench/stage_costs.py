@@ -9,8 +9,9 @@ headings (`Registrar.register_global`).
 Pairs: scan k and k + --gap of each recording, spread over the whole recording (a cost figure, not an accuracy
 one). The node's step: --steps consecutive scans through ScanOdometry (the default runtime, the node's settings),
 and KISS-ICP's odometry on the same scans in the same run.
-Stages are the RegistrationResult's timings_ms (source_* / target_* the scans' preparation); 'other' is the total
-less the named stages. Pause anything else running on the machine first.
+Stages are the RegistrationResult's timings_ms (source_* / target_* the scans' preparation, on two threads at
+once in a pair; 'hypotheses' the scoring beside the local solves; 'prior_first' its evidence beside its GICP);
+'other' is the total less the named stages. Pause anything else running on the machine first.
 """
 import argparse
 import json
@@ -34,6 +35,10 @@ SKIP = ('total', 'headings', 'all_headings')   # totals and counts, not stages
 def stages_of(timings: dict) -> dict:
     """{stage: ms} of one result, with 'other' the total less the named stages."""
     stages = {k: float(v) for k, v in timings.items() if k not in SKIP and not k.endswith('_total')}
+    if 'hypotheses' in stages:   # the Registrar's 'hypotheses' holds the local solves' time ('local') and the rest
+        stages['hypotheses'] = max(stages['hypotheses'] - stages.get('local', 0.0), 0.0)
+    if 'prior_first' in stages:   # prior first's time holds its GICP's
+        stages['prior_first'] = max(stages['prior_first'] - stages.get('gicp', 0.0), 0.0)
     total = float(timings['total'])
     if 'all_headings' in timings:   # global mode: the heading search holds the preparation of every turned source
         stages = {k: v for k, v in stages.items() if k.startswith('target_') or not k.startswith('source_')}
