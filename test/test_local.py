@@ -131,3 +131,12 @@ def test_the_attention_hypothesis_solves_the_encoders_features_as_the_local_ones
     out['tgt_feats'] = torch.from_numpy(np.random.default_rng(4).normal(size=feats.shape).astype(np.float32))
     assert all(s.transform is None or not np.allclose(s.transform, T, atol=0.1)
                for s in attention_hypothesis(out, LocalConfig()))
+
+
+def test_mutual_matches_keep_argmaxs_choice_among_equal_features():
+    """Rows with equal features tie for a column: only the first of them can be its mutual match, and not even that
+    one where its own best lies in another column (as two argmaxes would decide)."""
+    fy = np.eye(4, dtype=np.float32)
+    fx = np.array([[1, 0, 0, 0], [1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 1], [0, 0, 1, 1]], dtype=np.float32)
+    i, j = mutual_matches(fx, fy)
+    assert list(zip(i, j)) == [(0, 0), (2, 1), (3, 2)]

@@ -31,8 +31,18 @@ def cosine_similarity(fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
 def mutual_matches(fx: np.ndarray, fy: np.ndarray):
     """Mutual nearest neighbours by cosine similarity. fx (M, C), fy (N, C) -> (i (K,), j (K,)) into each."""
     sim = cosine_similarity(fx, fy)
-    best_j, best_i = sim.argmax(axis=1), sim.argmax(axis=0)
-    i = np.nonzero(best_i[best_j] == np.arange(len(fx)))[0]
+    best_j = sim.argmax(axis=1)
+    # a row's best is mutual where it is also its column's first maximum (argmax's choice among equals): numpy's
+    # max down the columns is vectorised, its argmax there is not (2.3k x 2.3k: 2 ms against 67)
+    col_max = sim.max(axis=0)
+    i = np.nonzero(sim[np.arange(len(fx)), best_j] >= col_max[best_j])[0]
+    j = best_j[i]
+    at_max = sim[:, j] == col_max[j]                  # (M, K): equal features tie
+    tied = at_max.sum(axis=0) > 1
+    if tied.any():
+        keep = ~tied
+        keep[tied] = at_max[:, tied].argmax(axis=0) == i[tied]
+        i = i[keep]
     return i, best_j[i]
 
 
