@@ -193,6 +193,19 @@ def read_rows(work, part):
     return list({(r['set'], r['method'], r['pair']): r for r in rows}.values())
 
 
+def training_domain():
+    """The domain.Domain of the scans of every recording's training part (the scans the fit's rows come from),
+    preprocessed at the Registrar's defaults."""
+    from ptt_ros.registrar.config import PreprocessConfig
+    from ptt_ros.registrar.domain import Domain
+    from ptt_ros.registrar.preprocess import preprocess
+    scans = []
+    for name, split in real_splits().items():
+        seq = KittiSequence(shared_data_dir() / 'real' / name)
+        scans += [preprocess(seq.scan(k), PreprocessConfig()) for k in range(split.train[0], split.train[1] + 1)]
+    return Domain.fitted(scans)
+
+
 def fit_calibrations(rows, out, works, lowest):
     """The coefficients fitted on the near, turned and negative rows; the threshold chosen over every row, none of
     the far sets' wrong poses accepted (coefficients fitted with the far rows too accept as many right far poses of
@@ -213,7 +226,7 @@ def fit_calibrations(rows, out, works, lowest):
               f'threshold {cal.threshold:.3f}')
     save_calibrations(out, calibrations, note='fitted by bench/confidence.py on the training parts of '
                                               'config/splits.yaml real: (scans the shipped weights never saw); '
-                                              f'rows of {", ".join(works)}')
+                                              f'rows of {", ".join(works)}', domain=training_domain())
     return calibrations
 
 

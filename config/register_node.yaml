@@ -156,3 +156,6 @@ register_node:
       min_gicp_inlier_ratio: 0.3
       # target's horizontal observability below this: degenerate (a corridor)
       min_observability: 0.03
+      # a scan whose median range or point count after preprocessing is under the smallest of the
+      # calibration's scans divided by this is rejected (out_of_domain); 0: never
+      domain_margin: 3.0

@@ -142,3 +142,35 @@ def test_real_scans_20_m_apart_the_global_mode_accepts_right_and_rejects_wrong()
     assert right and accepted and confidence < 0.9, found
     right, accepted, _ = found[96]
     assert right or not accepted, found
+
+
+def test_the_domain_keeps_the_smallest_calibrated_scan_and_round_trips(tmp_path):
+    from ptt_ros.registrar.calibration import load_domain, save_calibrations
+    from ptt_ros.registrar.domain import Domain
+    rng = np.random.default_rng(0)
+    street = [rng.uniform(-40, 40, (n, 3)) for n in (3000, 5000)]
+    domain = Domain.fitted(street)
+    assert domain.min_points == 3000 and 15 < domain.min_range < 35
+    room = rng.uniform(-2.5, 2.5, (4000, 3))
+    assert 'smaller than the calibration' in domain.outside(room, 3.0, 'target')
+    assert domain.outside(street[0], 3.0, 'source') == '' and domain.outside(room, 0.0, 'target') == ''
+    assert domain.outside(room[:900] * 20, 3.0, 'source')     # wide enough, but too few points
+    path = tmp_path / 'c.calibration.json'
+    save_calibrations(path, {'none': Uncalibrated()}, domain=domain)
+    assert load_domain(path) == domain
+    save_calibrations(path, {'none': Uncalibrated()})
+    assert load_domain(path) is None and load_domain(tmp_path / 'missing.json') is None
+
+
+def test_an_rgbd_fragment_pair_is_rejected_as_outside_the_calibration_not_accepted_wrong():
+    """3DMatch's indoor fragments (metres across) were registered wrong at confidence 0.999 under the street
+    calibration; the domain gate rejects them with its own reason, with or without GICP."""
+    from ptt_ros import Registrar
+    folder = shared_data('3dmatch_pair')
+    src, tgt = np.load(folder / 'src.npy'), np.load(folder / 'ref.npy')
+    for refine in ('gicp', 'none'):
+        result = Registrar.from_pretrained(refine=refine).register(src, tgt)
+        assert not result.success and result.rejection == 'out_of_domain', result.reason
+        assert 'smaller than the calibration' in result.reason
+    result = Registrar.from_pretrained(**{'gates.domain_margin': 0}).register(src, tgt)
+    assert result.rejection != 'out_of_domain'

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ptt_ros.errors import UserError
+from ptt_ros.registrar.domain import Domain
 from ptt_ros.registrar.evidence import FEATURES
 
 UNCALIBRATED_THRESHOLD = 0.25   # share of above-ground structure a pose must align when no calibration exists
@@ -94,10 +95,24 @@ def calibration_path(weights) -> Path:
     return weights.with_name(weights.stem + '.calibration.json')
 
 
-def save_calibrations(path, calibrations: dict, note: str = ''):
-    """{refine method: Calibration} -> JSON at `path`."""
+def save_calibrations(path, calibrations: dict, note: str = '', domain: Domain = None):
+    """{refine method: Calibration} (and the scans' domain.Domain) -> JSON at `path`."""
     data = {'note': note, 'methods': {m: asdict(c) for m, c in calibrations.items()}}
+    if domain is not None:
+        data['domain'] = asdict(domain)
     Path(path).write_text(json.dumps(data, indent=1) + '\n')
+
+
+def load_domain(path):
+    """The domain.Domain of a calibration file, None without one (or without the file)."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text()).get('domain')
+        return None if data is None else Domain(float(data['min_range']), int(data['min_points']))
+    except (ValueError, KeyError, TypeError, AttributeError) as err:
+        raise UserError(f'{path}: not a calibration file ({err})') from None
 
 
 def load_calibrations(path) -> dict:

@@ -149,6 +149,11 @@ class GatesConfig:
     min_gicp_inlier_ratio: float = setting(0.3, 'share of source points GICP must pair', minimum=0.0)
     min_observability: float = setting(0.03, "target's horizontal observability below this: degenerate (a "
                                              "corridor)", minimum=0.0)
+    # 3: the smallest validation scans that register right (velodyne32_pair: 8.8 m, 4,950 points; balm_realworld:
+    # 9.2 m, 7,600) stay in under the street calibration's 15.9 m and 13,184 points; 2 would leave velodyne32 out
+    domain_margin: float = setting(3.0, "a scan whose median range or point count after preprocessing is under "
+                                        "the smallest of the calibration's scans divided by this is rejected "
+                                        "(out_of_domain); 0: never", minimum=0.0)
 
 
 SECTIONS = dict(preprocess=PreprocessConfig, network=NetworkConfig, search=SearchConfig, local=LocalConfig,

@@ -41,7 +41,8 @@ def finish(registrar, source, target, est, prior: bool, refined_initial=None) ->
                             est.local)
     confidence = registrar.calibration.probability(found)
     rejection, reason = judge(registrar.config.gates, confidence, registrar.calibration.threshold, est.inlier_ratio,
-                              gicp_ratio, degenerate and not prior, observability, weak)
+                              gicp_ratio, degenerate and not prior, observability, weak,
+                              registrar.out_of_domain(source, target))
     overlap = (ov_x, ov_y)
     if not rejection or out is None:   # an accepted pose tells each point's overlap better than the network
         overlap = (evidence.overlap_score(distances, radius), evidence.overlap_score(evidence.pose_distances(

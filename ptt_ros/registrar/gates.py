@@ -2,14 +2,16 @@
 from ptt_ros.registrar.config import GatesConfig
 
 # why a result was rejected (RegistrationResult.rejection), one word each for counters
-REJECTIONS = ('degenerate', 'low_confidence', 'inconsistent', 'few_gicp_inliers')
+REJECTIONS = ('out_of_domain', 'degenerate', 'low_confidence', 'inconsistent', 'few_gicp_inliers')
 
 
 def judge(gates: GatesConfig, confidence: float, threshold: float, inlier_ratio: float, gicp_ratio=None,
-          degenerate=False, observability=None, weak=None):
+          degenerate=False, observability=None, weak=None, out_of_domain=''):
     """(rejection: one of REJECTIONS or '' when accepted, reason: its one-line text). threshold: the calibration's,
     unless gates.min_confidence sets one. inlier_ratio: the decoder's, None where it did not run. degenerate: the target cannot pin down the shift along `weak` (3,) and no
     prior or landmark told it."""
+    if out_of_domain:   # domain.Domain.outside's reason: the confidence means nothing for such a scan
+        return 'out_of_domain', out_of_domain
     if degenerate:
         return 'degenerate', (f'degenerate scene: a shift along ({weak[0]:+.2f}, {weak[1]:+.2f}, 0) is not '
                               f'observable (observability {observability:.3f})')

@@ -24,8 +24,8 @@ def try_prior(registrar, source, target, initial, refined_initial):
         refined_initial = (T, ratio, (time.perf_counter() - t0) * 1e3)
     T, ratio, gicp_ms = refined_initial
     observability, weak = target.observability()
-    if observability < registrar.config.gates.min_observability:
-        return None, refined_initial          # a corridor: the full path handles its weak direction
+    if observability < registrar.config.gates.min_observability or registrar.out_of_domain(source, target):
+        return None, refined_initial          # a corridor, a scan unlike the calibration's: the full path judges
     first = source.first_points
     alignment = registrar.score(source, target, T)
     distances = evidence.pose_distances(first, target.first_tree(), T, registrar.overlap_radius)

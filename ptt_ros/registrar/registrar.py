@@ -18,7 +18,7 @@ from ptt_ros.model import prepare_scan
 from ptt_ros.model.network import at_grid, first_grid
 from ptt_ros.model.device import resolve_device
 from ptt_ros.registrar import evidence, refine, search
-from ptt_ros.registrar.calibration import Uncalibrated, calibration_path, load_calibrations
+from ptt_ros.registrar.calibration import Uncalibrated, calibration_path, load_calibrations, load_domain
 from ptt_ros.registrar.config import RegistrarConfig
 from ptt_ros.registrar.estimate import estimate, geometric_hypotheses
 from ptt_ros.registrar.fine import fine_correction
@@ -37,14 +37,16 @@ class Registrar:
     """Registers LiDAR scans with a PointTreeTransformer `model` under a RegistrarConfig.
 
     Registrar(model, config, **options): options are settings by from_pretrained's names (refine='none',
-    headings=4, ...) or as 'section.field', applied on top of `config`."""
+    headings=4, ...) or as 'section.field', applied on top of `config`. domain: the calibration's domain.Domain
+    (None: every scan is in it)."""
 
-    def __init__(self, model, config: RegistrarConfig = None, calibrations: dict = None, **options):
+    def __init__(self, model, config: RegistrarConfig = None, calibrations: dict = None, domain=None, **options):
         config = (config or RegistrarConfig()).with_values(_expand(options))
         self.config = config
         # {refine method: Calibration} (registrar/calibration.py); the one for this refinement makes the confidence
         self.calibrations = calibrations or {}
         self.calibration = self.calibrations.get(config.refine.method) or Uncalibrated()
+        self.domain = domain
         # the encoder and decoder run on every pair only where the evidence or a gate needs them
         self.network_evidence = (any(f in evidence.NETWORK_FEATURES for f in self.calibration.features)
                                  or config.gates.min_inlier_ratio > 0)
@@ -71,7 +73,8 @@ class Registrar:
         from ptt_ros.weights import default_weights_path, load_weights
         config = (config or RegistrarConfig()).with_values(_expand(options))
         weights = config.network.weights or default_weights_path()
-        return cls(load_weights(weights, device='cpu'), config, load_calibrations(calibration_path(weights)))
+        path = calibration_path(weights)
+        return cls(load_weights(weights, device='cpu'), config, load_calibrations(path), load_domain(path))
 
     @classmethod
     def from_pretrained(cls, weights=None, **options) -> 'Registrar':
@@ -83,7 +86,7 @@ class Registrar:
 
     def configured(self, **options) -> 'Registrar':
         """A Registrar on the same model with some settings changed."""
-        return Registrar(self.model, self.config, self.calibrations, **options)
+        return Registrar(self.model, self.config, self.calibrations, self.domain, **options)
 
     # ---- preparation ------------------------------------------------------------------------------------
     def preprocess(self, points) -> np.ndarray:
@@ -169,6 +172,14 @@ class Registrar:
         """GICP from `initial`, wide then fine. Returns (T_target_source (4, 4), inlier ratio of the source)."""
         return self.refine_cloud(source.gicp_cloud(self._gicp_resolution(), self.config.refine.threads), target,
                                  initial)
+
+    def out_of_domain(self, source: PreparedScan, target: PreparedScan) -> str:
+        """Why the pair lies outside the calibration's domain (domain.Domain.outside), '' when it does not."""
+        if self.domain is None:
+            return ''
+        margin = self.config.gates.domain_margin
+        return self.domain.outside(source.points, margin, 'source') or self.domain.outside(target.points, margin,
+                                                                                            'target')
 
     def _gicp_resolution(self) -> float:
         return max(self.config.preprocess.voxel_size, self.config.refine.resolution)

@@ -161,10 +161,6 @@ def yaml_text():
     return '\n'.join(lines) + '\n'
 
 
-if __name__ == '__main__':
-    print(yaml_text(), end='')
-
-
 def command_line_parser(prog: str) -> argparse.ArgumentParser:
     """The node's --help: what it does, every parameter (help_text), its topics and service."""
     return argparse.ArgumentParser(
@@ -175,3 +171,7 @@ def command_line_parser(prog: str) -> argparse.ArgumentParser:
         epilog=help_text() + '\n\npublishes: ~/transform, ~/odometry, ~/overlap, /diagnostics, /tf; '
                'service: ~/reset (std_srvs/Trigger)\nlarge clouds over DDS: export '
                'FASTRTPS_DEFAULT_PROFILES_FILE=<share>/ptt_ros/config/fastdds_large_data.xml')
+
+
+if __name__ == '__main__':
+    print(yaml_text(), end='')
