@@ -46,12 +46,12 @@ def band_of(distance):
     return None
 
 
-def select_pairs(labels: Path, parts: str, per_band: int, seed=0):
+def select_pairs(labels: Path, parts: str, per_band: int, seed=0, recordings=RECORDINGS):
     """[(recording, LabelledPair, band)]: up to per_band pairs a band and recording, both scans in `parts`."""
     rng = np.random.default_rng(seed)
     splits = real_splits()
     chosen = []
-    for name in RECORDINGS:
+    for name in recordings:
         folder = labels / name
         if not (folder / 'pairs.csv').is_file():
             sys.exit(f'no labels in {folder}: run `ptt label ../shared/data/real/{name} --out {folder} '
@@ -181,6 +181,8 @@ def main(argv=None):
     ap.add_argument('--global', dest='global_mode', action='store_true',
                     help='with --registrar: also its global mode at 4 headings')
     ap.add_argument('--labels', default='runs/labels')
+    ap.add_argument('--recordings', default=','.join(RECORDINGS),
+                    help='which real recordings (hdl32_campus alone with --parts train: scans no weights trained on)')
     ap.add_argument('--json', default='')
     args = ap.parse_args(argv)
     try:
@@ -188,7 +190,11 @@ def main(argv=None):
         move = (None if yaw.strip() == 'any' else float(yaw), float(shift))
     except ValueError:
         sys.exit(f'--move: expected yaw,shift (two numbers), got {args.move!r}')
-    pairs = select_pairs(Path(args.labels), args.parts, args.per_band)
+    recordings = [r for r in args.recordings.split(',') if r]
+    unknown = [r for r in recordings if r not in RECORDINGS]
+    if unknown:
+        sys.exit(f'--recordings: unknown {unknown[0]!r} (known: {", ".join(RECORDINGS)})')
+    pairs = select_pairs(Path(args.labels), args.parts, args.per_band, recordings=recordings)
     data_dir = shared_data_dir() / 'real'
     report = dict(parts=args.parts, move=dict(yaw_deg=move[0] if move[0] is not None else 'any', shift_m=move[1]),
                   runs=[])
