@@ -10,8 +10,8 @@ Pairs: scan k and k + --gap of each recording, spread over the whole recording (
 one). The node's step: --steps consecutive scans through ScanOdometry (the default runtime, the node's settings),
 and KISS-ICP's odometry on the same scans in the same run.
 Stages are the RegistrationResult's timings_ms (source_* / target_* the scans' preparation, on two threads at
-once in a pair; 'hypotheses' the scoring beside the local solves; 'prior_first' its evidence beside its GICP);
-'other' is the total less the named stages. Pause anything else running on the machine first.
+once in a pair, so that the shares can add up past 100 %; 'hypotheses' the scoring beside the local solves;
+'prior_first' its evidence beside its GICP); 'other' is the total less the named stages, 0 where they overlap. Pause anything else running on the machine first.
 """
 import argparse
 import json

@@ -48,6 +48,7 @@ weight_decay: 0.0001
 halve_every: 20000
 checkpoint_minutes: 4
 val_every: 1000
+keep_exports: true   # runs/ptt_attention/exports/step<N>.pt: what bench/attention_features.py measures
 log_every: 20
 workers: 1
 threads: 1

@@ -133,7 +133,9 @@ class ScanOdometry:
         if refined_prior is not None and refined_prior[0] == self._version:
             refined = tuple(refined_prior[1:])
         result, key, recovered = None, current, ''
-        if self._relocalize or self._lost:
+        # a scan the calibration's domain leaves out fails every registration alike: no recovery is tried on it
+        outside = bool(self.registrar.out_of_domain(scan, current[0]))
+        if (self._relocalize or self._lost) and not outside:
             # the keyframe may be wrong (after a fallback) or the robot elsewhere: the trusted keyframes, globally
             result, key, recovered = self._recover(scan, predicted, prior=False)
             self._lost = max(self._lost - 1, 0) if not recovered else 0
@@ -143,10 +145,10 @@ class ScanOdometry:
             result = self.registrar.register_prepared(scan, current[0], initial=initial, refined_initial=refined)
             key = current
             refined = result.prior_refinement   # GICP from the prediction (given or run there), for a fallback
-            if not result.success and not self._lost and not self._relocalize:
+            if not result.success and not self._lost and not self._relocalize and not outside:
                 result, key, recovered = self._recover(scan, predicted, prior=True, failed=(result, current))
         self._version += 1
-        self._relocalize = False
+        self._relocalize = self._relocalize and outside   # a relocalisation waits for a scan it can run on
         fallback = not result.success
         if fallback:
             key = current

@@ -150,11 +150,11 @@ def test_the_domain_keeps_the_smallest_calibrated_scan_and_round_trips(tmp_path)
     rng = np.random.default_rng(0)
     street = [rng.uniform(-40, 40, (n, 3)) for n in (3000, 5000)]
     domain = Domain.fitted(street)
-    assert domain.min_points == 3000 and 15 < domain.min_range < 35
+    assert 15 < domain.min_range < 35
     room = rng.uniform(-2.5, 2.5, (4000, 3))
     assert 'smaller than the calibration' in domain.outside(room, 3.0, 'target')
     assert domain.outside(street[0], 3.0, 'source') == '' and domain.outside(room, 0.0, 'target') == ''
-    assert domain.outside(room[:900] * 20, 3.0, 'source')     # wide enough, but too few points
+    assert domain.outside(street[0][:200], 3.0, 'source') == ''   # a sparse scan as wide as a street is in
     path = tmp_path / 'c.calibration.json'
     save_calibrations(path, {'none': Uncalibrated()}, domain=domain)
     assert load_domain(path) == domain

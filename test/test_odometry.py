@@ -205,3 +205,20 @@ def test_a_deferred_scan_registers_as_a_prepared_one():
         else:   # GICP from the prior, handed back for a caller that falls back to it
             np.testing.assert_allclose(got.prior_refinement[0], registrar.refine_gicp(*deferred, initial)[0],
                                        atol=1e-6)
+
+
+def test_scans_outside_the_calibrations_domain_fall_back_at_once_without_recovery():
+    """RGB-D fragments a few metres across: every step is rejected as out_of_domain, falls back to GICP from the
+    prediction without the network (prior first) and without a recovery, and a relocalisation waits for a scan it
+    can run on."""
+    from conftest import shared_data
+    folder = shared_data('3dmatch_pair')
+    src, ref = np.load(folder / 'src.npy'), np.load(folder / 'ref.npy')
+    odometry = ScanOdometry(Registrar.from_pretrained())
+    odometry.add(ref, stamp=0.0)
+    odometry.relocalize()
+    for k, scan in enumerate((src, ref, src), start=1):
+        step = odometry.add(scan, stamp=0.1 * k)
+        assert step.fallback and step.recovered == ''
+        assert step.result.rejection == 'out_of_domain' and 'smaller than the calibration' in step.result.reason
+        assert 'network' not in step.result.timings_ms and 'all_headings' not in step.result.timings_ms

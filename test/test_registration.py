@@ -335,6 +335,9 @@ def test_the_attention_hypothesis_runs_the_encoder_and_competes_with_the_local_o
     both = registrar.configured(**{'search.hypotheses': ('local', 'attention')}).register(src, tgt)
     assert 'network' in both.timings_ms and 'attention' in both.timings_ms
     assert both.success and rte_m(both.transform, T_ref) < 0.05
+    assert 'attention' not in both.evidence and both.evidence['local_inliers'] > 0   # the backbone's solves count
+    # a scan against itself: the encoder's features match one to one, and the attention's pose wins alone
     alone = registrar.configured(**{'search.hypotheses': ('attention',), 'refine.method': 'none'})
-    result = alone.register(src, tgt, headings=1)
-    assert result.hypothesis in ('attention', 'decoder') and 'local' not in result.timings_ms
+    result = alone.register(tgt, tgt, headings=1)
+    assert result.hypothesis == 'attention' and 'local' not in result.timings_ms
+    assert rte_m(result.transform, np.eye(4)) < 0.05 and rre_deg(result.transform, np.eye(4)) < 0.5

@@ -287,7 +287,9 @@ def test_the_recipe_runs_its_stages_in_order_and_resumes_where_it_stopped(tmp_pa
     recipe = load_recipe(recipe_path)
     assert not run_recipe(recipe, max_minutes=1e-6)     # stopped after a step of the first stage
     assert not (tmp_path / 'recipe' / 'a.pt').exists()
+    capsys.readouterr()
     assert run_recipe(recipe)
+    assert 'stage a: ' + str(first) + ' from step 1 to 2' in capsys.readouterr().out   # resumed, not restarted
     a, b = load_weights(tmp_path / 'recipe' / 'a.pt'), load_weights(tmp_path / 'recipe' / 'b.pt')
     exports = [load_weights(tmp_path / 'recipe' / 'b' / 'exports' / f'step{s}.pt') for s in (1, 2)]
     name = 'feat_proj'
@@ -295,6 +297,13 @@ def test_the_recipe_runs_its_stages_in_order_and_resumes_where_it_stopped(tmp_pa
     assert not torch.equal(a.state_dict()[name], b.state_dict()[name])
     assert run_recipe(recipe)                           # done: every stage is skipped
     assert capsys.readouterr().out.count('done (') == 2
+    # one export named: the stage's weights are that export, not the last step's model
+    recipe_path.write_text(yaml.safe_dump(dict(out_dir=str(tmp_path / 'one'), stages=[
+        dict(name='c', config=str(second), steps=2, average=[1])])))
+    assert run_recipe(load_recipe(recipe_path))
+    one = load_weights(tmp_path / 'one' / 'c.pt').state_dict()
+    export = load_weights(tmp_path / 'one' / 'c' / 'exports' / 'step1.pt').state_dict()
+    assert all(torch.equal(one[k], export[k]) for k in one)
 
 
 def test_a_recipe_refuses_a_stage_it_cannot_run(tmp_path):

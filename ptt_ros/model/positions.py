@@ -3,7 +3,8 @@
 'sinusoidal' (the paper): each superpoint's absolute coordinates, sinusoidally encoded and added to its features
 in self- and cross-attention. 'geometric': no coordinates in the features; self-attention adds to each query-key
 logit a learnt function of what a motion of the sensor (any yaw, any translation) leaves unchanged, the pair's
-distance and height difference; cross-attention sees features alone. 'none': no positional information.
+distance and height difference; cross-attention sees features alone. 'none': no positions in the attention.
+With 'geometric' and 'none' the feature pooling takes the child-parent offsets invariantly too (encoder.py).
 """
 import math
 

@@ -51,8 +51,9 @@ class NetworkConfig:
 class SearchConfig:
     hypotheses: tuple = setting(DEFAULT_HYPOTHESES, "the network's pose hypotheses that compete (with the caller's "
                                                     "prior, when given): 'local' (backbone matches + robust "
-                                                    "solver), 'decoder' (the paper's weighted Procrustes); the "
-                                                    "decoder's pose stands in when none gives one")
+                                                    "solver), 'attention' (the encoder's conditioned features, "
+                                                    "matched and solved alike), 'decoder' (the paper's weighted "
+                                                    "Procrustes); the decoder's pose stands in when none gives one")
     headings: int = setting(0, 'global registration: the network also runs on the source turned in 360/headings '
                                'degree steps, and the pose that aligns the most structure wins (0 or 1: one start)',
                             minimum=0)
@@ -149,10 +150,10 @@ class GatesConfig:
     min_gicp_inlier_ratio: float = setting(0.3, 'share of source points GICP must pair', minimum=0.0)
     min_observability: float = setting(0.03, "target's horizontal observability below this: degenerate (a "
                                              "corridor)", minimum=0.0)
-    # 3: the smallest validation scans that register right (velodyne32_pair: 8.8 m, 4,950 points; balm_realworld:
-    # 9.2 m, 7,600) stay in under the street calibration's 15.9 m and 13,184 points; 2 would leave velodyne32 out
-    domain_margin: float = setting(3.0, "a scan whose median range or point count after preprocessing is under "
-                                        "the smallest of the calibration's scans divided by this is rejected "
+    # 3: the smallest validation scans that register right (velodyne32_pair, median range 8.8 m; balm_realworld,
+    # 9.2 m) stay in with room to spare under the calibration file's domain (the street scans it was fitted on)
+    domain_margin: float = setting(3.0, "a scan whose median horizontal range after preprocessing is under the "
+                                        "smallest of the calibration's scans divided by this is rejected "
                                         "(out_of_domain); 0: never", minimum=0.0)
 
 

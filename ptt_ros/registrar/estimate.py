@@ -27,7 +27,7 @@ class Estimate:
     timings: dict
     fine: bool = False        # the fine matcher's correction was kept
     rivals: list = None       # every hypothesis of the pass as (T (4, 4), its structure alignment)
-    local: list = None        # the local and attention solves (local.LocalSolve), one a stage and solver ([]: off)
+    local: list = None        # the local hypothesis' solves (local.LocalSolve), one a stage and solver ([]: off)
 
 
 def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig, hypotheses=DEFAULT_HYPOTHESES):
@@ -67,7 +67,7 @@ def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cf
     geometric, optional: geometric_hypotheses' answer for the same arguments, which is then not computed again."""
     if geometric is None:
         geometric = geometric_hypotheses(source, target, initial, score, local_cfg, hypotheses)
-    named, solves, local_ms = list(geometric[0]), list(geometric[1]), geometric[2]   # copies: the network's join
+    named, solves, local_ms = list(geometric[0]), geometric[1], geometric[2]   # a copy: the network's poses join it
     t1 = time.perf_counter()
     # read after the local solves: a deferred scan builds its pyramid and backbone features (and timings) there
     timings = {f'source_{k}': v for k, v in source.timings_ms.items()}
@@ -82,8 +82,8 @@ def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cf
         timings['network'] = (time.perf_counter() - t1) * 1e3
         if attention:
             t = time.perf_counter()
+            # not among `solves`: the calibration's local_inliers evidence counts the backbone's solves alone
             for solve in attention_hypothesis(out, local_cfg):
-                solves.append(solve)
                 if solve.transform is not None:
                     named.append((solve.transform, score(source, target, solve.transform), 'attention'))
             timings['attention'] = (time.perf_counter() - t) * 1e3

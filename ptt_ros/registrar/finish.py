@@ -57,6 +57,7 @@ def finish(registrar, source, target, est, prior: bool, refined_initial=None) ->
         observability=observability,
         weak_direction=weak, degenerate=degenerate, landmarks=landmarks)
 
+
 def _refine(registrar, source, target, est, refined_initial, held_direction):
     """GICP of the chosen pose: (T (4, 4), inlier ratio, whether refined_initial was reused). held_direction
     (3,) or None: the landmarks settled the shift along it, which GICP on walls cannot hold, so it is kept."""

@@ -13,7 +13,8 @@ from ptt_ros.registrar.result import RegistrationResult
 
 def try_prior(registrar, source, target, initial, refined_initial):
     """(RegistrationResult or None, refined_initial): the result from GICP of the prior when it is confident
-    enough and the target is not degenerate, else None; refined_initial is (T, inlier ratio, ms) of GICP from
+    enough and the target is not degenerate (a pair outside the calibration's domain: that pose, rejected as
+    out_of_domain, the network not run), else None; refined_initial is (T, inlier ratio, ms) of GICP from
     `initial`, computed here when it was not given, for the full registration to reuse."""
     calibration = registrar.calibrations.get('prior')
     if calibration is None or registrar.config.refine.method != 'gicp' or not registrar.config.search.prior_first:
@@ -24,20 +25,23 @@ def try_prior(registrar, source, target, initial, refined_initial):
         refined_initial = (T, ratio, (time.perf_counter() - t0) * 1e3)
     T, ratio, gicp_ms = refined_initial
     observability, weak = target.observability()
-    if observability < registrar.config.gates.min_observability or registrar.out_of_domain(source, target):
-        return None, refined_initial          # a corridor, a scan unlike the calibration's: the full path judges
+    if observability < registrar.config.gates.min_observability:
+        return None, refined_initial          # a corridor: the full path handles its weak direction
+    outside = registrar.out_of_domain(source, target)
     first = source.first_points
     alignment = registrar.score(source, target, T)
     distances = evidence.pose_distances(first, target.first_tree(), T, registrar.overlap_radius)
     found = dict(structure=alignment, overlap_share=evidence.share(distances <= registrar.overlap_radius),
                  gicp_ratio=float(ratio))
     confidence = calibration.probability(found)
-    if confidence < max(calibration.threshold, registrar.config.gates.min_confidence):
+    if confidence < max(calibration.threshold, registrar.config.gates.min_confidence) and not outside:
         return None, refined_initial
+    # outside the calibration's domain the network would be rejected alike: GICP's pose, rejected with the reason
     timings = {f'source_{k}': v for k, v in source.timings_ms.items()}
     timings.update(gicp=gicp_ms, prior_first=(time.perf_counter() - t0) * 1e3)
     return RegistrationResult(
-        transform=np.asarray(T, dtype=np.float64), success=True, confidence=confidence,
+        transform=np.asarray(T, dtype=np.float64), success=not outside, confidence=confidence,
+        rejection='out_of_domain' if outside else '', reason=outside,
         inliers=int(round(ratio * len(source.points))), alignment=alignment, evidence=found, points_source=first,
         overlap_source=evidence.overlap_score(distances, registrar.overlap_radius),
         points_target=target.first_points, network_transform=np.asarray(initial, np.float64),

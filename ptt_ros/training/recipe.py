@@ -6,6 +6,7 @@ at the `average` steps (`ptt average`), or the model at its last step. A stage w
 an interrupted one resumes from its checkpoint, so `ptt train --config config/train.yaml` continues where it
 stopped.
 """
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -72,12 +73,13 @@ def load_recipe(path) -> Recipe:
 
 
 def run_recipe(recipe: Recipe, device=None, max_minutes=None) -> bool:
-    """Runs every stage not yet done, in order. Returns whether the recipe finished (False: stopped by a signal or
-    max_minutes, to be resumed by running it again)."""
+    """Runs every stage not yet done, in order, for at most max_minutes in all. Returns whether the recipe finished
+    (False: stopped by a signal or max_minutes, to be resumed by running it again)."""
     from ptt_ros.training.trainer import Trainer
-    from ptt_ros.weights import average_weights, save_weights
+    from ptt_ros.weights import average_weights, load_weights, save_weights
     recipe.out_dir.mkdir(parents=True, exist_ok=True)
     resolve = lambda ref: str(recipe.weights_of(ref)) if ref and not ref.endswith('.pt') else ref  # noqa: E731
+    started = time.monotonic()
     for stage in recipe.stages:
         done = recipe.weights_of(stage.name)
         if done.is_file():
@@ -94,14 +96,15 @@ def run_recipe(recipe: Recipe, device=None, max_minutes=None) -> bool:
             cfg.device = device
         trainer = Trainer(cfg, resume=True)
         print(f'stage {stage.name}: {stage.config} from step {trainer.step} to {stage.steps}')
-        trainer.run(max_minutes=max_minutes)
+        left = None if max_minutes is None else max(max_minutes - (time.monotonic() - started) / 60, 1e-6)
+        trainer.run(max_minutes=left)
         if trainer.step < stage.steps:
             print(f'stage {stage.name}: stopped at step {trainer.step}; run the recipe again to resume')
             return False
         card = dict(recipe_stage=stage.name, training_config=stage.config, steps=stage.steps)
         if stage.average:
             exports = [Path(cfg.out_dir) / 'exports' / f'step{s}.pt' for s in stage.average]
-            model = average_weights(exports) if len(exports) > 1 else trainer.model
+            model = average_weights(exports) if len(exports) > 1 else load_weights(exports[0])
             save_weights(model, done, dict(card, averaged_steps=list(stage.average)))
         else:
             save_weights(trainer.model, done, card)

@@ -261,8 +261,8 @@ class Trainer:
         if self.fine_only:
             score = -metrics.get('fine_after_RTE_mean', 0.0)
         elif self.attention_only:   # what the attention hypothesis registers, its inlier ratio breaking ties
-            score = ((metrics.get('val_attention_local_odom_RR') or 0) + (metrics.get('val_attention_local_global_RR') or 0)
-                     + metrics.get('val_attention_inlier_ratio', 0.0))
+            score = ((metrics.get('val_attention_local_odom_RR') or 0)
+                     + (metrics.get('val_attention_local_global_RR') or 0) + metrics.get('val_attention_inlier_ratio', 0.0))
         elif self.model_cfg.lambda_local > 0:   # the runtime's core hypothesis chooses the checkpoint
             score = (metrics.get('val_local_odom_RR') or 0) + (metrics.get('val_local_global_RR') or 0)
         else:
