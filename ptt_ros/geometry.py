@@ -1,6 +1,5 @@
 """SE(3) helpers on numpy arrays, torch-free: (4, 4) float64 rigid motions, (N, 3) points."""
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 
 def transform_points(xyz, T):
@@ -27,7 +26,11 @@ def planar_offset(x, y, yaw_deg) -> np.ndarray:
 
 def motion_size(transform):
     """(translation metres, rotation angle radians) of a rigid motion (4, 4)."""
-    angle = float(np.linalg.norm(Rotation.from_matrix(transform[:3, :3]).as_rotvec()))
+    R = np.asarray(transform, dtype=np.float64)[:3, :3]
+    # atan2(|sin|, cos) of the rotation angle: exact near 0 and near pi, unlike arccos of the trace; numpy, not
+    # scipy's Rotation, whose import costs the command line about half a second
+    sin2 = np.linalg.norm([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    angle = float(np.arctan2(sin2, np.trace(R) - 1.0))
     return float(np.linalg.norm(transform[:3, 3])), angle
 
 
@@ -39,6 +42,7 @@ def within(A, B, metres, degrees) -> bool:
 
 def scale_motion(transform, factor):
     """The rigid motion `transform` (4, 4) stretched to `factor` times its size (rotation vector and translation)."""
+    from scipy.spatial.transform import Rotation
     scaled = np.eye(4)
     scaled[:3, :3] = Rotation.from_rotvec(Rotation.from_matrix(transform[:3, :3]).as_rotvec() * factor).as_matrix()
     scaled[:3, 3] = transform[:3, 3] * factor
@@ -74,5 +78,6 @@ def pose_from_xyz_rpy(x, y, z, roll, pitch, yaw) -> np.ndarray:
 
 def xyz_rpy(T) -> tuple:
     """(x, y, z, roll, pitch, yaw) in m and rad of a rigid motion (4, 4): the inverse of pose_from_xyz_rpy."""
+    from scipy.spatial.transform import Rotation
     yaw, pitch, roll = Rotation.from_matrix(np.asarray(T)[:3, :3]).as_euler('ZYX')
     return (*(float(v) for v in np.asarray(T)[:3, 3]), float(roll), float(pitch), float(yaw))
