@@ -33,7 +33,8 @@ from ptt_ros.data.labelled_pairs import read_pairs
 from ptt_ros.data.splits import real_splits
 from ptt_ros.evaluation.pairwise import pair_errors
 from ptt_ros.geometry import rotation, transform_points
-from ptt_ros.registrar.local import beyond, local_hypothesis, mutual_matches
+from ptt_ros.registrar.local import local_hypothesis
+from ptt_ros.training.validation import match_inlier_ratio
 
 RECORDINGS = ('hdl64_city', 'lidar128_drive', 'hdl32_campus')
 BANDS = ((0.0, 10.0), (10.0, 20.0), (20.0, 35.0), (35.0, 50.0))
@@ -71,13 +72,9 @@ def right(T, T_ref):
 
 def measure(src_xyz, src_feats, tgt_xyz, tgt_feats, T_ref, local_cfg):
     """dict(matches, inlier_ratio, right) of one feature set on one pair."""
-    (ps, fs), (pt, ft) = beyond(src_xyz, src_feats, local_cfg.min_range), beyond(tgt_xyz, tgt_feats,
-                                                                                 local_cfg.min_range)
-    i, j = mutual_matches(fs, ft)
-    moved = transform_points(ps[i], T_ref) if len(i) else np.zeros((0, 3))
-    ratio = float((np.linalg.norm(moved - pt[j], axis=1) < local_cfg.noise_bound).mean()) if len(i) else 0.0
+    ratio, matches = match_inlier_ratio(src_xyz, src_feats, tgt_xyz, tgt_feats, T_ref, local_cfg)
     solves = local_hypothesis(src_xyz, src_feats, tgt_xyz, tgt_feats, local_cfg)
-    return dict(matches=int(len(i)), inlier_ratio=ratio, right=any(right(s.transform, T_ref) for s in solves))
+    return dict(matches=matches, inlier_ratio=ratio, right=any(right(s.transform, T_ref) for s in solves))
 
 
 def feature_sets(registrar, S, G, stages):

@@ -146,15 +146,16 @@ def test_real_scans_20_m_apart_the_global_mode_accepts_right_and_rejects_wrong()
 
 def test_the_domain_keeps_the_smallest_calibrated_scan_and_round_trips(tmp_path):
     from ptt_ros.registrar.calibration import load_domain, save_calibrations
-    from ptt_ros.registrar.domain import Domain
+    from ptt_ros.registrar.domain import Domain, scan_extent
     rng = np.random.default_rng(0)
     street = [rng.uniform(-40, 40, (n, 3)) for n in (3000, 5000)]
     domain = Domain.fitted(street)
     assert 15 < domain.min_range < 35
     room = rng.uniform(-2.5, 2.5, (4000, 3))
-    assert 'smaller than the calibration' in domain.outside(room, 3.0, 'target')
-    assert domain.outside(street[0], 3.0, 'source') == '' and domain.outside(room, 0.0, 'target') == ''
-    assert domain.outside(street[0][:200], 3.0, 'source') == ''   # a sparse scan as wide as a street is in
+    assert 'smaller than the calibration' in domain.outside(scan_extent(room), 3.0, 'target')
+    assert domain.outside(scan_extent(street[0]), 3.0, 'source') == ''
+    assert domain.outside(scan_extent(room), 0.0, 'target') == ''
+    assert domain.outside(scan_extent(street[0][:200]), 3.0, 'source') == ''   # sparse but as wide as a street
     path = tmp_path / 'c.calibration.json'
     save_calibrations(path, {'none': Uncalibrated()}, domain=domain)
     assert load_domain(path) == domain

@@ -28,12 +28,11 @@ class Domain:
         """From preprocessed scans [(N, 3)]."""
         return cls(min(scan_extent(p) for p in scans))
 
-    def outside(self, points: np.ndarray, margin: float, which: str) -> str:
-        """'' when a preprocessed scan (N, 3) reaches at least 1 / margin of the domain's smallest extent, else
+    def outside(self, extent: float, margin: float, which: str) -> str:
+        """'' when a scan of scan_extent() `extent` (m) reaches at least 1 / margin of the domain's smallest, else
         why not; which: 'source' or 'target'. margin 0: never outside."""
         if margin <= 0:
             return ''
-        extent = scan_extent(points)
         if extent < self.min_range / margin:
             return (f'the {which} scan is smaller than the calibration\'s: median range {extent:.1f} m (calibrated on '
                     f'scans of at least {self.min_range:.1f} m; gates.domain_margin {margin:g})')

@@ -51,11 +51,17 @@ def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig,
     return named, solves, (time.perf_counter() - t0) * 1e3
 
 
+def attention_sets(out: dict):
+    """(src_xyz (M, 3), src_feats (M, D), tgt_xyz (N, 3), tgt_feats (N, D)) numpy: the encoder's conditioned
+    superpoints of a network output (model.PointTreeTransformer.forward)."""
+    return (out['src_xyz'].cpu().numpy(), out['src_feats'].float().cpu().numpy(),
+            out['tgt_xyz'].cpu().numpy(), out['tgt_feats'].float().cpu().numpy())
+
+
 def attention_hypothesis(out: dict, local_cfg: LocalConfig) -> list:
-    """The encoder's conditioned superpoint features of a network output (model.PointTreeTransformer.forward)
-    through the local hypothesis' mutual matching and solvers: [local.LocalSolve]."""
-    return local_hypothesis(out['src_xyz'].cpu().numpy(), out['src_feats'].float().cpu().numpy(),
-                            out['tgt_xyz'].cpu().numpy(), out['tgt_feats'].float().cpu().numpy(), local_cfg)
+    """The attention_sets of a network output through the local hypothesis' mutual matching and solvers:
+    [local.LocalSolve]."""
+    return local_hypothesis(*attention_sets(out), local_cfg)
 
 
 @torch.no_grad()

@@ -178,8 +178,8 @@ class Registrar:
         if self.domain is None:
             return ''
         margin = self.config.gates.domain_margin
-        return self.domain.outside(source.points, margin, 'source') or self.domain.outside(target.points, margin,
-                                                                                            'target')
+        return self.domain.outside(source.extent(), margin, 'source') or self.domain.outside(target.extent(), margin,
+                                                                                              'target')
 
     def _gicp_resolution(self) -> float:
         return max(self.config.preprocess.voxel_size, self.config.refine.resolution)

@@ -10,6 +10,7 @@ from typing import Callable
 import numpy as np
 from pykdtree.kdtree import KDTree
 
+from ptt_ros.registrar.domain import scan_extent
 from ptt_ros.registrar.landmarks import horizontal_observability, weak_landmarks
 from ptt_ros.registrar.refine import gicp_cloud
 from ptt_ros.registrar.scoring import structure_points
@@ -32,6 +33,7 @@ class PreparedScan:
     _dense_structure: tuple = None  # (above-ground preprocessed points, their KDTree)
     _landmarks: dict = field(default_factory=dict)   # reach -> (landmarks along the weak direction, KDTree)
     _first_tree: object = None    # KDTree of the first-stage points
+    _extent: float = None         # domain.scan_extent of the points
 
     @classmethod
     def deferred(cls, points: np.ndarray, first_points: np.ndarray, network: Callable, timings_ms: dict):
@@ -96,6 +98,12 @@ class PreparedScan:
             pts = structure_points(self.first_points)
             self._structure = (pts, KDTree(pts) if len(pts) else None)
         return self._structure
+
+    def extent(self) -> float:
+        """domain.scan_extent of the preprocessed points (m): each gate of the domain reads it again."""
+        if self._extent is None:
+            self._extent = scan_extent(self.points)
+        return self._extent
 
     def first_tree(self) -> KDTree:
         """KDTree of the first-stage points (N_0, 3): where the other scan's points find their overlap."""

@@ -6,6 +6,7 @@ import torch
 
 from ptt_ros.evaluation.pairwise import pair_errors, summarize_pairs
 from ptt_ros.model import prepare_first_stage, prepare_scan
+from ptt_ros.registrar.estimate import attention_sets
 from ptt_ros.training.data import moved, random_motion, validation_pairs
 
 
@@ -34,23 +35,18 @@ def best_solve(src_points, src_feats, tgt_points, tgt_feats) -> np.ndarray:
     return _most_inliers(_solves(src_points, src_feats, tgt_points, tgt_feats))
 
 
-def match_inlier_ratio(src_points, src_feats, tgt_points, tgt_feats, T) -> float:
-    """The share of the mutual matches (beyond local.min_range) within the solver's noise bound under T (4, 4)."""
+def match_inlier_ratio(src_points, src_feats, tgt_points, tgt_feats, T, cfg=None) -> tuple:
+    """(the share of the mutual matches (beyond cfg.min_range) within the solver's noise bound under T (4, 4),
+    their count); cfg: a LocalConfig (None: the default)."""
     from ptt_ros.registrar.config import LocalConfig
     from ptt_ros.registrar.local import beyond, mutual_matches
-    cfg = LocalConfig()
+    cfg = cfg or LocalConfig()
     (ps, fs), (pt, ft) = beyond(src_points, src_feats, cfg.min_range), beyond(tgt_points, tgt_feats, cfg.min_range)
     i, j = mutual_matches(fs, ft)
     if not len(i):
-        return 0.0
+        return 0.0, 0
     moved_points = ps[i] @ T[:3, :3].T + T[:3, 3]
-    return float((np.linalg.norm(moved_points - pt[j], axis=1) < cfg.noise_bound).mean())
-
-
-def attention_sets(out: dict):
-    """(src_xyz (M, 3), src_feats (M, D), tgt_xyz (N, 3), tgt_feats (N, D)) numpy of a network output."""
-    return (out['src_xyz'].cpu().numpy(), out['src_feats'].float().cpu().numpy(),
-            out['tgt_xyz'].cpu().numpy(), out['tgt_feats'].float().cpu().numpy())
+    return float((np.linalg.norm(moved_points - pt[j], axis=1) < cfg.noise_bound).mean()), int(len(i))
 
 
 def local_pose(model_cfg, a, fa, b, fb) -> np.ndarray:
@@ -103,7 +99,7 @@ def validate(model, model_cfg, data_cfg, val_sources, real_train, device, mode='
             out = model(a, b)
             sets = attention_sets(out)
             attention_est.append(best_solve(*sets))
-            attention_ratio.append(match_inlier_ratio(*sets, T))
+            attention_ratio.append(match_inlier_ratio(*sets, T)[0])
         elif local:   # one backbone run a scan serves both the network and the local hypothesis
             (fa, la), (fb, lb) = local_features(model, model_cfg, a), local_features(model, model_cfg, b)
             local_est.append(local_pose(model_cfg, a, la, b, lb))
