@@ -128,7 +128,9 @@ def _far_source(velodyne_pair):
 def test_the_local_hypothesis_registers_a_source_beyond_one_decoder_start(velodyne_pair):
     """Moved 36 m back: backbone matches and the robust solver find the reference from one start."""
     src, tgt, moved, T_expected = _far_source(velodyne_pair)
-    result = Registrar.from_pretrained(device='cpu', refine='none').register(moved, tgt)
+    # the points moved off their sensor see a fifth of the horizon around their origin: the domain gate's
+    # (solid-state) view, not the far pair this asks about
+    result = Registrar.from_pretrained(device='cpu', refine='none', **{'gates.domain_margin': 0}).register(moved, tgt)
     assert result.hypothesis == 'local' and result.success
     assert rte_m(result.transform, T_expected) < 0.3 and rre_deg(result.transform, T_expected) < 1.0
     assert result.timings_ms['local'] > 0

@@ -1,4 +1,5 @@
-"""LiDAR simulator: determinism, ground-truth poses, sensor beam layouts, KITTI round trip, the `ptt sim` CLI."""
+"""LiDAR simulator: determinism, ground-truth poses, sensor beam layouts, the solid-state rosette, indoor scenes,
+KITTI round trip, the `ptt sim` CLI."""
 import numpy as np
 import open3d as o3d
 import pytest
@@ -87,7 +88,7 @@ def test_ground_truth_relative_pose_aligns_static_surfaces(sim):
     assert dt < 0.02 and dr < 0.1, (dt, dr)
 
 
-@pytest.mark.parametrize('name', sorted(SENSORS))
+@pytest.mark.parametrize('name', sorted(n for n, s in SENSORS.items() if s.pattern == 'spinning'))
 def test_sensor_beam_layout_and_range(name):
     sensor = SENSORS[name]
     sim = Simulator(seed=5, sensor=name, frames=1)
@@ -164,8 +165,41 @@ def test_cli_writes_refuses_overwrite_and_reports_bad_args(tmp_path, capsys):
     assert main(['sim', '--sensor', 'vlp16', '--frames', '2', '--seed', '3', '--out', str(out), '--quiet',
                  '--force']) == 0
     assert (out / 'velodyne' / '000001.bin').read_bytes() == first
-    for bad in (['--sensor', 'hdl65'], ['--frames', '0'], ['--styles', 'mall']):
+    indoor = tmp_path / 'office'
+    assert main(['sim', '--scene', 'office', '--sensor', 'mid70', '--frames', '2', '--out', str(indoor), '--quiet']) == 0
+    assert KittiSequence(indoor).scan(1).shape[1] == 4
+    for bad in (['--sensor', 'hdl65'], ['--frames', '0'], ['--styles', 'mall'], ['--scene', 'mall']):
         capsys.readouterr()
         assert main(['sim', '--out', str(tmp_path / 'other'), '--quiet'] + bad) == 2
         err = capsys.readouterr().err
         assert err.startswith('ptt sim: error:') and err.count('\n') == 1
+
+
+def test_the_rosette_fills_its_field_of_view_and_never_repeats():
+    sensor = SENSORS['mid70']
+    sim = Simulator(seed=5, sensor='mid70', frames=2, scene='office')
+    points = sim.scan(0)
+    assert 0.5 * sensor.points < len(points) <= sensor.points
+    off_axis = np.degrees(np.arccos(points[:, 0] / np.linalg.norm(points[:, :3], axis=1)))
+    assert off_axis.max() <= sensor.fov_deg / 2 + 0.5 and np.percentile(off_axis, 90) > sensor.fov_deg / 4
+    first, later = sensor.directions(0.0), sensor.directions(0.1)
+    assert first.shape == (sensor.points, 3) and np.allclose(np.linalg.norm(first, axis=1), 1.0, atol=1e-5)
+    assert not np.allclose(first, later, atol=1e-3)        # the next sweep draws another stretch of the rosette
+    assert not np.array_equal(sim.scan(0), sim.scan(1))
+
+
+@pytest.mark.parametrize('scene, sensor', [('office', 'os0-128'), ('warehouse', 'vlp16')])
+def test_indoor_walks_stay_clear_and_scans_lie_on_the_scene(scene, sensor):
+    sim = Simulator(seed=8, sensor=sensor, frames=60, scene=scene)
+    assert sim.route is None and sim.name == f'sim-{sensor}-{scene}-seed8'
+    step = np.linalg.norm(np.diff(sim.world_poses[:, :3, 3], axis=0), axis=1)
+    assert 0.03 < np.median(step) <= 0.13                  # a walking pace at 10 Hz
+    clearance = _mesh_distance(sim, sim.world_poses[:, :3, 3])
+    assert clearance.min() > 0.2                           # never inside furniture, racks or walls
+    points = sim.scan(30)
+    dist = _mesh_distance(sim, _transform(points, sim.world_poses[30]))
+    assert np.median(dist) < SENSORS[sensor].range_sigma + 0.01
+    assert np.median(np.linalg.norm(points[:, :2], axis=1)) < 15.0
+    assert (points[:, 2] > 1.0).mean() > 0.05              # a ceiling above
+    with pytest.raises(UserError, match='unknown scene'):
+        Simulator(seed=1, frames=1, scene='mall')

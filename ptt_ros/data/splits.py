@@ -18,11 +18,12 @@ class SimSpec:
     seed: int
     frames: int
     styles: tuple = None
+    scene: str = 'street'
 
     def make(self, **kwargs):
         from ptt_ros.data.sim import Simulator
         return Simulator(seed=self.seed, sensor=self.sensor, frames=self.frames,
-                         styles=list(self.styles) if self.styles else None, **kwargs)
+                         styles=list(self.styles) if self.styles else None, scene=self.scene, **kwargs)
 
 
 def default_splits_path():
@@ -54,7 +55,8 @@ def load_splits(path=None):
                 if owner.get(seed, split) != split:
                     raise UserError(f'{path}: seed {seed} is in both {owner[seed]} and {split}')
                 owner[seed] = split
-                specs.append(SimSpec(sensor, seed, int(entry.get('frames', frames)), styles))
+                specs.append(SimSpec(sensor, seed, int(entry.get('frames', frames)), styles,
+                                     str(entry.get('scene', 'street'))))
         out[split] = specs
     return out
 

@@ -110,7 +110,7 @@ def load_domain(path):
         return None
     try:
         data = json.loads(path.read_text()).get('domain')
-        return None if data is None else Domain(float(data['min_range']))
+        return None if data is None else Domain(float(data['min_range']), float(data.get('min_coverage', 0.0)))
     except (ValueError, KeyError, TypeError, AttributeError) as err:
         raise UserError(f'{path}: not a calibration file ({err})') from None
 

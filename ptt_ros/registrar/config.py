@@ -32,6 +32,9 @@ class PreprocessConfig:
                                exclusive=True)
     max_points: int = setting(60000, 'cap on points per scan after the voxel grid (random subset, fixed seed)',
                               minimum=100)
+    scale: float = setting(0.0, 'every length setting (grids, radii, noise bounds, GICP distances) times this; 0: '
+                                'chosen from each scan\'s extent, 1 on street scans (registrar/scale.py)',
+                           minimum=0.0)
 
 
 @dataclass(frozen=True)
@@ -297,3 +300,15 @@ def validate(config: RegistrarConfig):
     if unknown or not config.search.hypotheses:
         raise UserError(f'search.hypotheses: {unknown[0]!r} is not one of {", ".join(HYPOTHESES)}' if unknown else
                         f'search.hypotheses: name at least one of {", ".join(HYPOTHESES)}')
+
+
+def expand_options(options: dict) -> dict:
+    """from_pretrained's options as config settings: `threads` sets the pyramid's and GICP's, None leaves the
+    default (fine_iterations None: -1)."""
+    options = dict(options)
+    if 'threads' in options:
+        threads = options.pop('threads')
+        options.update({'network.threads': threads, 'refine.threads': threads})
+    if options.get('fine_iterations', 0) is None:
+        options['fine_iterations'] = -1
+    return {k: v for k, v in options.items() if v is not None}

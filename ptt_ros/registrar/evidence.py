@@ -41,29 +41,34 @@ def share(mask: np.ndarray) -> float:
     return float(mask.mean()) if len(mask) else 0.0
 
 
-def margin(T: np.ndarray, score: float, rivals) -> float:
+def _apart(scale: float):
+    """RIVAL_APART with its metres at the Registrar's scale (registrar/scale.py)."""
+    return RIVAL_APART[0] * scale, RIVAL_APART[1]
+
+
+def margin(T: np.ndarray, score: float, rivals, scale: float = 1.0) -> float:
     """`score` minus the best score of the rivals ((T, score) pairs) lying RIVAL_APART or more from T."""
-    apart = [s for R, s in rivals if not within(R, T, *RIVAL_APART)]
+    apart = [s for R, s in rivals if not within(R, T, *_apart(scale))]
     return float(score - max(apart, default=0.0))
 
 
-def local_agreement(T: np.ndarray, solves) -> float:
+def local_agreement(T: np.ndarray, solves, scale: float = 1.0) -> float:
     """log(1 + the most solver inliers of a local solve (local.LocalSolve) whose pose lies within RIVAL_APART of T),
     0 when none does."""
-    inliers = [s.inliers for s in solves or () if s.transform is not None and within(s.transform, T, *RIVAL_APART)]
+    inliers = [s.inliers for s in solves or () if s.transform is not None and within(s.transform, T, *_apart(scale))]
     return float(np.log1p(max(inliers, default=0)))
 
 
 def gather(structure: float, overlap: np.ndarray, predicted, inlier_ratio, margin_: float, gicp_ratio=None, T=None,
-           T_net=None, local=None) -> dict:
+           T_net=None, local=None, scale: float = 1.0) -> dict:
     """The evidence as {FEATURES name: float}, with the NETWORK_FEATURES where the network ran. overlap (N,) bool:
     the source's first-stage points that overlap under the pose; predicted (N,) or None: the network's overlap
     score of each; inlier_ratio or None: the decoder's; T, T_net (4, 4): the pose after and before GICP; local: the
-    estimate's local.LocalSolves."""
-    shift = 0.0 if T is None else float(np.linalg.norm(T[:3, 3] - T_net[:3, 3]))
+    estimate's local.LocalSolves; scale: the Registrar's (lengths in its units, as on a street scan)."""
+    shift = 0.0 if T is None else float(np.linalg.norm(T[:3, 3] - T_net[:3, 3])) / scale
     found = dict(structure=float(structure), overlap_share=share(overlap), margin=float(margin_),
                  gicp_ratio=0.0 if gicp_ratio is None else float(gicp_ratio), refine_shift=shift,
-                 local_inliers=local_agreement(T_net if T is None else T, local))
+                 local_inliers=local_agreement(T_net if T is None else T, local, scale))
     if predicted is not None:
         found['overlap_agreement'] = float(1.0 - np.abs(predicted - overlap).mean()) if len(overlap) else 0.0
     if inlier_ratio is not None:

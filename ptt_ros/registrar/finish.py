@@ -37,8 +37,8 @@ def finish(registrar, source, target, est, prior: bool, refined_initial=None) ->
     t1 = time.perf_counter()
     distances = evidence.pose_distances(first, target.first_tree(), T, radius)
     found = evidence.gather(alignment, distances <= radius, ov_x, est.inlier_ratio,
-                            evidence.margin(T, alignment, est.rivals or []), gicp_ratio, T, est.transform,
-                            est.local)
+                            evidence.margin(T, alignment, est.rivals or [], registrar.scale), gicp_ratio, T,
+                            est.transform, est.local, registrar.scale)
     confidence = registrar.calibration.probability(found)
     rejection, reason = judge(registrar.config.gates, confidence, registrar.calibration.threshold, est.inlier_ratio,
                               gicp_ratio, degenerate and not prior, observability, weak,
@@ -54,8 +54,8 @@ def finish(registrar, source, target, est, prior: bool, refined_initial=None) ->
         network_overlap_target=ov_y, points_source=first, points_target=target.first_points,
         network_transform=est.transform, hypothesis=est.hypothesis, refined=gicp_ratio is not None,
         reused_refinement=reused, fine=est.fine, reason=reason, rejection=rejection, timings_ms=timings,
-        observability=observability,
-        weak_direction=weak, degenerate=degenerate, landmarks=landmarks)
+        observability=observability, weak_direction=weak, degenerate=degenerate, landmarks=landmarks,
+        scale=registrar.scale)
 
 
 def _refine(registrar, source, target, est, refined_initial, held_direction):

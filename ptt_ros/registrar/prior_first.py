@@ -46,4 +46,4 @@ def try_prior(registrar, source, target, initial, refined_initial):
         overlap_source=evidence.overlap_score(distances, registrar.overlap_radius),
         points_target=target.first_points, network_transform=np.asarray(initial, np.float64),
         hypothesis='prior', refined=True, reused_refinement=given, timings_ms=timings,
-        observability=observability, weak_direction=weak), refined_initial
+        observability=observability, weak_direction=weak, scale=registrar.scale), refined_initial

@@ -19,13 +19,15 @@ from ptt_ros.model.network import at_grid, first_grid
 from ptt_ros.model.device import resolve_device
 from ptt_ros.registrar import evidence, refine, search
 from ptt_ros.registrar.calibration import Uncalibrated, calibration_path, load_calibrations, load_domain
-from ptt_ros.registrar.config import RegistrarConfig
+from ptt_ros.registrar.config import RegistrarConfig, expand_options
+from ptt_ros.registrar.domain import scan_extent
 from ptt_ros.registrar.estimate import estimate, geometric_hypotheses
 from ptt_ros.registrar.fine import fine_correction
 from ptt_ros.registrar.finish import finish
 from ptt_ros.registrar.preprocess import preprocess
 from ptt_ros.registrar.prior_first import try_prior
 from ptt_ros.registrar.result import RegistrationResult, from_start
+from ptt_ros.registrar.scale import level, scaled
 from ptt_ros.registrar.scan import PreparedScan
 from ptt_ros.registrar.scoring import Scorer
 
@@ -38,10 +40,16 @@ class Registrar:
 
     Registrar(model, config, **options): options are settings by from_pretrained's names (refine='none',
     headings=4, ...) or as 'section.field', applied on top of `config`. domain: the calibration's domain.Domain
-    (None: every scan is in it)."""
+    (None: every scan is in it). With preprocess.scale 0 each scan is prepared, and each pair registered, by the
+    Registrar at its scale (at_scale; registrar/scale.py); `config` has the lengths of `scale`."""
 
     def __init__(self, model, config: RegistrarConfig = None, calibrations: dict = None, domain=None, **options):
-        config = (config or RegistrarConfig()).with_values(_expand(options))
+        config = (config or RegistrarConfig()).with_values(expand_options(options))
+        self.settings = config                          # as given: the lengths at scale 1
+        self.auto_scale = config.preprocess.scale == 0
+        self.scale = config.preprocess.scale or 1.0
+        self._at_scale = {}
+        config = scaled(config, self.scale)
         self.config = config
         # {refine method: Calibration} (registrar/calibration.py); the one for this refinement makes the confidence
         self.calibrations = calibrations or {}
@@ -71,7 +79,7 @@ class Registrar:
     def from_config(cls, config: RegistrarConfig = None, **options) -> 'Registrar':
         """A Registrar with the weights that config.network.weights names ('' : the shipped default)."""
         from ptt_ros.weights import default_weights_path, load_weights
-        config = (config or RegistrarConfig()).with_values(_expand(options))
+        config = (config or RegistrarConfig()).with_values(expand_options(options))
         weights = config.network.weights or default_weights_path()
         path = calibration_path(weights)
         return cls(load_weights(weights, device='cpu'), config, load_calibrations(path), load_domain(path))
@@ -86,7 +94,16 @@ class Registrar:
 
     def configured(self, **options) -> 'Registrar':
         """A Registrar on the same model with some settings changed."""
-        return Registrar(self.model, self.config, self.calibrations, self.domain, **options)
+        return Registrar(self.model, self.settings, self.calibrations, self.domain, **options)
+
+    def at_scale(self, scale: float) -> 'Registrar':
+        """This Registrar with its lengths at `scale` (registrar/scale.py): the same model, calibration and
+        domain, built once."""
+        if scale == self.scale:
+            return self
+        if scale not in self._at_scale:
+            self._at_scale[scale] = self.configured(**{'preprocess.scale': scale})
+        return self._at_scale[scale]
 
     # ---- preparation ------------------------------------------------------------------------------------
     def preprocess(self, points) -> np.ndarray:
@@ -99,11 +116,16 @@ class Registrar:
         return bool(self.config.search.prior_first and self.config.refine.method == 'gicp'
                     and 'prior' in self.calibrations)
 
-    def prepare(self, points) -> PreparedScan:
+    def prepare(self, points, scale: float = None) -> PreparedScan:
         """points (N, >=3) -> PreparedScan (its network input deferred when defers_network()); ValueError when
-        fewer than MIN_POINTS remain."""
+        fewer than MIN_POINTS remain. scale: the scale to prepare it at (None: this Registrar's, or with
+        preprocess.scale 0 the scan's own: scale.level of its extent on this grid)."""
+        if scale is not None and scale != self.scale:
+            return self.at_scale(scale).prepare(points)
         started = time.perf_counter()
         xyz = self.preprocess(points)
+        if self.auto_scale and scale is None and len(xyz) and level(scan_extent(xyz)) != 1.0:
+            return self.at_scale(level(scan_extent(xyz))).prepare(points)
         if self.defers_network():
             return self.prepare_deferred(xyz, started)
         return self.prepare_preprocessed(xyz, started)
@@ -129,7 +151,8 @@ class Registrar:
 
         def network():
             return self.prepare_preprocessed(xyz)
-        return PreparedScan.deferred(xyz, first, network, dict(preprocess=(time.perf_counter() - t0) * 1e3))
+        return PreparedScan.deferred(xyz, first, network, dict(preprocess=(time.perf_counter() - t0) * 1e3),
+                                     self.scale)
 
     def prepare_preprocessed(self, xyz: np.ndarray, started=None) -> PreparedScan:
         """prepare() from preprocess()'s points (K, 3); `started` (perf_counter) is when preprocessing began."""
@@ -154,7 +177,7 @@ class Registrar:
         local = tuple((scan.pyramid.points[s].cpu().numpy(), f.float().cpu().numpy())
                       for s, f in zip(stages, stage_feats)) or None
         return PreparedScan(xyz, scan, feats, dict(timings, backbone=(time.perf_counter() - t0) * 1e3), first,
-                            _local=local)
+                            _local=local, scale=self.scale)
 
     # ---- GICP -------------------------------------------------------------------------------------------
     def gicp_cloud(self, points: np.ndarray):
@@ -163,6 +186,8 @@ class Registrar:
 
     def refine_cloud(self, source_cloud: tuple, target: PreparedScan, initial: np.ndarray):
         """GICP of a source given as its gicp_cloud() onto `target` from `initial`: (T (4, 4), inlier ratio)."""
+        if target.scale != self.scale:
+            return self.at_scale(target.scale).refine_cloud(source_cloud, target, initial)
         cfg = self.config.refine
         T, ratio, _ = refine.align(source_cloud, target.gicp_cloud(self._gicp_resolution(), cfg.threads), initial,
                                    cfg.threads, cfg.distances, cfg.max_iterations)
@@ -170,16 +195,19 @@ class Registrar:
 
     def refine_gicp(self, source: PreparedScan, target: PreparedScan, initial: np.ndarray):
         """GICP from `initial`, wide then fine. Returns (T_target_source (4, 4), inlier ratio of the source)."""
+        if target.scale != self.scale:
+            return self.at_scale(target.scale).refine_gicp(source, target, initial)
         return self.refine_cloud(source.gicp_cloud(self._gicp_resolution(), self.config.refine.threads), target,
                                  initial)
 
     def out_of_domain(self, source: PreparedScan, target: PreparedScan) -> str:
-        """Why the pair lies outside the calibration's domain (domain.Domain.outside), '' when it does not."""
+        """Why the pair lies outside the calibration's domain (domain.Domain.outside), '' when it does not; each
+        scan's extent in the units of its scale."""
         if self.domain is None:
             return ''
         margin = self.config.gates.domain_margin
-        return self.domain.outside(source.extent(), margin, 'source') or self.domain.outside(target.extent(), margin,
-                                                                                              'target')
+        return (self.domain.outside(source.extent() / source.scale, margin, 'source', source.coverage())
+                or self.domain.outside(target.extent() / target.scale, margin, 'target', target.coverage()))
 
     def _gicp_resolution(self) -> float:
         return max(self.config.preprocess.voxel_size, self.config.refine.resolution)
@@ -212,12 +240,22 @@ class Registrar:
         search_cfg = self.config.search
         if headings <= 1:
             source_scan, target_scan = self.prepare_pair(source, target, network=initial is None)
+            if source_scan.scale < target_scan.scale:     # both at the finer of their scales
+                target_scan = self.prepare(target, scale=source_scan.scale)
+            scale = min(source_scan.scale, target_scan.scale)
+            if scale < 1.0 and initial is None and search_cfg.retry_headings > 1:
+                # a room is often alike under a half turn: one start accepted such flips confidently, the search
+                # at every heading finds them as rivals (bench/indoor_sets.py)
+                result = self.at_scale(scale)._register_headings(np.asarray(source), target_scan, None,
+                                                                 search_cfg.retry_headings)
+                result.timings_ms['total'] = (time.perf_counter() - t0) * 1e3
+                return result
             result = self.register_prepared(source_scan, target_scan, initial)
             unsure = not result.success or result.confidence < search_cfg.retry_confidence
             if unsure and initial is None and search_cfg.retry_headings > 1:
                 t1 = time.perf_counter()
-                retried = self._register_headings(np.asarray(source), target_scan, None, search_cfg.retry_headings,
-                                                  skip_first=True)
+                retried = self.at_scale(target_scan.scale)._register_headings(
+                    np.asarray(source), target_scan, None, search_cfg.retry_headings, skip_first=True)
                 if (retried.success, retried.confidence) > (result.success, result.confidence):
                     result = retried
                 result.timings_ms['heading_retry'] = (time.perf_counter() - t1) * 1e3
@@ -225,7 +263,11 @@ class Registrar:
             points = np.asarray(source)
             if points.ndim != 2 or points.shape[1] < 3:   # before the target, as in one pass
                 raise ValueError(f'expected an (N, 3) or (N, 4) array, got shape {points.shape}')
-            result = self._register_headings(points, self.prepare(target), initial, headings)
+            target_scan = self.prepare(target)
+            if self.auto_scale:   # the finer of the two scans' scales
+                scale = min(target_scan.scale, level(scan_extent(self.preprocess(points))))
+                target_scan = target_scan if scale == target_scan.scale else self.prepare(target, scale=scale)
+            result = self.at_scale(target_scan.scale)._register_headings(points, target_scan, initial, headings)
         result.timings_ms['total'] = (time.perf_counter() - t0) * 1e3
         return result
 
@@ -236,8 +278,13 @@ class Registrar:
         hypotheses; the network itself needs no guess. refined_initial, optional: refine_cloud()'s (T, inlier
         ratio, ms) of the source from `initial`, computed beforehand; used instead of refining again when the
         prior wins or the chosen pose lies within refine.reuse_m / reuse_deg of its T. The result's
-        prior_refinement is that GICP from `initial` wherever it ran (given or computed here)."""
+        prior_refinement is that GICP from `initial` wherever it ran (given or computed here). Scans prepared at
+        different scales: the source is prepared again at the target's."""
+        if target.scale != self.scale:
+            return self.at_scale(target.scale).register_prepared(source, target, initial, refined_initial)
         t0 = time.perf_counter()
+        if source.scale != self.scale:
+            source, refined_initial = self.prepare(source.points, scale=self.scale), None
         if initial is not None:
             result, refined_initial = try_prior(self, source, target, initial, refined_initial)
             if result is not None:
@@ -260,6 +307,8 @@ class Registrar:
     def register_global(self, source: PreparedScan, target: PreparedScan, headings: int) -> RegistrationResult:
         """Global registration of prepared scans at `headings` relative headings, no prior. The source's
         preprocessed points are turned and gridded again."""
+        if target.scale != self.scale:
+            return self.at_scale(target.scale).register_global(source, target, headings)
         t0 = time.perf_counter()
         result = self._register_headings(source.points, target, None, max(int(headings), 2))
         result.timings_ms['total'] = (time.perf_counter() - t0) * 1e3
@@ -272,7 +321,7 @@ class Registrar:
         turns = search.heading_starts(headings)[1 if skip_first else 0:]
         # the raw cloud turned, then preprocessed: turning the already gridded cloud costs accuracy
         def prepare_turned(M):
-            return self.prepare(transform_points(points[:, :3], M))
+            return self.prepare(transform_points(points[:, :3], M), scale=self.scale)
         scan, est, turn, network_ms = search.multi_start(
             self, prepare_turned, target_scan, turns,
             [None if initial is None else initial @ turn.T for turn in turns], self.config.search.retry_below)
@@ -286,15 +335,3 @@ def _require_points(xyz: np.ndarray):
     """ValueError when fewer than MIN_POINTS preprocessed points (K, 3) remain."""
     if len(xyz) < MIN_POINTS:
         raise ValueError(f'too few points after preprocessing: {len(xyz)} (need {MIN_POINTS})')
-
-
-def _expand(options: dict) -> dict:
-    """from_pretrained's options as config settings: `threads` sets the pyramid's and GICP's, None leaves the
-    default (fine_iterations None: -1)."""
-    options = dict(options)
-    if 'threads' in options:
-        threads = options.pop('threads')
-        options.update({'network.threads': threads, 'refine.threads': threads})
-    if options.get('fine_iterations', 0) is None:
-        options['fine_iterations'] = -1
-    return {k: v for k, v in options.items() if v is not None}

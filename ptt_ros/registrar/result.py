@@ -56,6 +56,7 @@ class RegistrationResult:
     #                                   weak_direction is a guess (without a prior the result is rejected)
     landmarks: int = 0                # landmark points that settled a low-observability target's shift (then not
     #                                   degenerate)
+    scale: float = 1.0                # the scale of the Registrar's lengths for this pair (registrar/scale.py)
 
 
 def from_start(result: RegistrationResult, start: np.ndarray) -> RegistrationResult:

@@ -10,7 +10,7 @@ from typing import Callable
 import numpy as np
 from pykdtree.kdtree import KDTree
 
-from ptt_ros.registrar.domain import scan_extent
+from ptt_ros.registrar.domain import scan_coverage, scan_extent
 from ptt_ros.registrar.landmarks import horizontal_observability, weak_landmarks
 from ptt_ros.registrar.refine import gicp_cloud
 from ptt_ros.registrar.scoring import structure_points
@@ -34,12 +34,15 @@ class PreparedScan:
     _landmarks: dict = field(default_factory=dict)   # reach -> (landmarks along the weak direction, KDTree)
     _first_tree: object = None    # KDTree of the first-stage points
     _extent: float = None         # domain.scan_extent of the points
+    _coverage: float = None       # domain.scan_coverage of the points
+    scale: float = 1.0            # the scale of the Registrar's lengths it was prepared at (registrar/scale.py)
 
     @classmethod
-    def deferred(cls, points: np.ndarray, first_points: np.ndarray, network: Callable, timings_ms: dict):
+    def deferred(cls, points: np.ndarray, first_points: np.ndarray, network: Callable, timings_ms: dict,
+                 scale: float = 1.0):
         """A scan whose network input `network()` builds on first use of `scan` or `feats`; first_points (N_0, 3)
         must be the first stage that input will have."""
-        return cls(points, None, None, timings_ms, _network=network, _first_points=first_points)
+        return cls(points, None, None, timings_ms, _network=network, _first_points=first_points, scale=scale)
 
     def _build(self):
         if self._network is not None:
@@ -104,6 +107,12 @@ class PreparedScan:
         if self._extent is None:
             self._extent = scan_extent(self.points)
         return self._extent
+
+    def coverage(self) -> float:
+        """domain.scan_coverage of the preprocessed points."""
+        if self._coverage is None:
+            self._coverage = scan_coverage(self.points)
+        return self._coverage
 
     def first_tree(self) -> KDTree:
         """KDTree of the first-stage points (N_0, 3): where the other scan's points find their overlap."""

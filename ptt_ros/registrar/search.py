@@ -2,6 +2,8 @@
 best starts by their local solves getting the full estimate."""
 import time
 
+import numpy as np
+
 from ptt_ros.geometry import planar_offset
 
 
@@ -17,7 +19,10 @@ def multi_start(registrar, prepare_moved, target, starts, priors, enough: float)
     hypotheses the starts are ranked by their local solves and the prior alone, the search stops at the first start
     that aligns `enough` with a local solve of search.enough_inliers inliers, and the encoder and decoder run on the
     best ones only (a start where none of them gives a pose ranks last).
+    Below scale 1 (a room, often alike under a half turn) every start is solved and the other starts' poses are
+    the chosen estimate's rivals too, so that a pose another heading matches as well loses its margin.
     Returns (moved source, its estimate, its start, ms of the search over all starts)."""
+    every = registrar.scale < 1.0
     keep = registrar.config.search.retry_starts
     geometric = 'decoder' not in registrar.config.search.hypotheses
     # (rank, scan, estimate or None, start, prior, geometric hypotheses or None) of the best few starts
@@ -36,7 +41,7 @@ def multi_start(registrar, prepare_moved, target, starts, priors, enough: float)
             network_ms += sum(v for key, v in est.timings.items() if not key.startswith('target_'))
         candidates.append((rank, scan, est, start, prior, found))
         candidates = sorted(candidates, key=lambda c: -c[0])[:keep]
-        if geometric and rank >= enough and inliers >= registrar.config.search.enough_inliers:
+        if geometric and not every and rank >= enough and inliers >= registrar.config.search.enough_inliers:
             break   # a start this good is not beaten often enough to pay for the rest
     best = None
     for _, scan, est, start, prior, found in candidates:
@@ -49,4 +54,19 @@ def multi_start(registrar, prepare_moved, target, starts, priors, enough: float)
         if best[1].confidence >= enough:
             break
     scan, est, start = best
+    if every:
+        est.rivals = list(est.rivals or []) + _other_starts(candidates, start)
     return scan, est, start, network_ms
+
+
+def _other_starts(candidates, start):
+    """The poses (T, structure alignment) of the other candidates' hypotheses, in the frame of the source moved by
+    `start`."""
+    back = np.linalg.inv(start)
+    rivals = []
+    for _, _, est, other, _, found in candidates:
+        if other is start:
+            continue
+        named = [(T, a) for T, a, _ in found[0]] if found is not None else (est.rivals or [] if est else [])
+        rivals += [(T @ other @ back, a) for T, a in named]
+    return rivals

@@ -36,8 +36,8 @@ class Source:
 
 
 def resolve_sources(sources: list, cache_dir) -> list:
-    """[{'kitti': PATH, 'scans': [first, last], 'weight': W} | {'sim': {sensor, seeds, frames}, 'weight': W}] ->
-    [Source], simulating missing drives. A KITTI folder with a pairs.csv (`ptt label`) gives its labelled pairs
+    """[{'kitti': PATH, 'scans': [first, last], 'weight': W} | {'sim': {sensor, seeds, frames, scene}, 'weight': W}]
+    -> [Source], simulating missing drives. A KITTI folder with a pairs.csv (`ptt label`) gives its labelled pairs
     (those with both scans in `scans`); `labels: false` samples it by frame offsets instead."""
     out = []
     for source in sources:
@@ -52,12 +52,13 @@ def resolve_sources(sources: list, cache_dir) -> list:
         elif 'sim' in source:
             spec = dict(source['sim'])
             sensor, frames = spec.get('sensor', 'hdl64'), int(spec.get('frames', 100))
-            seeds = spec.get('seeds', [0])
+            seeds, scene = spec.get('seeds', [0]), str(spec.get('scene', 'street'))
             for seed in seeds:
-                folder = Path(cache_dir) / f'sim_{sensor}_s{seed}_f{frames}'
+                folder = Path(cache_dir) / (f'sim_{sensor}_s{seed}_f{frames}' if scene == 'street' else
+                                            f'sim_{sensor}_{scene}_s{seed}_f{frames}')
                 if not (folder / 'poses.txt').is_file():
                     from ptt_ros.data.sim import simulate_sequence
-                    simulate_sequence(folder, sensor=sensor, frames=frames, seed=int(seed), force=True)
+                    simulate_sequence(folder, sensor=sensor, frames=frames, seed=int(seed), force=True, scene=scene)
                 seq = KittiSequence(folder)
                 out.append(Source(seq, 0, len(seq) - 1, weight=None if weight is None else weight / len(seeds)))
         else:

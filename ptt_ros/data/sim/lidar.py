@@ -28,8 +28,6 @@ class LidarScanner:
         self.depth_sigma = np.array([m.depth_sigma for m in MATERIALS], dtype=np.float32)
         self.sigma = np.hypot(self.depth_sigma, sensor.range_sigma).astype(np.float32)
         self._base = None
-        elevation = np.radians(np.asarray(sensor.elevations_deg, dtype=np.float64))
-        self._cos_el, self._sin_el = np.cos(elevation)[:, None], np.sin(elevation)[:, None]
         self.beam_gain = (np.ones(sensor.beams, np.float32) if beam_gain is None else
                           np.asarray(beam_gain, np.float32))
 
@@ -46,30 +44,39 @@ class LidarScanner:
     def directions(self, azimuth_offset=0.0):
         """(B, C, 3) float32 unit directions in the sensor frame (x forward, z up), beam-major."""
         c = self.sensor.columns
+        elevation = np.radians(np.asarray(self.sensor.elevations_deg, dtype=np.float64))[:, None]
         # Velodynes spin clockwise seen from above: the firing at column k looks at azimuth -2 pi k / C.
         azimuth = azimuth_offset - 2.0 * np.pi * np.arange(c) / c
         out = np.empty((self.sensor.beams, c, 3))
-        out[..., 0] = self._cos_el * np.cos(azimuth)
-        out[..., 1] = self._cos_el * np.sin(azimuth)
-        out[..., 2] = self._sin_el
+        out[..., 0] = np.cos(elevation) * np.cos(azimuth)
+        out[..., 1] = np.cos(elevation) * np.sin(azimuth)
+        out[..., 2] = np.sin(elevation)
         return out.astype(np.float32)
+
+    def _sweep(self, rng):
+        """One sweep's ray directions in firing order (B * C, 3) float32 and the rotation (3, 3) to apply to them:
+        a spinning sensor's fixed pattern at a random azimuth, a rosette's next stretch of its pattern."""
+        if self.sensor.pattern == 'rosette':
+            return self.sensor.directions(rng.uniform(0.0, 1e4)), np.eye(3)
+        if self._base is None:
+            self._base = self.directions().reshape(-1, 3)
+        offset = rng.uniform(0.0, 2.0 * np.pi / self.sensor.columns)
+        return self._base, np.array([[np.cos(offset), -np.sin(offset), 0.0], [np.sin(offset), np.cos(offset), 0.0],
+                                     [0, 0, 1]])
 
     def scan(self, pose, rng, next_pose=None):
         """pose (4, 4) world <- sensor at the sweep start; next_pose: pose one sweep later for motion distortion
         (points are then given in the sweep-start frame, as a raw driver would). -> (N, 4) float32."""
         sensor = self.sensor
-        if self._base is None:
-            self._base = self.directions().reshape(-1, 3)
-        offset = rng.uniform(0.0, 2.0 * np.pi / sensor.columns)
-        spin = np.array([[np.cos(offset), -np.sin(offset), 0.0], [np.sin(offset), np.cos(offset), 0.0], [0, 0, 1]])
-        rays = np.empty((len(self._base), 6), dtype=np.float32)
+        base, spin = self._sweep(rng)
+        rays = np.empty((len(base), 6), dtype=np.float32)
         if next_pose is None:
             rays[:, :3] = pose[:3, 3]
-            rays[:, 3:] = _rotate(self._base, pose[:3, :3] @ spin)
+            rays[:, 3:] = _rotate(base, pose[:3, :3] @ spin)
         else:
             rel = np.linalg.inv(pose) @ next_pose
             col_rot, col_t = _interpolate(rel, np.arange(sensor.columns) / sensor.columns)   # sweep-start frame
-            local_dirs = np.einsum('cij,bcj->bci', col_rot @ spin, self._base.reshape(sensor.beams, -1, 3))
+            local_dirs = np.einsum('cij,bcj->bci', col_rot @ spin, base.reshape(sensor.beams, -1, 3))
             local_orig = np.broadcast_to(col_t, local_dirs.shape).reshape(-1, 3)
             local_dirs = local_dirs.reshape(-1, 3)
             rays[:, :3] = _rotate(local_orig, pose[:3, :3]) + pose[:3, 3]
@@ -105,7 +112,7 @@ class LidarScanner:
         out = np.empty((n, 4), dtype=np.float32)
         out[:, 3] = np.clip(np.round(intensity, 2), 0.0, 0.99)
         if next_pose is None:
-            out[:, :3] = _rotate(np.take(self._base, index, axis=0), spin)
+            out[:, :3] = _rotate(np.take(base, index, axis=0), spin)
             out[:, :3] *= r[:, None]
         else:
             out[:, :3] = np.take(local_orig, index, axis=0) + np.take(local_dirs, index, axis=0) * r[:, None]

@@ -1,4 +1,5 @@
-"""Spinning LiDAR models: beam elevation tables, columns per revolution, ranges and noise of real sensors.
+"""LiDAR models: spinning sensors (beam elevation tables, columns per revolution) and solid-state sensors with a
+non-repetitive rosette, with the ranges and noise of real sensors.
 
 Elevation tables follow the manufacturers' data sheets (nominal angles; per-unit calibration differs slightly).
 """
@@ -25,6 +26,7 @@ class SensorModel:
     dropout: float
     mount_height: float
     rate_hz: float = 10.0
+    pattern = 'spinning'
 
     @property
     def beams(self):
@@ -42,6 +44,40 @@ class SensorModel:
     def column_of_ray(self):
         """(B * columns,) column index of each ray (the firing time within a sweep is column / columns / rate)."""
         return np.tile(np.arange(self.columns), self.beams)
+
+
+@dataclass(frozen=True)
+class RosetteSensor:
+    """A forward-looking solid-state LiDAR whose two counter-rotating prisms draw a rosette that never repeats
+    (Livox Mid-70 / Avia class): `points` returns a sweep over a circular field of view of fov_deg, densest at its
+    centre. The scanner treats a sweep as one beam of `points` firings in time order."""
+    name: str
+    points: int
+    fov_deg: float
+    max_range: float
+    min_range: float
+    range_sigma: float
+    dropout: float
+    mount_height: float
+    rate_hz: float = 10.0
+    prism_hz: tuple = (127.3, -83.9)   # the two prisms' turns a second (an irrational ratio: no repeat)
+    pattern = 'rosette'
+    beams = 1
+
+    @property
+    def columns(self):
+        return self.points
+
+    def directions(self, start_s=0.0):
+        """Unit ray directions (points, 3) float32 of the sweep starting at time start_s (s) in the sensor frame,
+        x forward, in firing order."""
+        t = start_s + np.arange(self.points) / (self.points * self.rate_hz)
+        radius = np.radians(self.fov_deg) / 4
+        w1, w2 = (2 * np.pi * f * t for f in self.prism_hz)
+        u, v = radius * (np.cos(w1) + np.cos(w2)), radius * (np.sin(w1) + np.sin(w2))
+        off_axis, around = np.hypot(u, v), np.arctan2(v, u)
+        return np.stack([np.cos(off_axis), np.sin(off_axis) * np.cos(around), np.sin(off_axis) * np.sin(around)],
+                        axis=1).astype(np.float32)
 
 
 def _hdl64_elevations():
@@ -63,6 +99,8 @@ SENSORS = {
     # Ouster OS0-128: 90 deg vertical FOV, 1024 columns, 50 m (close to the dense balm_realworld scans).
     'os0-128': SensorModel('os0-128', tuple(np.linspace(-45.0, 45.0, 128).round(4)), 1024, 50.0, 0.3, 0.03, 0.01,
                            1.8),
+    # Livox Mid-70: 70.4 deg circular FOV, 100,000 points a second (10,000 a sweep at 10 Hz), 90 m, ~2 cm.
+    'mid70': RosetteSensor('mid70', 10000, 70.4, 90.0, 0.3, 0.02, 0.01, 1.0),
 }
 
 

@@ -1,4 +1,5 @@
-"""Simulated drives: a seeded route, terrain, trajectory and scene, scanned by a sensor model.
+"""Simulated drives: a seeded route, terrain, trajectory and street scene, or an indoor scene and a walk through
+it (data/sim/indoor.py), scanned by a sensor model.
 
 `Simulator` behaves like a KittiSequence (len, scan(i), poses, times, relative_pose) without touching disk;
 `simulate_sequence` writes the KITTI odometry layout.
@@ -8,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ptt_ros.data import kitti
+from ptt_ros.data.sim.indoor import KINDS, build_indoor, walk
 from ptt_ros.data.sim.lidar import LidarScanner
 from ptt_ros.data.sim.route import STYLE_NAMES, Terrain, make_route
 from ptt_ros.data.sim.scene import build_scene
@@ -16,6 +18,7 @@ from ptt_ros.data.sim.trajectory import drive
 from ptt_ros.errors import UserError
 
 START_S = 60.0
+SCENES = ('street', *KINDS)
 
 
 class Simulator:
@@ -23,21 +26,40 @@ class Simulator:
 
     scan(i) -> (N, 4) float32 in the LiDAR frame; poses (frames, 4, 4) float64 LiDAR poses relative to frame 0;
     times (frames,) seconds. Same seed and arguments -> bit-identical scans. styles: restrict street styles
-    (names in route.STYLE_NAMES); distortion: motion distortion within each sweep (raw, not de-skewed, scans).
+    (names in route.STYLE_NAMES); distortion: motion distortion within each sweep (raw, not de-skewed, scans);
+    scene: 'street' (a drive) or an indoor kind of SCENES (a walk; route and terrain are then None).
     """
 
-    def __init__(self, seed=7, sensor='hdl64', frames=200, styles=None, distortion=False, threads=2):
+    def __init__(self, seed=7, sensor='hdl64', frames=200, styles=None, distortion=False, threads=2, scene='street'):
         if int(frames) < 1:
             raise UserError(f'frames must be at least 1, got {frames}')
+        if scene not in SCENES:
+            raise UserError(f'unknown scene {scene!r}; choose one of {", ".join(SCENES)}')
         if styles is not None:
             unknown = [s for s in styles if s not in STYLE_NAMES]
             if unknown:
                 raise UserError(f'unknown street style {unknown[0]!r}; choose from {", ".join(STYLE_NAMES)}')
         self.seed, self.frames, self.distortion = int(seed), int(frames), bool(distortion)
         self.sensor = get_sensor(sensor)
-        self.name = f'sim-{self.sensor.name}-seed{self.seed}'
+        self.scene = scene
+        self.name = f'sim-{self.sensor.name}-seed{self.seed}' if scene == 'street' else \
+            f'sim-{self.sensor.name}-{scene}-seed{self.seed}'
         rate = self.sensor.rate_hz
         rngs = [np.random.default_rng([self.seed, purpose]) for purpose in range(5)]
+        if scene == 'street':
+            self._street(rngs, styles, rate)
+        else:
+            self.route = self.terrain = None
+            self.mesh, path = build_indoor(rngs[0], scene)
+            self.world_poses = walk(path, rngs[2], self.frames + 1, rate)
+        self.scanner = LidarScanner(*self.mesh, self.sensor, threads=threads,
+                                    beam_gain=rngs[4].uniform(0.85, 1.15, self.sensor.beams))
+        self.poses = np.linalg.inv(self.world_poses[0]) @ self.world_poses[:self.frames]
+        self.poses[0] = np.eye(4)
+        self.times = np.arange(self.frames) / rate
+
+    def _street(self, rngs, styles, rate):
+        """The route, terrain, drive and street mesh."""
         self.route = make_route(rngs[0], START_S + self.frames * 20.0 / rate + 2 * self.sensor.max_range,
                                 styles=styles)
         self.terrain = Terrain(rngs[1])
@@ -46,11 +68,6 @@ class Simulator:
         s_done = self._arc_length_reached()
         margin = self.sensor.max_range + 10.0
         self.mesh = build_scene(self.route, self.terrain, rngs[3], (START_S - margin, s_done + margin))
-        self.scanner = LidarScanner(*self.mesh, self.sensor, threads=threads,
-                                    beam_gain=rngs[4].uniform(0.85, 1.15, self.sensor.beams))
-        self.poses = np.linalg.inv(self.world_poses[0]) @ self.world_poses[:self.frames]
-        self.poses[0] = np.eye(4)
-        self.times = np.arange(self.frames) / rate
 
     def _arc_length_reached(self):
         xy = self.world_poses[:, :2, 3]

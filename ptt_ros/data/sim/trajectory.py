@@ -78,10 +78,11 @@ def drive(route, terrain, rng, frames, mount_height, rate=10.0, start_s=60.0):
     roll = np.radians(0.3) * v_frames ** 2 * kappa + wobble[1]
     z = terrain.height(xy) + mount_height + 0.01 * wobble[2] / np.radians(0.15)
     grad = terrain.gradient(xy)
-    return np.stack([_pose(xy[k], z[k], yaw[k], grad[k], pitch[k], roll[k]) for k in range(frames)])
+    return np.stack([pose_at(xy[k], z[k], yaw[k], grad[k], pitch[k], roll[k]) for k in range(frames)])
 
 
-def _pose(xy, z, yaw, grad, pitch, roll):
+def pose_at(xy, z, yaw, grad, pitch, roll):
+    """(4, 4) pose at xy (2,), height z, heading yaw, on ground of gradient grad (2,), then pitched and rolled."""
     up = np.array([-grad[0], -grad[1], 1.0])
     up /= np.linalg.norm(up)
     fwd = np.array([np.cos(yaw), np.sin(yaw), 0.0])
