@@ -341,3 +341,24 @@ def test_local_loss_rewards_features_that_tell_true_partners_apart():
     same = local_match_loss(feats, feats, x, y, T, 2.4, 0.1)
     shuffled = local_match_loss(feats, feats[torch.randperm(80)], x, y, T, 2.4, 0.1)
     assert float(same) < 0.5 < 2.0 < float(shuffled)
+
+
+def test_the_residual_match_holds_the_encoders_input_and_output_and_trains_both_sides():
+    torch.manual_seed(0)
+    cfg = PTTConfig.cpu()
+    cfg.attention_match, cfg.lambda_attention = 'residual', 1.0
+    model = PointTreeTransformer(cfg)
+    src, tgt, T = scan_pair(4000, seed=6)
+    a, b = model.prepare(src), model.prepare(tgt)
+    out = model(a, b)
+    d = cfg.d_model
+    assert out['src_match'].shape == (len(out['src_xyz']), 2 * d)
+    assert torch.allclose(out['src_match'][:, :d].norm(dim=1), torch.ones(len(out['src_xyz'])), atol=1e-5)
+    torch.testing.assert_close(out['src_match'][:, d:], torch.nn.functional.normalize(out['src_feats'], dim=-1))
+    loss = model.loss(out, a, b, T)
+    loss['loss'].backward()
+    assert float(loss['attention']) > 0
+    assert model.encoder.self_layers[0].norm1.weight.grad.abs().sum() > 0   # the output's side learns
+    cfg.attention_match = 'both'
+    with pytest.raises(ValueError, match='attention_match'):
+        PointTreeTransformer(cfg)(a, b)

@@ -9,7 +9,7 @@ from ptt_ros import Registrar
 from ptt_ros.data.sim import Simulator
 from ptt_ros.odometry import ScanOdometry
 from ptt_ros.registrar.config import RegistrarConfig
-from ptt_ros.ros.preparation import PreparationError, PreparationProcess
+from ptt_ros.ros.preparation import OtherScale, PreparationError, PreparationProcess
 
 pytestmark = pytest.mark.slow   # `pytest -m "not slow"` leaves this module out
 
@@ -80,11 +80,21 @@ def test_the_child_hands_over_the_preprocessed_points_first(child, scans):
 
 
 def test_the_childs_errors_reach_the_caller_and_it_keeps_working(child, scans):
+    sparse = np.random.default_rng(0).uniform(-40, 40, (50, 3)).astype(np.float32)   # street-wide: scale 1
     with pytest.raises(ValueError, match='too few points'):
-        child.prepare(np.zeros((50, 3), dtype=np.float32))
+        child.prepare(sparse)
     with pytest.raises(ValueError, match='expected an'):
         child.prepare(np.zeros(10, dtype=np.float32))
     assert len(child.prepare(scans[1]).points) > 100
+
+
+def test_a_room_is_handed_back_for_the_caller_to_grid_finer(child, scans):
+    room = Simulator(seed=8, sensor='os0-128', frames=1, scene='office').scan(0)
+    registrar = Registrar.from_pretrained(device='cpu', refine='gicp')
+    with pytest.raises(OtherScale) as raised:
+        child.prepare(room)
+    assert raised.value.scale == registrar.prepare(room).scale < 1.0
+    assert child.prepare(scans[2]).scale == 1.0   # and the child goes on
 
 
 def child_processes():

@@ -136,7 +136,7 @@ def make_report(args, result, frame, headings) -> dict:
         translation_m=dict(x=x, y=y, z=z), rotation_deg=dict(roll=roll, pitch=pitch, yaw=yaw),
         success=bool(result.success), reason=result.reason, confidence=float(result.confidence),
         overlap_share=None if overlap is None else float(overlap), hypothesis=result.hypothesis,
-        degenerate=bool(result.degenerate), headings=headings, target_mode=frame.mode,
+        degenerate=bool(result.degenerate), scale=float(result.scale), headings=headings, target_mode=frame.mode,
         target_note=frame.describe(), timings_ms={k: float(v) for k, v in result.timings_ms.items()})
 
 
@@ -149,6 +149,8 @@ def format_report(report) -> str:
     rows.append(f"confidence: {report['confidence']:.3f}")
     share = report['overlap_share']
     rows.append('overlap share: ' + ('n/a' if share is None else f'{share:.3f}'))
+    if report['scale'] != 1.0:   # registrar/scale.py: the lengths of a scene smaller than a street
+        rows.append(f"scale: {report['scale']:g} (grids, radii and bounds at this multiple of a street scan's)")
     if report['target_note']:
         rows.append(report['target_note'])
     rows.append('timings (ms): ' + ', '.join(f'{k} {v:.1f}' for k, v in report['timings_ms'].items()))

@@ -56,6 +56,9 @@ class PTTConfig:
     #                               the Registrar's local hypothesis matches), summed over the stages
     lambda_attention: float = 0.0   # not the paper: the same InfoNCE on the encoder's conditioned superpoint
     #                                 features (what the attention hypothesis matches), weighted by overlap
+    attention_match: str = 'output'   # what the attention hypothesis matches: the encoder's 'output', or
+    #                                   'residual': its input and output side by side (each unit length), so
+    #                                   that training adds to what the backbone hands it instead of replacing it
     local_stages: tuple = (2,)
     local_temperature: float = 0.1   # cosine similarity / this = the InfoNCE logits
 

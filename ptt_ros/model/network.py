@@ -155,7 +155,8 @@ class PointTreeTransformer(nn.Module):
         """Registers src to tgt. Returns a dict (M source superpoints, N target superpoints):
         src_xyz (M, 3), tgt_xyz (N, 3); src_corr (M, 3): predicted correspondences in the target frame;
         tgt_corr (N, 3): in the source frame; src_overlap, tgt_overlap: logits (M,), (N,); src_feats (M, D),
-        tgt_feats (N, D): conditioned features; transform (4, 4): T_target_source by weighted Procrustes; in
+        tgt_feats (N, D): conditioned features; src_match (M, D or 2D), tgt_match: what the attention hypothesis
+        matches (PTTConfig.attention_match); transform (4, 4): T_target_source by weighted Procrustes; in
         training with lambda_local > 0, src_local / tgt_local: [backbone stage s's features (N_s, C_s) for s in
         local_stages]."""
         local = {}
@@ -169,9 +170,19 @@ class PointTreeTransformer(nn.Module):
         fx, fy = self.encoder(src_feats, tgt_feats, src.tree, tgt.tree)
         corr_x, logit_x, corr_y, logit_y = self.decoder(fx, fy, src.xyz, tgt.xyz)
         out = dict(src_xyz=src.xyz, tgt_xyz=tgt.xyz, src_corr=corr_x, tgt_corr=corr_y,
-                   src_overlap=logit_x, tgt_overlap=logit_y, src_feats=fx, tgt_feats=fy, **local)
+                   src_overlap=logit_x, tgt_overlap=logit_y, src_feats=fx, tgt_feats=fy,
+                   src_match=self.match_features(src_feats, fx), tgt_match=self.match_features(tgt_feats, fy), **local)
         out['transform'] = self.estimate_transform(out)
         return out
+
+    def match_features(self, feats: torch.Tensor, conditioned: torch.Tensor) -> torch.Tensor:
+        """What the attention hypothesis matches of one cloud: the encoder's input (M, D) and output (M, D) ->
+        (M, D) the output, or (M, 2D) both, each unit length (PTTConfig.attention_match 'residual')."""
+        if self.cfg.attention_match == 'output':
+            return conditioned
+        if self.cfg.attention_match != 'residual':
+            raise ValueError(f"unknown attention_match {self.cfg.attention_match!r} (output, residual)")
+        return torch.cat([nn.functional.normalize(feats, dim=-1), nn.functional.normalize(conditioned, dim=-1)], 1)
 
     @staticmethod
     def correspondences(out: dict):
@@ -265,7 +276,7 @@ class PointTreeTransformer(nn.Module):
             total = total + c.lambda_match * l_m
             parts['match'] = l_m.detach()
         if c.lambda_attention > 0:
-            l_a = losses.local_match_loss(out['src_feats'], out['tgt_feats'], out['src_xyz'], out['tgt_xyz'], T, c.m,
+            l_a = losses.local_match_loss(out['src_match'], out['tgt_match'], out['src_xyz'], out['tgt_xyz'], T, c.m,
                                           c.local_temperature, lab_x, lab_y)
             total = total + c.lambda_attention * l_a
             parts['attention'] = l_a.detach()

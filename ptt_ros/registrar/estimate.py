@@ -52,10 +52,12 @@ def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig,
 
 
 def attention_sets(out: dict):
-    """(src_xyz (M, 3), src_feats (M, D), tgt_xyz (N, 3), tgt_feats (N, D)) numpy: the encoder's conditioned
-    superpoints of a network output (model.PointTreeTransformer.forward)."""
-    return (out['src_xyz'].cpu().numpy(), out['src_feats'].float().cpu().numpy(),
-            out['tgt_xyz'].cpu().numpy(), out['tgt_feats'].float().cpu().numpy())
+    """(src_xyz (M, 3), src_feats (M, C), tgt_xyz (N, 3), tgt_feats (N, C)) numpy: the encoder's conditioned
+    superpoints of a network output (model.PointTreeTransformer.forward), as the weights' attention_match has
+    them matched."""
+    src, tgt = out.get('src_match', out['src_feats']), out.get('tgt_match', out['tgt_feats'])
+    return (out['src_xyz'].cpu().numpy(), src.float().cpu().numpy(),
+            out['tgt_xyz'].cpu().numpy(), tgt.float().cpu().numpy())
 
 
 def attention_hypothesis(out: dict, local_cfg: LocalConfig) -> list:

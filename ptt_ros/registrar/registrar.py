@@ -124,11 +124,16 @@ class Registrar:
             return self.at_scale(scale).prepare(points)
         started = time.perf_counter()
         xyz = self.preprocess(points)
-        if self.auto_scale and scale is None and len(xyz) and level(scan_extent(xyz)) != 1.0:
-            return self.at_scale(level(scan_extent(xyz))).prepare(points)
+        if scale is None and self.scale_of(xyz) != self.scale:
+            return self.at_scale(self.scale_of(xyz)).prepare(points)
         if self.defers_network():
             return self.prepare_deferred(xyz, started)
         return self.prepare_preprocessed(xyz, started)
+
+    def scale_of(self, xyz: np.ndarray) -> float:
+        """The scale a scan preprocessed here (K, 3) takes: with preprocess.scale 0 scale.level of its extent, else
+        this Registrar's."""
+        return level(scan_extent(xyz)) if self.auto_scale and len(xyz) else self.scale
 
     def prepare_pair(self, source, target, network=True):
         """prepare() of both scans at once, on two threads (a scan's pyramid and backbone gain little from a second
@@ -265,7 +270,7 @@ class Registrar:
                 raise ValueError(f'expected an (N, 3) or (N, 4) array, got shape {points.shape}')
             target_scan = self.prepare(target)
             if self.auto_scale:   # the finer of the two scans' scales
-                scale = min(target_scan.scale, level(scan_extent(self.preprocess(points))))
+                scale = min(target_scan.scale, self.scale_of(self.preprocess(points)))
                 target_scan = target_scan if scale == target_scan.scale else self.prepare(target, scale=scale)
             result = self.at_scale(target_scan.scale)._register_headings(points, target_scan, initial, headings)
         result.timings_ms['total'] = (time.perf_counter() - t0) * 1e3

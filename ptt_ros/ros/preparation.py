@@ -30,6 +30,15 @@ class PreparationError(RuntimeError):
     """The child process failed or is gone."""
 
 
+class OtherScale(Exception):
+    """The scan takes another scale than the child's grids (registrar/scale.py): the caller prepares it itself,
+    from the raw points, at `scale`."""
+
+    def __init__(self, scale: float):
+        super().__init__(f'the scan takes scale {scale:g}')
+        self.scale = scale
+
+
 class PreparationProcess:
     """One child process that runs `Registrar.prepare` under RegistrarConfig `config` (the child loads the same
     weights, on the CPU). `prepare(points)` blocks the
@@ -89,13 +98,16 @@ class PreparationProcess:
                     from error
         if status == 'ValueError':
             raise ValueError(value)
+        if status == 'rescale':
+            raise OtherScale(value)
         if status != 'ok':
             raise PreparationError(f'preparation process: {status}: {value}')
         return value
 
     def prepare(self, points: np.ndarray, on_points=None):
         """points (N, >=3) float -> PreparedScan, as Registrar.prepare (without the backbone pyramid); on_points is
-        called in this thread with the preprocessed points while the child goes on with the backbone."""
+        called in this thread with the preprocessed points while the child goes on with the backbone. Raises
+        OtherScale for a scan that takes another scale than 1 (only the raw points can be gridded finer)."""
         # the child grids the half with x >= 0 while this thread grids the other
         west, east = split_halves(points)
         return _rebuild(self._call('prepare', east, on_points, then=lambda: grid_half(west, self._pre)),
@@ -179,6 +191,10 @@ def _serve(read_fd: int, write_fd: int):
                 if west is None:
                     raise RuntimeError('the caller could not preprocess its half of the scan')
                 xyz = merge_halves(west, east, registrar.config.preprocess)
+                scale = registrar.scale_of(xyz)
+                if scale != registrar.scale:
+                    send.send(('rescale', scale))
+                    continue
                 scan, timings = registrar.network_input(xyz, started)
                 send.send(('points', xyz))   # the caller's early GICP runs while this process runs the backbone
                 reply = ('ok', _arrays(registrar.embed(xyz, scan, timings)))

@@ -7,7 +7,7 @@ import traceback
 from geometry_msgs.msg import TransformStamped
 
 from ptt_ros.ros.messages import RECOVERY_TEXT, odometry_message, set_pose, stamp_seconds, step_status
-from ptt_ros.ros.preparation import PreparationError
+from ptt_ros.ros.preparation import OtherScale, PreparationError
 
 try:
     from tf2_msgs.msg import TFMessage
@@ -74,6 +74,8 @@ class SequenceStages:
         if self._preparer is not None:
             try:
                 return self._preparer.prepare(points, on_points)
+            except OtherScale as other:   # a room: only the raw points grid finer
+                return self.registrar.prepare(points, scale=other.scale)
             except PreparationError as error:
                 if self._stopping:   # stop() closed the process under this scan
                     raise
