@@ -62,6 +62,9 @@ register_node:
       max_range: 100.0
       # cap on points per scan after the voxel grid (random subset, fixed seed)
       max_points: 60000
+      # every length setting (grids, radii, noise bounds, GICP distances) times this; 0: chosen from each
+      # scan's extent, 1 on street scans (registrar/scale.py)
+      scale: 0.0
     network:
       # checkpoint file with its .json card; '' uses the shipped weights/ptt_cpu.pt
       weights: ""
@@ -156,6 +159,7 @@ register_node:
       min_gicp_inlier_ratio: 0.3
       # target's horizontal observability below this: degenerate (a corridor)
       min_observability: 0.03
-      # a scan whose median range or point count after preprocessing is under the smallest of the
-      # calibration's scans divided by this is rejected (out_of_domain); 0: never
+      # a scan whose median horizontal range after preprocessing (in its scale's units) or share of the
+      # horizon is under the smallest of the calibration's scans divided by this is rejected (out_of_domain);
+      # 0: never
       domain_margin: 3.0

@@ -155,9 +155,10 @@ class GatesConfig:
                                              "corridor)", minimum=0.0)
     # 3: the smallest validation scans that register right (velodyne32_pair, median range 8.8 m; balm_realworld,
     # 9.2 m) stay in with room to spare under the calibration file's domain (the street scans it was fitted on)
-    domain_margin: float = setting(3.0, "a scan whose median horizontal range after preprocessing is under the "
-                                        "smallest of the calibration's scans divided by this is rejected "
-                                        "(out_of_domain); 0: never", minimum=0.0)
+    domain_margin: float = setting(3.0, "a scan whose median horizontal range after preprocessing (in its scale's "
+                                        "units) or share of the horizon is under the smallest of the "
+                                        "calibration's scans divided by this is rejected (out_of_domain); 0: never",
+                                   minimum=0.0)
 
 
 SECTIONS = dict(preprocess=PreprocessConfig, network=NetworkConfig, search=SearchConfig, local=LocalConfig,
