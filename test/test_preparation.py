@@ -95,6 +95,12 @@ def test_a_room_is_handed_back_for_the_caller_to_grid_finer(child, scans):
         child.prepare(room)
     assert raised.value.scale == registrar.prepare(room).scale < 1.0
     assert child.prepare(scans[2]).scale == 1.0   # and the child goes on
+    fixed = PreparationProcess(RegistrarConfig().with_values({'device': 'cpu', 'preprocess.scale': 0.5}))
+    try:   # a fixed scale: the child grids at it and says so
+        here, there = Registrar.from_pretrained(**{'preprocess.scale': 0.5}).prepare(room), fixed.prepare(room)
+        assert there.scale == 0.5 and np.array_equal(here.points, there.points)
+    finally:
+        fixed.close()
 
 
 def child_processes():

@@ -55,8 +55,8 @@ def test_an_office_pair_registers_at_its_own_scale_or_a_fixed_one(office):
     result = Registrar.from_pretrained().register(src, tgt)
     assert result.scale < 1.0 and result.success, result.reason
     assert rte_m(result.transform, T) < 0.1 and rre_deg(result.transform, T) < 1.0
-    for fixed in (1.0, 0.25):
-        assert Registrar.from_pretrained(**{'preprocess.scale': fixed}).register(src, tgt).scale == fixed
+    fixed = Registrar.from_pretrained(**{'preprocess.scale': 0.5}).register(src, tgt)
+    assert fixed.scale == 0.5 and fixed.success and rte_m(fixed.transform, T) < 0.1
 
 
 @pytest.mark.slow
@@ -67,6 +67,9 @@ def test_scans_prepared_at_other_scales_register_at_the_targets(office):
     assert source.scale > 0.25 and target.scale == 0.25
     result = registrar.register_prepared(source, target)
     assert result.scale == 0.25 and rte_m(result.transform, T) < 0.2, result.reason
+    # a target coarser than its source: register() grids both again from their raw points, at the finer scale
+    coarse = Registrar.from_pretrained(**{'preprocess.scale': 1.0}).prepare(tgt)
+    assert coarse.scale == 1.0 and registrar.register(src, tgt).scale == source.scale
 
 
 @pytest.mark.slow

@@ -153,8 +153,8 @@ class GatesConfig:
     min_gicp_inlier_ratio: float = setting(0.3, 'share of source points GICP must pair', minimum=0.0)
     min_observability: float = setting(0.03, "target's horizontal observability below this: degenerate (a "
                                              "corridor)", minimum=0.0)
-    # 3: the smallest validation scans that register right (velodyne32_pair, median range 8.8 m; balm_realworld,
-    # 9.2 m) stay in with room to spare under the calibration file's domain (the street scans it was fitted on)
+    # 3: the smallest validation scans that register right at scale 1 (velodyne32_pair, median range 8.8 m;
+    # balm_realworld, 6.7-9.6 m) stay in with room to spare under the calibration file's domain (its street scans)
     domain_margin: float = setting(3.0, "a scan whose median horizontal range after preprocessing (in its scale's "
                                         "units) or share of the horizon is under the smallest of the "
                                         "calibration's scans divided by this is rejected (out_of_domain); 0: never",

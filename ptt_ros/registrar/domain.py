@@ -4,7 +4,7 @@ horizon (a solid-state sensor's 70 deg), is rejected with its own reason instead
 fitted on 360 deg street scans, where it means nothing.
 
 Only lower bounds, on the scan's extent (the median horizontal distance of its preprocessed points from the sensor,
-in the units of the Registrar's scale) and its coverage (the share of azimuth sectors its points fill): a map tile
+in the units of the Registrar's scale) and its coverage (the horizon its points see, without its widest gap): a map tile
 or a denser sensor is larger, not outside what a street scan looks like to the network, and a point count would
 change with the user's own preprocessing settings.
 """
@@ -13,16 +13,23 @@ from dataclasses import dataclass
 import numpy as np
 
 
-SECTORS = 36   # azimuth sectors of scan_coverage (10 deg each)
+SECTORS = 360   # 1 deg azimuth bins of scan_coverage
 
 
 def scan_coverage(points: np.ndarray) -> float:
-    """The share of SECTORS azimuth sectors holding at least a fifth of an even share of the points (N, 3)."""
+    """The share of the horizon the points (N, 3) see around their origin: 1 minus the widest arc of 1 deg bins
+    that each hold under a fifth of an even share of the points (at any heading the same, to a degree)."""
     if not len(points):
         return 0.0
     sector = ((np.arctan2(points[:, 1], points[:, 0]) + np.pi) * (SECTORS / (2 * np.pi))).astype(int) % SECTORS
-    counts = np.bincount(sector, minlength=SECTORS)
-    return float((counts >= 0.2 * len(points) / SECTORS).mean())
+    empty = np.bincount(sector, minlength=SECTORS) < 0.2 * len(points) / SECTORS
+    if not empty.any():
+        return 1.0
+    if empty.all():
+        return 0.0
+    start = int(np.argmin(empty))            # a filled bin: no empty arc wraps past the rolled array's ends
+    runs = np.diff(np.flatnonzero(np.diff(np.concatenate([[0], np.roll(empty, -start), [0]]).astype(int))))
+    return 1.0 - float(runs[::2].max()) / SECTORS
 
 
 def scan_extent(points: np.ndarray) -> float:

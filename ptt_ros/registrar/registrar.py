@@ -6,6 +6,7 @@ by structure alignment) -> heading search (global registration) -> fine correcti
 landmarks -> GICP refinement -> gates -> RegistrationResult; without a prior, an unsure one-start result is searched
 again at the other headings, the more confident result kept.
 """
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 
@@ -48,7 +49,7 @@ class Registrar:
         self.settings = config                          # as given: the lengths at scale 1
         self.auto_scale = config.preprocess.scale == 0
         self.scale = config.preprocess.scale or 1.0
-        self._at_scale = {}
+        self._at_scale, self._at_scale_lock = {}, threading.Lock()   # prepare_pair asks from two threads
         config = scaled(config, self.scale)
         self.config = config
         # {refine method: Calibration} (registrar/calibration.py); the one for this refinement makes the confidence
@@ -101,9 +102,10 @@ class Registrar:
         domain, built once."""
         if scale == self.scale:
             return self
-        if scale not in self._at_scale:
-            self._at_scale[scale] = self.configured(**{'preprocess.scale': scale})
-        return self._at_scale[scale]
+        with self._at_scale_lock:
+            if scale not in self._at_scale:
+                self._at_scale[scale] = self.configured(**{'preprocess.scale': scale})
+            return self._at_scale[scale]
 
     # ---- preparation ------------------------------------------------------------------------------------
     def preprocess(self, points) -> np.ndarray:
@@ -124,8 +126,9 @@ class Registrar:
             return self.at_scale(scale).prepare(points)
         started = time.perf_counter()
         xyz = self.preprocess(points)
-        if scale is None and self.scale_of(xyz) != self.scale:
-            return self.at_scale(self.scale_of(xyz)).prepare(points)
+        own = self.scale if scale is not None else self.scale_of(xyz)
+        if own != self.scale:
+            return self.at_scale(own).prepare(points)
         if self.defers_network():
             return self.prepare_deferred(xyz, started)
         return self.prepare_preprocessed(xyz, started)
@@ -186,15 +189,16 @@ class Registrar:
 
     # ---- GICP -------------------------------------------------------------------------------------------
     def gicp_cloud(self, points: np.ndarray):
-        """Preprocessed points (N, 3) -> the (small_gicp.PointCloud, KdTree) that PreparedScan.gicp_cloud builds."""
-        return refine.gicp_cloud(points, self._gicp_resolution(), self.config.refine.threads)
+        """Preprocessed points (N, 3) -> the (small_gicp.PointCloud, KdTree) that PreparedScan.gicp_cloud builds
+        (on the grid of gicp_resolution())."""
+        return refine.gicp_cloud(points, self.gicp_resolution(), self.config.refine.threads)
 
     def refine_cloud(self, source_cloud: tuple, target: PreparedScan, initial: np.ndarray):
         """GICP of a source given as its gicp_cloud() onto `target` from `initial`: (T (4, 4), inlier ratio)."""
         if target.scale != self.scale:
             return self.at_scale(target.scale).refine_cloud(source_cloud, target, initial)
         cfg = self.config.refine
-        T, ratio, _ = refine.align(source_cloud, target.gicp_cloud(self._gicp_resolution(), cfg.threads), initial,
+        T, ratio, _ = refine.align(source_cloud, target.gicp_cloud(self.gicp_resolution(), cfg.threads), initial,
                                    cfg.threads, cfg.distances, cfg.max_iterations)
         return T, ratio
 
@@ -202,7 +206,7 @@ class Registrar:
         """GICP from `initial`, wide then fine. Returns (T_target_source (4, 4), inlier ratio of the source)."""
         if target.scale != self.scale:
             return self.at_scale(target.scale).refine_gicp(source, target, initial)
-        return self.refine_cloud(source.gicp_cloud(self._gicp_resolution(), self.config.refine.threads), target,
+        return self.refine_cloud(source.gicp_cloud(self.gicp_resolution(), self.config.refine.threads), target,
                                  initial)
 
     def out_of_domain(self, source: PreparedScan, target: PreparedScan) -> str:
@@ -214,7 +218,8 @@ class Registrar:
         return (self.domain.outside(source.extent() / source.scale, margin, 'source', source.coverage())
                 or self.domain.outside(target.extent() / target.scale, margin, 'target', target.coverage()))
 
-    def _gicp_resolution(self) -> float:
+    def gicp_resolution(self) -> float:
+        """GICP's grid (m): refine.resolution, at least the voxel grid's."""
         return max(self.config.preprocess.voxel_size, self.config.refine.resolution)
 
     # ---- registration -----------------------------------------------------------------------------------
@@ -239,15 +244,19 @@ class Registrar:
         T_target_source and its diagnostics. headings: global registration at any relative heading (None: the
         config's search.headings; 0 or 1: one start). Without a prior, a one-start result that the gates reject
         or that is less confident than search.retry_confidence is searched again at the other of
-        search.retry_headings headings, and the more confident result kept."""
+        search.retry_headings headings, and the more confident result kept; below scale 1 (a room) a pair without
+        a prior is searched at all of them at once. Both scans are prepared from their raw points at the finer
+        of their scales."""
         t0 = time.perf_counter()
         headings = self.config.search.headings if headings is None else int(headings)
         search_cfg = self.config.search
         if headings <= 1:
             source_scan, target_scan = self.prepare_pair(source, target, network=initial is None)
-            if source_scan.scale < target_scan.scale:     # both at the finer of their scales
-                target_scan = self.prepare(target, scale=source_scan.scale)
-            scale = min(source_scan.scale, target_scan.scale)
+            scale = min(source_scan.scale, target_scan.scale)   # both at the finer, from their raw points
+            if target_scan.scale != scale:
+                target_scan = self.prepare(target, scale=scale)
+            if source_scan.scale != scale:
+                source_scan = self.prepare(source, scale=scale)
             if scale < 1.0 and initial is None and search_cfg.retry_headings > 1:
                 # a room is often alike under a half turn: one start accepted such flips confidently, the search
                 # at every heading finds them as rivals (bench/indoor_sets.py)

@@ -3,8 +3,8 @@ bound and range, GICP's resolution and distances, the scoring radii, the landmar
 own extent or fixed (preprocess.scale).
 
 The backbone sees only point positions in units of its voxel (all-ones input, kernels in voxels), so scaling its
-grids with the scene asks the same of it in a room as on a street. A scan at least REFERENCE_EXTENT across (the
-median horizontal range of its points on the default 0.3 m grid) keeps scale 1, every street scan among them; a
+grids with the scene asks the same of it in a room as on a street. A scan whose extent (the median horizontal
+range of its points on the default 0.3 m grid) is at least REFERENCE_EXTENT keeps scale 1, every street scan; a
 smaller one takes the largest of LEVELS under its extent / REFERENCE_EXTENT. Levels, not a continuous factor, so
 that a keyframe and the scans after it nearly always share one.
 """
@@ -13,7 +13,7 @@ from dataclasses import replace
 from ptt_ros.registrar.config import RegistrarConfig
 
 # 8 m: on the simulated indoor validation drives every spinning-sensor pair right and none wrong (120 pairs), and
-# balm_realworld's 29 (6.7-7.9 m, now at 0.71) right; at 6 m an office corridor of 6.1 m stayed at scale 1 and its
+# balm_realworld's 29 (6.7-9.6 m, at 1 or 0.71) right; at 6 m an office corridor of 6.1 m stayed at scale 1 and its
 # decoder pose was accepted 3.3 m wrong (bench/indoor_sets.py --split val). The real street scans measure 15.8 m
 # and more, velodyne32_pair 8.8 m.
 REFERENCE_EXTENT = 8.0

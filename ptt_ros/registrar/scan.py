@@ -27,6 +27,7 @@ class PreparedScan:
     _network: Callable = None     # while deferred: () -> the PreparedScan with the network input
     _first_points: np.ndarray = None   # (N_0, 3) float32 first-stage points, known before the network input
     _gicp: tuple = None           # (small_gicp.PointCloud, small_gicp.KdTree)
+    _gicp_resolution: float = None   # the grid (m) _gicp was built on
     _structure: tuple = None      # (above-ground first-stage points, their KDTree)
     _first_stage: object = None   # model.FirstStage
     _observability: tuple = None  # horizontal_observability of the structure
@@ -142,15 +143,16 @@ class PreparedScan:
         return self._landmarks[reach]
 
     def gicp_cloud(self, resolution, threads):
-        """(small_gicp.PointCloud, KdTree) of the points on GICP's grid."""
-        if self._gicp is None:
-            self._gicp = gicp_cloud(self.points, resolution, threads)
+        """(small_gicp.PointCloud, KdTree) of the points on GICP's grid of `resolution` (m): the last one asked
+        for is kept (a scan meets a keyframe of another scale rarely)."""
+        if self._gicp is None or self._gicp_resolution != resolution:
+            self._gicp, self._gicp_resolution = gicp_cloud(self.points, resolution, threads), resolution
         return self._gicp
 
-    def attach_gicp_cloud(self, points: np.ndarray, cloud: tuple):
-        """Use `cloud`, gicp_cloud() of `points` built beforehand, when `points` are this scan's; returns whether it
-        was attached."""
+    def attach_gicp_cloud(self, points: np.ndarray, cloud: tuple, resolution: float):
+        """Use `cloud`, gicp_cloud() of `points` on a grid of `resolution` built beforehand, when `points` are
+        this scan's; returns whether it was attached."""
         if self._gicp is None and np.array_equal(points, self.points):
-            self._gicp = cloud
+            self._gicp, self._gicp_resolution = cloud, resolution
             return True
         return False

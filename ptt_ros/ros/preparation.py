@@ -49,7 +49,8 @@ class PreparationProcess:
     def __init__(self, config, torch_threads: int = 1, device='cpu'):
         self._device = device
         self._lock = threading.Lock()
-        self._pre = config.preprocess
+        from ptt_ros.registrar.scale import scaled
+        self._pre = scaled(config, config.preprocess.scale or 1.0).preprocess   # the child's grid, as its Registrar's
         to_child_r, to_child_w = os.pipe()
         from_child_r, from_child_w = os.pipe()
         for fd in (to_child_w, from_child_w):
@@ -107,7 +108,8 @@ class PreparationProcess:
     def prepare(self, points: np.ndarray, on_points=None):
         """points (N, >=3) float -> PreparedScan, as Registrar.prepare (without the backbone pyramid); on_points is
         called in this thread with the preprocessed points while the child goes on with the backbone. Raises
-        OtherScale for a scan that takes another scale than 1 (only the raw points can be gridded finer)."""
+        OtherScale, with preprocess.scale 0, for a scan that takes another scale than 1 (only the raw points can be
+        gridded finer)."""
         # the child grids the half with x >= 0 while this thread grids the other
         west, east = split_halves(points)
         return _rebuild(self._call('prepare', east, on_points, then=lambda: grid_half(west, self._pre)),
@@ -139,6 +141,7 @@ def _arrays(prepared) -> dict:
     scan, tree = prepared.scan, prepared.scan.tree
     listed = lambda xs: [None if x is None else x.numpy() for x in xs]  # noqa: E731
     return dict(points=prepared.points, feats=prepared.feats.numpy(), timings_ms=prepared.timings_ms,
+                scale=prepared.scale,
                 first_points=scan.first_points.numpy(), dense_of_first=scan.dense_of_first.numpy(),
                 coords=listed(tree.coords), parent=listed(tree.parent), children=listed(tree.children),
                 voxel=list(tree.voxel), order=tree.order.numpy(), local=prepared.local)
@@ -159,7 +162,8 @@ def _rebuild(arrays, device):
                 arrays['voxel'], tensor(arrays['order']))
     pyramid = Pyramid([tensor(arrays['first_points'])], [], [], [], [], [])
     scan = ScanInput(pyramid, tree, tensor(arrays['dense_of_first']))
-    return PreparedScan(arrays['points'], scan, tensor(arrays['feats']), arrays['timings_ms'], _local=arrays['local'])
+    return PreparedScan(arrays['points'], scan, tensor(arrays['feats']), arrays['timings_ms'], _local=arrays['local'],
+                        scale=arrays['scale'])
 
 
 def _serve(read_fd: int, write_fd: int):

@@ -37,7 +37,7 @@ class SequenceStages:
             self._reject('too_few_points', str(error))
             return None
         if 'cloud' in early:
-            scan.attach_gicp_cloud(early['points'], early['cloud'])
+            scan.attach_gicp_cloud(early['points'], early['cloud'], self.registrar.gicp_resolution())
         prepared = time.monotonic()
         # the first stage as this thread waited for it: the registrar's source_* stages plus any hand-over
         node_ms['node_prepare'] = (prepared - start) * 1e3 - node_ms['node_convert']

@@ -55,7 +55,7 @@ class LidarScanner:
 
     def _sweep(self, rng):
         """One sweep's ray directions in firing order (B * C, 3) float32 and the rotation (3, 3) to apply to them:
-        a spinning sensor's fixed pattern at a random azimuth, a rosette's next stretch of its pattern."""
+        a spinning sensor's fixed pattern at a random azimuth, a rosette's pattern from a random moment."""
         if self.sensor.pattern == 'rosette':
             return self.sensor.directions(rng.uniform(0.0, 1e4)), np.eye(3)
         if self._base is None:
