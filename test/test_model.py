@@ -361,4 +361,4 @@ def test_the_residual_match_holds_the_encoders_input_and_output_and_trains_both_
     assert model.encoder.self_layers[0].norm1.weight.grad.abs().sum() > 0   # the output's side learns
     cfg.attention_match = 'both'
     with pytest.raises(ValueError, match='attention_match'):
-        PointTreeTransformer(cfg)(a, b)
+        PointTreeTransformer(cfg)

@@ -119,6 +119,8 @@ class PointTreeTransformer(nn.Module):
         c = self.cfg
         if c.attention not in ('pta', 'full', 'standard'):
             raise ValueError(f'unknown attention {c.attention!r} (pta, full, standard)')
+        if c.attention_match not in ('output', 'residual'):
+            raise ValueError(f'unknown attention_match {c.attention_match!r} (output, residual)')
         self.backbone = KPConvBackbone(c.backbone, c.d_model)
         self.encoder = TreeEncoder(c.d_model, c.num_heads, c.num_layers, c.top_s, c.ffn_factor, c.attention,
                                    c.positional, unit=c.m)
@@ -180,8 +182,6 @@ class PointTreeTransformer(nn.Module):
         (M, D) the output, or (M, 2D) both, each unit length (PTTConfig.attention_match 'residual')."""
         if self.cfg.attention_match == 'output':
             return conditioned
-        if self.cfg.attention_match != 'residual':
-            raise ValueError(f"unknown attention_match {self.cfg.attention_match!r} (output, residual)")
         return torch.cat([nn.functional.normalize(feats, dim=-1), nn.functional.normalize(conditioned, dim=-1)], 1)
 
     @staticmethod
