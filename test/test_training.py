@@ -276,6 +276,21 @@ def test_attention_training_leaves_the_backbone_as_it_was_and_validates_the_atte
     assert 0.0 <= metrics['val_attention_inlier_ratio'] <= 1.0
 
 
+def test_joint_training_trains_the_backbone_and_validates_both_hypotheses(tmp_path):
+    """The attention and the backbone trained together: the local and the attention hypotheses both validated."""
+    model = dict(TINY_MODEL, positional='geometric', lambda_attention=1.0, lambda_local=1.0, local_stages=[2],
+                 decoder='matching')
+    trainer = Trainer(load_train_config(write_config(tmp_path, 'joint', model=model)))
+    before = {k: v.clone() for k, v in trainer.model.state_dict().items()}
+    trainer.run(max_steps=2)
+    changed = {k for k, v in trainer.model.state_dict().items() if not torch.equal(before[k], v)}
+    assert any(k.startswith('backbone.') for k in changed) and any(k.startswith('encoder.') for k in changed)
+    metrics = trainer.validate()
+    assert 0.0 <= metrics['val_local_odom_RR'] <= 1.0
+    assert 0.0 <= metrics['val_attention_local_odom_RR'] <= 1.0
+    assert 0.0 <= metrics['val_attention_inlier_ratio'] <= 1.0
+
+
 def test_the_recipe_runs_its_stages_in_order_and_resumes_where_it_stopped(tmp_path, capsys):
     from ptt_ros.training.recipe import load_recipe, run_recipe
     first = write_config(tmp_path, 'first', steps=2)

@@ -265,6 +265,9 @@ class Trainer:
                      + (metrics.get('val_attention_local_global_RR') or 0) + metrics.get('val_attention_inlier_ratio', 0.0))
         elif self.model_cfg.lambda_local > 0:   # the runtime's core hypothesis chooses the checkpoint
             score = (metrics.get('val_local_odom_RR') or 0) + (metrics.get('val_local_global_RR') or 0)
+            if self.model_cfg.lambda_attention > 0:   # trained jointly: the attention hypothesis counts as much
+                score += ((metrics.get('val_attention_local_odom_RR') or 0)
+                          + (metrics.get('val_attention_local_global_RR') or 0))
         else:
             score = (metrics.get('odom_RR') or 0) + (metrics.get('global_RR') or 0)
         card = dict(step=self.step, validation=metrics)

@@ -82,8 +82,8 @@ def local_rr(model, model_cfg, pairs, name: str, device) -> dict:
 def validate(model, model_cfg, data_cfg, val_sources, real_train, device, mode='') -> dict:
     """The validation figures: the network's pose RR and errors (odom_* plain pairs, global_* moved ones); with
     model_cfg.lambda_local the local hypothesis' RR (val_local_*, and train_local_* on the real training sources
-    `real_train`, where memorisation shows as a gap); with mode 'attention' the attention hypothesis' RR and its
-    mutual matches' inlier ratio (val_attention_*); mode 'fine': validate_fine()."""
+    `real_train`, where memorisation shows as a gap); with mode 'attention' or model_cfg.lambda_attention the attention
+    hypothesis' RR and its mutual matches' inlier ratio (val_attention_*); mode 'fine': validate_fine()."""
     if not val_sources:
         return {}
     if mode == 'fine':
@@ -91,21 +91,21 @@ def validate(model, model_cfg, data_cfg, val_sources, real_train, device, mode='
     model.eval()
     pairs = validation_pairs(val_sources, data_cfg)
     local = model_cfg.lambda_local > 0 and mode != 'attention'
+    attention = mode == 'attention' or model_cfg.lambda_attention > 0
     est, local_est, gt, kinds, attention_est, attention_ratio = [], [], [], [], [], []
     for src, tgt, T, is_global in pairs:
         a = prepare_scan(src, model_cfg).to(device)
         b = prepare_scan(tgt, model_cfg).to(device)
-        if mode == 'attention':
-            out = model(a, b)
-            sets = attention_sets(out)
-            attention_est.append(best_solve(*sets))
-            attention_ratio.append(match_inlier_ratio(*sets, T)[0])
-        elif local:   # one backbone run a scan serves both the network and the local hypothesis
+        if local:   # one backbone run a scan serves both the network and the local hypothesis
             (fa, la), (fb, lb) = local_features(model, model_cfg, a), local_features(model, model_cfg, b)
             local_est.append(local_pose(model_cfg, a, la, b, lb))
             out = model(a, b, fa, fb)
         else:
             out = model(a, b)
+        if attention:
+            sets = attention_sets(out)
+            attention_est.append(best_solve(*sets))
+            attention_ratio.append(match_inlier_ratio(*sets, T)[0])
         est.append(out['transform'].double().cpu().numpy())
         gt.append(T)
         kinds.append(is_global)
@@ -117,7 +117,7 @@ def validate(model, model_cfg, data_cfg, val_sources, real_train, device, mode='
         summary = summarize_pairs(rre[mask], rte[mask], ok[mask])
         result.update({f'{name}_{k}': v for k, v in summary.items() if k in ('RR', 'RRE_deg', 'RTE_m')})
         result[f'{name}_RTE_all_median'] = float(np.median(rte[mask])) if mask.any() else None
-    if mode == 'attention':
+    if attention:
         result.update(_local_rr(attention_est, gt, kinds, 'val_attention'))
         result['val_attention_inlier_ratio'] = float(np.mean(attention_ratio)) if attention_ratio else 0.0
     if local:
