@@ -14,10 +14,8 @@ Registrar its rejection reasons.
         [--json out.json]
 """
 import argparse
-import collections
 import json
 import sys
-import time
 from pathlib import Path
 
 import ptt_ros  # noqa: F401  (first: it sets OMP_WAIT_POLICY=PASSIVE, which only works before torch loads)
@@ -27,9 +25,10 @@ from ptt_ros import Registrar
 from ptt_ros.data.clouds import read_balm_poses, read_cloud
 from ptt_ros.data.sim import Simulator
 from ptt_ros.evaluation.global_methods import FpfhRansac, KissMatcher
-from ptt_ros.evaluation.pairwise import Thresholds, pair_errors, summarize_pairs
+from ptt_ros.evaluation.pairwise import Thresholds
 from ptt_ros.paths import shared_data_dir
 from ptt_ros.training.data import moved, random_motion
+from real_sets import Classical, PttMethod, score   # bench/ is on sys.path as a script
 
 # (scene, sensor): the solid-state rosette and short-range spinning sensors in both indoor kinds; a drive's seed
 # is its split's first seed plus its index
@@ -77,47 +76,11 @@ def match_set(data):
     return [(np.load(folder / 'src.npy'), np.load(folder / 'ref.npy'), np.load(folder / 'gt.npy'))]
 
 
-def score(register, pairs):
-    """register(src, tgt) -> (T, success, reason, confidence, scale); the summary with wrong / flagged counts, the
-    reasons and each pair's (RRE, RTE, accepted, confidence, scale)."""
-    est, gt, accepted, reasons, extra = [], [], [], collections.Counter(), []
-    t0 = time.perf_counter()
-    for src, tgt, T in pairs:
-        transform, success, reason, confidence, scale = register(src, tgt)
-        est.append(transform)
-        gt.append(T)
-        accepted.append(bool(success))
-        extra.append((confidence, scale))
-        if not success:
-            reasons[reason or 'flagged'] += 1
-    rre, rte, ok = pair_errors(np.array(est), np.array(gt), RIGHT)
-    out = summarize_pairs(rre, rte, ok)
-    accepted = np.array(accepted)
-    out.update(pairs=len(pairs), right=int(ok.sum()), flagged=int((~accepted).sum()),
-               wrong=int((accepted & ~ok).sum()), accepted_right=int((accepted & ok).sum()),
-               reasons=dict(reasons), seconds_per_pair=(time.perf_counter() - t0) / max(len(pairs), 1),
-               per_pair=[dict(rre_deg=float(a), rte_m=float(b), accepted=bool(c), confidence=d, scale=e)
-                         for a, b, c, (d, e) in zip(rre, rte, accepted, extra)])
-    return out
-
-
 def methods(names, settings):
-    registrar = Registrar.from_pretrained(**settings) if 'ptt' in names else None
-
-    def ptt(src, tgt):
-        try:
-            res = registrar.register(src, tgt)
-        except ValueError as error:   # too few points: the Registrar's own refusal
-            return np.eye(4), False, str(error), 0.0, None
-        return res.transform, res.success, res.reason, float(res.confidence), res.scale
-
-    def classical(method):
-        def register(src, tgt):
-            res = method.register(src, tgt)
-            return res.transform, res.success, '', None, None
-        return register
-    table = {'ptt': ptt, 'kiss-matcher': classical(KissMatcher()), 'fpfh-ransac': classical(FpfhRansac())}
-    return {name: table[name] for name in names}
+    """{name: pair method (bench/real_sets.py)} of `names`; the Registrar with `settings`, at its own headings."""
+    table = {'ptt': lambda: PttMethod('ptt', Registrar.from_pretrained(**settings), headings=None),
+             'kiss-matcher': lambda: Classical(KissMatcher()), 'fpfh-ransac': lambda: Classical(FpfhRansac())}
+    return {name: table[name]() for name in names}
 
 
 def parse_settings(items):
@@ -160,8 +123,8 @@ def main(argv=None):
     print(f'{"set":28s} {"method":13s} {"RR":>6s} {"right":>5s} {"wrong":>5s} {"flagged":>7s} {"s/pair":>7s}  reasons')
     for name, pairs in todo:
         rows[name] = {}
-        for method, register in runners.items():
-            r = rows[name][method] = score(register, pairs)
+        for method, pair_method in runners.items():
+            r = rows[name][method] = score(pair_method, pairs, RIGHT, per_pair=True)
             print(f'{name:28s} {method:13s} {r["RR"]:6.3f} {r["right"]:5d} {r["wrong"]:5d} {r["flagged"]:7d} '
                   f'{r["seconds_per_pair"]:7.2f}  {r["reasons"]}', flush=True)
     if args.json:

@@ -8,6 +8,7 @@ each scan, the labelled partner nearest the band's middle. At most `per_band` pa
 Columns per method: RR (RRE < 5 deg and RTE < 2 m), mean RRE / RTE of the registered pairs, `flagged` (the method
 itself reported a failure), `wrong` (a wrong pose reported as a success), seconds a pair.
 """
+import collections
 import time
 from pathlib import Path
 
@@ -18,7 +19,7 @@ from ptt_ros.data.labelled_pairs import read_pairs
 from ptt_ros.data.splits import real_splits
 from ptt_ros.evaluation.global_methods import FpfhRansac, KissMatcher
 from ptt_ros.evaluation.methods import GicpMethod
-from ptt_ros.evaluation.pairwise import pair_errors, summarize_pairs
+from ptt_ros.evaluation.pairwise import Thresholds, pair_errors, summarize_pairs
 from ptt_ros.training.data import moved, random_motion
 
 BANDS = {'d0-5': (0.0, 5.0), 'd5-10': (5.0, 10.0), 'd10+': (10.0, float('inf'))}
@@ -52,14 +53,15 @@ def band_pairs(folder, scans, per_band):
 
 
 class PttMethod:
-    """A Registrar as a pair method: (T, success)."""
+    """A Registrar as a pair method: (T, success, details: reason, confidence, scale)."""
 
     def __init__(self, name, registrar, headings=0):
         self.name, self.registrar, self.headings = name, registrar, headings
 
     def register(self, source, target):
         result = self.registrar.register(source, target, headings=self.headings)
-        return result.transform, result.success
+        return result.transform, result.success, dict(reason=result.reason, confidence=float(result.confidence),
+                                                      scale=result.scale)
 
 
 class GicpFromIdentity:
@@ -74,7 +76,7 @@ class GicpFromIdentity:
         self.method.reset()                # the motion guess starts at identity
         self.method.step(target)
         step = self.method.step(source)    # source into the target, the previous frame
-        return step.relative, not step.flagged
+        return step.relative, not step.flagged, {}
 
 
 class Classical:
@@ -85,24 +87,34 @@ class Classical:
 
     def register(self, source, target):
         result = self.registration.register(source, target)
-        return result.transform, result.success
+        return result.transform, result.success, {}
 
 
-def score(method, pairs):
-    """Every pair through `method`: the summary with flagged / wrong counts and seconds a pair."""
-    est, gt, accepted = [], [], []
+def score(method, pairs, thresholds=Thresholds(), per_pair=False):
+    """Every pair through `method`: the summary with right / flagged / wrong counts, the reasons of the flagged
+    ones and seconds a pair; per_pair: also each pair's RRE, RTE, acceptance and the method's details."""
+    est, gt, accepted, details, reasons = [], [], [], [], collections.Counter()
     t0 = time.perf_counter()
     for src, tgt, T in pairs:
-        transform, success = method.register(src, tgt)
+        try:
+            transform, success, detail = method.register(src, tgt)
+        except ValueError as error:   # too few points: the method's own refusal
+            transform, success, detail = np.eye(4), False, dict(reason=str(error))
         est.append(transform)
         gt.append(T)
         accepted.append(bool(success))
-    rre, rte, ok = pair_errors(np.array(est), np.array(gt))
+        details.append(detail)
+        if not success:
+            reasons[detail.get('reason') or 'flagged'] += 1
+    rre, rte, ok = pair_errors(np.array(est), np.array(gt), thresholds)
     out = summarize_pairs(rre, rte, ok)
     accepted = np.array(accepted)
-    out.update(flagged=int((~accepted).sum()), wrong=int((accepted & ~ok).sum()),
-               accepted_right=int((accepted & ok).sum()),
+    out.update(pairs=len(pairs), right=int(ok.sum()), flagged=int((~accepted).sum()),
+               wrong=int((accepted & ~ok).sum()), accepted_right=int((accepted & ok).sum()), reasons=dict(reasons),
                seconds_per_pair=(time.perf_counter() - t0) / max(len(pairs), 1))
+    if per_pair:
+        out['per_pair'] = [dict(rre_deg=float(a), rte_m=float(b), accepted=bool(c), **d)
+                           for a, b, c, d in zip(rre, rte, accepted, details)]
     return out
 
 

@@ -67,6 +67,6 @@ def _other_starts(candidates, start):
     for _, _, est, other, _, found in candidates:
         if other is start:
             continue
-        named = [(T, a) for T, a, _ in found[0]] if found is not None else (est.rivals or [] if est else [])
+        named = [(T, a) for T, a, _ in found[0]] if found is not None else (est.rivals or [])
         rivals += [(T @ other @ back, a) for T, a in named]
     return rivals
