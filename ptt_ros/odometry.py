@@ -104,7 +104,8 @@ class ScanOdometry:
     def prior(self, stamp=None):
         """(keyframe PreparedScan, keyframe <- current initial guess (4, 4), state version) that add() at `stamp`
         would use, or None before the first scan. Lets a caller refine the guess with
-        `Registrar.refine_cloud` before the scan is prepared, and hand the result to add() as `refined_prior`."""
+        `Registrar.refine_cloud(..., prior=True)` before the scan is prepared, and hand the result to add() as
+        `refined_prior`."""
         if self._keyframe is None:
             return None
         return self._keyframe, np.linalg.inv(self._keyframe_pose) @ self._predict(stamp), self._version
@@ -152,7 +153,8 @@ class ScanOdometry:
         fallback = not result.success
         if fallback:
             key = current
-            key_current = refined[0] if refined is not None else self.registrar.refine_gicp(scan, key[0], initial)[0]
+            key_current = (refined[0] if refined is not None
+                           else self.registrar.refine_gicp(scan, key[0], initial, prior=True)[0])
         else:
             key_current = np.asarray(result.transform, dtype=np.float64)
         held = False

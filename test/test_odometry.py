@@ -180,6 +180,20 @@ def test_prior_first_skips_the_network_where_gicp_from_the_prior_is_confident():
         assert all('source_backbone' not in steps[i].result.timings_ms for i in skipped)
 
 
+def test_gicp_from_the_prior_runs_the_prior_rounds():
+    """refine.prior_distances are GICP's rounds from a caller's prior, refine.distances those from any other pose:
+    a round of 0.1 m does not pull in a pose 1 m off, the default rounds do."""
+    sim = Simulator(seed=5, sensor='hdl32', frames=3)
+    registrar = Registrar.from_pretrained(refine='gicp').configured(**{'refine.prior_distances': (0.1,)})
+    source, target = registrar.prepare(sim.scan(1)), registrar.prepare(sim.scan(0))
+    truth = sim.relative_pose(0, 1)
+    off = truth.copy()
+    off[0, 3] += 1.0
+    error = lambda T: np.linalg.norm(T[:3, 3] - truth[:3, 3])  # noqa: E731
+    assert error(registrar.refine_gicp(source, target, off)[0]) < 0.1
+    assert error(registrar.refine_gicp(source, target, off, prior=True)[0]) > 0.5
+
+
 def test_a_deferred_scan_registers_as_a_prepared_one():
     """With prior first on, prepare() defers the network input; deferred scans give the result of scans prepared
     whole, where the network runs (no prior) and where a prior is given."""

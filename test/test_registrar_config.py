@@ -49,6 +49,7 @@ def test_the_grid_scale_moves_the_backbone_grids_and_keeps_the_parameters():
     ({'preprocess.min_range': 5.0, 'preprocess.max_range': 2.0}, 'must be below'),
     ({'gates.nonsense': 1.0}, "unknown registrar setting 'gates.nonsense'"),
     ({'refine.distances': []}, 'need at least one positive distance'),
+    ({'refine.prior_distances': [0.0]}, 'refine.prior_distances: need at least one positive distance'),
 ])
 def test_bad_settings_are_one_line_errors(values, words):
     with pytest.raises(UserError) as error:

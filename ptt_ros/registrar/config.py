@@ -111,6 +111,8 @@ class RefineConfig:
                                 minimum=0.0, exclusive=True)
     threads: int = setting(2, 'threads of GICP', minimum=1)
     distances: tuple = setting((3.0, 0.75), 'GICP rounds: max correspondence distance (m) of each, wide first')
+    prior_distances: tuple = setting((0.75,), "the same from the caller's prior (odometry's constant-velocity "
+                                              "guess, at 10 Hz well within the fine round)")
     max_iterations: int = setting(30, 'GICP iterations per round', minimum=1)
     reuse_m: float = setting(1.0, 'a pose this close (m) to a GICP result computed beforehand reuses it (GICP '
                                   'gathers correspondences within the first round distance)', minimum=0.0)
@@ -295,8 +297,9 @@ def validate(config: RegistrarConfig):
     if pre.min_range >= pre.max_range:
         raise UserError(f'preprocess.min_range {pre.min_range:g} must be below preprocess.max_range '
                         f'{pre.max_range:g}')
-    if not config.refine.distances or min(config.refine.distances) <= 0:
-        raise UserError('refine.distances: need at least one positive distance')
+    for name in ('distances', 'prior_distances'):
+        if not getattr(config.refine, name) or min(getattr(config.refine, name)) <= 0:
+            raise UserError(f'refine.{name}: need at least one positive distance')
     unknown = sorted(set(config.search.hypotheses) - set(HYPOTHESES))
     if unknown or not config.search.hypotheses:
         raise UserError(f'search.hypotheses: {unknown[0]!r} is not one of {", ".join(HYPOTHESES)}' if unknown else

@@ -21,7 +21,7 @@ def try_prior(registrar, source, target, initial, refined_initial):
         return None, refined_initial
     t0, given = time.perf_counter(), refined_initial is not None
     if not given:
-        T, ratio = registrar.refine_gicp(source, target, np.asarray(initial, dtype=np.float64))
+        T, ratio = registrar.refine_gicp(source, target, np.asarray(initial, dtype=np.float64), prior=True)
         refined_initial = (T, ratio, (time.perf_counter() - t0) * 1e3)
     T, ratio, gicp_ms = refined_initial
     observability, weak = target.observability()

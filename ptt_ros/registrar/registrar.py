@@ -193,21 +193,23 @@ class Registrar:
         (on the grid of gicp_resolution())."""
         return refine.gicp_cloud(points, self.gicp_resolution(), self.config.refine.threads)
 
-    def refine_cloud(self, source_cloud: tuple, target: PreparedScan, initial: np.ndarray):
-        """GICP of a source given as its gicp_cloud() onto `target` from `initial`: (T (4, 4), inlier ratio)."""
+    def refine_cloud(self, source_cloud: tuple, target: PreparedScan, initial: np.ndarray, prior: bool = False):
+        """GICP of a source given as its gicp_cloud() onto `target` from `initial`: (T (4, 4), inlier ratio).
+        prior: `initial` is the caller's prior (refine.prior_distances' rounds, else refine.distances')."""
         if target.scale != self.scale:
-            return self.at_scale(target.scale).refine_cloud(source_cloud, target, initial)
+            return self.at_scale(target.scale).refine_cloud(source_cloud, target, initial, prior)
         cfg = self.config.refine
         T, ratio, _ = refine.align(source_cloud, target.gicp_cloud(self.gicp_resolution(), cfg.threads), initial,
-                                   cfg.threads, cfg.distances, cfg.max_iterations)
+                                   cfg.threads, cfg.prior_distances if prior else cfg.distances, cfg.max_iterations)
         return T, ratio
 
-    def refine_gicp(self, source: PreparedScan, target: PreparedScan, initial: np.ndarray):
-        """GICP from `initial`, wide then fine. Returns (T_target_source (4, 4), inlier ratio of the source)."""
+    def refine_gicp(self, source: PreparedScan, target: PreparedScan, initial: np.ndarray, prior: bool = False):
+        """GICP from `initial`, wide then fine (prior: refine_cloud's). Returns (T_target_source (4, 4), inlier
+        ratio of the source)."""
         if target.scale != self.scale:
-            return self.at_scale(target.scale).refine_gicp(source, target, initial)
+            return self.at_scale(target.scale).refine_gicp(source, target, initial, prior)
         return self.refine_cloud(source.gicp_cloud(self.gicp_resolution(), self.config.refine.threads), target,
-                                 initial)
+                                 initial, prior)
 
     def out_of_domain(self, source: PreparedScan, target: PreparedScan) -> str:
         """Why the pair lies outside the calibration's domain (domain.Domain.outside), '' when it does not; each

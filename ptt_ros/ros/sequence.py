@@ -61,7 +61,7 @@ class SequenceStages:
         begun = time.perf_counter()
         try:
             cloud = self.registrar.gicp_cloud(points)
-            T, ratio = self.registrar.refine_cloud(cloud, keyframe, initial)
+            T, ratio = self.registrar.refine_cloud(cloud, keyframe, initial, prior=True)
         except Exception:  # a bug must not cost the scan
             self.stats.count('errors')
             self.get_logger().error('early GICP failed:\n' + traceback.format_exc())
