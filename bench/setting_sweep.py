@@ -29,7 +29,8 @@ from real_sets import real_sets
 
 
 def number_or_word(text):
-    """A --values item: a number where it reads as one, else the word (a setting with choices)."""
+    """A --values item: a number where it reads as one, else the word (a setting with choices; for a tuple setting
+    comma-separated words: 'local,attention')."""
     try:
         return float(text)
     except ValueError:
@@ -60,6 +61,7 @@ def main():
     parser.add_argument('--setting', required=True, help="a RegistrarConfig setting, 'section.field'")
     parser.add_argument('--values', type=number_or_word, nargs='+', required=True, help='its values')
     parser.add_argument('--parts', default='val', help="comma-separated parts: 'val', 'train'")
+    parser.add_argument('--weights', default=None, help='weights file (default: the shipped one)')
     parser.add_argument('--labels', default='runs/labels', help='`ptt label` folders of the real recordings')
     parser.add_argument('--far', type=int, default=24, help='far pairs a recording and part, at most')
     parser.add_argument('--far-pairs', default='runs/confidence_far',
@@ -76,10 +78,13 @@ def main():
         sets += list(far_sets(shared, args.labels, part, args.far, 13, Path(args.far_pairs) / f'far_{part}.json'))
         if args.per_band:
             sets += list(real_sets(shared, args.labels, args.per_band, part=part))
-    base = Registrar.from_pretrained(refine='none')
+    base = Registrar.from_pretrained(args.weights, refine='none')
     table = {}
+    section, _, name = args.setting.partition('.')
+    default = getattr(getattr(base.config, section, None), name, None)
+    as_setting = lambda v: tuple(v.split(',')) if isinstance(default, tuple) and isinstance(v, str) else v  # noqa: E731
     try:
-        registrars = {value: base.configured(**{args.setting: value}) for value in args.values}
+        registrars = {value: base.configured(**{args.setting: as_setting(value)}) for value in args.values}
     except UserError as error:
         sys.exit(f'error: {error}')
     print(f"{'set':<28} {args.setting:>20} {'right':>9} {'acc R/W':>8} {'RRE / RTE':>14} {'s':>5}")
@@ -103,7 +108,7 @@ def main():
             f"accepted" for kind, t in totals[value].items()))
     if args.json:
         Path(args.json).write_text(json.dumps(dict(setting=args.setting, sets=table, totals=totals,
-                                                   headings=args.headings), indent=1) + '\n')
+                                                   headings=args.headings, weights=args.weights), indent=1) + '\n')
 
 
 if __name__ == '__main__':
