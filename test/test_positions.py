@@ -106,6 +106,27 @@ def test_a_turn_and_shift_of_one_scan_changes_the_encoder_output_only_with_absol
     assert same == invariant
 
 
+def test_the_encoder_keeps_the_dense_bases_of_a_pass_and_gives_what_recomputing_them_gives():
+    """The self-attention layers of one encoder pass share each dense layer's geometric bases: the output is what
+    each layer recomputing them gives, and gradients reach every layer's projection."""
+    torch.manual_seed(6)
+    d = 32
+    enc = TreeEncoder(d, 4, 3, 3, 2, 'pta', 'geometric', unit=8.0).double()
+    for layer in enc.self_layers:
+        torch.nn.init.normal_(layer.geometry.proj.weight, std=1.0)
+    tx, ty = double_tree(build_tree(cloud(300, 7), 8.0, 3)), double_tree(build_tree(cloud(260, 8), 8.0, 3))
+    fx = torch.randn(len(tx.coords[-1]), d, dtype=torch.float64)
+    fy = torch.randn(len(ty.coords[-1]), d, dtype=torch.float64)
+    ox, oy = enc(fx, fy, tx, ty)
+    rx, ry = fx, fy
+    for self_layer, cross_layer in zip(enc.self_layers, enc.cross_layers):   # no bases kept: each recomputes
+        rx, ry = self_layer(rx, ry, None, None, tx, ty, same=True)
+        rx, ry = cross_layer(rx, ry, None, None, tx, ty, same=False)
+    assert torch.allclose(ox, rx, atol=1e-12) and torch.allclose(oy, ry, atol=1e-12)
+    (ox.square().sum() + oy.square().sum()).backward()
+    assert all(layer.geometry.proj.weight.grad.abs().max() > 0 for layer in enc.self_layers)
+
+
 def test_unknown_positional_setting_is_refused():
     cfg = PTTConfig.cpu()
     cfg.positional = 'absolute'

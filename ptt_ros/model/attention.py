@@ -11,6 +11,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ptt_ros.model.positions import GeometricBias
 from ptt_ros.model.tree import Tree
 
 # query-key pairs up to which a tree layer attends through a dense mask. Measured on this project's 2-core VM, one
@@ -142,9 +143,12 @@ class PointTreeAttention(nn.Module):
         self.mha = MultiHeadAttention(d_model, num_heads)
         self.top_s, self.mode = top_s, mode
 
-    def forward(self, tree_x: Tree, feats_x: list, tree_y: Tree, feats_y: list, cross=True, geometry=None):
+    def forward(self, tree_x: Tree, feats_x: list, tree_y: Tree, feats_y: list, cross=True, geometry=None,
+                bases=None):
         """feats_*: per tree layer (N_l, D), coarsest first. geometry (self-attention only): a callable
         (coords_q (..., 3), coords_k (..., 3)) -> logit bias (..., H) of each query-key pair, e.g. GeometricBias.
+        bases, optional: a dict that keeps a GeometricBias' basis of every node pair of a layer attended whole,
+        for the next layers of the same encoder pass (the coordinates stay put; only the projection differs).
         Returns (Φ_X dense (N_X, D), Φ_Y dense (N_Y, D))."""
         mha = self.mha
         layers = tree_x.num_layers
@@ -155,7 +159,7 @@ class PointTreeAttention(nn.Module):
         keys_of = (lambda heads: (heads[1], heads[0])) if cross else (lambda heads: heads)
         heads = self._project(feats_x[0], feats_y[0])
         need = layers > 1 and self.mode == 'pta'
-        outs, maps = zip(*(mha.attend_full(h[0], kv[1], kv[2], need, _dense_bias(geometry, t, 0))
+        outs, maps = zip(*(mha.attend_full(h[0], kv[1], kv[2], need, _dense_bias(geometry, t, 0, bases))
                            for h, kv, t in zip(heads, keys_of(heads), trees)))
         phi = both(mha.out, *outs)
         cands = (None, None)
@@ -164,11 +168,12 @@ class PointTreeAttention(nn.Module):
             psi = (feats_x[d] + phi[0][tree_x.parent[d]], feats_y[d] + phi[1][tree_y.parent[d]])
             heads = self._project(*psi)
             if self.mode == 'full':
-                outs = [mha.attend_full(h[0], kv[1], kv[2], bias=_dense_bias(geometry, t, d))[0]
+                outs = [mha.attend_full(h[0], kv[1], kv[2], bias=_dense_bias(geometry, t, d, bases))[0]
                         for h, kv, t in zip(heads, keys_of(heads), trees)]
             else:
                 need_map = d < layers - 1
-                results = [self._tree_layer(amap, cand, tree_q, tree_k, c, h[0], kv[1], kv[2], need_map, geometry)
+                results = [self._tree_layer(amap, cand, tree_q, tree_k, c, h[0], kv[1], kv[2], need_map, geometry,
+                                            bases)
                            for amap, cand, tree_q, tree_k, h, kv
                            in zip(maps, cands, trees, keys_of(trees), heads, keys_of(heads))]
                 outs, maps, cands = zip(*results)
@@ -180,9 +185,10 @@ class PointTreeAttention(nn.Module):
         heads = self.mha.project(torch.cat([x, y]))
         return tuple(h[:len(x)] for h in heads), tuple(h[len(x):] for h in heads)
 
-    def _tree_layer(self, amap, cand, tree_q, tree_k, c, q, k, v, need_map, geometry=None):
+    def _tree_layer(self, amap, cand, tree_q, tree_k, c, q, k, v, need_map, geometry=None, bases=None):
         """One dense layer d = c+1 on projected heads q (N_d^q, H, dh), k and v (N_d^k, H, dh). amap (N_c^q, K_c)
-        scores over candidates cand (N_c^q, K_c) (None: all keys). geometry: see forward (self-attention only).
+        scores over candidates cand (N_c^q, K_c) (None: all keys). geometry, bases: see forward (self-attention
+        only).
 
         Returns Φ_d^q (N_d^q, D) before W^O, the map (N_d^q, K_d) and candidates (N_d^q, K_d) for the next
         layer."""
@@ -198,7 +204,8 @@ class PointTreeAttention(nn.Module):
             coarse_ok = torch.zeros(len(top), n_kc + 1, dtype=torch.bool, device=top.device)
             coarse_ok.scatter_(1, top, True)
             allowed = coarse_ok[:, :n_kc][tree_q.parent[c + 1]][:, tree_k.parent[c + 1]]   # (N_d^q, N_d^k)
-            out, new_map = self.mha.attend_masked(q, k, v, allowed, need_map, _dense_bias(geometry, tree_q, c + 1))
+            out, new_map = self.mha.attend_masked(q, k, v, allowed, need_map,
+                                                  _dense_bias(geometry, tree_q, c + 1, bases))
             new_cand = None
             if need_map:   # candidates in the grouped layout: every key, padding where not allowed
                 new_cand = torch.where(allowed, torch.arange(n_k, device=allowed.device), n_k)
@@ -215,9 +222,15 @@ class PointTreeAttention(nn.Module):
         return out, new_map, new_cand
 
 
-def _dense_bias(geometry, tree: Tree, layer: int):
-    """The self-attention bias (H, N_l, N_l) of every pair of one tree layer's nodes, or None."""
+def _dense_bias(geometry, tree: Tree, layer: int, bases=None):
+    """The self-attention bias (H, N_l, N_l) of every pair of one tree layer's nodes, or None; with a `bases`
+    dict a GeometricBias' basis of the layer is computed once and kept there."""
     if geometry is None:
         return None
     xyz = tree.coords[layer]
-    return geometry(xyz[:, None], xyz[None]).permute(2, 0, 1)
+    if bases is None or not isinstance(geometry, GeometricBias):
+        return geometry(xyz[:, None], xyz[None]).permute(2, 0, 1)
+    key = (id(tree), layer, geometry.unit)
+    if key not in bases:
+        bases[key] = geometry.basis(xyz[:, None], xyz[None])
+    return geometry.proj(bases[key]).permute(2, 0, 1)

@@ -73,15 +73,16 @@ class AttentionSublayer(nn.Module):
             return self.norm2(f + self.ffn(f))
         return both(finish, fx + phi_x, fy + phi_y)
 
-    def forward(self, fx, fy, pe_x, pe_y, tree_x, tree_y, same):
-        """fx (N_X, D), fy (N_Y, D) dense features; pe_* their encodings (None: none). Returns updated (fx, fy)."""
+    def forward(self, fx, fy, pe_x, pe_y, tree_x, tree_y, same, bases=None):
+        """fx (N_X, D), fy (N_Y, D) dense features; pe_* their encodings (None: none); bases: see
+        PointTreeAttention.forward. Returns updated (fx, fy)."""
         ix, iy = (fx, fy) if pe_x is None else (fx + pe_x, fy + pe_y)
         if self.attention == 'standard':
             phi_x = self.mha.full(ix, ix if same else iy)[0]
             phi_y = self.mha.full(iy, iy if same else ix)[0]
         else:
             tx, ty = self.pool(ix, tree_x, iy, tree_y)
-            phi_x, phi_y = self.pta(tree_x, tx, tree_y, ty, cross=not same, geometry=self.geometry)
+            phi_x, phi_y = self.pta(tree_x, tx, tree_y, ty, cross=not same, geometry=self.geometry, bases=bases)
         return self._finish(fx, phi_x, fy, phi_y)
 
 
@@ -107,7 +108,8 @@ class TreeEncoder(nn.Module):
         pe_x = pe_y = None
         if self.pe is not None:
             pe_x, pe_y = self.pe(tree_x.coords[-1]), self.pe(tree_y.coords[-1])
+        bases = {}   # the geometric bases of each tree layer's node pairs, shared by the self-attention layers
         for self_layer, cross_layer in zip(self.self_layers, self.cross_layers):
-            fx, fy = self_layer(fx, fy, pe_x, pe_y, tree_x, tree_y, same=True)
+            fx, fy = self_layer(fx, fy, pe_x, pe_y, tree_x, tree_y, same=True, bases=bases)
             fx, fy = cross_layer(fx, fy, pe_x, pe_y, tree_x, tree_y, same=False)
         return fx, fy
