@@ -84,6 +84,9 @@ register_node:
       retry_confidence: 0.9
       # headings of that retry, the other starts of a global search (0 or 1: no retry)
       retry_headings: 4
+      # below scale 1 (a room) a pair without a prior is searched at this many headings at once, the other
+      # headings' poses its rivals (0 or 1: as a street)
+      room_headings: 8
       # how many of the best heading starts (ranked by their local solves, or with 'decoder' among the
       # hypotheses by the full estimate) are estimated in full
       retry_starts: 6

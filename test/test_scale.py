@@ -55,6 +55,7 @@ def test_an_office_pair_registers_at_its_own_scale_or_a_fixed_one(office):
     result = Registrar.from_pretrained().register(src, tgt)
     assert result.scale < 1.0 and result.success, result.reason
     assert rte_m(result.transform, T) < 0.1 and rre_deg(result.transform, T) < 1.0
+    assert result.timings_ms['headings'] == Registrar.from_pretrained().config.search.room_headings
     fixed = Registrar.from_pretrained(**{'preprocess.scale': 0.5}).register(src, tgt)
     assert fixed.scale == 0.5 and fixed.success and rte_m(fixed.transform, T) < 0.1
 

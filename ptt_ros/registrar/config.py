@@ -64,6 +64,9 @@ class SearchConfig:
                                            'than this is searched again at retry_headings headings', minimum=0.0)
     retry_headings: int = setting(GLOBAL_HEADINGS, 'headings of that retry, the other starts of a global search '
                                                    '(0 or 1: no retry)', minimum=0)
+    room_headings: int = setting(8, 'below scale 1 (a room) a pair without a prior is searched at this many '
+                                    'headings at once, the other headings\' poses its rivals (0 or 1: as a street)',
+                                 minimum=0)
     retry_starts: int = setting(6, 'how many of the best heading starts (ranked by their local solves, or with '
                                    "'decoder' among the hypotheses by the full estimate) are estimated in full",
                                 minimum=1)

@@ -247,7 +247,7 @@ class Registrar:
         config's search.headings; 0 or 1: one start). Without a prior, a one-start result that the gates reject
         or that is less confident than search.retry_confidence is searched again at the other of
         search.retry_headings headings, and the more confident result kept; below scale 1 (a room) a pair without
-        a prior is searched at all of them at once. Both scans are prepared from their raw points at the finer
+        a prior is searched at search.room_headings headings at once. Both scans are prepared from their raw points at the finer
         of their scales."""
         t0 = time.perf_counter()
         headings = self.config.search.headings if headings is None else int(headings)
@@ -259,11 +259,12 @@ class Registrar:
                 target_scan = self.prepare(target, scale=scale)
             if source_scan.scale != scale:
                 source_scan = self.prepare(source, scale=scale)
-            if scale < 1.0 and initial is None and search_cfg.retry_headings > 1:
+            if scale < 1.0 and initial is None and search_cfg.room_headings > 1:
                 # a room is often alike under a half turn: one start accepted such flips confidently, the search
-                # at every heading finds them as rivals (bench/indoor_sets.py)
+                # at every heading finds them as rivals; with 4 a pose midway between two starts was missed and
+                # its flip accepted (bench/indoor_sets.py --split val)
                 result = self.at_scale(scale)._register_headings(np.asarray(source), target_scan, None,
-                                                                 search_cfg.retry_headings)
+                                                                 search_cfg.room_headings)
                 result.timings_ms['total'] = (time.perf_counter() - t0) * 1e3
                 return result
             result = self.register_prepared(source_scan, target_scan, initial)
