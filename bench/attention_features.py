@@ -17,6 +17,8 @@ distance given, the reference moved with it: features that carry absolute positi
 not. 'both': either set right (an oracle). With --registrar, also the Registrar itself from one start (no
 heading retry, no GICP) with the hypotheses 'local', 'attention' and both competing under the Scorer: right and
 accepted by the weights' calibration; with --global, its global mode at 4 headings with 'local' and with both.
+With --baselines, KISS-Matcher and FPFH + RANSAC on the same pairs in the same run (right, accepted by their own
+gates), once beside the first weights.
 """
 import argparse
 import json
@@ -31,6 +33,7 @@ from ptt_ros import Registrar
 from ptt_ros.data.kitti import KittiSequence
 from ptt_ros.data.labelled_pairs import read_pairs
 from ptt_ros.data.splits import real_splits
+from ptt_ros.evaluation.global_methods import FpfhRansac, KissMatcher
 from ptt_ros.evaluation.pairwise import pair_errors
 from ptt_ros.geometry import rotation, transform_points
 from ptt_ros.registrar.local import local_hypothesis
@@ -99,6 +102,7 @@ def feature_sets(registrar, S, G, stages):
 HYPOTHESES = {'registrar local': ('local',), 'registrar attention': ('attention',),
               'registrar local+attention': ('local', 'attention')}
 GLOBAL = {'global local': ('local',), 'global local+attention': ('local', 'attention')}
+BASELINE_NAMES = (KissMatcher.name, FpfhRansac.name)
 
 
 def registrar_runs(registrar, S, G, T_ref, global_mode):
@@ -114,7 +118,9 @@ def registrar_runs(registrar, S, G, T_ref, global_mode):
     return out
 
 
-def run(weights, pairs, move, data_dir, with_registrar=False, global_mode=False, seed=0):
+def run(weights, pairs, move, data_dir, with_registrar=False, global_mode=False, seed=0, baselines=()):
+    """Every pair as recorded and moved: the feature sets' measures, the Registrar's runs and the `baselines`
+    (classical registrations, each with .name and .register(source, target))."""
     registrar = Registrar.from_pretrained(weights, **{'refine.method': 'none'})
     cfg = registrar.config.local
     stages = tuple(s for s in cfg.stages)
@@ -136,6 +142,9 @@ def run(weights, pairs, move, data_dir, with_registrar=False, global_mode=False,
             result['both'] = dict(right=any(r['right'] for r in result.values()))
             if with_registrar:
                 result.update(registrar_runs(registrar, S, G, T_ref, global_mode))
+            for method in baselines:
+                r = method.register(src_pts, target)
+                result[method.name] = dict(right=right(r.transform, T_ref), accepted=bool(r.success))
             rows.append(dict(recording=name, i=pair.i, j=pair.j, distance=pair.distance, band=band,
                              condition=condition, yaw_deg=float(yaw) if condition == 'moved' else 0.0,
                              sets=result))
@@ -177,6 +186,8 @@ def main(argv=None):
     ap.add_argument('--registrar', action='store_true', help='also the Registrar from one start, per hypothesis set')
     ap.add_argument('--global', dest='global_mode', action='store_true',
                     help='with --registrar: also its global mode at 4 headings')
+    ap.add_argument('--baselines', action='store_true',
+                    help='also KISS-Matcher and FPFH + RANSAC on the same pairs (beside the first weights)')
     ap.add_argument('--labels', default='runs/labels')
     ap.add_argument('--recordings', default=','.join(RECORDINGS),
                     help='which real recordings (hdl32_campus alone with --parts train: scans no weights trained on)')
@@ -195,8 +206,9 @@ def main(argv=None):
     data_dir = shared_data_dir() / 'real'
     report = dict(parts=args.parts, move=dict(yaw_deg=move[0] if move[0] is not None else 'any', shift_m=move[1]),
                   runs=[])
-    for weights in args.weights:
-        rows = run(weights, pairs, move, data_dir, args.registrar, args.global_mode)
+    for k, weights in enumerate(args.weights):
+        baselines = (KissMatcher(), FpfhRansac()) if args.baselines and k == 0 else ()
+        rows = run(weights, pairs, move, data_dir, args.registrar, args.global_mode, baselines=baselines)
         table = summary(rows)
         report['runs'].append(dict(weights=weights or 'shipped', summary=table, pairs=rows))
         print(f'\nweights: {weights or "shipped"} ({args.parts} parts)')
@@ -206,7 +218,7 @@ def main(argv=None):
             ratio = '' if t['inlier_ratio'] is None else f'{t["inlier_ratio"]:.3f}'
             matches = '' if t['matches'] is None else f'{t["matches"]:.0f}'
             accepted = f'{t["accepted"]:>9d} {t["wrong_accepted"]:>10d}' if t['features'].startswith(
-                ('registrar', 'global')) else ''
+                ('registrar', 'global')) or t['features'] in BASELINE_NAMES else ''
             print(f'{t["condition"]:12s} {t["band"]:9s} {t["features"]:26s} {t["right"]:>3d}/{t["pairs"]:<3d} '
                   f'{ratio:>13s} {matches:>8s} {accepted}')
     if args.json:
