@@ -4,7 +4,6 @@ Per ray: first hit, range noise, random and material dropout, returns from behin
 weak-return loss at grazing incidence and long range, intensity from reflectivity and incidence angle.
 """
 import numpy as np
-import open3d as o3d
 
 from ptt_ros.data.sim.mesh import MATERIALS
 
@@ -16,6 +15,8 @@ class LidarScanner:
     """
 
     def __init__(self, vertices, triangles, material, reflectivity, sensor, threads=2, beam_gain=None):
+        import open3d as o3d   # here, not at the top: importing it takes 1.5 s, which `ptt sim --help` need not pay
+        self._o3d = o3d
         self.sensor = sensor
         self.threads = threads
         self.scene = o3d.t.geometry.RaycastingScene()
@@ -34,7 +35,7 @@ class LidarScanner:
     def _first_hits(self, rays, min_range=None):
         """Cast (K, 6) rays -> ranges (H,), primitive ids (H,), normals (H, 3), indices (H,) of rays that hit
         between min_range (default the sensor's) and max_range."""
-        hit = self.scene.cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=self.threads)
+        hit = self.scene.cast_rays(self._o3d.core.Tensor.from_numpy(rays), nthreads=self.threads)
         t_hit = hit['t_hit'].numpy()
         lo = self.sensor.min_range if min_range is None else min_range
         index = np.flatnonzero((t_hit >= lo) & (t_hit <= self.sensor.max_range))
