@@ -1,5 +1,5 @@
-"""One Registrar setting against real pairs far apart and near: right and accepted poses of the network alone at
-each value, on the same pairs in the same run.
+"""One Registrar setting against real pairs far apart and near: right and accepted poses of the network alone (or
+with --refine gicp) at each value, on the same pairs in the same run.
 
     .venv/bin/python bench/setting_sweep.py --setting network.grid_scale --values 1.0 0.9 0.8 0.7 --parts val \
         [--per-band 5] [--json J]
@@ -30,7 +30,7 @@ from real_sets import real_sets
 
 def number_or_word(text):
     """A --values item: a number where it reads as one, else the word (a setting with choices; for a tuple setting
-    comma-separated words: 'local,attention')."""
+    comma-separated items: 'local,attention', '3.0,0.75')."""
     try:
         return float(text)
     except ValueError:
@@ -62,6 +62,8 @@ def main():
     parser.add_argument('--values', type=number_or_word, nargs='+', required=True, help='its values')
     parser.add_argument('--parts', default='val', help="comma-separated parts: 'val', 'train'")
     parser.add_argument('--weights', default=None, help='weights file (default: the shipped one)')
+    parser.add_argument('--refine', default='none', choices=('none', 'gicp'),
+                        help="the Registrar's refinement (default none: the network alone)")
     parser.add_argument('--labels', default='runs/labels', help='`ptt label` folders of the real recordings')
     parser.add_argument('--far', type=int, default=24, help='far pairs a recording and part, at most')
     parser.add_argument('--far-pairs', default='runs/confidence_far',
@@ -78,11 +80,17 @@ def main():
         sets += list(far_sets(shared, args.labels, part, args.far, 13, Path(args.far_pairs) / f'far_{part}.json'))
         if args.per_band:
             sets += list(real_sets(shared, args.labels, args.per_band, part=part))
-    base = Registrar.from_pretrained(args.weights, refine='none')
+    base = Registrar.from_pretrained(args.weights, refine=args.refine)
     table = {}
     section, _, name = args.setting.partition('.')
     default = getattr(getattr(base.config, section, None), name, None)
-    as_setting = lambda v: tuple(v.split(',')) if isinstance(default, tuple) and isinstance(v, str) else v  # noqa: E731
+
+    def as_setting(value):
+        """A --values item as the setting takes it: a tuple setting's comma-separated items, or one."""
+        if not isinstance(default, tuple):
+            return value
+        return tuple(number_or_word(w) for w in value.split(',')) if isinstance(value, str) else (value,)
+
     try:
         registrars = {value: base.configured(**{args.setting: as_setting(value)}) for value in args.values}
     except UserError as error:
@@ -108,7 +116,8 @@ def main():
             f"accepted" for kind, t in totals[value].items()))
     if args.json:
         Path(args.json).write_text(json.dumps(dict(setting=args.setting, sets=table, totals=totals,
-                                                   headings=args.headings, weights=args.weights), indent=1) + '\n')
+                                                   headings=args.headings, weights=args.weights,
+                                                   refine=args.refine), indent=1) + '\n')
 
 
 if __name__ == '__main__':
