@@ -121,7 +121,7 @@ def test_a_refined_prior_computed_beforehand_gives_the_same_poses(drive, untrain
         prior = early.prior(sim.times[i])
         if prior is not None:
             keyframe, initial, version = prior
-            T, ratio = registrar.refine_cloud(registrar.gicp_cloud(prepared.points), keyframe, initial)
+            T, ratio = registrar.refine_cloud(registrar.gicp_cloud(prepared.points), keyframe, initial, prior=True)
             refined = (version, T, ratio, 1.0)
         step = early.add(prepared, stamp=sim.times[i], refined_prior=refined)
         reused += bool(step.result is not None and step.result.reused_refinement)
@@ -217,8 +217,8 @@ def test_a_deferred_scan_registers_as_a_prepared_one():
         if initial is None:
             assert got.prior_refinement is None
         else:   # GICP from the prior, handed back for a caller that falls back to it
-            np.testing.assert_allclose(got.prior_refinement[0], registrar.refine_gicp(*deferred, initial)[0],
-                                       atol=1e-6)
+            np.testing.assert_allclose(got.prior_refinement[0],
+                                       registrar.refine_gicp(*deferred, initial, prior=True)[0], atol=1e-6)
 
 
 def test_scans_outside_the_calibrations_domain_fall_back_at_once_without_recovery():
