@@ -108,8 +108,8 @@ def test_negative_thresholds_are_refused(untrained):
 
 def test_a_refined_prior_computed_beforehand_gives_the_same_poses(drive, untrained):
     """What register_node does while a scan is prepared: GICP from prior() handed to add(). The poses equal those
-    of plain add() (to GICP's convergence, where the network's pose lay within refine.reuse_m / reuse_deg of the refined prior);
-    a refinement from an older state (another scan came in between) is ignored."""
+    of plain add() (to GICP's convergence, 1 mm, where the network's pose lay within refine.reuse_m / reuse_deg of the
+    refined prior); a refinement from an older state (another scan came in between) is ignored."""
     scans, sim = drive
     registrar = Registrar.from_pretrained(untrained, device='cpu')
     plain, early = ScanOdometry(registrar), ScanOdometry(registrar)
@@ -125,7 +125,7 @@ def test_a_refined_prior_computed_beforehand_gives_the_same_poses(drive, untrain
             refined = (version, T, ratio, 1.0)
         step = early.add(prepared, stamp=sim.times[i], refined_prior=refined)
         reused += bool(step.result is not None and step.result.reused_refinement)
-        np.testing.assert_allclose(step.pose, expected, atol=1e-4)
+        np.testing.assert_allclose(step.pose, expected, atol=1e-3)   # one GICP round from the prior, or two
     assert reused >= 1   # untrained, the network rarely beats the constant-velocity prior
     stale = early.prior(sim.times[-1] + 0.1)
     early.add(scans[0], stamp=sim.times[-1] + 0.1)

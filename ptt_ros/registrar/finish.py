@@ -67,7 +67,8 @@ def _refine(registrar, source, target, est, refined_initial, held_direction):
     if reuse:
         T, ratio, est.timings['gicp'] = refined_initial
         return T, ratio, True
-    T, ratio = registrar.refine_gicp(source, target, est.transform)
+    # the caller's prior won: GICP from it in refine.prior_distances' rounds, as wherever else a prior is refined
+    T, ratio = registrar.refine_gicp(source, target, est.transform, prior=est.hypothesis == 'prior')
     est.timings['gicp'] = (time.perf_counter() - t0) * 1e3
     if held_direction is not None:
         T = shift_along_from(T, est.transform, held_direction)
