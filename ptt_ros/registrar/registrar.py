@@ -247,8 +247,8 @@ class Registrar:
         config's search.headings; 0 or 1: one start). Without a prior, a one-start result that the gates reject
         or that is less confident than search.retry_confidence is searched again at the other of
         search.retry_headings headings, and the more confident result kept; below scale 1 (a room) a pair without
-        a prior is searched at search.room_headings headings at once. Both scans are prepared from their raw points at the finer
-        of their scales."""
+        a prior is searched at search.room_headings headings at once. Both scans are prepared from their raw points
+        at the finer of their scales."""
         t0 = time.perf_counter()
         headings = self.config.search.headings if headings is None else int(headings)
         search_cfg = self.config.search
@@ -257,8 +257,6 @@ class Registrar:
             scale = min(source_scan.scale, target_scan.scale)   # both at the finer, from their raw points
             if target_scan.scale != scale:
                 target_scan = self.prepare(target, scale=scale)
-            if source_scan.scale != scale:
-                source_scan = self.prepare(source, scale=scale)
             if scale < 1.0 and initial is None and search_cfg.room_headings > 1:
                 # a room is often alike under a half turn: one start accepted such flips confidently, the search
                 # at every heading finds them as rivals; with 4 a pose midway between two starts was missed and
@@ -267,6 +265,8 @@ class Registrar:
                                                                  search_cfg.room_headings)
                 result.timings_ms['total'] = (time.perf_counter() - t0) * 1e3
                 return result
+            if source_scan.scale != scale:   # after the room search, which grids the raw source itself
+                source_scan = self.prepare(source, scale=scale)
             result = self.register_prepared(source_scan, target_scan, initial)
             unsure = not result.success or result.confidence < search_cfg.retry_confidence
             if unsure and initial is None and search_cfg.retry_headings > 1:

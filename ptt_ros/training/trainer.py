@@ -258,18 +258,19 @@ class Trainer:
             handle.write(f'step={self.step} wall_s={self.wall:.0f} {line}\n')
         if not export:
             return
+        def rr(prefix):   # plain and moved pairs' RR of one hypothesis, None counted 0
+            return (metrics.get(f'{prefix}odom_RR') or 0) + (metrics.get(f'{prefix}global_RR') or 0)
+
         if self.fine_only:
             score = -metrics.get('fine_after_RTE_mean', 0.0)
         elif self.attention_only:   # what the attention hypothesis registers, its inlier ratio breaking ties
-            score = ((metrics.get('val_attention_local_odom_RR') or 0)
-                     + (metrics.get('val_attention_local_global_RR') or 0) + metrics.get('val_attention_inlier_ratio', 0.0))
+            score = rr('val_attention_local_') + metrics.get('val_attention_inlier_ratio', 0.0)
         elif self.model_cfg.lambda_local > 0:   # the runtime's core hypothesis chooses the checkpoint
-            score = (metrics.get('val_local_odom_RR') or 0) + (metrics.get('val_local_global_RR') or 0)
+            score = rr('val_local_')
             if self.model_cfg.lambda_attention > 0:   # trained jointly: the attention hypothesis counts as much
-                score += ((metrics.get('val_attention_local_odom_RR') or 0)
-                          + (metrics.get('val_attention_local_global_RR') or 0))
+                score += rr('val_attention_local_')
         else:
-            score = (metrics.get('odom_RR') or 0) + (metrics.get('global_RR') or 0)
+            score = rr('')
         card = dict(step=self.step, validation=metrics)
         save_weights(self.model, self.out / 'last.pt', extra=card)
         if self.cfg.keep_exports:   # material for `ptt average`
