@@ -6,8 +6,10 @@ recorded and moved by a known turn and shift.
         [--move 90,20 | --move any,20] [--registrar] [--global] [--json bench/results/attention_features.json]
 
 Feature sets: backbone stage 2 and 3 (the local hypothesis), the last stage projected to the encoder's width
-(the encoder's input), the encoder's conditioned output (the attention hypothesis) and both side by side (each
-unit length: 'encoder input+output'), on the same pairs.
+(the encoder's input), the encoder's conditioned output (the attention hypothesis), both side by side (each
+unit length: 'encoder input+output') and the last stage's features on the superpoints that the decoder's overlap
+scores (the cross-attention's) rank in the top 70 % of each scan ('stage 3 in predicted overlap'), on the same
+pairs.
 Pairs: the labelled pairs (`ptt label --max-distance 50`, runs/labels/<recording>) with both scans in the chosen
 parts of config/splits.yaml, up to --per-band a band and recording (bands 0-10, 10-20, 20-35, 35-50 m). Per pair
 and feature set: the mutual matches beyond local.min_range, the share of them within the solver's noise bound
@@ -90,13 +92,28 @@ def feature_sets(registrar, S, G, stages):
                             G.feats.float().cpu().numpy())
     with torch.inference_mode():
         fx, fy = registrar.model.encoder(S.feats, G.feats, S.scan.tree, G.scan.tree)
+        _, logit_s, _, logit_t = registrar.model.decoder(fx, fy, S.scan.xyz, G.scan.xyz)
     out['attention'] = (S.scan.xyz.cpu().numpy(), fx.float().cpu().numpy(), G.scan.xyz.cpu().numpy(),
                         fy.float().cpu().numpy())
     unit = lambda f: f / np.maximum(np.linalg.norm(f, axis=1, keepdims=True), 1e-12)  # noqa: E731
     (xs, fin_s, xt, fin_t), (_, fout_s, _, fout_t) = out['encoder input'], out['attention']
     out['encoder input+output'] = (xs, np.hstack([unit(fin_s), unit(fout_s)]), xt,
                                    np.hstack([unit(fin_t), unit(fout_t)]))
+    last = len(S.scan.pyramid.points) - 1
+    if last in stages:   # the superpoints are the last stage's points, in the tree's order
+        (_, f_s), (_, f_t) = S.local[stages.index(last)], G.local[stages.index(last)]
+        f_s, f_t = f_s[S.scan.tree.order.cpu().numpy()], f_t[G.scan.tree.order.cpu().numpy()]
+        keep_s, keep_t = (top_share(logit.float().cpu().numpy(), OVERLAP_KEEP) for logit in (logit_s, logit_t))
+        out[f'stage {last} in predicted overlap'] = (xs[keep_s], f_s[keep_s], xt[keep_t], f_t[keep_t])
     return out
+
+
+OVERLAP_KEEP = 0.7   # of 0.5 / 0.7 / 1.0 the best inlier ratio on the validation parts' pairs 10-50 m apart
+
+
+def top_share(scores: np.ndarray, share: float) -> np.ndarray:
+    """(K,) bool: the `share` of scores (K,) ranked highest."""
+    return scores >= np.quantile(scores, 1.0 - share)
 
 
 HYPOTHESES = {'registrar local': ('local',), 'registrar attention': ('attention',),
@@ -212,14 +229,14 @@ def main(argv=None):
         table = summary(rows)
         report['runs'].append(dict(weights=weights or 'shipped', summary=table, pairs=rows))
         print(f'\nweights: {weights or "shipped"} ({args.parts} parts)')
-        print(f'{"condition":12s} {"band":9s} {"features":26s} {"right":>7s} {"inlier ratio":>13s} {"matches":>8s} '
+        print(f'{"condition":12s} {"band":9s} {"features":30s} {"right":>7s} {"inlier ratio":>13s} {"matches":>8s} '
               f'{"accepted":>9s} {"wrong acc.":>10s}')
         for t in table:
             ratio = '' if t['inlier_ratio'] is None else f'{t["inlier_ratio"]:.3f}'
             matches = '' if t['matches'] is None else f'{t["matches"]:.0f}'
             accepted = f'{t["accepted"]:>9d} {t["wrong_accepted"]:>10d}' if t['features'].startswith(
                 ('registrar', 'global')) or t['features'] in BASELINE_NAMES else ''
-            print(f'{t["condition"]:12s} {t["band"]:9s} {t["features"]:26s} {t["right"]:>3d}/{t["pairs"]:<3d} '
+            print(f'{t["condition"]:12s} {t["band"]:9s} {t["features"]:30s} {t["right"]:>3d}/{t["pairs"]:<3d} '
                   f'{ratio:>13s} {matches:>8s} {accepted}')
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)

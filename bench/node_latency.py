@@ -1,12 +1,12 @@
 """register_node end to end (PointCloud2 published -> Odometry received) on a real recording or a simulated drive.
 
 Runs the installed node in a subprocess (PTT alone, then PTT + GICP; --gicp-only: the second) with the shipped
-Fast DDS large-data profile and the real-time queue (queue_size 1: the newest scan wins), publishing the scans at
+Fast DDS large-data profile and the node's queue_size (--queue-size; 1: the newest scan wins), publishing the scans at
 their recorded rate; then KISS-ICP on the same scans in this process. Reports per method: scans answered, latency
 median and p95, peak RSS (the node and its preparation process), steps registered against the reference (RRE < 5
-deg, RTE < 2 m into each answered scan from the last one not flagged), flagged (~/step_status: fallback), silent
-wrong ones (neither) and re-anchors after fallback scans not marked 'recovered', ATE after rigid alignment and
-end-point drift (% of the path).
+deg, RTE < 2 m into each answered scan from the last one not flagged), flagged (~/step_status: fallback or
+unanchored), silent wrong ones (neither) and re-anchors after fallback scans not marked 'recovered', ATE after
+rigid alignment and end-point drift (% of the path).
 
 Real recordings (--input: a KITTI folder or a bag from `ptt bag from-kitti`; the reference is its poses):
   --keep-every K    every K-th scan only (a driver dropping frames, keyframe-only recordings)
@@ -297,12 +297,14 @@ def main():
     parser.add_argument('--rate', type=float, default=0.0,
                         help="simulated drive: publishing rate (Hz); 0: the sensor's (10 Hz)")
     parser.add_argument('--json', default=None, help='write the results to this JSON file')
+    parser.add_argument('--queue-size', type=int, default=1, help="the node's queue_size parameter")
     parser.add_argument('--log-dir', default='/tmp/node_latency', help='where the node logs go')
     args = parser.parse_args()
     args.methods = [('PTT + GICP', 'gicp')] if args.gicp_only else [('PTT', 'none'), ('PTT + GICP', 'gicp')]
     log_dir = Path(args.log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
-    common = {'network.weights': args.weights or '""', 'network.device': args.device, 'queue_size': 1,
+    common = {'network.weights': args.weights or '""', 'network.device': args.device,
+              'queue_size': args.queue_size,
               'input_topic': '/points', 'diagnostics_period': 0.2, 'threads': args.threads,
               'network.threads': args.gicp_threads, 'refine.threads': args.gicp_threads,
               'pipeline': 'true' if args.pipeline else 'false',

@@ -62,23 +62,30 @@ def seeded_jumps(distances, seeds: int):
 
 def step_scores(poses, reference, status):
     """Per step into each answered scan from the last answered scan the node trusted (not flagged: a scan after
-    fallback scans is measured from the pose they fell back from, not from their guesses): RRE, RTE against the
-    reference, whether it registered (RRE < 5 deg, RTE < 2 m), the silent wrong steps (not registered, not
-    flagged) and the unmarked re-anchors (a scan after fallback scans whose jump from them is not marked
-    'recovered'). poses (F, 4, 4) with None for the scans not answered; status (F,) the ~/step_status messages
-    ('' where none: 'fallback ...' flags the scan, 'recovered ...' marks a re-anchor)."""
+    fallback scans is measured from the pose they fell back from, not from their guesses; after 'unanchored' scans,
+    the chain the node kept from the fallback, an unflagged scan is measured from the last of them): RRE, RTE
+    against the reference, whether it registered (RRE < 5 deg, RTE < 2 m), the silent wrong steps (not
+    registered, not flagged) and the unmarked re-anchors (a scan after fallback scans whose jump from them is not
+    marked 'recovered'). poses (F, 4, 4) with None for the scans not answered; status (F,) the ~/step_status
+    messages ('' where none: 'fallback ...' and 'unanchored ...' flag the scan, 'recovered ...' marks a
+    re-anchor)."""
     answered = [i for i, p in enumerate(poses) if p is not None]
     if len(answered) < 2:
         return dict(steps=0)
-    flagged = [status[i].startswith('fallback') for i in range(len(poses))]
-    a, trusted, unmarked = [], answered[0], []
+    flagged = [status[i].startswith(('fallback', 'unanchored')) for i in range(len(poses))]
+    a, anchor, chain, unmarked = [], answered[0], None, []
     for previous, j in zip(answered, answered[1:]):
-        a.append(trusted)
-        if trusted != previous and not flagged[j] and not status[j].startswith('recovered') and not pair_errors(
+        recovered = status[j].startswith('recovered')
+        base = chain if chain is not None and not recovered else anchor
+        a.append(base)
+        if base != previous and not flagged[j] and not recovered and not pair_errors(
                 (np.linalg.inv(poses[previous]) @ poses[j])[None],
                 (np.linalg.inv(reference[previous]) @ reference[j])[None])[2][0]:
             unmarked.append(j)   # it left the fallback poses by a jump, unmarked
-        trusted = trusted if flagged[j] else j
+        if status[j].startswith('unanchored'):
+            chain = j
+        elif not flagged[j]:
+            anchor, chain = j, None
     a, b = np.array(a), np.array(answered[1:])
     est = np.stack([np.linalg.inv(poses[i]) @ poses[j] for i, j in zip(a, b)])
     ref = np.stack([np.linalg.inv(reference[i]) @ reference[j] for i, j in zip(a, b)])
@@ -110,7 +117,7 @@ def jump_recovery(poses, reference, status, at, within=3):
     before = [i for i in range(at) if poses[i] is not None]
     if not before:
         return dict(recovered_after=None, wrong_accepted=None)
-    trusted = [i for i in before if not status[i].startswith('fallback')]
+    trusted = [i for i in before if not status[i].startswith(('fallback', 'unanchored'))]
     base = (trusted or before)[-1]
     recovered = None
     for k in range(at, min(at + within, len(poses))):

@@ -41,6 +41,9 @@ class OdometryStep:
     step_covariance: np.ndarray = None   # (6, 6) of this step, the scan's frame (uncertainty.step_covariance):
     #                                      wider as the confidence falls, and along a degenerate target's weak axis
     pose_covariance: np.ndarray = None   # (6, 6) of `pose`, world frame: the keyframe's, grown by step_covariance
+    anchored: bool = True   # False: a scan after a fallback that did not re-anchor on the keyframes from before it,
+    #                         so its pose is chained from the fallback's guess (the last of LOST_SCANS such scans
+    #                         keeps that chain from then on)
 
 
 KEYFRAME_DISTANCE = 1.0              # m
@@ -134,6 +137,7 @@ class ScanOdometry:
         if refined_prior is not None and refined_prior[0] == self._version:
             refined = tuple(refined_prior[1:])
         result, key, recovered = None, current, ''
+        lost = self._lost > 0   # after a fallback: this scan tries to re-anchor on the keyframes before it
         # a scan the calibration's domain leaves out fails every registration alike: no recovery is tried on it
         outside = bool(self.registrar.out_of_domain(scan, current[0]))
         if (self._relocalize or self._lost) and not outside:
@@ -165,7 +169,9 @@ class ScanOdometry:
             held = True
         self._observed = self._observed or (result.success and not result.degenerate)
         result.fallback = fallback
-        return self._advance(scan, stamp, key, key_current, result, fallback, held, recovered)
+        step = self._advance(scan, stamp, key, key_current, result, fallback, held, recovered)
+        step.anchored = not fallback and (bool(recovered) or not lost)
+        return step
 
     def _recover(self, scan, predicted, prior, failed=None):
         """A step that did not register to the last keyframe, a scan while lost, or after relocalize(): the

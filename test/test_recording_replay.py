@@ -29,6 +29,17 @@ def test_a_scan_after_a_fallback_is_scored_from_the_pose_before_it():
     assert step_scores(poses, REFERENCE, status)['unmarked_reanchors'] == [4]
 
 
+def test_the_chain_kept_after_unanchored_scans_is_scored_from_its_last_scan():
+    poses = along_x([0.0, 1.0, 2.0, 3.0, 4.0, 5.0])   # scan 3 fell back and was never re-anchored
+    reference = np.tile(np.eye(4), (6, 1, 1))
+    reference[:, 0, 3] = [0.0, 1.0, 2.0, 30.0, 31.0, 32.0]
+    status = ['', '', '', 'fallback: low confidence', 'unanchored: registered after a fallback', '']
+    steps = step_scores(poses, reference, status)
+    assert (steps['flagged'], steps['silent_wrong'], steps['registered']) == (2, 0, 3)
+    status[5] = 'recovered globally'                 # a re-anchor is measured from before the fallback: wrong here
+    assert step_scores(poses, reference, status)['registered'] == 2
+
+
 def test_a_wrong_step_is_silent_unless_flagged_and_a_fallback_hides_no_error():
     poses = along_x([0.0, 1.0, 2.0, 3.0, 4.0])      # the jump missed
     steps = step_scores(poses, REFERENCE, [''] * 5)
@@ -37,6 +48,10 @@ def test_a_wrong_step_is_silent_unless_flagged_and_a_fallback_hides_no_error():
     steps = step_scores(poses, REFERENCE, flagged)   # scan 4 goes on from the guess: wrong from scan 2
     assert steps['silent_wrong'] == 1 and steps['wrong_steps'] == [4]
     assert jump_recovery(poses, REFERENCE, flagged, at=3) == dict(recovered_after=None, wrong_accepted=True)
+    flagged[4] = 'unanchored: registered after a fallback'   # the node says scan 4 carries the fallback's guess
+    steps = step_scores(poses, REFERENCE, flagged)
+    assert steps['silent_wrong'] == 0 and steps['flagged'] == 2
+    assert jump_recovery(poses, REFERENCE, flagged, at=3) == dict(recovered_after=None, wrong_accepted=False)
     poses[1] = None                                  # an unanswered scan: the step into scan 2 starts at scan 0
     steps = step_scores(poses, REFERENCE, [''] * 5)
     assert (steps['steps'], steps['registered'], steps['wrong_steps']) == (3, 2, [3])

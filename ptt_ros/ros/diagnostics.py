@@ -7,10 +7,11 @@ import numpy as np
 # failures: results the quality gates rejected; fallbacks: of those, sequence steps posed by constant velocity +
 # GICP; prior_wins: accepted steps where the constant-velocity prior aligned more structure than the network;
 # degenerate: registrations to a target whose structure does not pin down a horizontal shift (a corridor); held: of
-# those, sequence steps that kept the constant-velocity guess along the unobservable direction.
+# those, sequence steps that kept the constant-velocity guess along the unobservable direction; unanchored: steps
+# after a fallback that registered to it but not to the keyframes before it.
 COUNTERS = ('received', 'processed', 'dropped', 'rejected', 'failures', 'fallbacks', 'prior_wins', 'early_gicp_used',
             'degenerate', 'held', 'keyframes', 'unmatched', 'dds_lost', 'stamp_gaps', 'errors',
-            'recovered_older_keyframe', 'recovered_global', 'relocalize_requests', 'prior_first')
+            'recovered_older_keyframe', 'recovered_global', 'relocalize_requests', 'prior_first', 'unanchored')
 
 
 class GapCounter:

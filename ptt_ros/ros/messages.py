@@ -40,20 +40,27 @@ def odometry_message(step, header, odom_frame, child, dt):
 RECOVERY_TEXT = {'older_keyframe': 'to an older keyframe', 'global': "globally (the network's heading search) "
                                                                      'to a keyframe'}
 
+UNANCHORED_TEXT = ('unanchored: registered after a fallback, not to the keyframes before it (the pose carries '
+                   "the fallback's guess)")
+
 
 def step_status(step, header) -> DiagnosticArray:
     """~/step_status of one odometry.OdometryStep, stamped like its scan: level OK (registered to the keyframe),
-    WARN (recovered: an older keyframe or the global mode) or ERROR (rejected; the pose is the constant-velocity
-    fallback), the reason, and the step's confidence, keyframe and recovery."""
+    WARN (recovered: an older keyframe or the global mode; or unanchored: a scan after a fallback that registered
+    to it but not to the keyframes before it, so its pose carries the fallback's guess) or ERROR (rejected; the pose
+    is the constant-velocity fallback), the reason, and the step's confidence, keyframe and recovery."""
     status = DiagnosticStatus(name='register_node: step', hardware_id='register_node')
     result = step.result
     if step.fallback:
         status.level, status.message = DiagnosticStatus.ERROR, f'fallback: {result.reason or "rejected"}'
     elif step.recovered:
         status.level, status.message = DiagnosticStatus.WARN, f'recovered {RECOVERY_TEXT[step.recovered]}'
+    elif not step.anchored:
+        status.level, status.message = DiagnosticStatus.WARN, UNANCHORED_TEXT
     else:
         status.level, status.message = DiagnosticStatus.OK, 'registered' if result is not None else 'first scan'
     values = dict(confidence=f'{result.confidence:.4f}' if result is not None else '1.0', fallback=step.fallback,
-                  recovered=step.recovered, keyframe=step.keyframe, rejection=result.rejection if result else '')
+                  recovered=step.recovered, anchored=step.anchored, keyframe=step.keyframe,
+                  rejection=result.rejection if result else '')
     status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
     return DiagnosticArray(header=header, status=[status])

@@ -128,6 +128,8 @@ class SequenceStages:
             self.stats.count('prior_wins')
         if step.held:
             self.stats.count('held')
+        if not step.anchored and not step.fallback:
+            self.stats.count('unanchored')
         if step.recovered:
             self.stats.count(f'recovered_{step.recovered}')
             self.get_logger().info(f'recovered: the scan registered {RECOVERY_TEXT[step.recovered]}')
