@@ -47,6 +47,7 @@ from sensor_msgs.msg import PointCloud2  # noqa: E402
 
 from ptt_ros.data.sim import Simulator  # noqa: E402
 from ptt_ros.errors import UserError  # noqa: E402
+from ptt_ros.ros.params import NodeSettings  # noqa: E402
 from ptt_ros.ros.pointcloud import to_pointcloud2  # noqa: E402
 from ptt_ros.ros.qos import input_qos, output_qos  # noqa: E402
 
@@ -297,7 +298,8 @@ def main():
     parser.add_argument('--rate', type=float, default=0.0,
                         help="simulated drive: publishing rate (Hz); 0: the sensor's (10 Hz)")
     parser.add_argument('--json', default=None, help='write the results to this JSON file')
-    parser.add_argument('--queue-size', type=int, default=1, help="the node's queue_size parameter")
+    parser.add_argument('--queue-size', type=int, default=NodeSettings().queue_size,
+                        help="the node's queue_size parameter (default: the node's)")
     parser.add_argument('--log-dir', default='/tmp/node_latency', help='where the node logs go')
     args = parser.parse_args()
     args.methods = [('PTT + GICP', 'gicp')] if args.gicp_only else [('PTT', 'none'), ('PTT + GICP', 'gicp')]

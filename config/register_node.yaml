@@ -37,8 +37,9 @@ register_node:
     qos_reliability: "best_effort"
     # input QoS history depth
     qos_depth: 10
-    # scans waiting for each worker stage; when full the oldest waiting one is dropped and counted (1: the
-    # newest scan wins)
+    # scans waiting for each worker stage, answered in order; when full the oldest waiting one is dropped and
+    # counted. 1: the newest scan wins (the freshest pose when the node falls behind); 10: the scans that arrive
+    # during a recovery wait and are answered late
     queue_size: 1
     # sequence mode: prepare the next scan (preprocessing, backbone) while the current one is registered, so
     # that a scan costs the slower stage, not both

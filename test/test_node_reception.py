@@ -22,12 +22,13 @@ def test_120k_point_clouds_at_10_hz_arrive_under_the_shipped_profile(ros_domain_
     playlist = tmp_path / 'playlist.npz'
     write_playlist(playlist, [cloud], schedule)
 
-    # The node registers what it can meanwhile (newest wins); untrained weights: reception does not depend on them.
+    # The node registers what it can meanwhile (queue_size 1: newest wins); untrained weights: reception does not
+    # depend on them.
     weights = random_weights(tmp_path)
     probe = Probe(ros_domain_env)
     probe.subscribe(DiagnosticArray, '/diagnostics')
     node = NodeProcess(ros_domain_env, {'input_topic': '/points', 'diagnostics_period': 0.5, 'network.device': 'cpu',
-                                        'network.weights': str(weights)}, tmp_path / 'node.log')
+                                        'network.weights': str(weights), 'queue_size': 1}, tmp_path / 'node.log')
     try:
         node.wait_for_line('ready:')
         probe.wait_connected()

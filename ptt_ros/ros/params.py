@@ -44,8 +44,10 @@ class NodeSettings:
     qos_reliability: str = setting('best_effort', "input QoS: 'best_effort' (sensor data, what drivers publish) "
                                                   "or 'reliable'", choices=('best_effort', 'reliable'))
     qos_depth: int = setting(10, 'input QoS history depth', minimum=1)
-    queue_size: int = setting(1, 'scans waiting for each worker stage; when full the oldest waiting one is dropped '
-                                 'and counted (1: the newest scan wins)', minimum=1)
+    queue_size: int = setting(1, 'scans waiting for each worker stage, answered in order; when full the oldest '
+                                 'waiting one is dropped and counted. 1: the newest scan wins (the freshest pose '
+                                 'when the node falls behind); 10: the scans that arrive during a recovery wait '
+                                 'and are answered late', minimum=1)
     pipeline: bool = setting(True, 'sequence mode: prepare the next scan (preprocessing, backbone) while the '
                                    'current one is registered, so that a scan costs the slower stage, not both')
     prepare_process: bool = setting(True, 'with pipeline on the CPU: the preparing stage runs in a child process, '
