@@ -42,11 +42,51 @@ def within(A, B, metres, degrees) -> bool:
 
 def scale_motion(transform, factor):
     """The rigid motion `transform` (4, 4) stretched to `factor` times its size (rotation vector and translation)."""
-    from scipy.spatial.transform import Rotation
     scaled = np.eye(4)
-    scaled[:3, :3] = Rotation.from_rotvec(Rotation.from_matrix(transform[:3, :3]).as_rotvec() * factor).as_matrix()
+    scaled[:3, :3] = from_rotvec(rotvec(transform[:3, :3]) * factor)
     scaled[:3, 3] = transform[:3, 3] * factor
     return scaled
+
+
+# numpy, not scipy's Rotation: its import costs `ptt register` and the node's start about half a second
+def quaternion(R) -> np.ndarray:
+    """(3, 3) rotation -> (4,) unit quaternion (x, y, z, w), w >= 0 (Shepperd's method: stable at every angle)."""
+    m = np.asarray(R, dtype=np.float64)
+    trace = m[0, 0] + m[1, 1] + m[2, 2]
+    if trace > 0:
+        s = 2.0 * np.sqrt(trace + 1.0)
+        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = [0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = [(m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
+    else:
+        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
+    q = np.asarray(q) / np.linalg.norm(q)
+    return -q if q[3] < 0 else q
+
+
+def rotvec(R) -> np.ndarray:
+    """(3, 3) rotation -> (3,) rotation vector (axis times angle in rad, angle <= pi)."""
+    q = quaternion(R)
+    sin_half = np.linalg.norm(q[:3])
+    if sin_half < 1e-12:
+        return 2.0 * q[:3]
+    return q[:3] / sin_half * (2.0 * np.arctan2(sin_half, q[3]))
+
+
+def from_rotvec(v) -> np.ndarray:
+    """(3,) rotation vector -> (3, 3) rotation (Rodrigues)."""
+    v = np.asarray(v, dtype=np.float64)
+    angle = np.linalg.norm(v)
+    K = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    if angle < 1e-12:
+        return np.eye(3) + K
+    K /= angle
+    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
 
 
 def shift_along_from(transform, reference, direction):
@@ -77,7 +117,13 @@ def pose_from_xyz_rpy(x, y, z, roll, pitch, yaw) -> np.ndarray:
 
 
 def xyz_rpy(T) -> tuple:
-    """(x, y, z, roll, pitch, yaw) in m and rad of a rigid motion (4, 4): the inverse of pose_from_xyz_rpy."""
-    from scipy.spatial.transform import Rotation
-    yaw, pitch, roll = Rotation.from_matrix(np.asarray(T)[:3, :3]).as_euler('ZYX')
-    return (*(float(v) for v in np.asarray(T)[:3, 3]), float(roll), float(pitch), float(yaw))
+    """(x, y, z, roll, pitch, yaw) in m and rad of a rigid motion (4, 4): the inverse of pose_from_xyz_rpy (at
+    pitch +-90 deg, where only yaw + roll or yaw - roll is defined, roll 0)."""
+    T = np.asarray(T, dtype=np.float64)
+    R = T[:3, :3]
+    pitch = float(np.arcsin(np.clip(-R[2, 0], -1.0, 1.0)))
+    if np.hypot(R[0, 0], R[1, 0]) < 1e-9:   # gimbal lock
+        roll, yaw = 0.0, float(np.arctan2(-R[0, 1], R[1, 1]))
+    else:
+        roll, yaw = float(np.arctan2(R[2, 1], R[2, 2])), float(np.arctan2(R[1, 0], R[0, 0]))
+    return (*(float(v) for v in T[:3, 3]), roll, pitch, yaw)

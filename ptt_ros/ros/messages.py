@@ -2,8 +2,8 @@
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
-from scipy.spatial.transform import Rotation
 
+from ptt_ros.geometry import quaternion, rotvec
 
 
 def stamp_seconds(stamp):
@@ -15,7 +15,7 @@ def set_pose(position, orientation, transform):
     """Write a (4, 4) rigid transform into a geometry_msgs Point/Vector3 and Quaternion."""
     position.x, position.y, position.z = (float(v) for v in transform[:3, 3])
     orientation.x, orientation.y, orientation.z, orientation.w = (
-        float(v) for v in Rotation.from_matrix(transform[:3, :3]).as_quat())
+        float(v) for v in quaternion(transform[:3, :3]))
 
 
 def odometry_message(step, header, odom_frame, child, dt):
@@ -29,7 +29,7 @@ def odometry_message(step, header, odom_frame, child, dt):
     odometry.pose.covariance = np.asarray(step.pose_covariance, dtype=np.float64).reshape(-1).tolist()
     if dt and dt > 0:
         linear = step.relative[:3, 3] / dt
-        angular = Rotation.from_matrix(step.relative[:3, :3]).as_rotvec() / dt
+        angular = rotvec(step.relative[:3, :3]) / dt
         twist = odometry.twist.twist
         twist.linear.x, twist.linear.y, twist.linear.z = (float(v) for v in linear)
         twist.angular.x, twist.angular.y, twist.angular.z = (float(v) for v in angular)
