@@ -1,4 +1,5 @@
-"""The node's pure pieces: approximate-time pairing, the newest-wins queue, stamp gaps, diagnostics, covariance."""
+"""The node's pure pieces: approximate-time pairing, the newest-wins queue, stamp gaps, diagnostics, covariance,
+the step status."""
 import threading
 
 import numpy as np
@@ -6,6 +7,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 
 from ptt_ros.ros.diagnostics import GapCounter, NodeStats, diagnostic_status
+from ptt_ros.ros.messages import step_status
 from ptt_ros.ros.pairing import PairMatcher
 from ptt_ros.ros.worker import DropOldestQueue
 from ptt_ros.uncertainty import chain_covariance, step_covariance
@@ -115,3 +117,27 @@ def test_failures_are_counted_per_reason():
         stats.failure(rejection)
     values = stats.snapshot()
     assert values['failures'] == 3 and values['failures_low_confidence'] == 2 and values['failures_degenerate'] == 1
+
+
+def test_step_status_says_ok_recovered_unanchored_or_fallback():
+    """~/step_status of one odometry step: ERROR for a fallback, WARN for a re-anchor and for a scan chained from a
+    fallback that did not re-anchor (anchored false), OK otherwise; the same in its values."""
+    from std_msgs.msg import Header
+
+    from ptt_ros.odometry import OdometryStep
+    from ptt_ros.registrar.result import RegistrationResult
+    result = RegistrationResult(transform=np.eye(4), success=True, confidence=0.97, inliers=50)
+
+    def status(**kw):
+        step = OdometryStep(np.eye(4), np.eye(4), result, fallback=False, keyframe=False, stamp=1.0)
+        for key, value in kw.items():
+            setattr(step, key, value)
+        out = step_status(step, Header()).status[0]
+        return out.level, out.message, {v.key: v.value for v in out.values}
+
+    level, message, values = status()
+    assert (level, message, values['anchored']) == (DiagnosticStatus.OK, 'registered', 'True')
+    level, message, values = status(anchored=False)
+    assert level == DiagnosticStatus.WARN and message.startswith('unanchored') and values['anchored'] == 'False'
+    assert status(recovered='global', anchored=True)[1].startswith('recovered')
+    assert status(fallback=True, anchored=False)[0] == DiagnosticStatus.ERROR
