@@ -84,7 +84,8 @@ def measure(src_xyz, src_feats, tgt_xyz, tgt_feats, T_ref, local_cfg):
 
 def feature_sets(registrar, S, G, stages):
     """{name: (src_xyz, src_feats, tgt_xyz, tgt_feats)}: each backbone stage's, the last stage's projection into
-    the encoder (its input) and the encoder's output, the last two on the superpoints."""
+    the encoder (its input), the encoder's output, both side by side, and the last stage's features on the
+    superpoints the decoder's overlap scores rank highest; all but the first on the superpoints."""
     out = {}
     for s, (src, tgt) in zip(stages, zip(S.local, G.local)):
         out[f'backbone stage {s}'] = (src[0], src[1], tgt[0], tgt[1])

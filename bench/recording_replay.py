@@ -7,6 +7,7 @@ from ptt_ros.evaluation.geometry import rebase
 from ptt_ros.evaluation.odometry import ate_rmse, kitti_metrics, path_distances
 from ptt_ros.evaluation.pairwise import pair_errors
 from ptt_ros.evaluation.sources import open_source
+from ptt_ros.ros.messages import CHAIN_KEPT_TEXT
 
 
 def load_recording(path, reference=None):
@@ -63,7 +64,8 @@ def seeded_jumps(distances, seeds: int):
 def step_scores(poses, reference, status):
     """Per step into each answered scan from the last answered scan the node trusted (not flagged: a scan after
     fallback scans is measured from the pose they fell back from, not from their guesses; after 'unanchored' scans,
-    the chain the node kept from the fallback, an unflagged scan is measured from the last of them): RRE, RTE
+    chained from the fallback, an unflagged scan is measured from the last of them, and from the one that says
+    the odometry goes on from that chain, every scan): RRE, RTE
     against the reference, whether it registered (RRE < 5 deg, RTE < 2 m), the silent wrong steps (not
     registered, not flagged) and the unmarked re-anchors (a scan after fallback scans whose jump from them is not
     marked 'recovered'). poses (F, 4, 4) with None for the scans not answered; status (F,) the ~/step_status
@@ -82,7 +84,9 @@ def step_scores(poses, reference, status):
                 (np.linalg.inv(poses[previous]) @ poses[j])[None],
                 (np.linalg.inv(reference[previous]) @ reference[j])[None])[2][0]:
             unmarked.append(j)   # it left the fallback poses by a jump, unmarked
-        if status[j].startswith('unanchored'):
+        if status[j].startswith('unanchored') and CHAIN_KEPT_TEXT in status[j]:
+            anchor, chain = j, None   # the node gave up the keyframes before the fallback: its chain goes on
+        elif status[j].startswith('unanchored'):
             chain = j
         elif not flagged[j]:
             anchor, chain = j, None

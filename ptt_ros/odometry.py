@@ -41,9 +41,11 @@ class OdometryStep:
     step_covariance: np.ndarray = None   # (6, 6) of this step, the scan's frame (uncertainty.step_covariance):
     #                                      wider as the confidence falls, and along a degenerate target's weak axis
     pose_covariance: np.ndarray = None   # (6, 6) of `pose`, world frame: the keyframe's, grown by step_covariance
-    anchored: bool = True   # False: a scan after a fallback that did not re-anchor on the keyframes from before it,
-    #                         so its pose is chained from the fallback's guess (the last of LOST_SCANS such scans
-    #                         keeps that chain from then on)
+    anchored: bool = True   # the pose is tied to the keyframes before the last fallback: False for a fallback and
+    #                         for the scans after it (while the odometry is lost) that did not re-anchor on those
+    #                         keyframes, whose poses carry the fallback's guess; with recovery off, never lost
+    chain_kept: bool = False  # the scan that ends the lost scans without a re-anchor: the odometry goes on from
+    #                           the chain since the fallback, and the keyframes before it are given up
 
 
 KEYFRAME_DISTANCE = 1.0              # m
@@ -138,11 +140,13 @@ class ScanOdometry:
             refined = tuple(refined_prior[1:])
         result, key, recovered = None, current, ''
         lost = self._lost > 0   # after a fallback: this scan tries to re-anchor on the keyframes before it
+        reanchored = False
         # a scan the calibration's domain leaves out fails every registration alike: no recovery is tried on it
         outside = bool(self.registrar.out_of_domain(scan, current[0]))
         if (self._relocalize or self._lost) and not outside:
             # the keyframe may be wrong (after a fallback) or the robot elsewhere: the trusted keyframes, globally
             result, key, recovered = self._recover(scan, predicted, prior=False)
+            reanchored = lost and bool(recovered)
             self._lost = max(self._lost - 1, 0) if not recovered else 0
             if not self._lost and not recovered:
                 self._trusted = True     # the chain since the fallback is all there is now
@@ -170,7 +174,9 @@ class ScanOdometry:
         self._observed = self._observed or (result.success and not result.degenerate)
         result.fallback = fallback
         step = self._advance(scan, stamp, key, key_current, result, fallback, held, recovered)
-        step.anchored = not fallback and (bool(recovered) or not lost)
+        # a recovery once the lost scans ran out lands on the chain since the fallback: no re-anchor either
+        step.anchored = not fallback and (reanchored or not lost)
+        step.chain_kept = lost and not reanchored and not self._lost
         return step
 
     def _recover(self, scan, predicted, prior, failed=None):

@@ -37,7 +37,8 @@ def test_scale_motion_halves_a_turn_and_its_shift():
     np.testing.assert_allclose(scale_motion(half, 2.0), T, atol=1e-12)
 
 
-@pytest.mark.parametrize('rpy', [(0.1, -0.2, 2.5), (-3.0, 0.5, -1.0), (0.0, 0.0, np.pi), (0.3, np.pi / 2, 0.7)])
+@pytest.mark.parametrize('rpy', [(0.1, -0.2, 2.5), (-3.0, 0.5, -1.0), (0.0, 0.0, np.pi), (0.3, np.pi / 2, 0.7),
+                                 (0.3, -np.pi / 2, 0.7), (0.2, np.pi / 2 - 3e-9, -1.0)])
 def test_xyz_rpy_inverts_pose_from_xyz_rpy(rpy):
     T = pose_from_xyz_rpy(1.0, 2.0, 3.0, *rpy)
     x, y, z, roll, pitch, yaw = xyz_rpy(T)

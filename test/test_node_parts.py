@@ -139,5 +139,7 @@ def test_step_status_says_ok_recovered_unanchored_or_fallback():
     assert (level, message, values['anchored']) == (DiagnosticStatus.OK, 'registered', 'True')
     level, message, values = status(anchored=False)
     assert level == DiagnosticStatus.WARN and message.startswith('unanchored') and values['anchored'] == 'False'
+    assert 'goes on from this chain' in status(anchored=False, chain_kept=True)[1]
     assert status(recovered='global', anchored=True)[1].startswith('recovered')
+    assert status(recovered='global', anchored=False)[1].startswith('unanchored')   # recovered onto the chain
     assert status(fallback=True, anchored=False)[0] == DiagnosticStatus.ERROR

@@ -159,8 +159,8 @@ def test_a_scan_from_elsewhere_is_flagged_and_the_next_scan_re_anchors_on_the_ke
 
 def test_scans_chained_from_a_fallback_that_never_re_anchors_are_unanchored_until_the_chain_is_kept():
     """The odometry moved to another place for good (a relocation it could not follow): the scan there falls back,
-    the next LOST_SCANS register to it but not to the keyframes from before, so they are not anchored; the scan
-    after them goes on from that chain, anchored again."""
+    the next LOST_SCANS register to it but not to the keyframes from before, so they are not anchored, the last one
+    keeping that chain; the scan after them goes on from it, anchored again."""
     from ptt_ros.odometry import LOST_SCANS
     here = [scan for scan, _ in Simulator(seed=5, sensor='hdl32', frames=2).scans()]
     there = [scan for scan, _ in Simulator(seed=77, sensor='hdl32', frames=LOST_SCANS + 2).scans()]
@@ -169,7 +169,8 @@ def test_scans_chained_from_a_fallback_that_never_re_anchors_are_unanchored_unti
     assert [s.anchored for s in steps[:2]] == [True, True] and steps[2].fallback and not steps[2].anchored
     lost = steps[3:3 + LOST_SCANS]
     assert all(not s.fallback and not s.recovered and s.result.success and not s.anchored for s in lost)
-    assert steps[-1].anchored and not steps[-1].fallback
+    assert [s.chain_kept for s in lost] == [False] * (LOST_SCANS - 1) + [True]
+    assert steps[-1].anchored and not steps[-1].fallback and not steps[-1].chain_kept
 
 
 def test_prior_first_skips_the_network_where_gicp_from_the_prior_is_confident():

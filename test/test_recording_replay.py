@@ -7,6 +7,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'bench'))
 from recording_replay import jump_recovery, step_scores  # noqa: E402
 
+from ptt_ros.ros.messages import CHAIN_KEPT_TEXT  # noqa: E402
+
 REFERENCE = np.tile(np.eye(4), (5, 1, 1))
 REFERENCE[:, 0, 3] = [0.0, 1.0, 2.0, 30.0, 31.0]   # a jump of 28 m into scan 3
 
@@ -38,6 +40,8 @@ def test_the_chain_kept_after_unanchored_scans_is_scored_from_its_last_scan():
     assert (steps['flagged'], steps['silent_wrong'], steps['registered']) == (2, 0, 3)
     status[5] = 'recovered globally'                 # a re-anchor is measured from before the fallback: wrong here
     assert step_scores(poses, reference, status)['registered'] == 2
+    status[4] += CHAIN_KEPT_TEXT                     # unless the node gave up the keyframes before it
+    assert step_scores(poses, reference, status)['silent_wrong'] == 0
 
 
 def test_a_wrong_step_is_silent_unless_flagged_and_a_fallback_hides_no_error():

@@ -42,25 +42,28 @@ RECOVERY_TEXT = {'older_keyframe': 'to an older keyframe', 'global': "globally (
 
 UNANCHORED_TEXT = ('unanchored: registered after a fallback, not to the keyframes before it (the pose carries '
                    "the fallback's guess)")
+CHAIN_KEPT_TEXT = '; the odometry goes on from this chain'   # the last such scan: the keyframes before are given up
 
 
 def step_status(step, header) -> DiagnosticArray:
     """~/step_status of one odometry.OdometryStep, stamped like its scan: level OK (registered to the keyframe),
-    WARN (recovered: an older keyframe or the global mode; or unanchored: a scan after a fallback that registered
-    to it but not to the keyframes before it, so its pose carries the fallback's guess) or ERROR (rejected; the pose
-    is the constant-velocity fallback), the reason, and the step's confidence, keyframe and recovery."""
+    WARN (recovered: an older keyframe or the global mode; or unanchored: a scan after a fallback that did not
+    re-anchor on the keyframes before it, so its pose carries the fallback's guess, the last one saying that the
+    odometry goes on from that chain) or ERROR (rejected; the pose is the constant-velocity fallback), the reason,
+    and the step's confidence, keyframe and recovery."""
     status = DiagnosticStatus(name='register_node: step', hardware_id='register_node')
     result = step.result
     if step.fallback:
         status.level, status.message = DiagnosticStatus.ERROR, f'fallback: {result.reason or "rejected"}'
+    elif not step.anchored:   # before 'recovered': a recovery onto the chain since the fallback is no re-anchor
+        status.level, status.message = DiagnosticStatus.WARN, UNANCHORED_TEXT + (CHAIN_KEPT_TEXT if step.chain_kept
+                                                                                 else '')
     elif step.recovered:
         status.level, status.message = DiagnosticStatus.WARN, f'recovered {RECOVERY_TEXT[step.recovered]}'
-    elif not step.anchored:
-        status.level, status.message = DiagnosticStatus.WARN, UNANCHORED_TEXT
     else:
         status.level, status.message = DiagnosticStatus.OK, 'registered' if result is not None else 'first scan'
     values = dict(confidence=f'{result.confidence:.4f}' if result is not None else '1.0', fallback=step.fallback,
-                  recovered=step.recovered, anchored=step.anchored, keyframe=step.keyframe,
+                  recovered=step.recovered, anchored=step.anchored, chain_kept=step.chain_kept, keyframe=step.keyframe,
                   rejection=result.rejection if result else '')
     status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
     return DiagnosticArray(header=header, status=[status])
