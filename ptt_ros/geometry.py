@@ -121,8 +121,9 @@ def xyz_rpy(T) -> tuple:
     pitch +-90 deg, where only yaw + roll or yaw - roll is defined, roll 0)."""
     T = np.asarray(T, dtype=np.float64)
     R = T[:3, :3]
-    pitch = float(np.arctan2(-R[2, 0], np.hypot(R[0, 0], R[1, 0])))   # arcsin loses digits near +-90 deg
-    if np.hypot(R[0, 0], R[1, 0]) < 1e-9:   # gimbal lock
+    cos_pitch = np.hypot(R[0, 0], R[1, 0])
+    pitch = float(np.arctan2(-R[2, 0], cos_pitch))   # arcsin loses digits near +-90 deg
+    if cos_pitch < 1e-9:   # gimbal lock
         roll, yaw = 0.0, float(np.arctan2(-R[0, 1], R[1, 1]))
     else:
         roll, yaw = float(np.arctan2(R[2, 1], R[2, 2])), float(np.arctan2(R[1, 0], R[0, 0]))
