@@ -45,6 +45,7 @@ from ptt_ros.paths import shared_data_dir
 from ptt_ros.registrar.calibration import calibration_path, choose_threshold, fit, save_calibrations
 from ptt_ros.registrar.evidence import FEATURES
 from ptt_ros.weights import default_weights_path
+from indoor_sets import parse_settings
 from long_range import pairs as far_candidates, reference as far_reference
 from real_sets import labelled, real_sets
 
@@ -154,8 +155,9 @@ def collect(args, part, shared):
     out = Path(args.work) / f'{part}.jsonl'
     done = Counter((r['set'], r['method']) for r in read_rows(args.work, part))
     weights = args.weights
-    net = Registrar.from_pretrained(weights, refine='none')
-    gicp = Registrar.from_pretrained(weights, refine='gicp')
+    settings = parse_settings(args.set)
+    net = Registrar.from_pretrained(weights, refine='none', **settings)
+    gicp = Registrar.from_pretrained(weights, refine='gicp', **settings)
     baselines = {}
     if part == 'val':
         fpfh, kiss = FpfhRansac(), KissMatcher()
@@ -323,6 +325,9 @@ def plot(rep, path):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--weights', default=None, help='checkpoint (default: the shipped one)')
+    parser.add_argument('--set', action='append', default=[], metavar='SECTION.FIELD=VALUE',
+                        help='a registrar setting of our methods (a JSON value), e.g. '
+                             '\'search.hypotheses=["local","attention"]\'; the rows of --work belong to them')
     parser.add_argument('--labels', default='runs/labels', help='`ptt label` folders of the real recordings')
     parser.add_argument('--work', default='runs/confidence', help='collected rows (resumed set by set)')
     parser.add_argument('--parts', default='train,val', help="which parts to collect ('': none, report only)")
