@@ -173,6 +173,7 @@ def collect(args, part, shared):
     if part == 'val' and args.sim_per_drive:   # the simulated test split, beside the real sets, never pooled
         from registration_targets import sim_test_pairs
         sets.append((SIM_SET, sim_test_pairs(args.sim_per_drive)))
+    sets = [(name, pairs) for name, pairs in sets if pairs]   # --per-band 0 or --negatives 0: none of them
     plain = {'search.retry_headings': 0}
     one_start_net, one_start_gicp = net.configured(**plain), gicp.configured(**plain)
     for name, pairs in sets:

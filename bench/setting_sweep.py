@@ -25,6 +25,7 @@ from ptt_ros.errors import UserError
 from ptt_ros.evaluation.pairwise import pair_errors
 from ptt_ros.paths import shared_data_dir
 from confidence import far_sets
+from indoor_sets import parse_settings
 from real_sets import real_sets
 
 
@@ -60,6 +61,8 @@ def main():
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--setting', required=True, help="a RegistrarConfig setting, 'section.field'")
     parser.add_argument('--values', type=number_or_word, nargs='+', required=True, help='its values')
+    parser.add_argument('--set', action='append', default=[], metavar='SECTION.FIELD=VALUE',
+                        help='another registrar setting at every value (a JSON value)')
     parser.add_argument('--parts', default='val', help="comma-separated parts: 'val', 'train'")
     parser.add_argument('--weights', default=None, help='weights file (default: the shipped one)')
     parser.add_argument('--refine', default='none', choices=('none', 'gicp'),
@@ -80,7 +83,10 @@ def main():
         sets += list(far_sets(shared, args.labels, part, args.far, 13, Path(args.far_pairs) / f'far_{part}.json'))
         if args.per_band:
             sets += list(real_sets(shared, args.labels, args.per_band, part=part))
-    base = Registrar.from_pretrained(args.weights, refine=args.refine)
+    try:
+        base = Registrar.from_pretrained(args.weights, refine=args.refine, **parse_settings(args.set))
+    except UserError as error:
+        sys.exit(f'error: {error}')
     table = {}
     section, _, name = args.setting.partition('.')
     default = getattr(getattr(base.config, section, None), name, None)

@@ -77,6 +77,9 @@ register_node:
       # shipped weights); the scoring and overlap radii follow
       grid_scale: 0.8
     search:
+      # with 'attention' among the hypotheses: the encoder runs and its pose competes only where the best
+      # other hypothesis aligns less structure than this (1: in every estimate)
+      attention_below: 1.0
       # global registration: the network also runs on the source turned in 360/headings degree steps, and the
       # pose that aligns the most structure wins (0 or 1: one start)
       headings: 0

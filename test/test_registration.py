@@ -343,3 +343,9 @@ def test_the_attention_hypothesis_runs_the_encoder_and_competes_with_the_local_o
     result = alone.register(tgt, tgt, headings=1)
     assert result.hypothesis == 'attention' and 'local' not in result.timings_ms
     assert rte_m(result.transform, np.eye(4)) < 0.05 and rre_deg(result.transform, np.eye(4)) < 0.5
+    # search.attention_below: the encoder runs only where the local solves align less; this pair aligns well
+    aligned = both.evidence['structure']
+    skipped = registrar.configured(**{'search.hypotheses': ('local', 'attention'),
+                                      'search.attention_below': aligned / 2}).register(src, tgt)
+    assert 'network' not in skipped.timings_ms and 'attention' not in skipped.timings_ms
+    np.testing.assert_allclose(skipped.transform, both.transform, atol=1e-6)

@@ -57,6 +57,9 @@ class SearchConfig:
                                                     "solver), 'attention' (the encoder's conditioned features, "
                                                     "matched and solved alike), 'decoder' (the paper's weighted "
                                                     "Procrustes); the decoder's pose stands in when none gives one")
+    attention_below: float = setting(1.0, "with 'attention' among the hypotheses: the encoder runs and its pose "
+                                          'competes only where the best other hypothesis aligns less structure '
+                                          'than this (1: in every estimate)', minimum=0.0)
     headings: int = setting(0, 'global registration: the network also runs on the source turned in 360/headings '
                                'degree steps, and the pose that aligns the most structure wins (0 or 1: one start)',
                             minimum=0)

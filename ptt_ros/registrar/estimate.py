@@ -68,11 +68,12 @@ def attention_hypothesis(out: dict, local_cfg: LocalConfig) -> list:
 
 @torch.no_grad()
 def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cfg: LocalConfig,
-             hypotheses=DEFAULT_HYPOTHESES, network=True, geometric=None) -> Estimate:
+             hypotheses=DEFAULT_HYPOTHESES, network=True, geometric=None, attention_below=1.0) -> Estimate:
     """The named `hypotheses` on PreparedScans source and target, `initial` (4, 4) or None as the 'prior' too;
     score(source, target, T) -> structure alignment. The encoder and decoder run when `network` is set, when
     'attention' or 'decoder' is named, or when no other hypothesis gives a pose (the decoder's pose then stands in).
-    geometric, optional: geometric_hypotheses' answer for the same arguments, which is then not computed again."""
+    geometric, optional: geometric_hypotheses' answer for the same arguments, which is then not computed again.
+    attention_below: 'attention' runs only where the best of the other hypotheses aligns less than this."""
     if geometric is None:
         geometric = geometric_hypotheses(source, target, initial, score, local_cfg, hypotheses)
     named, solves, local_ms = list(geometric[0]), geometric[1], geometric[2]   # a copy: the network's poses join it
@@ -83,7 +84,7 @@ def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cf
     if solves:
         timings['local'] = local_ms
     out = None
-    attention = 'attention' in hypotheses
+    attention = 'attention' in hypotheses and max((a for _, a, _ in named), default=-1.0) < attention_below
     if network or attention or 'decoder' in hypotheses or not named:
         out = model(source.scan, target.scan, source.feats, target.feats)
         T_dec = out['transform'].double().cpu().numpy()

@@ -229,7 +229,8 @@ class Registrar:
         """One network pass: estimate.Estimate of the hypothesis that aligns the most structure. geometric,
         optional: the third item of geometric_alignment's answer for the same scans and prior (not solved again)."""
         return estimate(self.model, source, target, initial, self.score, self.config.scoring, self.config.local,
-                        self.config.search.hypotheses, self.network_evidence, geometric)
+                        self.config.search.hypotheses, self.network_evidence, geometric,
+                        self.config.search.attention_below)
 
     def geometric_alignment(self, source: PreparedScan, target: PreparedScan, initial=None):
         """(the most structure that a hypothesis needing no encoder or decoder (the local solves, the prior)
