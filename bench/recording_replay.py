@@ -64,12 +64,12 @@ def seeded_jumps(distances, seeds: int):
 def step_scores(poses, reference, status):
     """Per step into each answered scan from the last answered scan the node trusted (not flagged: a scan after
     fallback scans is measured from the pose they fell back from, not from their guesses; after 'unanchored' scans,
-    chained from the fallback, an unflagged scan is measured from the last of them, and from the one that says
-    the odometry goes on from that chain, every scan): RRE, RTE against the reference, whether it registered
-    (RRE < 5 deg, RTE < 2 m), the silent wrong steps (not registered, not flagged) and the unmarked re-anchors (a
-    scan after fallback scans whose jump from them is not marked 'recovered'). poses (F, 4, 4) with None for the scans not answered; status (F,) the ~/step_status
-    messages ('' where none: 'fallback ...' and 'unanchored ...' flag the scan, 'recovered ...' marks a
-    re-anchor)."""
+    chained from the fallback, an unflagged scan is measured from the last of them, and from the one that says the
+    odometry goes on from that chain, every scan): RRE, RTE against the reference, whether it registered (RRE < 5
+    deg, RTE < 2 m), the silent wrong steps (not registered, not flagged) and the unmarked re-anchors (a scan after
+    fallback scans whose jump from them is not marked 'recovered'). poses (F, 4, 4) with None for the scans not
+    answered; status (F,) the ~/step_status messages ('' where none: 'fallback ...' and 'unanchored ...' flag the
+    scan, 'recovered ...' marks a re-anchor)."""
     answered = [i for i, p in enumerate(poses) if p is not None]
     if len(answered) < 2:
         return dict(steps=0)

@@ -56,8 +56,8 @@ def step_status(step, header) -> DiagnosticArray:
     if step.fallback:
         status.level, status.message = DiagnosticStatus.ERROR, f'fallback: {result.reason or "rejected"}'
     elif not step.anchored:   # before 'recovered': a recovery onto the chain since the fallback is no re-anchor
-        status.level, status.message = DiagnosticStatus.WARN, UNANCHORED_TEXT + (CHAIN_KEPT_TEXT if step.chain_kept
-                                                                                 else '')
+        kept = CHAIN_KEPT_TEXT if step.chain_kept else ''
+        status.level, status.message = DiagnosticStatus.WARN, UNANCHORED_TEXT + kept
     elif step.recovered:
         status.level, status.message = DiagnosticStatus.WARN, f'recovered {RECOVERY_TEXT[step.recovered]}'
     else:
