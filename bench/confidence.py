@@ -82,7 +82,8 @@ def negative_pairs(shared, labels_dir, part, count, seed):
 def far_sets(shared, labels_dir, part, count, seed, cache):
     """Yields (set name, [(source, target, T_target_source)]) per recording: up to `count` pairs 20-50 m of path
     apart with both scans in `part`, each with a reference both directions of GICP agree on. The chosen pairs are
-    kept in the JSON file `cache` and read back from it, so that a resumed run scores the same pairs."""
+    kept in the JSON file `cache` and read back from it, so that a resumed run scores the same pairs (a recording
+    cached with fewer than `count` keeps its pairs; another cache file chooses more)."""
     cache = Path(cache)
     chosen = json.loads(cache.read_text()) if cache.is_file() else {}
     rng = np.random.default_rng(seed)
@@ -99,8 +100,9 @@ def far_sets(shared, labels_dir, part, count, seed, cache):
                     if T is not None:
                         chosen[name].append(dict(i=i, j=j, T=T.tolist()))
             cache.write_text(json.dumps(chosen))
-        if chosen[name]:
-            yield f'{name}_{part}{FAR}', [(seq.scan(p['j']), seq.scan(p['i']), np.array(p['T'])) for p in chosen[name]]
+        if chosen[name][:count]:   # a cache chosen for more pairs gives its first `count`
+            yield f'{name}_{part}{FAR}', [(seq.scan(p['j']), seq.scan(p['i']), np.array(p['T']))
+                                          for p in chosen[name][:count]]
 
 
 def ptt_row(registrar, src, tgt, T_ref, headings):
