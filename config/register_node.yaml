@@ -35,8 +35,9 @@ register_node:
     recovery_headings: 4
     # input QoS: 'best_effort' (sensor data, what drivers publish) or 'reliable'
     qos_reliability: "best_effort"
-    # input QoS history depth
-    qos_depth: 10
+    # input QoS history depth: scans held while the executor is busy (on a loaded machine it can wait over a
+    # second; best-effort scans past the depth are lost)
+    qos_depth: 50
     # scans waiting for each worker stage, answered in order; when full the oldest waiting one is dropped and
     # counted. 1: the newest scan wins (the freshest pose when the node falls behind); 10: the scans that arrive
     # during a recovery wait and are answered late

@@ -43,7 +43,9 @@ class NodeSettings:
                                                         'keyframe, before it falls back (0: off)', minimum=0)
     qos_reliability: str = setting('best_effort', "input QoS: 'best_effort' (sensor data, what drivers publish) "
                                                   "or 'reliable'", choices=('best_effort', 'reliable'))
-    qos_depth: int = setting(10, 'input QoS history depth', minimum=1)
+    qos_depth: int = setting(50, 'input QoS history depth: scans held while the executor is busy (on a loaded '
+                                 'machine it can wait over a second; best-effort scans past the depth are lost)',
+                             minimum=1)
     queue_size: int = setting(1, 'scans waiting for each worker stage, answered in order; when full the oldest '
                                  'waiting one is dropped and counted. 1: the newest scan wins (the freshest pose '
                                  'when the node falls behind); 10: the scans that arrive during a recovery wait '
