@@ -4,7 +4,8 @@ prepared and registered to the odometry's keyframe with its prior, `ScanOdometry
 headings (`Registrar.register_global`).
 
     .venv/bin/python bench/stage_costs.py [--pairs 20] [--steps 100] [--global-pairs 10] [--gap 10] \
-        [--recordings hdl64_city,lidar128_drive,hdl32_campus] [--json bench/results/stage_costs.json]
+        [--recordings hdl64_city,lidar128_drive,hdl32_campus] [--weights W] [--set SECTION.FIELD=VALUE] \
+        [--json bench/results/stage_costs.json]
 
 Pairs: scan k and k + --gap of each recording, spread over the whole recording (a cost figure, not an accuracy
 one). The node's step: --steps consecutive scans through ScanOdometry (the default runtime, the node's settings),
@@ -27,6 +28,7 @@ from ptt_ros import Registrar
 from ptt_ros.data.kitti import KittiSequence
 from ptt_ros.odometry import ScanOdometry
 from ptt_ros.paths import shared_data_dir
+from indoor_sets import parse_settings
 
 RECORDINGS = ('hdl64_city', 'lidar128_drive', 'hdl32_campus')
 SKIP = ('total', 'headings', 'all_headings')   # totals and counts, not stages
@@ -111,6 +113,8 @@ def main(argv=None):
     ap.add_argument('--gap', type=int, default=10, help='scans between source and target (default 10)')
     ap.add_argument('--recordings', default=','.join(RECORDINGS))
     ap.add_argument('--weights', default=None)
+    ap.add_argument('--set', action='append', default=[], metavar='SECTION.FIELD=VALUE',
+                    help='another registrar setting (value as JSON), repeatable')
     ap.add_argument('--json', default='')
     args = ap.parse_args(argv)
     names = [n for n in args.recordings.split(',') if n]
@@ -120,7 +124,7 @@ def main(argv=None):
     root = shared_data_dir() / 'real'
     if not root.is_dir():
         sys.exit(f'no real recordings at {root}')
-    registrar = Registrar.from_pretrained(args.weights)
+    registrar = Registrar.from_pretrained(args.weights, **parse_settings(args.set))
     report = dict(config=vars(args), results={})
     for name in names:
         seq = KittiSequence(root / name)

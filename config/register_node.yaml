@@ -68,7 +68,7 @@ register_node:
       # scan's extent, 1 on street scans (registrar/scale.py)
       scale: 0.0
     network:
-      # checkpoint file with its .json card; '' uses the shipped weights/ptt_cpu.pt
+      # checkpoint file with its .json card; '' uses the shipped weights/ptt_attention.pt
       weights: ""
       # inference device: 'cpu', 'cuda' (or 'cuda:N'), or 'auto' (cuda when available)
       device: "auto"
@@ -80,7 +80,7 @@ register_node:
     search:
       # with 'attention' among the hypotheses: the encoder runs and its pose competes only where the best
       # other hypothesis aligns less structure than this (1: in every estimate)
-      attention_below: 1.0
+      attention_below: 0.6
       # global registration: the network also runs on the source turned in 360/headings degree steps, and the
       # pose that aligns the most structure wins (0 or 1: one start)
       headings: 0

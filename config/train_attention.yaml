@@ -1,4 +1,4 @@
-# The attention for matching: the shipped weights' encoder and decoder trained again with rigid-invariant
+# The attention for matching: weights/ptt_cpu.pt's encoder and decoder trained again with rigid-invariant
 # positions (model.positional: geometric) and an overlap-weighted InfoNCE on the conditioned superpoint features
 # (model.lambda_attention), the backbone frozen (train_only: attention). Pairs 0-50 m apart, sources turned by any
 # yaw. hdl32_campus stays out of training whole: its training part is the real test set.

@@ -1,7 +1,7 @@
 # The attention and the backbone trained together: config/train_attention.yaml's run continued from its step-7,000
 # export with every tensor trained at half its rate, so that the backbone's superpoint features, which the encoder
 # conditions, learn to match turned sources too (InfoNCE on stages 2 and 3, lambda_local) while every target, in its
-# sensor's heading, is held to the shipped backbone's features (lambda_hold) that the local hypothesis relies on.
+# sensor's heading, is held to weights/ptt_cpu.pt's features (lambda_hold) that the local hypothesis relies on.
 # Same data and labels as config/train_attention.yaml:
 #   ptt train --config config/train_attention_joint.yaml [--resume]
 # (its start: runs/ptt_attention/exports/step7000.pt, or `ptt train --config config/train_attention.yaml` to 7,000)
@@ -18,7 +18,7 @@ model:
   local_stages: [2, 3]
   fine: true
 init_weights: runs/ptt_attention/exports/step7000.pt
-hold_weights: weights/ptt_cpu.pt   # the teacher: the shipped backbone
+hold_weights: weights/ptt_cpu.pt   # the teacher: stage 6 of the recipe
 lambda_hold: 40.0
 data:
   cache_dir: runs/data

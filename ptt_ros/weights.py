@@ -12,7 +12,7 @@ from ptt_ros.errors import UserError
 from ptt_ros.model import PointTreeTransformer, PTTConfig
 from ptt_ros.paths import weights_dir
 
-DEFAULT_WEIGHTS = 'ptt_cpu.pt'
+DEFAULT_WEIGHTS = 'ptt_attention.pt'
 
 
 def sha256_of(path) -> str:

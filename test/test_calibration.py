@@ -102,8 +102,8 @@ def test_true_overlap_and_overlap_scores():
 
 def test_the_shipped_calibration_rejects_real_scans_that_share_nothing():
     """Two real scans of different recordings: both the network alone and with GICP reject the pair, the result
-    carries the evidence it was judged on, and its overlap scores are the network's where the decoder's pose stood
-    in (no local solve survived), else measured under the rejected pose."""
+    carries the evidence it was judged on, and its overlap scores are the network's where the network ran (the
+    attention, or the decoder's pose standing in), else measured under the rejected pose."""
     from ptt_ros import Registrar
     from ptt_ros.data.kitti import KittiSequence
     assert load_calibrations(calibration_path(default_weights_path())), 'the shipped weights have no calibration'
@@ -114,18 +114,17 @@ def test_the_shipped_calibration_rejects_real_scans_that_share_nothing():
         assert set(FEATURES) <= set(result.evidence)
         assert 0.0 <= result.confidence <= 1.0
         assert not result.success and result.rejection, (refine, result.confidence, result.evidence)
-        if result.hypothesis == 'decoder':
+        if result.network_overlap_source is not None:
             assert result.overlap_source is result.network_overlap_source
             assert result.overlap_target is result.network_overlap_target
         else:
-            assert result.network_overlap_source is None
+            assert result.hypothesis != 'decoder'
             assert result.overlap_source.shape == (len(result.points_source),)
 
 
 def test_real_scans_20_m_apart_the_global_mode_accepts_right_and_rejects_wrong():
     """Two hdl32_campus validation pairs about 20 m apart through the global mode (4 headings), the network alone: the
-    shipped threshold accepts the right pose of 94 into 67, scored under the 0.9 of an earlier rule, and leaves no
-    wrong pose of 96 into 67 accepted."""
+    shipped threshold accepts the right pose of 94 into 67 and leaves no wrong pose of 96 into 67 accepted."""
     from ptt_ros import Registrar
     from ptt_ros.data.kitti import KittiSequence
     from ptt_ros.evaluation.pairwise import pair_errors
@@ -138,8 +137,8 @@ def test_real_scans_20_m_apart_the_global_mode_accepts_right_and_rejects_wrong()
         chained = np.linalg.inv(campus.poses[target]) @ campus.poses[source]
         right = bool(pair_errors(result.transform[None], chained[None])[2][0])
         found[source] = (right, result.success, result.confidence)
-    right, accepted, confidence = found[94]
-    assert right and accepted and confidence < 0.9, found
+    right, accepted, _ = found[94]
+    assert right and accepted, found
     right, accepted, _ = found[96]
     assert right or not accepted, found
 

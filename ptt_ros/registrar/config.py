@@ -14,11 +14,11 @@ def setting(default, help, choices=None, minimum=None, exclusive=False):
     return field(default=default, metadata=dict(help=help, choices=choices, minimum=minimum, exclusive=exclusive))
 
 
-# the hypotheses a registration can name; the local one alone by default: on the real validation parts the decoder's
-# pose changed no pair beside it (bench/registration_targets.py --sets real --ablate)
+# the hypotheses a registration can name; local and attention by default: on the real validation parts the attention
+# gives 3 right far poses more than 'local' alone (bench/setting_sweep.py), the decoder's pose changed no pair
 HYPOTHESES = ('local', 'attention', 'decoder')   # attention: the encoder's conditioned features, matched and solved
 #                                                  as the local ones
-DEFAULT_HYPOTHESES = ('local',)
+DEFAULT_HYPOTHESES = ('local', 'attention')
 # headings of a global registration of two scans (any relative yaw): with the local hypothesis 4 registered all 30
 # such pairs of the real validation parts, 2 of them 28 (bench/registration_targets.py --sets real --ablate)
 GLOBAL_HEADINGS = 4
@@ -39,7 +39,7 @@ class PreprocessConfig:
 
 @dataclass(frozen=True)
 class NetworkConfig:
-    weights: str = setting('', "checkpoint file with its .json card; '' uses the shipped weights/ptt_cpu.pt")
+    weights: str = setting('', "checkpoint file with its .json card; '' uses the shipped weights/ptt_attention.pt")
     device: str = setting('auto', "inference device: 'cpu', 'cuda' (or 'cuda:N'), or 'auto' (cuda when available)",
                           choices=('cpu', 'cuda', 'auto'))
     threads: int = setting(2, 'threads of the backbone pyramid (neighbour search, kernel weights)', minimum=1)
@@ -57,7 +57,7 @@ class SearchConfig:
                                                     "solver), 'attention' (the encoder's conditioned features, "
                                                     "matched and solved alike), 'decoder' (the paper's weighted "
                                                     "Procrustes); the decoder's pose stands in when none gives one")
-    attention_below: float = setting(1.0, "with 'attention' among the hypotheses: the encoder runs and its pose "
+    attention_below: float = setting(0.6, "with 'attention' among the hypotheses: the encoder runs and its pose "
                                           'competes only where the best other hypothesis aligns less structure '
                                           'than this (1: in every estimate)', minimum=0.0)
     headings: int = setting(0, 'global registration: the network also runs on the source turned in 360/headings '

@@ -228,9 +228,10 @@ class Registrar:
     def estimate(self, source: PreparedScan, target: PreparedScan, initial=None, geometric=None):
         """One network pass: estimate.Estimate of the hypothesis that aligns the most structure. geometric,
         optional: the third item of geometric_alignment's answer for the same scans and prior (not solved again)."""
+        # outside the calibration's domain the result is rejected whatever the encoder finds: no attention there
+        attention_below = 0.0 if self.out_of_domain(source, target) else self.config.search.attention_below
         return estimate(self.model, source, target, initial, self.score, self.config.scoring, self.config.local,
-                        self.config.search.hypotheses, self.network_evidence, geometric,
-                        self.config.search.attention_below)
+                        self.config.search.hypotheses, self.network_evidence, geometric, attention_below)
 
     def geometric_alignment(self, source: PreparedScan, target: PreparedScan, initial=None):
         """(the most structure that a hypothesis needing no encoder or decoder (the local solves, the prior)
