@@ -3,7 +3,7 @@ by each yaw, one start, no fine matcher, no heading search, for one or more weig
 
     .venv/bin/python bench/local_yaw.py [--weights weights/ptt_cpu.pt runs/ptt_local_sim/best.pt] \
         [--yaws 0 45 90 135 180] [--per-band 5] [--part val] [--retries] \
-        [--json bench/results/local_yaw.json]
+        [--json bench/results/local_yaw_turned_retry.json]
 
 Pairs: the d0-5, d5-10 and d10+ bands of bench/real_sets.py (the validation parts of the real recordings, or
 `--part train`). Each yaw's RR is given for all pairs and for each recording. With --retries the first weights

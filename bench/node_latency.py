@@ -301,6 +301,8 @@ def main():
     parser.add_argument('--queue-size', type=int, default=NodeSettings().queue_size,
                         help="the node's queue_size parameter (default: the node's)")
     parser.add_argument('--log-dir', default='/tmp/node_latency', help='where the node logs go')
+    parser.add_argument('--param', action='append', default=[], metavar='NAME=VALUE',
+                        help="another node parameter (a registrar setting by its nested name), repeatable")
     args = parser.parse_args()
     args.methods = [('PTT + GICP', 'gicp')] if args.gicp_only else [('PTT', 'none'), ('PTT + GICP', 'gicp')]
     log_dir = Path(args.log_dir)
@@ -311,6 +313,9 @@ def main():
               'network.threads': args.gicp_threads, 'refine.threads': args.gicp_threads,
               'pipeline': 'true' if args.pipeline else 'false',
               'prepare_process': 'true' if args.prepare_process else 'false'}
+    for item in args.param:
+        name, _, value = item.partition('=')
+        common[name] = value
     print(HEADER)
     rows = recording_rows(args, common, log_dir) if args.input else sim_rows(args, common, log_dir)
     gicp = [r for r in rows if r['method'] == 'PTT + GICP']

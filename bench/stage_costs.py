@@ -50,12 +50,13 @@ def stages_of(timings: dict) -> dict:
 
 
 def table(rows: list) -> list:
-    """[{stage: ms}] -> [(stage, median ms, share of the median total)] by descending median."""
+    """[{stage: ms}] -> [(stage, median ms (0 where it did not run), share of the median total, runs it ran in)]
+    by descending median."""
     keys = sorted({k for r in rows for k in r if k != 'total'})
     total = statistics.median(r['total'] for r in rows)
-    out = [(k, statistics.median(r.get(k, 0.0) for r in rows)) for k in keys]
+    out = [(k, statistics.median(r.get(k, 0.0) for r in rows), sum(k in r for r in rows)) for k in keys]
     out = sorted(out, key=lambda kv: -kv[1])
-    return [(k, v, v / total if total else 0.0) for k, v in out] + [('total', total, 1.0)]
+    return [(k, v, v / total if total else 0.0, n) for k, v, n in out] + [('total', total, 1.0, len(rows))]
 
 
 def run_pairs(registrar, seq, pairs, gap):
@@ -139,12 +140,12 @@ def main(argv=None):
         report['results'][name] = {}
         for kind, rows in runs.items():
             t = table(rows)
-            report['results'][name][kind] = dict(n=len(rows), stages=[dict(stage=k, median_ms=v, share=s)
-                                                                      for k, v, s in t])
+            report['results'][name][kind] = dict(n=len(rows), stages=[dict(stage=k, median_ms=v, share=s, runs=n)
+                                                                      for k, v, s, n in t])
             print(f'\n{name}: {kind} ({len(rows)} runs)')
-            print(f'  {"stage":28s} {"median ms":>10s} {"share":>7s}')
-            for k, v, s in t:
-                print(f'  {k:28s} {v:10.1f} {100 * s:6.1f}%')
+            print(f'  {"stage":28s} {"median ms":>10s} {"share":>7s} {"runs":>5s}')
+            for k, v, s, n in t:
+                print(f'  {k:28s} {v:10.1f} {100 * s:6.1f}% {n:5d}')
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(report, indent=1))
