@@ -137,21 +137,21 @@ def test_the_local_hypothesis_registers_a_source_beyond_one_decoder_start(velody
 
 
 def test_a_real_pair_turned_half_way_round_registers_from_one_start_by_the_heading_retry():
-    """hdl32_campus scans 8 and 54 (8 m apart), the source turned 180 degrees, the local features solved by GNC
-    alone: from one start the pose is right or the gates reject it; where they do, the retry at the other headings
-    finds the reference, confidently."""
+    """hdl32_campus scans 73 and 86 (validation part, 12 m apart), the source turned 180 degrees: from one start the
+    pose is wrong and the gates reject it (bench/local_yaw.py --retries counts such pairs); the default retry at
+    the other headings finds the reference, confidently."""
     from ptt_ros.data.kitti import KittiSequence
     from ptt_ros.geometry import rotation
     seq = KittiSequence(shared_data('real/hdl32_campus'))
     M = np.eye(4)
     M[:3, :3] = rotation(np.pi)
-    turned, tgt = seq.scan(54)[:, :3] @ M[:3, :3].T, seq.scan(8)
-    T_expected = seq.relative_pose(8, 54) @ np.linalg.inv(M)
-    registrar = Registrar.from_pretrained(device='cpu', refine='none', **{'local.solver': 'gnc'})
+    turned, tgt = seq.scan(86)[:, :3] @ M[:3, :3].T, seq.scan(73)
+    T_expected = seq.relative_pose(73, 86) @ np.linalg.inv(M)
+    registrar = Registrar.from_pretrained(device='cpu', refine='none')
     plain = registrar.configured(**{'search.retry_headings': 0}).register(turned, tgt)
-    assert not plain.success or rte_m(plain.transform, T_expected) < 0.5
+    assert not plain.success and plain.confidence < registrar.config.search.retry_confidence
     found = registrar.register(turned, tgt)
-    assert found.success and (plain.success or found.timings_ms['heading_retry'] > 0)
+    assert found.success and found.timings_ms['heading_retry'] > 0
     assert found.confidence >= registrar.config.search.retry_confidence
     assert rte_m(found.transform, T_expected) < 0.5 and rre_deg(found.transform, T_expected) < 1.5
     with_prior = registrar.register(turned, tgt, initial=np.eye(4))   # a prior: odometry, no retry
