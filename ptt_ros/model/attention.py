@@ -96,34 +96,34 @@ class MultiHeadAttention(nn.Module):
     def attend_grouped(self, q, k, v, q_index, k_index, need_map=False, bias=None):
         """Attention inside groups, on projected heads q (Nq, H, dh), k and v (Nk, H, dh); q_index (G, Cq) into
         q, padded with Nq, every valid query appearing once, in increasing order; k_index (G, Kg) into k, padded
-        with Nk; an optional logit bias (G, H, Cq, Kg).
+        with Nk; an optional logit bias (H, G, Cq, Kg).
 
         Returns out (Nq, D) before W^O and, when need_map, the head-averaged map (Nq, Kg) over the group's keys.
         """
         nq, nk = len(q), len(k)
-        qg = _gather_padded(q, q_index).permute(0, 2, 1, 3)   # (G, H, Cq, dh)
-        kg = _gather_padded(k, k_index).permute(0, 2, 1, 3)   # (G, H, Kg, dh)
-        vg = _gather_padded(v, k_index).permute(0, 2, 1, 3)
-        key_ok = (k_index < nk)[:, None, None, :]          # (G, 1, 1, Kg)
-        if need_map:
-            logits = (qg @ kg.transpose(-1, -2)) / math.sqrt(self.dh)
-            if bias is not None:
-                logits = logits + bias
-            attn = torch.softmax(logits.masked_fill(~key_ok, float('-inf')), dim=-1)
-            out = attn @ vg                                # (G, H, Cq, dh)
+        h, (g, cq), kg = self.h, q_index.shape, k_index.shape[1]
+        # head-major gathers, so that the batched products below run on them without copies
+        qg, kh, vh = (_gather_heads(x, i) for x, i in ((q, q_index), (k, k_index), (v, k_index)))   # (H*G, C, dh)
+        key_ok = (k_index < nk)[None, :, None, :]          # (1, G, 1, Kg)
+        if bias is None:
+            mask = torch.zeros(key_ok.shape, dtype=q.dtype, device=q.device).masked_fill_(~key_ok, float('-inf'))
+            mask = mask.expand(h, g, 1, kg).reshape(h * g, 1, kg)
         else:
-            # product, scale and bias in one batched call, then softmax and product: a group's handful of queries
-            # is too small a block for the fused kernel (267 groups of 6 x 48, 4 heads: 4.7 ms against 9.5)
-            g, h, cq, kg_n = qg.shape[0], qg.shape[1], qg.shape[2], kg.shape[2]
-            mask = torch.zeros(key_ok.shape, dtype=qg.dtype, device=qg.device) if bias is None else bias
-            mask = mask.masked_fill(~key_ok, float('-inf')).expand(g, h, cq, kg_n).reshape(g * h, cq, kg_n)
-            attn = torch.baddbmm(mask, qg.reshape(g * h, cq, -1), kg.reshape(g * h, kg_n, -1).transpose(1, 2),
-                                 alpha=1.0 / math.sqrt(self.dh)).softmax(dim=-1)
-            out = torch.bmm(attn, vg.reshape(g * h, kg_n, -1)).view(g, h, cq, -1)
+            mask = bias.masked_fill(~key_ok, float('-inf')).view(h * g, cq, kg)
+        # product, scale and bias in one batched call: a group's handful of queries is too small a block for the
+        # fused attention kernel (267 groups of 6 x 48, 4 heads: 4.7 ms against 9.5)
+        attn = torch.baddbmm(mask, qg, kh.transpose(1, 2), alpha=1.0 / math.sqrt(self.dh)).softmax(dim=-1)
+        out = torch.bmm(attn, vh).view(h, g, cq, -1)
         q_ok = q_index < nq
-        out = out.permute(0, 2, 1, 3)[q_ok]                # (Nq, H, dh), queries in increasing order
-        amap = attn.mean(1)[q_ok] if need_map else None    # (Nq, Kg)
+        out = out.permute(1, 2, 0, 3)[q_ok]                # (Nq, H, dh), queries in increasing order
+        amap = attn.view(h, g, cq, kg).mean(0)[q_ok] if need_map else None    # (Nq, Kg)
         return out.flatten(1), amap
+
+
+def _gather_heads(x, index):
+    """x (N, H, dh), index (G, C) with N as padding -> (H * G, C, dh), head-major, zeros at the padding."""
+    padded = torch.cat([x, x.new_zeros(1, *x.shape[1:])]).transpose(0, 1)   # (H, N + 1, dh)
+    return padded.index_select(1, index.reshape(-1)).view(x.shape[1] * index.shape[0], index.shape[1], -1)
 
 
 def both(fn, x, y):
@@ -219,10 +219,10 @@ class PointTreeAttention(nn.Module):
         key_index = tree_k.children[c][top].flatten(1)          # (N_c^q, S*C_k) dense keys
         query_index = tree_q.children[c][:-1]                   # (N_c^q, C_q)
         bias = None
-        if geometry is not None:   # only the attended pairs: (G, Cq, Kg, H) -> (G, H, Cq, Kg)
+        if geometry is not None:   # only the attended pairs: (H, G, Cq, Kg)
             xq = _gather_padded(tree_q.coords[c + 1], query_index)
             xk = _gather_padded(tree_k.coords[c + 1], key_index)
-            bias = geometry(xq[:, :, None], xk[:, None]).permute(0, 3, 1, 2)
+            bias = _heads_first(geometry, xq[:, :, None], xk[:, None])
         out, new_map = self.mha.attend_grouped(q, k, v, query_index, key_index, need_map, bias)
         new_cand = key_index[tree_q.parent[c + 1]] if need_map else None
         return out, new_map, new_cand
@@ -235,8 +235,16 @@ def _dense_bias(geometry, tree: Tree, layer: int, bases=None):
         return None
     xyz = tree.coords[layer]
     if bases is None or not isinstance(geometry, GeometricBias):
-        return geometry(xyz[:, None], xyz[None]).permute(2, 0, 1)
+        return _heads_first(geometry, xyz[:, None], xyz[None])
     key = (id(tree), layer, geometry.unit)
     if key not in bases:
         bases[key] = geometry.basis(xyz[:, None], xyz[None])
-    return geometry.proj(bases[key]).permute(2, 0, 1)
+    return geometry.heads_first_of(bases[key])
+
+
+def _heads_first(geometry, xq, xk):
+    """A geometry callable's bias of the pairs of xq (..., 3) and xk (..., 3), heads first: (H, ...)."""
+    if isinstance(geometry, GeometricBias):
+        return geometry.heads_first(xq, xk)
+    out = geometry(xq, xk)
+    return out.permute(out.dim() - 1, *range(out.dim() - 1))

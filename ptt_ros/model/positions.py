@@ -52,13 +52,29 @@ class GeometricBias(nn.Module):
         nn.init.zeros_(self.proj.weight)
         nn.init.zeros_(self.proj.bias)
 
-    def basis(self, xq, xk):
-        """(..., 3), (..., 3) broadcastable -> (..., DIST_BASES + HEIGHT_BASES)."""
+    def parts(self, xq, xk):
+        """(..., 3), (..., 3) broadcastable -> (distance bases (..., DIST_BASES), height bases (..., HEIGHT_BASES))."""
         delta = (xk - xq) / self.unit
         dist = torch.log1p(delta.norm(dim=-1, keepdim=True))
-        rd = ((dist - self.dist_centres) / self.dist_width).square()
-        rh = ((delta[..., 2:3] - self.height_centres) / self.height_width).square()
-        return torch.exp(-torch.cat([rd, rh], dim=-1))
+        return (torch.exp(-((dist - self.dist_centres) / self.dist_width).square()),
+                torch.exp(-((delta[..., 2:3] - self.height_centres) / self.height_width).square()))
+
+    def basis(self, xq, xk):
+        """(..., 3), (..., 3) broadcastable -> (..., DIST_BASES + HEIGHT_BASES)."""
+        return torch.cat(self.parts(xq, xk), dim=-1)
 
     def forward(self, xq, xk):
         return self.proj(self.basis(xq, xk))
+
+    def heads_first(self, xq, xk):
+        """forward() with the heads first: (H, ...), contiguous; the two parts' products summed, never joined (the
+        join copies every pair's bases)."""
+        dist, height = self.parts(xq, xk)
+        w, n = self.proj.weight, self.DIST_BASES
+        out = torch.addmm(self.proj.bias[:, None], w[:, :n], dist.reshape(-1, n).t())
+        return torch.addmm(out, w[:, n:], height.reshape(-1, self.HEIGHT_BASES).t()).view(-1, *dist.shape[:-1])
+
+    def heads_first_of(self, basis):
+        """The bias of a basis() (..., B), heads first: (H, ...), contiguous (one product, no transposed copy)."""
+        flat = basis.reshape(-1, basis.shape[-1])
+        return torch.addmm(self.proj.bias[:, None], self.proj.weight, flat.t()).view(-1, *basis.shape[:-1])
