@@ -9,7 +9,8 @@ Pairs: the d0-5, d5-10 and d10+ bands of bench/real_sets.py (the validation part
 `--part train`). Each yaw's RR is given for all pairs and for each recording. With --retries the first weights
 file also registers the same turned pairs through Registrar.register (network alone, the gates) without a prior:
 from one start, with the retry of an unsure one-start result at the other headings (the default), and at 4
-headings from the start: RR, right and wrong poses accepted, and seconds a pair. The
+headings from the start: RR, right and wrong poses accepted, seconds a pair, and in the JSON the pairs each gets
+wrong ('missed': recording, band, target <- source scan). The
 source is turned about the sensor's up axis; the pose is right when RRE < 5 deg and RTE < 2 m. Each weights file's
 local hypothesis is the Registrar's (local.stages, the solver), so a file with its own calibration changes nothing
 here: only the features and the solve count.
@@ -25,11 +26,13 @@ import numpy as np
 import torch
 
 from ptt_ros import Registrar
+from ptt_ros.data.kitti import KittiSequence
+from ptt_ros.data.splits import real_splits
 from ptt_ros.evaluation.pairwise import pair_errors
 from ptt_ros.geometry import rotation
 from ptt_ros.paths import shared_data_dir
 from ptt_ros.registrar.estimate import geometric_hypotheses
-from real_sets import real_sets
+from real_sets import band_pairs, labelled
 
 
 def turned(points, yaw_deg):
@@ -67,11 +70,14 @@ def main():
     parser.add_argument('--json', default=None)
     args = parser.parse_args()
     torch.set_num_threads(2)
-    pairs, recordings = [], []
-    for name, ps in real_sets(shared_data_dir(), args.labels, args.per_band, part=args.part):
-        if not name.endswith('_global'):
-            pairs += ps
-            recordings += [name.split(f'_{args.part}_')[0]] * len(ps)
+    pairs, recordings, names = [], [], []
+    for name, split in real_splits().items():
+        folder = labelled(name, args.labels, shared_data_dir())
+        seq = KittiSequence(folder)
+        for band, triples in band_pairs(folder, getattr(split, args.part), args.per_band).items():
+            pairs += [(seq.scan(j), seq.scan(i), T) for i, j, T in triples]
+            recordings += [name] * len(triples)
+            names += [f'{name} {band} {i}<-{j}' for i, j, _ in triples]
     recordings = np.array(recordings)
     rows, by_recording = {}, {}
     for weights in args.weights:
@@ -92,7 +98,7 @@ def main():
         for recording, rr in by_recording[name].items():
             print(f"  {recording:<38} pairs {int((recordings == recording).sum())}  "
                   + '  '.join(f'{y} deg {100 * r:5.1f} %' for y, r in rr.items()), flush=True)
-    retries = retry_rows(args.weights[0], pairs, args.yaws) if args.retries else None
+    retries = retry_rows(args.weights[0], pairs, names, args.yaws) if args.retries else None
     if args.json:
         Path(args.json).write_text(json.dumps(dict(pairs=len(pairs), part=args.part, rows=rows,
                                                       by_recording=by_recording, retries=retries), indent=1) + '\n')
@@ -103,16 +109,17 @@ RETRIES = {'one start': ({'search.retry_headings': 0}, 1),               # varia
            '4 headings': ({'search.retry_headings': 0}, 4)}
 
 
-def retry_rows(weights, pairs, yaws):
-    """{variant: {yaw: {RR, accepted_right, accepted_wrong, seconds_per_pair}}} of Registrar.register on the
-    turned pairs, without a prior, under each of RETRIES."""
+def retry_rows(weights, pairs, names, yaws):
+    """{variant: {yaw: {RR, accepted_right, accepted_wrong, seconds_per_pair, missed}}} of Registrar.register on
+    the turned pairs, without a prior, under each of RETRIES; missed: [(pair name 'recording band target<-source',
+    accepted, confidence)] of the pairs it got wrong."""
     base = Registrar.from_pretrained(weights or None, device='cpu', refine='none')
     rows = {}
     for name, (settings, headings) in RETRIES.items():
         registrar = base.configured(**settings)
         rows[name] = {}
         for yaw in yaws:
-            est, gt, accepted, seconds = [], [], [], []
+            est, gt, accepted, seconds, confidences = [], [], [], [], []
             for moved, tgt, T in turned_pairs(pairs, yaw):
                 t0 = time.perf_counter()
                 result = registrar.register(moved, tgt, headings=headings)
@@ -120,10 +127,13 @@ def retry_rows(weights, pairs, yaws):
                 est.append(result.transform)
                 gt.append(T)
                 accepted.append(bool(result.success))
+                confidences.append(float(result.confidence))
             ok, accepted = pair_errors(np.array(est), np.array(gt))[2], np.array(accepted)
             rows[name][f'{yaw:g}'] = dict(RR=float(ok.mean()), accepted_right=int((ok & accepted).sum()),
                                           accepted_wrong=int((~ok & accepted).sum()),
-                                          seconds_per_pair=float(np.mean(seconds)))
+                                          seconds_per_pair=float(np.mean(seconds)),
+                                          missed=[(names[k], bool(accepted[k]), confidences[k])
+                                                  for k in np.flatnonzero(~ok)])
         print(f"{name:<22} " + '  '.join(f"{y} deg {100 * r['RR']:5.1f} % ({r['accepted_right']} / "
                                           f"{r['accepted_wrong']}, {r['seconds_per_pair']:.2f} s)"
                                           for y, r in rows[name].items()), flush=True)
