@@ -158,6 +158,23 @@ def test_a_real_pair_turned_half_way_round_registers_from_one_start_by_the_headi
     assert 'heading_retry' not in with_prior.timings_ms
 
 
+def test_the_cuda_path_registers_a_real_pair_as_the_cpu_does():
+    """network.device cuda runs the CPU's code path on the GPU: where CUDA is present, a real city pair 10 scans apart
+    comes out with the CPU's pose; without CUDA asking for it is a one-line error."""
+    import torch
+    from ptt_ros.data.kitti import KittiSequence
+    seq = KittiSequence(shared_data('real/hdl64_city'))
+    src, tgt = seq.scan(10), seq.scan(0)
+    if not torch.cuda.is_available():
+        with pytest.raises(UserError, match='CUDA is not available'):
+            Registrar.from_pretrained(device='cuda')
+        return
+    cpu = Registrar.from_pretrained(device='cpu').register(src, tgt)
+    gpu = Registrar.from_pretrained(device='cuda').register(src, tgt)
+    assert cpu.success and gpu.success
+    assert rte_m(gpu.transform, cpu.transform) < 0.05 and rre_deg(gpu.transform, cpu.transform) < 0.2
+
+
 def test_an_unsure_result_is_searched_again_at_the_other_headings(velodyne_pair):
     """Without a prior, a one-start result under search.retry_confidence (here every one) is searched again at the
     other search.retry_headings headings; the source turned 135 degrees comes out right. With a prior, or with
