@@ -230,7 +230,7 @@ class PointTreeAttention(nn.Module):
 
 def _dense_bias(geometry, tree: Tree, layer: int, bases=None):
     """The self-attention bias (H, N_l, N_l) of every pair of one tree layer's nodes, or None; with a `bases`
-    dict a GeometricBias' basis of the layer is computed once and kept there."""
+    dict a GeometricBias' bases (parts) of the layer are computed once and kept there."""
     if geometry is None:
         return None
     xyz = tree.coords[layer]
@@ -238,7 +238,7 @@ def _dense_bias(geometry, tree: Tree, layer: int, bases=None):
         return _heads_first(geometry, xyz[:, None], xyz[None])
     key = (id(tree), layer, geometry.unit)
     if key not in bases:
-        bases[key] = geometry.basis(xyz[:, None], xyz[None])
+        bases[key] = geometry.parts(xyz[:, None], xyz[None])
     return geometry.heads_first_of(bases[key])
 
 

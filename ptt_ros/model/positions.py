@@ -67,14 +67,13 @@ class GeometricBias(nn.Module):
         return self.proj(self.basis(xq, xk))
 
     def heads_first(self, xq, xk):
-        """forward() with the heads first: (H, ...), contiguous; the two parts' products summed, never joined (the
-        join copies every pair's bases)."""
-        dist, height = self.parts(xq, xk)
+        """forward() with the heads first: (H, ...), contiguous."""
+        return self.heads_first_of(self.parts(xq, xk))
+
+    def heads_first_of(self, parts):
+        """The bias of parts()' (distance bases, height bases), heads first: (H, ...), contiguous; the two parts'
+        products summed, never joined (the join copies every pair's bases) nor transposed."""
+        dist, height = parts
         w, n = self.proj.weight, self.DIST_BASES
         out = torch.addmm(self.proj.bias[:, None], w[:, :n], dist.reshape(-1, n).t())
         return torch.addmm(out, w[:, n:], height.reshape(-1, self.HEIGHT_BASES).t()).view(-1, *dist.shape[:-1])
-
-    def heads_first_of(self, basis):
-        """The bias of a basis() (..., B), heads first: (H, ...), contiguous (one product, no transposed copy)."""
-        flat = basis.reshape(-1, basis.shape[-1])
-        return torch.addmm(self.proj.bias[:, None], self.proj.weight, flat.t()).view(-1, *basis.shape[:-1])
