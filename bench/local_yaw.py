@@ -26,13 +26,11 @@ import numpy as np
 import torch
 
 from ptt_ros import Registrar
-from ptt_ros.data.kitti import KittiSequence
-from ptt_ros.data.splits import real_splits
 from ptt_ros.evaluation.pairwise import pair_errors
 from ptt_ros.geometry import rotation
 from ptt_ros.paths import shared_data_dir
 from ptt_ros.registrar.estimate import geometric_hypotheses
-from real_sets import band_pairs, labelled
+from real_sets import recording_bands
 
 
 def turned(points, yaw_deg):
@@ -71,10 +69,8 @@ def main():
     args = parser.parse_args()
     torch.set_num_threads(2)
     pairs, recordings, names = [], [], []
-    for name, split in real_splits().items():
-        folder = labelled(name, args.labels, shared_data_dir())
-        seq = KittiSequence(folder)
-        for band, triples in band_pairs(folder, getattr(split, args.part), args.per_band).items():
+    for name, seq, bands in recording_bands(shared_data_dir(), args.labels, args.per_band, args.part):
+        for band, triples in bands.items():
             pairs += [(seq.scan(j), seq.scan(i), T) for i, j, T in triples]
             recordings += [name] * len(triples)
             names += [f'{name} {band} {i}<-{j}' for i, j, _ in triples]

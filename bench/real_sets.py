@@ -118,16 +118,22 @@ def score(method, pairs, thresholds=Thresholds(), per_pair=False):
     return out
 
 
+def recording_bands(shared, labels_dir, per_band, part='val'):
+    """Yields (recording name, its KittiSequence, band_pairs() of its `part`) for every real recording of
+    config/splits.yaml `real:`, labelled now where it is not yet."""
+    for name, split in real_splits().items():
+        folder = labelled(name, labels_dir, shared)
+        yield name, KittiSequence(folder), band_pairs(folder, getattr(split, part), per_band)
+
+
 def real_sets(shared, labels_dir, per_band, seed=7, part='val'):
     """Yields (set name, [(source, target, T_target_source)]) for every real sequence's validation part (or another
     `part` of config/splits.yaml `real:`), per band, then its global set: its pairs under 10 m with the source moved
     by a random motion (yaw +-180 deg, tilt <= 5 deg, shift <= 10 m)."""
     rng = np.random.default_rng(seed)
-    for name, split in real_splits().items():
-        folder = labelled(name, labels_dir, shared)
-        seq = KittiSequence(folder)
+    for name, seq, bands in recording_bands(shared, labels_dir, per_band, part):
         near = []
-        for band, triples in band_pairs(folder, getattr(split, part), per_band).items():
+        for band, triples in bands.items():
             pairs = [(seq.scan(j), seq.scan(i), T) for i, j, T in triples]
             if not pairs:
                 continue
