@@ -314,7 +314,9 @@ def main():
               'pipeline': 'true' if args.pipeline else 'false',
               'prepare_process': 'true' if args.prepare_process else 'false'}
     for item in args.param:
-        name, _, value = item.partition('=')
+        name, equals, value = item.partition('=')
+        if not (name and equals):
+            parser.error(f'--param {item!r}: expected NAME=VALUE')
         common[name] = value
     print(HEADER)
     rows = recording_rows(args, common, log_dir) if args.input else sim_rows(args, common, log_dir)
