@@ -1,5 +1,6 @@
 """One Registrar setting through the odometry (`ScanOdometry`, the node's step) on real drives: per value the
-median and p95 ms a scan, how many steps the prior-first GICP settled, the fallbacks, and the trajectory against
+median and p95 ms a scan (`add()`, the node's latency; `ready_keyframe()`, which the node runs once a step is
+published, apart), how many steps the prior-first GICP settled, the fallbacks, and the trajectory against
 the recording's reference poses, on the same scans in the same run.
 
     .venv/bin/python bench/odometry_settings.py --setting refine.prior_distances --values '[3.0, 0.75]' '[0.75]' \
@@ -31,13 +32,17 @@ RECORDINGS = ('hdl64_city', 'lidar128_drive', 'hdl32_campus')
 
 
 def run_drive(registrar, scans, stamps, reference):
-    """dict(median_ms, p95_ms, prior, steps, fallbacks, ate_m, step_err_max_m, step_err_mean_m) of one drive."""
+    """dict(median_ms, p95_ms (add()), ready_mean_ms (ready_keyframe() after it), prior, steps, fallbacks, ate_m, step_err_max_m, step_err_mean_m) of one drive."""
     odometry = ScanOdometry(registrar)
     ms, hypotheses, poses, fallbacks = [], [], [], 0
+    ready_ms = []
     for points, stamp in zip(scans, stamps):
         t0 = time.perf_counter()
         step = odometry.add(points, stamp=stamp)
         ms.append((time.perf_counter() - t0) * 1e3)
+        t0 = time.perf_counter()
+        odometry.ready_keyframe()   # as register_node does once a step is published
+        ready_ms.append((time.perf_counter() - t0) * 1e3)
         poses.append(step.pose)
         fallbacks += bool(step.fallback)
         if step.result is not None:
@@ -47,6 +52,7 @@ def run_drive(registrar, scans, stamps, reference):
     step_err = [np.linalg.norm((np.linalg.inv(R[k]) @ R[k + 1])[:3, 3] - (np.linalg.inv(P[k]) @ P[k + 1])[:3, 3])
                 for k in range(len(P) - 1)]
     return dict(median_ms=statistics.median(ms[1:]), p95_ms=float(np.percentile(ms[1:], 95)),
+                ready_mean_ms=float(np.mean(ready_ms)),
                 prior=hypotheses.count('prior'), steps=len(hypotheses), fallbacks=fallbacks,
                 ate_m=float(np.sqrt(np.mean(np.sum((P[:, :3, 3] - R[:, :3, 3]) ** 2, axis=1)))),
                 step_err_max_m=float(max(step_err)), step_err_mean_m=float(np.mean(step_err)))
@@ -73,7 +79,7 @@ def main(argv=None):
     shared, splits = shared_data_dir(), real_splits()
     table = {}
     print(f"{'drive':<22} {args.setting:>24} {'median':>7} {'p95':>7} {'prior':>7} {'fallback':>8} {'ATE':>6} "
-          f"{'step err mean / max':>20}")
+          f"{'step err mean / max':>20} {'ready':>6}")
     for part in filter(None, args.parts.split(',')):
         for name in args.recordings.split(','):
             seq = KittiSequence(shared / 'real' / name)
@@ -86,7 +92,7 @@ def main(argv=None):
                 table.setdefault(f'{name}_{part}', {})[text] = row
                 print(f"{name + '_' + part:<22} {text:>24} {row['median_ms']:7.1f} {row['p95_ms']:7.1f} "
                       f"{row['prior']:>3}/{row['steps']:<3} {row['fallbacks']:>8} {row['ate_m']:6.3f} "
-                      f"{row['step_err_mean_m']:9.4f} / {row['step_err_max_m']:.3f}", flush=True)
+                      f"{row['step_err_mean_m']:9.4f} / {row['step_err_max_m']:.3f} {row['ready_mean_ms']:6.1f}", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(dict(setting=args.setting, drives=table), indent=1) + '\n')
     return 0

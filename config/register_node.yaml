@@ -126,6 +126,9 @@ register_node:
       method: "gicp"
       # GICP's voxel grid (m), at least preprocess.voxel_size (coarser is faster)
       resolution: 0.5
+      # GICP's grid (m) of the source aligned from the caller's prior (the odometry's guess), at least
+      # preprocess.voxel_size; 0: refine.resolution. The target keeps refine.resolution's grid
+      prior_resolution: 0.75
       # threads of GICP
       threads: 2
       # GICP iterations per round

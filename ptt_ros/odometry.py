@@ -115,6 +115,13 @@ class ScanOdometry:
             return None
         return self._keyframe, np.linalg.inv(self._keyframe_pose) @ self._predict(stamp), self._version
 
+    def ready_keyframe(self):
+        """Build what registering the next scan to the keyframe reads of it (Registrar.ready_target). add() would
+        build it in the next step; a caller that calls this after handing a step on takes it out of the next
+        step's latency."""
+        if self._keyframe is not None:
+            self.registrar.ready_target(self._keyframe)
+
     def add(self, points, stamp=None, refined_prior=None):
         """Register scan `points` ((N, 3) or (N, 4) float, or the PreparedScan of `Registrar.prepare`) taken at
         `stamp` (seconds) and return its OdometryStep.

@@ -109,9 +109,15 @@ def test_negative_thresholds_are_refused(untrained):
 def test_a_refined_prior_computed_beforehand_gives_the_same_poses(drive, untrained):
     """What register_node does while a scan is prepared: GICP from prior() handed to add(). The poses equal those
     of plain add() (to GICP's convergence, 1 mm, where the network's pose lay within refine.reuse_m / reuse_deg of the
-    refined prior); a refinement from an older state (another scan came in between) is ignored."""
+    refined prior, on one grid; within 1 cm with the prior's coarser source grid, refine.prior_resolution); a
+    refinement from an older state (another scan came in between) is ignored."""
+    for prior_resolution, tolerance in ((0.0, 1e-3), (0.75, 1e-2)):
+        _refined_prior_poses(drive, Registrar.from_pretrained(untrained, device='cpu', **{
+            'refine.prior_resolution': prior_resolution}), tolerance)
+
+
+def _refined_prior_poses(drive, registrar, tolerance):
     scans, sim = drive
-    registrar = Registrar.from_pretrained(untrained, device='cpu')
     plain, early = ScanOdometry(registrar), ScanOdometry(registrar)
     reused = 0
     for i, scan in enumerate(scans):
@@ -121,11 +127,12 @@ def test_a_refined_prior_computed_beforehand_gives_the_same_poses(drive, untrain
         prior = early.prior(sim.times[i])
         if prior is not None:
             keyframe, initial, version = prior
-            T, ratio = registrar.refine_cloud(registrar.gicp_cloud(prepared.points), keyframe, initial, prior=True)
+            T, ratio = registrar.refine_cloud(registrar.gicp_cloud(prepared.points, prior=True), keyframe, initial,
+                                              prior=True)
             refined = (version, T, ratio, 1.0)
         step = early.add(prepared, stamp=sim.times[i], refined_prior=refined)
         reused += bool(step.result is not None and step.result.reused_refinement)
-        np.testing.assert_allclose(step.pose, expected, atol=1e-3)   # one GICP round from the prior, or two
+        np.testing.assert_allclose(step.pose, expected, atol=tolerance)   # one GICP round from the prior, or two
     assert reused >= 1   # untrained, the network rarely beats the constant-velocity prior
     stale = early.prior(sim.times[-1] + 0.1)
     early.add(scans[0], stamp=sim.times[-1] + 0.1)
@@ -198,9 +205,11 @@ def test_prior_first_skips_the_network_where_gicp_from_the_prior_is_confident():
 
 def test_gicp_from_the_prior_runs_the_prior_rounds():
     """refine.prior_distances are GICP's rounds from a caller's prior, refine.distances those from any other pose:
-    a round of 0.1 m does not pull in a pose 1 m off, the default rounds do."""
+    a round of 0.1 m does not pull in a pose 1 m off, the default rounds do (both on one grid: the prior's coarser
+    source grid, refine.prior_resolution, finds correspondences within 0.1 m that pull this pose in)."""
     sim = Simulator(seed=5, sensor='hdl32', frames=3)
-    registrar = Registrar.from_pretrained(refine='gicp').configured(**{'refine.prior_distances': (0.1,)})
+    registrar = Registrar.from_pretrained(refine='gicp').configured(**{'refine.prior_distances': (0.1,),
+                                                                       'refine.prior_resolution': 0.0})
     source, target = registrar.prepare(sim.scan(1)), registrar.prepare(sim.scan(0))
     truth = sim.relative_pose(0, 1)
     off = truth.copy()
@@ -252,3 +261,38 @@ def test_scans_outside_the_calibrations_domain_fall_back_at_once_without_recover
         assert step.fallback and step.recovered == ''
         assert step.result.rejection == 'out_of_domain' and 'smaller than the calibration' in step.result.reason
         assert 'network' not in step.result.timings_ms and 'all_headings' not in step.result.timings_ms
+
+
+def test_a_keyframe_readied_between_scans_gives_the_same_poses_and_the_prior_grid_leaves_the_targets():
+    """ready_keyframe() (what register_node runs once a step is published) builds the keyframe's GICP cloud and
+    trees ahead: the same poses as without it. GICP from the prior grids the scan being aligned on
+    refine.prior_resolution while the keyframe keeps refine.resolution's grid: a scan holds both clouds, the
+    source's the smaller; with prior_resolution 0 one cloud serves both, and the drive is followed alike."""
+    sim = Simulator(seed=5, sensor='hdl32', frames=6)
+    scans = [scan for scan, _ in sim.scans()]
+    registrar = Registrar.from_pretrained(refine='gicp')
+    assert (registrar.gicp_resolution(prior=True), registrar.gicp_resolution()) == (0.75, 0.5)
+    same = registrar.configured(**{'refine.prior_resolution': 0.0})
+    assert same.gicp_resolution(prior=True) == same.gicp_resolution() == 0.5
+    poses = {}
+    for name, configured, ready in (('plain', registrar, False), ('ready', registrar, True), ('same', same, True)):
+        odometry = ScanOdometry(configured)
+        prepared = [configured.prepare(scan) for scan in scans]
+        steps = []
+        for i, scan in enumerate(prepared):
+            steps.append(odometry.add(scan, stamp=0.1 * i))
+            if ready:
+                odometry.ready_keyframe()
+                if steps[-1].keyframe:   # readied: the next step finds the cloud it aligns to
+                    assert 0.5 in scan._gicp
+        assert all(s.result.success and s.result.hypothesis == 'prior' for s in steps[1:])
+        poses[name] = np.array([s.pose for s in steps])
+        clouds = prepared[2]._gicp
+        if name == 'same':
+            assert set(clouds) == {0.5}
+        else:
+            assert set(clouds) == {0.5, 0.75} and clouds[0.75][0].size() < clouds[0.5][0].size()
+    np.testing.assert_allclose(poses['ready'], poses['plain'], atol=1e-9)
+    truth = np.array(sim.poses)
+    for name in ('plain', 'same'):
+        assert np.linalg.norm(poses[name][:, :3, 3] - truth[:, :3, 3], axis=1).max() < 0.2, name

@@ -115,6 +115,10 @@ class RefineConfig:
                           choices=('gicp', 'none'))
     resolution: float = setting(0.5, "GICP's voxel grid (m), at least preprocess.voxel_size (coarser is faster)",
                                 minimum=0.0, exclusive=True)
+    prior_resolution: float = setting(0.75, "GICP's grid (m) of the source aligned from the caller's prior (the "
+                                            "odometry's guess), at least preprocess.voxel_size; 0: "
+                                            "refine.resolution. The target keeps refine.resolution's grid",
+                                      minimum=0.0)
     threads: int = setting(2, 'threads of GICP', minimum=1)
     distances: tuple = setting((3.0, 0.75), 'GICP rounds: max correspondence distance (m) of each, wide first')
     prior_distances: tuple = setting((0.75,), "the same from the caller's prior (odometry's constant-velocity "

@@ -188,10 +188,10 @@ class Registrar:
                             _local=local, scale=self.scale)
 
     # ---- GICP -------------------------------------------------------------------------------------------
-    def gicp_cloud(self, points: np.ndarray):
-        """Preprocessed points (N, 3) -> the (small_gicp.PointCloud, KdTree) that PreparedScan.gicp_cloud builds
-        (on the grid of gicp_resolution())."""
-        return refine.gicp_cloud(points, self.gicp_resolution(), self.config.refine.threads)
+    def gicp_cloud(self, points: np.ndarray, prior: bool = False):
+        """Preprocessed source points (N, 3) -> the (small_gicp.PointCloud, KdTree) that PreparedScan.gicp_cloud
+        builds for refine_cloud(..., prior) (on the grid of gicp_resolution(prior))."""
+        return refine.gicp_cloud(points, self.gicp_resolution(prior), self.config.refine.threads)
 
     def refine_cloud(self, source_cloud: tuple, target: PreparedScan, initial: np.ndarray, prior: bool = False):
         """GICP of a source given as its gicp_cloud() onto `target` from `initial`: (T (4, 4), inlier ratio).
@@ -208,8 +208,15 @@ class Registrar:
         ratio of the source)."""
         if target.scale != self.scale:
             return self.at_scale(target.scale).refine_gicp(source, target, initial, prior)
-        return self.refine_cloud(source.gicp_cloud(self.gicp_resolution(), self.config.refine.threads), target,
-                                 initial, prior)
+        return self.refine_cloud(source.gicp_cloud(self.gicp_resolution(prior), self.config.refine.threads),
+                                 target, initial, prior)
+
+    def ready_target(self, target: PreparedScan):
+        """PreparedScan.ready_as_target at this Registrar's GICP grid (at the scan's scale): what the next
+        registration to `target` from a prior would build first."""
+        if target.scale != self.scale:
+            return self.at_scale(target.scale).ready_target(target)
+        target.ready_as_target(self.gicp_resolution(), self.config.refine.threads)
 
     def out_of_domain(self, source: PreparedScan, target: PreparedScan) -> str:
         """Why the pair lies outside the calibration's domain (domain.Domain.outside), '' when it does not; each
@@ -220,9 +227,12 @@ class Registrar:
         return (self.domain.outside(source.extent() / source.scale, margin, 'source', source.coverage())
                 or self.domain.outside(target.extent() / target.scale, margin, 'target', target.coverage()))
 
-    def gicp_resolution(self) -> float:
-        """GICP's grid (m): refine.resolution, at least the voxel grid's."""
-        return max(self.config.preprocess.voxel_size, self.config.refine.resolution)
+    def gicp_resolution(self, prior: bool = False) -> float:
+        """GICP's grid (m), at least the voxel grid's: refine.resolution, or with `prior` the source's from the
+        caller's prior, refine.prior_resolution (0: refine.resolution). A target is always on refine.resolution's."""
+        cfg = self.config.refine
+        resolution = cfg.prior_resolution if prior and cfg.prior_resolution > 0 else cfg.resolution
+        return max(self.config.preprocess.voxel_size, resolution)
 
     # ---- registration -----------------------------------------------------------------------------------
     def estimate(self, source: PreparedScan, target: PreparedScan, initial=None, geometric=None):

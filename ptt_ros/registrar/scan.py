@@ -26,8 +26,7 @@ class PreparedScan:
     _local: tuple = None          # per local stage: (points (N_s, 3) float32, features (N_s, C) float32)
     _network: Callable = None     # while deferred: () -> the PreparedScan with the network input
     _first_points: np.ndarray = None   # (N_0, 3) float32 first-stage points, known before the network input
-    _gicp: tuple = None           # (small_gicp.PointCloud, small_gicp.KdTree)
-    _gicp_resolution: float = None   # the grid (m) _gicp was built on
+    _gicp: dict = field(default_factory=dict)   # grid (m) -> (small_gicp.PointCloud, small_gicp.KdTree)
     _structure: tuple = None      # (above-ground first-stage points, their KDTree)
     _first_stage: object = None   # model.FirstStage
     _observability: tuple = None  # horizontal_observability of the structure
@@ -143,16 +142,26 @@ class PreparedScan:
         return self._landmarks[reach]
 
     def gicp_cloud(self, resolution, threads):
-        """(small_gicp.PointCloud, KdTree) of the points on GICP's grid of `resolution` (m): the last one asked
-        for is kept (a scan meets a keyframe of another scale rarely)."""
-        if self._gicp is None or self._gicp_resolution != resolution:
-            self._gicp, self._gicp_resolution = gicp_cloud(self.points, resolution, threads), resolution
-        return self._gicp
+        """(small_gicp.PointCloud, KdTree) of the points on GICP's grid of `resolution` (m): one per grid asked for
+        (a scan is the source on one grid and the target on another)."""
+        if resolution not in self._gicp:
+            self._gicp[resolution] = gicp_cloud(self.points, resolution, threads)
+        return self._gicp[resolution]
+
+    def ready_as_target(self, resolution, threads):
+        """Build now what registering a scan to this one from a prior reads of it (GICP's cloud on the grid of
+        `resolution`, the structure and first-stage trees, the observability, the domain's measures), so that a
+        caller can do it between scans instead of in the next one's latency."""
+        self.gicp_cloud(resolution, threads)
+        self.first_tree()
+        self.observability()
+        self.extent()
+        self.coverage()
 
     def attach_gicp_cloud(self, points: np.ndarray, cloud: tuple, resolution: float):
         """Use `cloud`, gicp_cloud() of `points` on a grid of `resolution` built beforehand, when `points` are
         this scan's; returns whether it was attached."""
-        if self._gicp is None and np.array_equal(points, self.points):
-            self._gicp, self._gicp_resolution = cloud, resolution
+        if resolution not in self._gicp and np.array_equal(points, self.points):
+            self._gicp[resolution] = cloud
             return True
         return False

@@ -37,7 +37,7 @@ class SequenceStages:
             self._reject('too_few_points', str(error))
             return None
         if 'cloud' in early:
-            scan.attach_gicp_cloud(early['points'], early['cloud'], self.registrar.gicp_resolution())
+            scan.attach_gicp_cloud(early['points'], early['cloud'], self.registrar.gicp_resolution(prior=True))
         prepared = time.monotonic()
         # the first stage as this thread waited for it: the registrar's source_* stages plus any hand-over
         node_ms['node_prepare'] = (prepared - start) * 1e3 - node_ms['node_convert']
@@ -60,7 +60,7 @@ class SequenceStages:
         keyframe, initial, version = prior
         begun = time.perf_counter()
         try:
-            cloud = self.registrar.gicp_cloud(points)
+            cloud = self.registrar.gicp_cloud(points, prior=True)
             T, ratio = self.registrar.refine_cloud(cloud, keyframe, initial, prior=True)
         except Exception:  # a bug must not cost the scan
             self.stats.count('errors')
@@ -156,6 +156,10 @@ class SequenceStages:
             node_ms['node_publish'] = (done - registered) * 1e3
             self.stats.stages({**step.result.timings_ms, **node_ms})
         self.stats.latency((done - received) * 1e3)
+        if step.keyframe:   # the new keyframe's GICP cloud and trees, now rather than in the next scan's latency
+            with self._odometry_lock:
+                if self._odometry_generation == generation:
+                    self._odometry.ready_keyframe()
 
     def _on_relocalize(self, request, response):
         if self.config.node.mode != 'sequence':
