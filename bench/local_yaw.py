@@ -51,8 +51,8 @@ def turned_pairs(pairs, yaw_deg):
 
 def local_pose(registrar, source, target):
     """The best local solve by structure alignment, (4, 4) or identity when every solve drops."""
-    named, _, _ = geometric_hypotheses(registrar.prepare(source), registrar.prepare(target), None,
-                                       registrar.score, registrar.config.local, ('local',))
+    named = geometric_hypotheses(registrar.prepare(source), registrar.prepare(target), None,
+                                 registrar.score, registrar.config.local, ('local',))[0]
     return max(named, key=lambda n: n[1])[0] if named else np.eye(4)
 
 

@@ -79,8 +79,15 @@ register_node:
       grid_scale: 0.8
     search:
       # with 'attention' among the hypotheses: the encoder runs and its pose competes only where the best
-      # other hypothesis aligns less structure than this (1: in every estimate)
+      # local solve or prior aligns less structure than this (1: in every estimate)
       attention_below: 0.6
+      # with 'bev' among the hypotheses: its poses compete only where the best hypothesis needing no encoder
+      # aligns less structure than this (1: in every estimate); never below scale 1 (a room)
+      bev_below: 0.6
+      # the 'bev' occupancy grid's cell (m)
+      bev_cell: 1.0
+      # the 'bev' correlation peaks tightened and scored, best first
+      bev_peaks: 2
       # global registration: the network also runs on the source turned in 360/headings degree steps, and the
       # pose that aligns the most structure wins (0 or 1: one start)
       headings: 0

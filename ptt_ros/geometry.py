@@ -128,3 +128,22 @@ def xyz_rpy(T) -> tuple:
     else:
         roll, yaw = float(np.arctan2(R[2, 1], R[2, 2])), float(np.arctan2(R[1, 0], R[0, 0]))
     return (*(float(v) for v in T[:3, 3]), roll, pitch, yaw)
+
+
+def umeyama_alignment(source, target):
+    """The rigid (R, t), no scale, minimising sum |R @ source_k + t - target_k|^2 over points (K, 3) each.
+
+    Umeyama (1991) with the reflection correction; returns a (4, 4) transform target <- source.
+    """
+    source = np.asarray(source, dtype=np.float64)
+    target = np.asarray(target, dtype=np.float64)
+    mu_s, mu_t = source.mean(axis=0), target.mean(axis=0)
+    covariance = (target - mu_t).T @ (source - mu_s) / len(source)
+    u, _, vt = np.linalg.svd(covariance)
+    sign = np.eye(3)
+    if np.linalg.det(u) * np.linalg.det(vt) < 0:
+        sign[2, 2] = -1.0
+    out = np.eye(4)
+    out[:3, :3] = u @ sign @ vt
+    out[:3, 3] = mu_t - out[:3, :3] @ mu_s
+    return out

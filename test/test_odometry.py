@@ -108,15 +108,19 @@ def test_negative_thresholds_are_refused(untrained):
 
 def test_a_refined_prior_computed_beforehand_gives_the_same_poses(drive, untrained):
     """What register_node does while a scan is prepared: GICP from prior() handed to add(). The poses equal those
-    of plain add() (to GICP's convergence, 1 mm, where the network's pose lay within refine.reuse_m / reuse_deg of the
-    refined prior, on one grid; within 1 cm with the prior's coarser source grid, refine.prior_resolution); a
-    refinement from an older state (another scan came in between) is ignored."""
-    for prior_resolution, tolerance in ((0.0, 1e-3), (0.75, 1e-2)):
-        _refined_prior_poses(drive, Registrar.from_pretrained(untrained, device='cpu', **{
-            'refine.prior_resolution': prior_resolution}), tolerance)
+    of plain add() (to GICP's convergence, 1 mm): on one grid the refinement is reused where the network's pose lay
+    within refine.reuse_m / reuse_deg of it; on the prior's coarser source grid (refine.prior_resolution) it is only
+    where the final refinement starts, never reused as it is. A refinement from an older state (another scan came
+    in between) is ignored."""
+    for prior_resolution in (0.0, 0.75):
+        reused = _refined_prior_poses(drive, Registrar.from_pretrained(untrained, device='cpu', **{
+            'refine.prior_resolution': prior_resolution}))
+        # untrained, the network rarely beats the constant-velocity prior
+        assert reused >= 1 if prior_resolution == 0 else reused == 0
 
 
-def _refined_prior_poses(drive, registrar, tolerance):
+def _refined_prior_poses(drive, registrar):
+    """Runs the comparison; returns how many steps reused the refinement handed to add()."""
     scans, sim = drive
     plain, early = ScanOdometry(registrar), ScanOdometry(registrar)
     reused = 0
@@ -132,13 +136,13 @@ def _refined_prior_poses(drive, registrar, tolerance):
             refined = (version, T, ratio, 1.0)
         step = early.add(prepared, stamp=sim.times[i], refined_prior=refined)
         reused += bool(step.result is not None and step.result.reused_refinement)
-        np.testing.assert_allclose(step.pose, expected, atol=tolerance)   # one GICP round from the prior, or two
-    assert reused >= 1   # untrained, the network rarely beats the constant-velocity prior
+        np.testing.assert_allclose(step.pose, expected, atol=1e-3)   # one GICP round from the prior, or two
     stale = early.prior(sim.times[-1] + 0.1)
     early.add(scans[0], stamp=sim.times[-1] + 0.1)
     bogus = (stale[2], np.eye(4) * 2, 1.0, 1.0)      # a wrong "refinement" of a state that is gone
     step = early.add(scans[1], stamp=sim.times[-1] + 0.2, refined_prior=bogus)
     assert not step.result.reused_refinement and np.isfinite(step.pose).all()
+    return reused
 
 
 def test_a_scan_from_elsewhere_is_flagged_and_the_next_scan_re_anchors_on_the_keyframes():

@@ -65,8 +65,11 @@ def test_the_shipped_fine_matcher_sharpens_the_network_pose(velodyne_pair):
 
 def test_a_refinement_done_beforehand_is_used_only_near_the_chosen_pose(registrar, velodyne_pair):
     """register_prepared(refined_initial=...): used (no second GICP) when the chosen hypothesis lies within
-    refine.reuse_m / reuse_deg of it, refined again otherwise."""
+    refine.reuse_m / reuse_deg of it and GICP from a prior aligns on the final grid (refine.prior_resolution 0),
+    refined again otherwise; on the default coarser prior grid it is where the final GICP starts."""
     src, tgt, T_ref = velodyne_pair
+    default = registrar
+    registrar = registrar.configured(**{'refine.prior_resolution': 0.0})
     source, target = registrar.prepare(src), registrar.prepare(tgt)
     plain = registrar.register_prepared(source, target)
     assert plain.success and not plain.reused_refinement
@@ -79,6 +82,8 @@ def test_a_refinement_done_beforehand_is_used_only_near_the_chosen_pose(registra
     again = registrar.register_prepared(source, target, refined_initial=(far, 0.9, 1.0))
     assert not again.reused_refinement
     np.testing.assert_allclose(again.transform, plain.transform, atol=1e-9)
+    started = default.register_prepared(source, target, refined_initial=(near, 0.9, 1.0))
+    assert not started.reused_refinement and rte_m(started.transform, plain.transform) < 0.01
 
 
 def test_heading_search_registers_a_pair_turned_half_way_round(registrar, velodyne_pair):
@@ -137,9 +142,10 @@ def test_the_local_hypothesis_registers_a_source_beyond_one_decoder_start(velody
 
 
 def test_a_real_pair_turned_half_way_round_registers_from_one_start_by_the_heading_retry():
-    """hdl32_campus scans 73 and 86 (validation part, 12 m apart), the source turned 180 degrees: from one start the
-    pose is wrong and the gates reject it (bench/local_yaw.py --retries counts such pairs); the default retry at
-    the other headings finds the reference, confidently."""
+    """hdl32_campus scans 73 and 86 (validation part, 12 m apart), the source turned 180 degrees: without the 'bev'
+    hypothesis, from one start the pose is wrong and the gates reject it (bench/local_yaw.py --retries counts such
+    pairs), and the retry at the other headings finds the reference, confidently; with 'bev' (the default), whose
+    correlation covers every yaw, one start finds it."""
     from ptt_ros.data.kitti import KittiSequence
     from ptt_ros.geometry import rotation
     seq = KittiSequence(shared_data('real/hdl32_campus'))
@@ -147,7 +153,11 @@ def test_a_real_pair_turned_half_way_round_registers_from_one_start_by_the_headi
     M[:3, :3] = rotation(np.pi)
     turned, tgt = seq.scan(86)[:, :3] @ M[:3, :3].T, seq.scan(73)
     T_expected = seq.relative_pose(73, 86) @ np.linalg.inv(M)
-    registrar = Registrar.from_pretrained(device='cpu', refine='none')
+    default = Registrar.from_pretrained(device='cpu', refine='none')
+    one_start = default.configured(**{'search.retry_headings': 0}).register(turned, tgt)
+    assert one_start.success and one_start.hypothesis == 'bev'
+    assert rte_m(one_start.transform, T_expected) < 0.5 and rre_deg(one_start.transform, T_expected) < 1.5
+    registrar = default.configured(**{'search.hypotheses': ('local', 'attention')})
     plain = registrar.configured(**{'search.retry_headings': 0}).register(turned, tgt)
     assert not plain.success and plain.confidence < registrar.config.search.retry_confidence
     found = registrar.register(turned, tgt)

@@ -1,5 +1,7 @@
 """The Registrar's scale from the data (registrar/scale.py) and the domain's view (coverage) gate, on simulated
 indoor scans and real street scans."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -23,7 +25,8 @@ def test_a_scan_takes_the_largest_level_under_its_extent_and_every_length_follow
     for section, name in LENGTHS:
         before, after = getattr(getattr(config, section), name), getattr(getattr(half, section), name)
         assert np.allclose(np.asarray(after), np.asarray(before) * 0.5), (section, name)
-    assert half.gates == config.gates and half.search == config.search
+    # the search's one length is bev_cell, checked above
+    assert half.gates == config.gates and replace(half.search, bev_cell=config.search.bev_cell) == config.search
     assert half.local.min_inliers == config.local.min_inliers
 
 

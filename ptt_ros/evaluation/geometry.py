@@ -1,8 +1,10 @@
-"""SE(3) helpers for evaluation (ptt_ros.geometry has the general ones): rotation angles, relative motions, rigid alignment (Umeyama, no scale)."""
+"""SE(3) helpers for evaluation (ptt_ros.geometry has the general ones): rotation angles, relative motions; rigid
+alignment (Umeyama, no scale) re-exported from there."""
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ptt_ros.geometry import invert  # noqa: F401  (re-exported: evaluation code takes it from here)
+from ptt_ros.geometry import invert, umeyama_alignment  # noqa: F401  (re-exported: evaluation code takes them
+#                                                                      from here)
 
 
 def rotation_angle(rotation):
@@ -34,22 +36,3 @@ def rebase(poses):
     """Poses (M, 4, 4) expressed in the frame of the first one: inv(pose_0) @ pose_i."""
     poses = np.asarray(poses, dtype=np.float64)
     return invert(poses[:1]) @ poses
-
-
-def umeyama_alignment(source, target):
-    """The rigid (R, t), no scale, minimising sum |R @ source_k + t - target_k|^2 over points (K, 3) each.
-
-    Umeyama (1991) with the reflection correction; returns a (4, 4) transform target <- source.
-    """
-    source = np.asarray(source, dtype=np.float64)
-    target = np.asarray(target, dtype=np.float64)
-    mu_s, mu_t = source.mean(axis=0), target.mean(axis=0)
-    covariance = (target - mu_t).T @ (source - mu_s) / len(source)
-    u, _, vt = np.linalg.svd(covariance)
-    sign = np.eye(3)
-    if np.linalg.det(u) * np.linalg.det(vt) < 0:
-        sign[2, 2] = -1.0
-    out = np.eye(4)
-    out[:3, :3] = u @ sign @ vt
-    out[:3, 3] = mu_t - out[:3, :3] @ mu_s
-    return out

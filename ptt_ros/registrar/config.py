@@ -14,11 +14,12 @@ def setting(default, help, choices=None, minimum=None, exclusive=False):
     return field(default=default, metadata=dict(help=help, choices=choices, minimum=minimum, exclusive=exclusive))
 
 
-# the hypotheses a registration can name; local and attention by default: on the real validation parts the attention
-# gives 3 right far poses more than 'local' alone (bench/setting_sweep.py), the decoder's pose changed no pair
-HYPOTHESES = ('local', 'attention', 'decoder')   # attention: the encoder's conditioned features, matched and solved
-#                                                  as the local ones
-DEFAULT_HYPOTHESES = ('local', 'attention')
+# the hypotheses a registration can name; local, attention and bev by default: on the real validation parts the
+# attention gives 3 right far poses more than 'local' alone, bev 3 more than both (32 of 32, none wrong;
+# bench/setting_sweep.py), the decoder's pose changed no pair
+HYPOTHESES = ('local', 'attention', 'decoder', 'bev')   # attention: the encoder's conditioned features, matched and
+#                                                         solved as the local ones; bev: registrar/bev.py
+DEFAULT_HYPOTHESES = ('local', 'attention', 'bev')
 # headings of a global registration of two scans (any relative yaw): with the local hypothesis 4 registered all 30
 # such pairs of the real validation parts, 2 of them 28 (bench/registration_targets.py --sets real --ablate)
 GLOBAL_HEADINGS = 4
@@ -56,10 +57,17 @@ class SearchConfig:
                                                     "prior, when given): 'local' (backbone matches + robust "
                                                     "solver), 'attention' (the encoder's conditioned features, "
                                                     "matched and solved alike), 'decoder' (the paper's weighted "
-                                                    "Procrustes); the decoder's pose stands in when none gives one")
+                                                    "Procrustes), 'bev' (the scans' structure from above, "
+                                                    "correlated at every yaw); the decoder's pose stands in when "
+                                                    "none gives one")
     attention_below: float = setting(0.6, "with 'attention' among the hypotheses: the encoder runs and its pose "
-                                          'competes only where the best other hypothesis aligns less structure '
-                                          'than this (1: in every estimate)', minimum=0.0)
+                                          'competes only where the best local solve or prior aligns less '
+                                          'structure than this (1: in every estimate)', minimum=0.0)
+    bev_below: float = setting(0.6, "with 'bev' among the hypotheses: its poses compete only where the best "
+                                    'hypothesis needing no encoder aligns less structure than this (1: in every '
+                                    'estimate); never below scale 1 (a room)', minimum=0.0)
+    bev_cell: float = setting(1.0, "the 'bev' occupancy grid's cell (m)", minimum=0.0, exclusive=True)
+    bev_peaks: int = setting(2, "the 'bev' correlation peaks tightened and scored, best first", minimum=1)
     headings: int = setting(0, 'global registration: the network also runs on the source turned in 360/headings '
                                'degree steps, and the pose that aligns the most structure wins (0 or 1: one start)',
                             minimum=0)

@@ -10,6 +10,7 @@ import torch
 
 from ptt_ros.model import PointTreeTransformer
 from ptt_ros.model.procrustes import apply_transform
+from ptt_ros.registrar.bev import bev_hypotheses, tightened
 from ptt_ros.registrar.config import DEFAULT_HYPOTHESES, LocalConfig, ScoringConfig
 from ptt_ros.registrar.local import local_hypothesis
 
@@ -20,7 +21,7 @@ class Estimate:
     out: dict                 # the network's output (model.PointTreeTransformer.forward); None where it did not run
     transform: np.ndarray     # (4, 4) T_target_source
     confidence: float         # its structure alignment (scoring.Scorer)
-    hypothesis: str           # 'local', 'attention', 'decoder' or 'prior'
+    hypothesis: str           # 'local', 'attention', 'decoder', 'bev' or 'prior'
     inlier_ratio: float       # overlap-weighted share of decoder correspondences within the inlier radius (None
     #                           without the network)
     inliers: int              # those correspondences, or without the network the chosen local solve's inliers
@@ -30,9 +31,12 @@ class Estimate:
     local: list = None        # the local hypothesis' solves (local.LocalSolve), one a stage and solver ([]: off)
 
 
-def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig, hypotheses=DEFAULT_HYPOTHESES):
-    """The hypotheses that need no encoder or decoder: the local solves (when 'local' is named) and `initial` (4, 4)
-    or None as the 'prior'. Returns ([(T (4, 4), structure alignment, name)], [local.LocalSolve], local ms)."""
+def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig, hypotheses=DEFAULT_HYPOTHESES,
+                         bev=None):
+    """The hypotheses that need no encoder or decoder: the local solves (when 'local' is named), `initial` (4, 4)
+    or None as the 'prior' and, when 'bev' is named and `bev` given, the 'bev' poses where the others align less
+    than its `below`. bev: BevSearch. Returns ([(T (4, 4), structure alignment, name)], [local.LocalSolve], local
+    ms, bev ms)."""
     named, solves = [], []
     if initial is not None:
         T = np.asarray(initial, dtype=np.float64)
@@ -48,7 +52,27 @@ def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig,
                 solves.append(solve)
                 if solve.transform is not None:
                     named.append((solve.transform, score(source, target, solve.transform), 'local'))
-    return named, solves, (time.perf_counter() - t0) * 1e3
+    t1 = time.perf_counter()
+    if 'bev' in hypotheses and bev is not None and max((a for _, a, _ in named), default=-1.0) < bev.below:
+        # the 'bev' poses come tightened by ICP: the local solves' poses (raw within the noise bound) are tightened
+        # alike before they compete, or a tightened half-turn flip in a room outscores the right raw solve
+        named = [(tightened(source, target, T, bev.scale), name) if name == 'local' else (T, name)
+                 for T, _, name in named]
+        named = [(T, score(source, target, T), name) for T, name in named]
+        named += [(T, alignment, 'bev') for T, alignment in bev_hypotheses(
+            source, target, score, bev.cell, bev.span_deg, bev.peaks, bev.scale)]
+    return named, solves, (t1 - t0) * 1e3, (time.perf_counter() - t1) * 1e3
+
+
+@dataclass
+class BevSearch:
+    """The 'bev' hypothesis' settings for one estimate (registrar/bev.py): run where the others align less than
+    `below`; grid cell (m); yaws within +-span_deg / 2 (360: all); peaks tightened; the Registrar's scale."""
+    below: float
+    cell: float
+    span_deg: float = 360.0
+    peaks: int = 2
+    scale: float = 1.0
 
 
 def attention_sets(out: dict):
@@ -68,23 +92,29 @@ def attention_hypothesis(out: dict, local_cfg: LocalConfig) -> list:
 
 @torch.no_grad()
 def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cfg: LocalConfig,
-             hypotheses=DEFAULT_HYPOTHESES, network=True, geometric=None, attention_below=1.0) -> Estimate:
+             hypotheses=DEFAULT_HYPOTHESES, network=True, geometric=None, attention_below=1.0, bev=None) -> Estimate:
     """The named `hypotheses` on PreparedScans source and target, `initial` (4, 4) or None as the 'prior' too;
     score(source, target, T) -> structure alignment. The encoder and decoder run when `network` is set, when
     'attention' or 'decoder' is named, or when no other hypothesis gives a pose (the decoder's pose then stands in).
     geometric, optional: geometric_hypotheses' answer for the same arguments, which is then not computed again.
-    attention_below: 'attention' runs only where the best of the other hypotheses aligns less than this."""
+    attention_below: 'attention' runs only where the best local solve or prior aligns less than this.
+    bev: geometric_hypotheses' BevSearch."""
     if geometric is None:
-        geometric = geometric_hypotheses(source, target, initial, score, local_cfg, hypotheses)
-    named, solves, local_ms = list(geometric[0]), geometric[1], geometric[2]   # a copy: the network's poses join it
+        geometric = geometric_hypotheses(source, target, initial, score, local_cfg, hypotheses, bev)
+    named, solves = list(geometric[0]), geometric[1]   # a copy: the network's poses join it
+    local_ms, bev_ms = geometric[2], geometric[3]
     t1 = time.perf_counter()
     # read after the local solves: a deferred scan builds its pyramid and backbone features (and timings) there
     timings = {f'source_{k}': v for k, v in source.timings_ms.items()}
     timings.update({f'target_{k}': v for k, v in target.timings_ms.items()})
     if solves:
         timings['local'] = local_ms
+    if any(name == 'bev' for _, _, name in named):
+        timings['bev'] = bev_ms
     out = None
-    attention = 'attention' in hypotheses and max((a for _, a, _ in named), default=-1.0) < attention_below
+    # judged on the matched hypotheses alone: a 'bev' pose shifted along a straight road aligns much of it too
+    attention = 'attention' in hypotheses and max((a for _, a, name in named if name != 'bev'),
+                                                  default=-1.0) < attention_below
     if network or attention or 'decoder' in hypotheses or not named:
         out = model(source.scan, target.scan, source.feats, target.feats)
         T_dec = out['transform'].double().cpu().numpy()
@@ -110,5 +140,5 @@ def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cf
         src, dst, w = PointTreeTransformer.correspondences(out)
         inlier = (apply_transform(T_t, src) - dst).norm(dim=1) < radius
         inlier_ratio, inliers = float((w * inlier).sum() / w.sum().clamp(min=1e-6)), int(inlier.sum())
-    timings['hypotheses'] = local_ms + (time.perf_counter() - t2) * 1e3
+    timings['hypotheses'] = local_ms + bev_ms + (time.perf_counter() - t2) * 1e3
     return Estimate(out, T_net, confidence, hypothesis, inlier_ratio, inliers, timings, rivals=rivals, local=solves)

@@ -62,13 +62,16 @@ def _refine(registrar, source, target, est, refined_initial, held_direction):
     """GICP of the chosen pose: (T (4, 4), inlier ratio, whether refined_initial was reused). held_direction
     (3,) or None: the landmarks settled the shift along it, which GICP on walls cannot hold, so it is kept."""
     t0, cfg = time.perf_counter(), registrar.config.refine
-    reuse = refined_initial is not None and (
+    near = refined_initial is not None and (
         est.hypothesis == 'prior' or within(est.transform, refined_initial[0], cfg.reuse_m, cfg.reuse_deg))
-    if reuse:
+    # GICP from the prior on the final grid is the final refinement as it is; on prior first's coarser source grid
+    # its inlier share runs lower than the calibration's, so it is only where the final refinement starts
+    if near and registrar.gicp_resolution(prior=True) == registrar.gicp_resolution():
         T, ratio, est.timings['gicp'] = refined_initial
         return T, ratio, True
+    start = refined_initial[0] if near else est.transform
     # the caller's prior won: GICP from it in refine.prior_distances' rounds, as wherever else a prior is refined
-    T, ratio = registrar.refine_gicp(source, target, est.transform, prior=est.hypothesis == 'prior')
+    T, ratio = registrar.refine_gicp(source, target, start, prior=est.hypothesis == 'prior', fine=True)
     est.timings['gicp'] = (time.perf_counter() - t0) * 1e3
     if held_direction is not None:
         T = shift_along_from(T, est.transform, held_direction)

@@ -22,7 +22,7 @@ from ptt_ros.registrar import evidence, refine, search
 from ptt_ros.registrar.calibration import Uncalibrated, calibration_path, load_calibrations, load_domain
 from ptt_ros.registrar.config import RegistrarConfig, expand_options
 from ptt_ros.registrar.domain import scan_extent
-from ptt_ros.registrar.estimate import estimate, geometric_hypotheses
+from ptt_ros.registrar.estimate import BevSearch, estimate, geometric_hypotheses
 from ptt_ros.registrar.fine import fine_correction
 from ptt_ros.registrar.finish import finish
 from ptt_ros.registrar.preprocess import preprocess
@@ -203,13 +203,15 @@ class Registrar:
                                    cfg.threads, cfg.prior_distances if prior else cfg.distances, cfg.max_iterations)
         return T, ratio
 
-    def refine_gicp(self, source: PreparedScan, target: PreparedScan, initial: np.ndarray, prior: bool = False):
-        """GICP from `initial`, wide then fine (prior: refine_cloud's). Returns (T_target_source (4, 4), inlier
-        ratio of the source)."""
+    def refine_gicp(self, source: PreparedScan, target: PreparedScan, initial: np.ndarray, prior: bool = False,
+                    fine: bool = False):
+        """GICP from `initial`, wide then fine (prior: refine_cloud's, the source on gicp_resolution(prior)'s grid
+        unless `fine`: a registration's final refinement, which the 'gicp' calibration judges, keeps
+        refine.resolution's). Returns (T_target_source (4, 4), inlier ratio of the source)."""
         if target.scale != self.scale:
-            return self.at_scale(target.scale).refine_gicp(source, target, initial, prior)
-        return self.refine_cloud(source.gicp_cloud(self.gicp_resolution(prior), self.config.refine.threads),
-                                 target, initial, prior)
+            return self.at_scale(target.scale).refine_gicp(source, target, initial, prior, fine)
+        grid = self.gicp_resolution(prior and not fine)
+        return self.refine_cloud(source.gicp_cloud(grid, self.config.refine.threads), target, initial, prior)
 
     def ready_target(self, target: PreparedScan):
         """PreparedScan.ready_as_target at this Registrar's GICP grid (at the scan's scale): what the next
@@ -235,21 +237,32 @@ class Registrar:
         return max(self.config.preprocess.voxel_size, resolution)
 
     # ---- registration -----------------------------------------------------------------------------------
-    def estimate(self, source: PreparedScan, target: PreparedScan, initial=None, geometric=None):
+    def estimate(self, source: PreparedScan, target: PreparedScan, initial=None, geometric=None, span_deg=360.0):
         """One network pass: estimate.Estimate of the hypothesis that aligns the most structure. geometric,
-        optional: the third item of geometric_alignment's answer for the same scans and prior (not solved again)."""
+        optional: the third item of geometric_alignment's answer for the same scans and prior (not solved again).
+        span_deg: the yaws the 'bev' hypothesis searches around this start (a heading search's starts share them)."""
         # outside the calibration's domain the result is rejected whatever the encoder finds: no attention there
         attention_below = 0.0 if self.out_of_domain(source, target) else self.config.search.attention_below
         return estimate(self.model, source, target, initial, self.score, self.config.scoring, self.config.local,
-                        self.config.search.hypotheses, self.network_evidence, geometric, attention_below)
+                        self.config.search.hypotheses, self.network_evidence, geometric, attention_below,
+                        self._bev(source, target, span_deg))
 
-    def geometric_alignment(self, source: PreparedScan, target: PreparedScan, initial=None):
-        """(the most structure that a hypothesis needing no encoder or decoder (the local solves, the prior)
-        aligns, or None when there is none; the most inliers of a local solve; those hypotheses, for estimate()).
-        Ranks the starts of a multi-start search before the network runs on the best."""
+    def _bev(self, source, target, span_deg) -> BevSearch:
+        """The 'bev' hypothesis' settings for a pair: none outside the calibration's domain (rejected anyway) and
+        none below scale 1: a room is often alike under a half turn, the correlation finds the flip, which can align
+        more than the right pose, and the street-fitted calibration trusted such a flip (bench/indoor_sets.py, the
+        office os0-128 test drive: accepted at 0.98)."""
+        cfg = self.config.search
+        below = 0.0 if self.out_of_domain(source, target) or self.scale < 1.0 else cfg.bev_below
+        return BevSearch(below, cfg.bev_cell, span_deg, cfg.bev_peaks, self.scale)
+
+    def geometric_alignment(self, source: PreparedScan, target: PreparedScan, initial=None, span_deg=360.0):
+        """(the most structure that a hypothesis needing no encoder or decoder (the local solves, the prior,
+        'bev' within span_deg) aligns, or None when there is none; the most inliers of a local solve; those
+        hypotheses, for estimate()). Ranks the starts of a multi-start search before the network runs on the best."""
         found = geometric_hypotheses(source, target, initial, self.score, self.config.local,
-                                     self.config.search.hypotheses)
-        named, solves, _ = found
+                                     self.config.search.hypotheses, self._bev(source, target, span_deg))
+        named, solves = found[0], found[1]
         return (max((alignment for _, alignment, _ in named), default=None),
                 max((s.inliers for s in solves if s.transform is not None), default=0), found)
 
@@ -353,7 +366,8 @@ class Registrar:
             return self.prepare(transform_points(points[:, :3], M), scale=self.scale)
         scan, est, turn, network_ms = search.multi_start(
             self, prepare_turned, target_scan, turns,
-            [None if initial is None else initial @ turn.T for turn in turns], self.config.search.retry_below)
+            [None if initial is None else initial @ turn.T for turn in turns], self.config.search.retry_below,
+            360.0 / headings)
         result = from_start(finish(self, scan, target_scan, self._fine(scan, target_scan, est), initial is not None),
                             turn)
         result.timings_ms.update(headings=float(headings), all_headings=network_ms)

@@ -21,9 +21,9 @@ LEVELS = (1.0, 0.7071, 0.5, 0.3536, 0.25)   # down to rooms ~1.5 m across; an RG
 # (section, field) of each length (m) setting
 LENGTHS = (('preprocess', 'voxel_size'), ('network', 'grid_scale'), ('local', 'noise_bound'), ('local', 'min_range'),
            ('refine', 'resolution'), ('refine', 'prior_resolution'), ('refine', 'distances'),
-           ('refine', 'prior_distances'), ('refine', 'reuse_m'),
-           ('scoring', 'align_radius'), ('scoring', 'inlier_radius'), ('landmarks', 'span'), ('landmarks', 'step'),
-           ('landmarks', 'apart'), ('landmarks', 'tolerance'), ('landmarks', 'reaches'))
+           ('refine', 'prior_distances'), ('refine', 'reuse_m'), ('search', 'bev_cell'), ('scoring', 'align_radius'),
+           ('scoring', 'inlier_radius'), ('landmarks', 'span'), ('landmarks', 'step'), ('landmarks', 'apart'),
+           ('landmarks', 'tolerance'), ('landmarks', 'reaches'))
 
 
 def level(extent: float) -> float:

@@ -12,7 +12,7 @@ def heading_starts(headings: int):
     return [planar_offset(0.0, 0.0, 360.0 * k / headings) for k in range(headings)]
 
 
-def multi_start(registrar, prepare_moved, target, starts, priors, enough: float):
+def multi_start(registrar, prepare_moved, target, starts, priors, enough: float, span_deg: float = 360.0):
     """The network from each start (4, 4): prepare_moved(start) is the source moved by it, and priors[k] (4, 4) or
     None the prior that competes with the network on it. The best `search.retry_starts` starts by structure
     alignment get the full estimate, best first, until one aligns `enough`. Without the decoder's pose among the
@@ -21,6 +21,8 @@ def multi_start(registrar, prepare_moved, target, starts, priors, enough: float)
     best ones only (a start where none of them gives a pose ranks last).
     Below scale 1 (a room, often alike under a half turn) every start is solved and the other starts' poses are
     the chosen estimate's rivals too, so that a pose another heading matches as well loses its margin.
+    span_deg: the yaws around each start that its 'bev' hypothesis searches (360 / the headings: together every
+    yaw once).
     Returns (moved source, its estimate, its start, ms of the search over all starts)."""
     every = registrar.scale < 1.0
     keep = registrar.config.search.retry_starts
@@ -32,11 +34,11 @@ def multi_start(registrar, prepare_moved, target, starts, priors, enough: float)
         scan = prepare_moved(start)
         found = None
         if geometric:
-            est, (rank, inliers, found) = None, registrar.geometric_alignment(scan, target, prior)
+            est, (rank, inliers, found) = None, registrar.geometric_alignment(scan, target, prior, span_deg)
             rank = -1.0 if rank is None else rank
             network_ms += (time.perf_counter() - t0) * 1e3   # the preparation and the local solves
         else:
-            est = registrar.estimate(scan, target, prior)
+            est = registrar.estimate(scan, target, prior, span_deg=span_deg)
             rank = est.confidence
             network_ms += sum(v for key, v in est.timings.items() if not key.startswith('target_'))
         candidates.append((rank, scan, est, start, prior, found))
@@ -47,7 +49,7 @@ def multi_start(registrar, prepare_moved, target, starts, priors, enough: float)
     for _, scan, est, start, prior, found in candidates:
         if est is None:
             t0 = time.perf_counter()
-            est = registrar.estimate(scan, target, prior, geometric=found)
+            est = registrar.estimate(scan, target, prior, geometric=found, span_deg=span_deg)
             network_ms += (time.perf_counter() - t0) * 1e3
         if best is None or est.confidence > best[1].confidence:
             best = (scan, est, start)
