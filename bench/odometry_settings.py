@@ -32,7 +32,8 @@ RECORDINGS = ('hdl64_city', 'lidar128_drive', 'hdl32_campus')
 
 
 def run_drive(registrar, scans, stamps, reference):
-    """dict(median_ms, p95_ms (add()), ready_mean_ms (ready_keyframe() after it), prior, steps, fallbacks, ate_m, step_err_max_m, step_err_mean_m) of one drive."""
+    """dict(median_ms, p95_ms (of add()), ready_mean_ms (of ready_keyframe() after it), prior, steps, fallbacks,
+    ate_m, step_err_max_m, step_err_mean_m) of one drive."""
     odometry = ScanOdometry(registrar)
     ms, hypotheses, poses, fallbacks = [], [], [], 0
     ready_ms = []
@@ -92,7 +93,8 @@ def main(argv=None):
                 table.setdefault(f'{name}_{part}', {})[text] = row
                 print(f"{name + '_' + part:<22} {text:>24} {row['median_ms']:7.1f} {row['p95_ms']:7.1f} "
                       f"{row['prior']:>3}/{row['steps']:<3} {row['fallbacks']:>8} {row['ate_m']:6.3f} "
-                      f"{row['step_err_mean_m']:9.4f} / {row['step_err_max_m']:.3f} {row['ready_mean_ms']:6.1f}", flush=True)
+                      f"{row['step_err_mean_m']:9.4f} / {row['step_err_max_m']:.3f} {row['ready_mean_ms']:6.1f}",
+                      flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(dict(setting=args.setting, drives=table), indent=1) + '\n')
     return 0

@@ -55,10 +55,11 @@ def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig,
     t1 = time.perf_counter()
     if 'bev' in hypotheses and bev is not None and max((a for _, a, _ in named), default=-1.0) < bev.below:
         # the 'bev' poses come tightened by ICP: the local solves' poses (raw within the noise bound) are tightened
-        # alike before they compete, or a tightened half-turn flip in a room outscores the right raw solve
-        named = [(tightened(source, target, T, bev.scale), name) if name == 'local' else (T, name)
-                 for T, _, name in named]
-        named = [(T, score(source, target, T), name) for T, name in named]
+        # alike, so that a raw right solve does not lose to a tightened wrong peak; the prior keeps its score
+        for k, (T, _, name) in enumerate(named):
+            if name == 'local':
+                T = tightened(source, target, T, bev.scale)
+                named[k] = (T, score(source, target, T), name)
         named += [(T, alignment, 'bev') for T, alignment in bev_hypotheses(
             source, target, score, bev.cell, bev.span_deg, bev.peaks, bev.scale)]
     return named, solves, (t1 - t0) * 1e3, (time.perf_counter() - t1) * 1e3
