@@ -16,7 +16,8 @@ Three steps, each reading what the one before wrote under --work (runs/confidenc
   and which the figures below do not use), threshold chosen there: wrong poses accepted on at most 1 % of pairs
   and none of the far sets' wrong poses;
   and 'prior' (registrar/prior_first.py: GICP from an odometry prior, judged by what GICP alone tells, on the
-  'ptt+gicp' rows), threshold at least 0.9 and no wrong pose accepted there.
+  'ptt+gicp' rows), threshold at least 0.99 and no wrong pose accepted there (0.99: after a few dropped
+  scans GICP kept priors 4-5 m off at 0.90-0.94, bench/odometry_gaps.py).
 - report: the validation parts under that calibration: accepted right / wrong, negatives rejected, the reliability
   table (confidence decile against the share of right poses; PNG), ROC AUC of the confidence and of the
   baselines' own scores (FPFH fitness, KISS-Matcher inliers), overlap precision / recall / AUC (of the scores a
@@ -62,7 +63,7 @@ PRIOR_FEATURES = ('structure', 'overlap_share', 'gicp_ratio')   # what GICP from
 # --floor) that accepts no wrong pose of the far sets, whose wrong poses (the source left on the target, 24-41 m
 # off) the near sets never show
 CALIBRATIONS = {'none': ('ptt', FEATURES, 0.01, None), 'gicp': ('ptt+gicp', FEATURES, 0.01, None),
-                'prior': ('ptt+gicp', PRIOR_FEATURES, 0.0, 0.9)}
+                'prior': ('ptt+gicp', PRIOR_FEATURES, 0.0, 0.99)}
 
 
 def negative_pairs(shared, labels_dir, part, count, seed):
@@ -349,7 +350,7 @@ def main():
                         help="other --work folders whose training rows join the fit (an earlier runtime's rows: "
                              "its wrong poses are hard negatives the current one rarely makes)")
     parser.add_argument('--floor', type=float, default=0.7,
-                        help="with --fit: the lowest threshold of the 'none' and 'gicp' calibrations ('prior': 0.9; "
+                        help="with --fit: the lowest threshold of the 'none' and 'gicp' calibrations ('prior': 0.99; "
                              "0.7: bench/local_yaw.py --retries accepted wrong turned poses at 0.54-0.65)")
     parser.add_argument('--json', default=None, help='write the report here')
     parser.add_argument('--png', default='bench/results/confidence_reliability.png')
