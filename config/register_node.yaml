@@ -39,9 +39,11 @@ register_node:
     # second; best-effort scans past the depth are lost)
     qos_depth: 50
     # scans waiting for each worker stage, answered in order; when full the oldest waiting one is dropped and
-    # counted. 1: the newest scan wins (the freshest pose when the node falls behind); 10: the scans that arrive
-    # during a recovery wait and are answered late
+    # counted. 1: the newest scan wins (the freshest pose when the node falls behind)
     queue_size: 1
+    # sequence mode: while a scan takes the network's path (after a jump, a relocalisation, a recovery) this
+    # many scans wait for each stage instead and are answered in order, late, once it is done; 1: as queue_size
+    recovery_queue_size: 10
     # sequence mode: prepare the next scan (preprocessing, backbone) while the current one is registered, so
     # that a scan costs the slower stage, not both
     pipeline: true

@@ -76,7 +76,15 @@ class ScanOdometry:
         self.keyframe_angle = float(keyframe_angle)
         self.hold_degenerate = bool(hold_degenerate)
         self._version = 0              # changes with every add() and reset(): tells a stale prior() apart
+        self._slow = False             # add() is on the network's path (see `recovering`)
         self.reset()
+
+    @property
+    def recovering(self) -> bool:
+        """Whether add() is running now and has left GICP from the prior for the network's path (a jump, a
+        relocalisation, the scans while lost): a caller can hold the scans that arrive meanwhile. Safe to read
+        from another thread."""
+        return self._slow
 
     def reset(self):
         """Forget every scan, keyframe and pose: the next scan starts a new world frame."""
@@ -132,6 +140,15 @@ class ScanOdometry:
         Raises ValueError (from Registrar.prepare) when too few points remain after preprocessing; the odometry
         state is then unchanged.
         """
+        try:
+            return self._add(points, stamp, refined_prior)
+        finally:
+            self._slow = False
+
+    def _mark_slow(self):
+        self._slow = True
+
+    def _add(self, points, stamp, refined_prior):
         scan = points if isinstance(points, PreparedScan) else self.registrar.prepare(points)
         if self._keyframe is None:
             self._keyframe, self._keyframe_pose, self._pose, self._stamp = scan, np.eye(4), np.eye(4), stamp
@@ -158,7 +175,8 @@ class ScanOdometry:
             if not self._lost and not recovered:
                 self._trusted = True     # the chain since the fallback is all there is now
         if not recovered:
-            result = self.registrar.register_prepared(scan, current[0], initial=initial, refined_initial=refined)
+            result = self.registrar.register_prepared(scan, current[0], initial=initial, refined_initial=refined,
+                                                      on_network=self._mark_slow)
             key = current
             refined = result.prior_refinement   # GICP from the prediction (given or run there), for a fallback
             if not result.success and not self._lost and not self._relocalize and not outside:
@@ -191,6 +209,7 @@ class ScanOdometry:
         trusted keyframes from the prediction (with `prior`: the older ones, the last one has failed), then the
         global mode against the newest. Returns (result, its keyframe (scan, pose, covariance), how): the
         first success, else `failed` (or the last try) and ''."""
+        self._slow = True
         keys = ([(self._keyframe, self._keyframe_pose, self._keyframe_covariance)] if self._trusted else []) + \
             list(reversed(self._older))
         last = failed

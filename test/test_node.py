@@ -49,6 +49,12 @@ def run_player(env, tmp_path, clouds, schedule, name, reliability='best_effort')
     assert f'sent {len(schedule)}' in log.read_text()
 
 
+def play_in_order(env, tmp_path, clouds, order, name):
+    """clouds[order[k]] published as scan k of a 10 Hz drive (stamps T0 + 0.1 k), reliable."""
+    run_player(env, tmp_path, clouds, [dict(cloud=c, topic='/points', stamp=T0 + 0.1 * k, frame='velodyne',
+                                            at=k / RATE_HZ) for k, c in enumerate(order)], name, 'reliable')
+
+
 @pytest.mark.parametrize('pipeline, prepare_process', [(True, True), (True, False), (False, False)])
 def test_sequence_mode_follows_a_simulated_drive_and_resets(ros_domain_env, tmp_path, pipeline, prepare_process):
     frames = 12
@@ -110,6 +116,36 @@ def test_sequence_mode_follows_a_simulated_drive_and_resets(ros_domain_env, tmp_
         np.testing.assert_allclose(first, np.eye(4), atol=1e-9)
         truth = sim.relative_pose(4, 5)
         assert np.linalg.norm(second[:3, 3] - truth[:3, 3]) < 0.1
+    finally:
+        assert node.stop() == 0, node.output()[-3000:]
+        probe.close()
+
+
+def test_the_scans_arriving_during_a_jump_recovery_are_held_and_answered(ros_domain_env, tmp_path):
+    """With the default queues (queue_size 1, recovery_queue_size 10): the drive jumps 10 scans ahead, the scan
+    after the jump takes the network's path (seconds on 2 cores), and the five scans published at 10 Hz meanwhile
+    are held and answered in order, none dropped, the last on the drive."""
+    sim = Simulator(seed=1, sensor='hdl32', frames=20)
+    clouds = [scan[:, :3] for scan, _ in sim.scans()]
+    order = [0, 1, 2, 3, 14, 15, 16, 17, 18, 19]
+    probe = Probe(ros_domain_env)
+    for msg_type, topic in ((Odometry, '/register_node/odometry'), (DiagnosticArray, '/diagnostics')):
+        probe.subscribe(msg_type, topic)
+    node = NodeProcess(ros_domain_env, {'network.device': 'cpu', 'qos_reliability': 'reliable',
+                                        'diagnostics_period': 0.5}, tmp_path / 'node.log')
+    try:
+        node.wait_for_line('ready:')
+        probe.wait_connected()
+        play_in_order(ros_domain_env, tmp_path, clouds, order, 'jump')
+        probe.wait_for(lambda: len(probe.messages('/register_node/odometry')) >= len(order), 120, 'odometry')
+        odometry = probe.messages('/register_node/odometry')
+        assert [seconds(m.header.stamp) for m in odometry] == pytest.approx([T0 + 0.1 * k for k in range(len(order))])
+        last = pose_of(odometry[-1].pose.pose)
+        assert np.linalg.norm(last[:3, 3] - sim.poses[order[-1]][:3, 3]) < 0.3
+        probe.wait_for(lambda: probe.latest_diagnostics().get('processed') == str(len(order)), 10, 'diagnostics')
+        values = probe.latest_diagnostics()
+        assert values['dropped'] == '0' and values['received'] == str(len(order)), values
+        assert int(values['prior_first']) <= len(order) - 2, values   # the jump did not settle from the prior
     finally:
         assert node.stop() == 0, node.output()[-3000:]
         probe.close()
@@ -312,9 +348,7 @@ def test_a_scan_from_elsewhere_is_flagged_per_scan_and_the_node_re_anchors(ros_d
     try:
         node.wait_for_line('ready:')
         probe.wait_connected()
-        run_player(ros_domain_env, tmp_path, clouds,
-                   [dict(cloud=c, topic='/points', stamp=T0 + 0.1 * k, frame='velodyne', at=k / RATE_HZ)
-                    for k, c in enumerate(order)], 'glitch', 'reliable')
+        play_in_order(ros_domain_env, tmp_path, clouds, order, 'glitch')
         probe.wait_for(lambda: len(probe.messages('/register_node/step_status')) >= 5, 120, 'step status')
         levels = [m.status[0].level for m in probe.messages('/register_node/step_status')]
         assert levels == [b'\x00', b'\x00', b'\x00', b'\x02', b'\x01'] or levels == [0, 0, 0, 2, 1], levels

@@ -47,6 +47,18 @@ def test_queue_drops_the_oldest_when_full_and_wakes_the_consumer():
         DropOldestQueue(0)
 
 
+def test_queue_holds_what_arrives_during_a_slow_step_until_it_has_drained():
+    queue = DropOldestQueue(size=1, hold_size=3)
+    assert queue.put('before') == 0
+    # a recovery: three places, then the oldest goes
+    assert [queue.put(f'held{k}', hold=True) for k in range(3)] == [0, 0, 1]
+    # after it, while held items wait, newcomers are held too: in order, the oldest going at three
+    assert queue.get() == 'held0' and queue.put('new0') == 0 and queue.put('new1') == 1
+    assert [queue.get(timeout=0.01) for _ in range(4)] == ['held2', 'new0', 'new1', None]
+    # drained: the newest wins again
+    assert queue.put('a') == 0 and queue.put('b') == 1 and queue.get() == 'b'
+
+
 def test_gap_counter_sees_missing_scans_from_stamps():
     gaps = GapCounter()
     stamps = [0.1 * i for i in range(10)] + [1.3, 1.4, 1.5, 2.0]  # 1.0 to 1.2 missing, then 1.6 to 1.9

@@ -1,4 +1,7 @@
 """ScanOdometry on the real Registrar: chaining, keyframes, reset, and the constant-velocity GICP fallback."""
+import threading
+import time
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -205,6 +208,34 @@ def test_prior_first_skips_the_network_where_gicp_from_the_prior_is_confident():
         never_needed = [i for i in skipped if i + 1 >= len(steps) or 'prior_first' in steps[i + 1].result.timings_ms]
         assert all(not prepared[i].has_network_input for i in never_needed) and (never_needed or not prior_first)
         assert all('source_backbone' not in steps[i].result.timings_ms for i in skipped)
+
+
+def test_recovering_is_true_only_while_a_step_runs_the_network():
+    """`recovering`, read from another thread as register_node does: never during steps that GICP from the prior
+    settles, throughout most of a step after a jump (the network's path), and False again once add() returns."""
+    sim = Simulator(seed=5, sensor='hdl32', frames=14)
+    scans = [scan for scan, _ in sim.scans()]
+    odometry = ScanOdometry(Registrar.from_pretrained(refine='gicp'))
+
+    def watched(k, stamp):
+        seen, done = [], threading.Event()
+
+        def watch():
+            while not done.is_set():
+                seen.append(odometry.recovering)
+                time.sleep(0.001)
+        watcher = threading.Thread(target=watch)
+        watcher.start()
+        step = odometry.add(scans[k], stamp=stamp)
+        done.set()
+        watcher.join()
+        return step, seen
+
+    steps = [watched(k, 0.1 * k) for k in range(3)]
+    assert all(not any(seen) for _, seen in steps)
+    jump, seen = watched(13, 0.3)   # 11 frames in 0.1 s: the prior is far off
+    assert 'prior_first' not in jump.result.timings_ms and jump.result.success
+    assert sum(seen) > 0.5 * len(seen) and not odometry.recovering
 
 
 def test_gicp_from_the_prior_runs_the_prior_rounds():

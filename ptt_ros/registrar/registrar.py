@@ -315,15 +315,18 @@ class Registrar:
 
     @torch.no_grad()
     def register_prepared(self, source: PreparedScan, target: PreparedScan, initial=None,
-                          refined_initial=None) -> RegistrationResult:
+                          refined_initial=None, on_network=None) -> RegistrationResult:
         """Registers prepared scans. `initial` (4, 4), optional: a prior pose that competes with the network's
         hypotheses; the network itself needs no guess. refined_initial, optional: refine_cloud()'s (T, inlier
         ratio, ms) of the source from `initial`, computed beforehand; used instead of refining again when the
         prior wins or the chosen pose lies within refine.reuse_m / reuse_deg of its T. The result's
-        prior_refinement is that GICP from `initial` wherever it ran (given or computed here). Scans prepared at
-        different scales: the source is prepared again at the target's."""
+        prior_refinement is that GICP from `initial` wherever it ran (given or computed here). on_network,
+        optional: called with no arguments once the prior is not enough and the network's path begins (seconds
+        rather than milliseconds). Scans prepared at different scales: the source is prepared again at the
+        target's."""
         if target.scale != self.scale:
-            return self.at_scale(target.scale).register_prepared(source, target, initial, refined_initial)
+            return self.at_scale(target.scale).register_prepared(source, target, initial, refined_initial,
+                                                                 on_network)
         t0 = time.perf_counter()
         if source.scale != self.scale:
             source, refined_initial = self.prepare(source.points, scale=self.scale), None
@@ -334,6 +337,8 @@ class Registrar:
                 result.timings_ms['total'] = sum(v for k, v in result.timings_ms.items() if k.startswith('source_')) \
                     + (time.perf_counter() - t0) * 1e3
                 return result
+        if on_network is not None:
+            on_network()
         est = self._fine(source, target, self.estimate(source, target, initial))
         result = finish(self, source, target, est, initial is not None, refined_initial)
         result.prior_refinement = refined_initial

@@ -61,7 +61,7 @@ class RegisterNode(SequenceStages, PairStages, Node):
         self.registrar = Registrar.from_config(self.config.registrar)
         self.stats = NodeStats()
         self._previous_snapshot = None
-        self._queue = DropOldestQueue(cfg.queue_size)
+        self._queue = DropOldestQueue(cfg.queue_size, cfg.recovery_queue_size)
         self._generation = 0              # bumped by ~/reset; the worker drops work of older generations
         self._last_stamp = {}             # topic -> last accepted stamp (s)
         self._gaps = {}                   # topic -> GapCounter
@@ -104,7 +104,7 @@ class RegisterNode(SequenceStages, PairStages, Node):
         """The worker threads: pair mode one; sequence mode two stages (while one scan is registered, the next is
         being prepared, so a scan costs the slower stage, not both) or, without the pipeline, one."""
         cfg = self.config.node
-        self._prepared = DropOldestQueue(cfg.queue_size)
+        self._prepared = DropOldestQueue(cfg.queue_size, cfg.recovery_queue_size)
         self._preparer = None
         self._stopping = False
         # a scan whose backbone waits for its first use (prior first) is prepared in a few ms: no child needed
@@ -174,7 +174,11 @@ class RegisterNode(SequenceStages, PairStages, Node):
             if pair is None:
                 return
             item = (pair, received, self._generation)
-        self.stats.count('dropped', self._queue.put(item))
+        self.stats.count('dropped', self._queue.put(item, hold=self._holding()))
+
+    def _holding(self) -> bool:
+        """Whether the scans arriving now are held (DropOldestQueue's hold): the odometry is recovering."""
+        return self.config.node.mode == 'sequence' and self._odometry.recovering
 
     def _on_reset(self, request, response):
         self._generation += 1

@@ -48,8 +48,11 @@ class NodeSettings:
                              minimum=1)
     queue_size: int = setting(1, 'scans waiting for each worker stage, answered in order; when full the oldest '
                                  'waiting one is dropped and counted. 1: the newest scan wins (the freshest pose '
-                                 'when the node falls behind); 10: the scans that arrive during a recovery wait '
-                                 'and are answered late', minimum=1)
+                                 'when the node falls behind)', minimum=1)
+    recovery_queue_size: int = setting(10, "sequence mode: while a scan takes the network's path (after a jump, a "
+                                           'relocalisation, a recovery) this many scans wait for each stage instead '
+                                           'and are answered in order, late, once it is done; 1: as queue_size',
+                                       minimum=1)
     pipeline: bool = setting(True, 'sequence mode: prepare the next scan (preprocessing, backbone) while the '
                                    'current one is registered, so that a scan costs the slower stage, not both')
     prepare_process: bool = setting(True, 'with pipeline on the CPU: the preparing stage runs in a child process, '

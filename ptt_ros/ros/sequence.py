@@ -88,7 +88,7 @@ class SequenceStages:
         """Sequence mode with the pipeline: the first stage, queued for the second stage's thread."""
         item = self._prepare_scan(msg, received, generation)
         if item is not None:
-            self.stats.count('dropped', self._prepared.put(item))
+            self.stats.count('dropped', self._prepared.put(item, hold=self._holding()))
 
     def _prepare_and_process_scan(self, msg, received, generation):
         """Sequence mode without the pipeline: both stages on one thread."""
