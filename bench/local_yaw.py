@@ -2,15 +2,16 @@
 by each yaw, one start, no fine matcher, no heading search, for one or more weights files.
 
     .venv/bin/python bench/local_yaw.py [--weights weights/ptt_cpu.pt runs/ptt_local_sim/best.pt] \
-        [--yaws 0 45 90 135 180] [--per-band 5] [--part val] [--retries] \
-        [--json bench/results/local_yaw_turned_retry.json]
+        [--yaws 0 45 90 135 180] [--per-band 5] [--part val] [--retries [VARIANT ...]] \
+        [--set SECTION.FIELD=VALUE] [--json bench/results/local_yaw_turned_retry.json]
 
 Pairs: the d0-5, d5-10 and d10+ bands of bench/real_sets.py (the validation parts of the real recordings, or
 `--part train`). Each yaw's RR is given for all pairs and for each recording. With --retries the first weights
 file also registers the same turned pairs through Registrar.register (network alone, the gates) without a prior:
 from one start, with the retry of an unsure one-start result at the other headings (the default), and at 4
-headings from the start: RR, right and wrong poses accepted, seconds a pair, and in the JSON the pairs each gets
-wrong ('missed': recording, band, target <- source scan). The
+headings from the start (`--retries 'one start'` runs that variant alone; `--set` gives the Registrar other
+settings): RR, right and wrong poses accepted, seconds a pair, and in the JSON the pairs each gets wrong ('missed':
+recording, band, target <- source scan). The
 source is turned about the sensor's up axis; the pose is right when RRE < 5 deg and RTE < 2 m. Each weights file's
 local hypothesis is the Registrar's (local.stages, the solver), so a file with its own calibration changes nothing
 here: only the features and the solve count.
@@ -30,6 +31,7 @@ from ptt_ros.evaluation.pairwise import pair_errors
 from ptt_ros.geometry import rotation
 from ptt_ros.paths import shared_data_dir
 from ptt_ros.registrar.estimate import geometric_hypotheses
+from indoor_sets import parse_settings
 from real_sets import recording_bands
 
 
@@ -62,11 +64,17 @@ def main():
     parser.add_argument('--yaws', nargs='+', type=float, default=[0, 45, 90, 135, 180])
     parser.add_argument('--per-band', type=int, default=5)
     parser.add_argument('--labels', default='runs/labels')
-    parser.add_argument('--retries', action='store_true', help="the Registrar's retries of unsure results")
+    parser.add_argument('--retries', nargs='*', default=None, metavar='VARIANT',
+                        help="the Registrar without a prior: every variant of RETRIES, or those named")
+    parser.add_argument('--set', action='append', default=[], metavar='SECTION.FIELD=VALUE',
+                        help='another Registrar setting of the --retries runs (value as JSON), repeatable')
     parser.add_argument('--part', default='val', choices=('val', 'train'),
                         help='which part of config/splits.yaml real:')
     parser.add_argument('--json', default=None)
     args = parser.parse_args()
+    unknown = [v for v in args.retries or () if v not in RETRIES]
+    if unknown:
+        sys.exit(f'--retries: unknown variant {unknown[0]!r} (known: {", ".join(RETRIES)})')
     torch.set_num_threads(2)
     pairs, recordings, names = [], [], []
     for name, seq, bands in recording_bands(shared_data_dir(), args.labels, args.per_band, args.part):
@@ -94,7 +102,10 @@ def main():
         for recording, rr in by_recording[name].items():
             print(f"  {recording:<38} pairs {int((recordings == recording).sum())}  "
                   + '  '.join(f'{y} deg {100 * r:5.1f} %' for y, r in rr.items()), flush=True)
-    retries = retry_rows(args.weights[0], pairs, names, args.yaws) if args.retries else None
+    retries = None
+    if args.retries is not None:
+        retries = retry_rows(args.weights[0], pairs, names, args.yaws, args.retries or list(RETRIES),
+                             parse_settings(args.set))
     if args.json:
         Path(args.json).write_text(json.dumps(dict(pairs=len(pairs), part=args.part, rows=rows,
                                                       by_recording=by_recording, retries=retries), indent=1) + '\n')
@@ -105,14 +116,15 @@ RETRIES = {'one start': ({'search.retry_headings': 0}, 1),               # varia
            '4 headings': ({'search.retry_headings': 0}, 4)}
 
 
-def retry_rows(weights, pairs, names, yaws):
+def retry_rows(weights, pairs, names, yaws, variants, settings):
     """{variant: {yaw: {RR, accepted_right, accepted_wrong, seconds_per_pair, missed}}} of Registrar.register on
-    the turned pairs, without a prior, under each of RETRIES; missed: [(pair name 'recording band target<-source',
-    accepted, confidence)] of the pairs it got wrong."""
-    base = Registrar.from_pretrained(weights or None, device='cpu', refine='none')
+    the turned pairs, without a prior, under each of `variants` (names of RETRIES), with `settings` besides; missed:
+    [(pair name 'recording band target<-source', accepted, confidence)] of the pairs it got wrong."""
+    base = Registrar.from_pretrained(weights or None, device='cpu', refine='none', **settings)
     rows = {}
-    for name, (settings, headings) in RETRIES.items():
-        registrar = base.configured(**settings)
+    for name in variants:
+        variant, headings = RETRIES[name]
+        registrar = base.configured(**variant)
         rows[name] = {}
         for yaw in yaws:
             est, gt, accepted, seconds, confidences = [], [], [], [], []

@@ -14,12 +14,12 @@ def setting(default, help, choices=None, minimum=None, exclusive=False):
     return field(default=default, metadata=dict(help=help, choices=choices, minimum=minimum, exclusive=exclusive))
 
 
-# the hypotheses a registration can name; local, attention and bev by default: on the real validation parts the
-# attention gives 3 right far poses more than 'local' alone, bev 3 more than both (32 of 32, none wrong;
-# bench/setting_sweep.py), the decoder's pose changed no pair
+# the hypotheses a registration can name; local and bev by default: beside them the attention changed no pair of
+# the real validation or training parts (far, near, any yaw from one start, negatives) and cost 1-2 s a far pair
+# (bench/setting_sweep.py, bench/local_yaw.py); the decoder's pose changed no pair
 HYPOTHESES = ('local', 'attention', 'decoder', 'bev')   # attention: the encoder's conditioned features, matched and
 #                                                         solved as the local ones; bev: registrar/bev.py
-DEFAULT_HYPOTHESES = ('local', 'attention', 'bev')
+DEFAULT_HYPOTHESES = ('local', 'bev')
 # headings of a global registration of two scans (any relative yaw): with the local hypothesis 4 registered all 30
 # such pairs of the real validation parts, 2 of them 28 (bench/registration_targets.py --sets real --ablate)
 GLOBAL_HEADINGS = 4
