@@ -80,7 +80,7 @@ def main(argv=None):
                     cache[k] = seq.scan(k)
                 return cache[k]
             for gap in gaps:
-                starts = [s for s in range(first, last - LEAD - gap + 2, args.stride)]
+                starts = list(range(first, last - LEAD - gap + 2, args.stride))
                 refs = {}
                 for s in starts:
                     j, i = s + LEAD - 1 + gap, s
@@ -93,10 +93,9 @@ def main(argv=None):
                         if refs[s] is None:
                             continue
                         step, ms = jumped_step(registrar, seq, s, gap, scan)
-                        ok = bool(pair_errors(step.pose[None], refs[s][None])[2][0])
-                        rte = float(np.linalg.norm(step.pose[:3, 3] - refs[s][:3, 3]))
+                        _, rte, ok = (float(e[0]) for e in pair_errors(step.pose[None], refs[s][None]))
                         accepted = not step.fallback and step.result.success
-                        out.append(dict(start=s, right=ok, accepted=accepted, rte_m=rte, ms=ms,
+                        out.append(dict(start=s, right=bool(ok), accepted=accepted, rte_m=rte, ms=ms,
                                         prior_first='prior_first' in step.result.timings_ms,
                                         confidence=float(step.result.confidence)))
                     row = dict(drive=f'{name}_{part}', gap=gap, threshold=threshold, steps=len(out),

@@ -8,7 +8,7 @@ to ICP and GICP). Along a straight road the correlation has no peak along it; th
 """
 import numpy as np
 
-from ptt_ros.geometry import planar_offset, umeyama_alignment
+from ptt_ros.geometry import planar_offset, transform_points, umeyama_alignment
 
 CELLS = 128                   # grid side in cells: the grid spans CELLS x cell metres around each scan's origin
 YAW_STEP_DEG = 3.0            # at 40 m a 3 deg step is 2 m of arc: within a cell or two, where ICP pulls it in
@@ -58,7 +58,7 @@ def tighten(source: np.ndarray, target_tree, target: np.ndarray, T: np.ndarray, 
     (4, 4), one iteration a distance of ICP_DISTANCES (times `scale`). Returns the (4, 4) pose."""
     T = np.asarray(T, dtype=np.float64)
     for reach in ICP_DISTANCES:
-        moved = (source @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
+        moved = transform_points(source, T).astype(np.float32)
         dist, idx = target_tree.query(moved, k=1, distance_upper_bound=reach * scale)
         close = np.isfinite(dist)
         if close.sum() < 3:
