@@ -2,16 +2,19 @@
 encoder's conditioned superpoint features (the attention hypothesis), per distance band, with the source as
 recorded and moved by a known turn and shift.
 
-    .venv/bin/python bench/attention_features.py [--weights W ...] [--parts val|train] [--per-band 4] \
+    .venv/bin/python bench/attention_features.py [--weights W ...] [--parts val|train] [--per-band 4] [--far] \
         [--move 90,20 | --move any,20] [--registrar] [--global] [--json bench/results/attention_features.json]
 
 Feature sets: backbone stage 2 and 3 (the local hypothesis), the last stage projected to the encoder's width
 (the encoder's input), the encoder's conditioned output (the attention hypothesis), both side by side (each
 unit length: 'encoder input+output') and the last stage's features on the superpoints that the decoder's overlap
 scores (the cross-attention's) rank in the top 70 % of each scan ('stage 3 in predicted overlap'), on the same
-pairs.
+pairs. Coarse to fine ('patches: X'): the stage-2 points matched inside the patches of the local.patch_pairs
+superpoint pairs that X matches best (registrar/local.py patch_correspondences), X the backbone's stage 3, the
+encoder's output or both side by side.
 Pairs: the labelled pairs (`ptt label --max-distance 50`, runs/labels/<recording>) with both scans in the chosen
-parts of config/splits.yaml, up to --per-band a band and recording (bands 0-10, 10-20, 20-35, 35-50 m). Per pair
+parts of config/splits.yaml, up to --per-band a band and recording (bands 0-10, 10-20, 20-35, 35-50 m); with
+--far also bench/confidence.py's far sets of those parts (20-50 m of path apart, runs/confidence_far). Per pair
 and feature set: the mutual matches beyond local.min_range, the share of them within the solver's noise bound
 under the reference (inlier ratio), and whether one of the Registrar's solves (GNC, Quatro) is right (RRE < 5 deg,
 RTE < 2 m). 'moved': the source turned by the yaw (`any`: a seeded uniform draw a pair) and shifted by the
@@ -38,7 +41,7 @@ from ptt_ros.data.splits import real_splits
 from ptt_ros.evaluation.global_methods import FpfhRansac, KissMatcher
 from ptt_ros.evaluation.pairwise import pair_errors
 from ptt_ros.geometry import rotation, transform_points
-from ptt_ros.registrar.local import local_hypothesis
+from ptt_ros.registrar.local import local_hypothesis, patch_correspondences, patch_hypothesis
 from ptt_ros.training.validation import match_inlier_ratio
 
 RECORDINGS = ('hdl64_city', 'lidar128_drive', 'hdl32_campus')
@@ -71,6 +74,24 @@ def select_pairs(labels: Path, parts: str, per_band: int, seed=0, recordings=REC
     return chosen
 
 
+FAR_BAND = '20-50 m (far sets)'
+
+
+def far_pairs(labels: Path, parts: str, recordings=RECORDINGS, cache=Path('runs/confidence_far')):
+    """[(recording, pair (.i, .j, .T, .distance), FAR_BAND)]: bench/confidence.py's far sets of `parts` (made and
+    cached there when missing), the same pairs its bench and bench/setting_sweep.py score."""
+    from types import SimpleNamespace
+    from confidence import far_sets
+    from ptt_ros.paths import shared_data_dir
+    cache.mkdir(parents=True, exist_ok=True)
+    path = cache / f'far_{parts}.json'
+    for _ in far_sets(shared_data_dir(), labels, parts, 24, 13, path):   # writes the cache it reads
+        pass
+    kept = json.loads(path.read_text())
+    return [(name, SimpleNamespace(i=p['i'], j=p['j'], T=np.array(p['T']), distance=float('nan')), FAR_BAND)
+            for name in recordings for p in kept.get(name, [])[:24]]
+
+
 def right(T, T_ref):
     return T is not None and bool(pair_errors(np.asarray(T)[None], T_ref[None])[2][0])
 
@@ -82,11 +103,22 @@ def measure(src_xyz, src_feats, tgt_xyz, tgt_feats, T_ref, local_cfg):
     return dict(matches=matches, inlier_ratio=ratio, right=any(right(s.transform, T_ref) for s in solves))
 
 
+def measure_patches(coarse, fine, T_ref, local_cfg):
+    """measure() of the coarse-to-fine matches of `fine` guided by `coarse` (local.patch_correspondences)."""
+    found = patch_correspondences(coarse, fine, local_cfg)
+    src, dst = (np.zeros((0, 3)), np.zeros((0, 3))) if isinstance(found, str) else found
+    moved = src @ T_ref[:3, :3].T + T_ref[:3, 3]
+    ratio = float((np.linalg.norm(moved - dst, axis=1) < local_cfg.noise_bound).mean()) if len(src) else 0.0
+    solves = patch_hypothesis(coarse, fine, local_cfg)
+    return dict(matches=len(src), inlier_ratio=ratio, right=any(right(s.transform, T_ref) for s in solves))
+
+
 def feature_sets(registrar, S, G, stages):
-    """{name: (src_xyz, src_feats, tgt_xyz, tgt_feats)}: each backbone stage's, the last stage's projection into
-    the encoder (its input), the encoder's output, both side by side, and the last stage's features on the
-    superpoints the decoder's overlap scores rank highest; all but the first on the superpoints."""
-    out = {}
+    """({name: (src_xyz, src_feats, tgt_xyz, tgt_feats)}, {name: (coarse, fine)}): each backbone stage's, the last
+    stage's projection into the encoder (its input), the encoder's output, both side by side, and the last stage's
+    features on the superpoints the decoder's overlap scores rank highest (all but the first on the superpoints);
+    then the coarse-to-fine sets, the first stage's points guided by each superpoint features."""
+    out, patches = {}, {}
     for s, (src, tgt) in zip(stages, zip(S.local, G.local)):
         out[f'backbone stage {s}'] = (src[0], src[1], tgt[0], tgt[1])
     out['encoder input'] = (S.scan.xyz.cpu().numpy(), S.feats.float().cpu().numpy(), G.scan.xyz.cpu().numpy(),
@@ -106,7 +138,11 @@ def feature_sets(registrar, S, G, stages):
         f_s, f_t = f_s[S.scan.tree.order.cpu().numpy()], f_t[G.scan.tree.order.cpu().numpy()]
         keep_s, keep_t = (top_share(logit.float().cpu().numpy(), OVERLAP_KEEP) for logit in (logit_s, logit_t))
         out[f'stage {last} in predicted overlap'] = (xs[keep_s], f_s[keep_s], xt[keep_t], f_t[keep_t])
-    return out
+        fine = (*S.local[0], *G.local[0])
+        both = (xs, np.hstack([unit(fout_s), unit(f_s)]), xt, np.hstack([unit(fout_t), unit(f_t)]))
+        patches = {f'patches: stage {last}': ((*S.local[-1], *G.local[-1]), fine),
+                   'patches: attention': (out['attention'], fine), 'patches: both': (both, fine)}
+    return out, patches
 
 
 OVERLAP_KEEP = 0.7   # of 0.5 / 0.7 / 1.0 the best inlier ratio on the validation parts' pairs 10-50 m apart
@@ -155,8 +191,9 @@ def run(weights, pairs, move, data_dir, with_registrar=False, global_mode=False,
         for condition, src_pts, T_ref in (('as recorded', source, pair.T),
                                           ('moved', transform_points(source, M), pair.T @ np.linalg.inv(M))):
             S = registrar.prepare(np.ascontiguousarray(src_pts, dtype=np.float32))
-            sets = feature_sets(registrar, S, G, stages)
+            sets, patches = feature_sets(registrar, S, G, stages)
             result = {k: measure(*v, T_ref, cfg) for k, v in sets.items()}
+            result.update({k: measure_patches(*v, T_ref, cfg) for k, v in patches.items()})
             result['both'] = dict(right=any(r['right'] for r in result.values()))
             if with_registrar:
                 result.update(registrar_runs(registrar, S, G, T_ref, global_mode))
@@ -201,6 +238,8 @@ def main(argv=None):
     ap.add_argument('--per-band', type=int, default=4)
     ap.add_argument('--move', default='90,20',
                     help="yaw deg,shift m of the moved source; yaw 'any': a seeded draw a pair (default 90,20)")
+    ap.add_argument('--far', action='store_true',
+                    help="also bench/confidence.py's far sets of the parts (pairs 20-50 m of path apart)")
     ap.add_argument('--registrar', action='store_true', help='also the Registrar from one start, per hypothesis set')
     ap.add_argument('--global', dest='global_mode', action='store_true',
                     help='with --registrar: also its global mode at 4 headings')
@@ -221,6 +260,8 @@ def main(argv=None):
     if unknown:
         sys.exit(f'--recordings: unknown {unknown[0]!r} (known: {", ".join(RECORDINGS)})')
     pairs = select_pairs(Path(args.labels), args.parts, args.per_band, recordings=recordings)
+    if args.far:
+        pairs += far_pairs(Path(args.labels), args.parts, recordings)
     data_dir = shared_data_dir() / 'real'
     report = dict(parts=args.parts, move=dict(yaw_deg=move[0] if move[0] is not None else 'any', shift_m=move[1]),
                   runs=[])

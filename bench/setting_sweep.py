@@ -6,7 +6,9 @@ with --refine gicp) at each value, on the same pairs in the same run.
 
 Sets per part of config/splits.yaml `real:`: the far sets of bench/confidence.py (pairs 20-50 m of path apart
 within the part, the global mode at --headings headings; the pairs kept in --far-pairs, as that bench keeps them)
-and the near sets of bench/registration_targets.py (distance bands from one start, the global sets at --headings).
+and the near sets of bench/registration_targets.py (distance bands from one start, the global sets at --headings);
+with --negatives, that many of bench/confidence.py's negatives a part (scans of two different recordings, from one
+start as there: every accepted pose is wrong; 'near' totals count them).
 Right: RRE < 5 deg and RTE < 2 m; accepted: under the shipped calibration (fitted at the defaults). The seconds
 share the CPU with nothing else only when nothing else runs.
 """
@@ -24,7 +26,7 @@ from ptt_ros import Registrar
 from ptt_ros.errors import UserError
 from ptt_ros.evaluation.pairwise import pair_errors
 from ptt_ros.paths import shared_data_dir
-from confidence import far_sets
+from confidence import far_sets, negative_pairs
 from indoor_sets import parse_settings
 from real_sets import real_sets
 
@@ -32,28 +34,35 @@ from real_sets import real_sets
 def number_or_word(text):
     """A --values item: a number where it reads as one, else the word (a setting with choices; for a tuple setting
     comma-separated items: 'local,attention', '3.0,0.75')."""
-    try:
-        return float(text)
-    except ValueError:
-        return text
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
 
 
 def run_set(registrar, pairs, headings):
     """dict(pairs, right, accepted_right, accepted_wrong, rre / rte (means of the right ones), s_median) of
     (source, target, T) pairs."""
-    found, accepted, seconds = [], [], []
+    found, accepted, seconds, confidence = [], [], [], []
     for source, target, _ in pairs:
         t0 = time.perf_counter()
         result = registrar.register(source, target, headings=headings)
         seconds.append(time.perf_counter() - t0)
         found.append(result.transform)
         accepted.append(result.success)
-    rre, rte, right = pair_errors(np.array(found), np.array([T for _, _, T in pairs]))
+        confidence.append(result.confidence)
     accepted = np.array(accepted, dtype=bool)
+    if pairs[0][2] is None:   # negatives: nothing is right
+        right, rre, rte = np.zeros(len(pairs), dtype=bool), None, None
+    else:
+        rre, rte, right = pair_errors(np.array(found), np.array([T for _, _, T in pairs]))
     return dict(pairs=len(pairs), right=int(right.sum()), accepted_right=int((right & accepted).sum()),
                 accepted_wrong=int((~right & accepted).sum()),
                 rre=float(rre[right].mean()) if right.any() else None,
-                rte=float(rte[right].mean()) if right.any() else None, s_median=float(np.median(seconds)))
+                rte=float(rte[right].mean()) if right.any() else None, s_median=float(np.median(seconds)),
+                max_confidence_wrong=max((c for c, ok in zip(confidence, right) if not ok), default=None))
 
 
 def main():
@@ -73,6 +82,7 @@ def main():
                         help="folder of bench/confidence.py's far_{part}.json (written when missing)")
     parser.add_argument('--per-band', type=int, default=5, help='near pairs a distance band and recording (0: none)')
     parser.add_argument('--headings', type=int, default=4, help='headings of the far and global sets')
+    parser.add_argument('--negatives', type=int, default=0, help='negative pairs a part (0: none)')
     parser.add_argument('--json', default='', help='write the table here')
     args = parser.parse_args()
     torch.set_num_threads(2)
@@ -83,6 +93,8 @@ def main():
         sets += list(far_sets(shared, args.labels, part, args.far, 13, Path(args.far_pairs) / f'far_{part}.json'))
         if args.per_band:
             sets += list(real_sets(shared, args.labels, args.per_band, part=part))
+        if args.negatives:
+            sets.append((f'real_{part}_negatives', negative_pairs(shared, args.labels, part, args.negatives, seed=11)))
     try:
         base = Registrar.from_pretrained(args.weights, refine=args.refine, **parse_settings(args.set))
     except UserError as error:
@@ -93,9 +105,13 @@ def main():
 
     def as_setting(value):
         """A --values item as the setting takes it: a tuple setting's comma-separated items, or one."""
+        if isinstance(default, float) and isinstance(value, int):
+            return float(value)
         if not isinstance(default, tuple):
             return value
-        return tuple(number_or_word(w) for w in value.split(',')) if isinstance(value, str) else (value,)
+        items = tuple(number_or_word(w) for w in value.split(',')) if isinstance(value, str) else (value,)
+        floats = bool(default) and isinstance(default[0], float)
+        return tuple(float(v) if floats and isinstance(v, int) else v for v in items)
 
     try:
         registrars = {value: base.configured(**{args.setting: as_setting(value)}) for value in args.values}

@@ -130,6 +130,12 @@ register_node:
       min_matches: 10
       # fewer solver inliers drop the hypothesis
       min_inliers: 3
+      # coarse to fine: the last of `stages`' superpoint pairs matched best (dual softmax), whose patches'
+      # points of the first of `stages` are matched mutually within each pair and solved, one more hypothesis;
+      # 0: off
+      patch_pairs: 128
+      # a patch: the finer stage's points within this (m) of a superpoint
+      patch_radius: 3.84
     refine:
       # refinement after the network: 'gicp' (small_gicp) or 'none'
       method: "gicp"

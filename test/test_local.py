@@ -140,3 +140,43 @@ def test_mutual_matches_keep_argmaxs_choice_among_equal_features():
     fx = np.array([[1, 0, 0, 0], [1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 1], [0, 0, 1, 1]], dtype=np.float32)
     i, j = mutual_matches(fx, fy)
     assert list(zip(i, j)) == [(0, 0), (2, 1), (3, 2)]
+
+
+def _clusters(seed=6):
+    """30 clusters 12 m or more apart, each a superpoint with its own feature over 8 finer points whose features
+    are 8 codes shared by every cluster: the finer features alone match anywhere, the superpoints tell where."""
+    rng = np.random.default_rng(seed)
+    centres = []
+    while len(centres) < 30:
+        c = rng.uniform(-60, 60, 3) * [1, 1, 0.05]
+        if all(np.linalg.norm(c - d) >= 12.0 for d in centres):
+            centres.append(c)
+    centres = np.array(centres, np.float32)
+    codes = rng.normal(size=(8, 32)).astype(np.float32)
+    fine = (centres[:, None] + rng.uniform(-1.5, 1.5, (30, 8, 3))).reshape(-1, 3).astype(np.float32)
+    fine_feats = (np.tile(codes, (30, 1)) + 0.05 * rng.normal(size=(240, 32))).astype(np.float32)
+    coarse_feats = rng.normal(size=(30, 32)).astype(np.float32)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = rotation(np.deg2rad(-70.0)), [8.0, 4.0, 0.3]
+    move = lambda p: (p @ T[:3, :3].T + T[:3, 3]).astype(np.float32)  # noqa: E731
+    target_fine_feats = (np.tile(codes, (30, 1)) + 0.05 * rng.normal(size=(240, 32))).astype(np.float32)
+    return (centres, coarse_feats, move(centres), coarse_feats), (fine, fine_feats, move(fine), target_fine_feats), T
+
+
+def test_patches_match_the_finer_stage_where_the_superpoints_say():
+    from ptt_ros.registrar.local import patch_hypothesis
+    coarse, fine, T = _clusters()
+    cfg = LocalConfig(min_range=0.0, patch_pairs=30)
+    moved = fine[0] @ T[:3, :3].T + T[:3, 3]
+    i, j = mutual_matches(fine[1], fine[3])
+    anywhere = float((np.linalg.norm(moved[i] - fine[2][j], axis=1) < 0.1).mean())
+    assert anywhere < 0.2                         # the finer features alone pair points of other clusters
+    gnc, quatro = patch_hypothesis(coarse, fine, cfg)
+    assert gnc.reason == '' and gnc.matches >= 200 and gnc.inliers >= 200
+    np.testing.assert_allclose(gnc.transform, T, atol=1e-3)
+    np.testing.assert_allclose(quatro.transform, T, atol=1e-3)
+    unrelated = (coarse[0], np.random.default_rng(7).normal(size=(30, 32)).astype(np.float32), *coarse[2:])
+    lost = patch_hypothesis(unrelated, fine, cfg)
+    assert all(s.transform is None or not np.allclose(s.transform, T, atol=0.1) for s in lost)
+    few = patch_hypothesis(tuple(a[:3] for a in coarse), tuple(a[:5] for a in fine), cfg)
+    assert few[0].transform is None and 'too few' in few[0].reason

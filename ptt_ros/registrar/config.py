@@ -115,6 +115,11 @@ class LocalConfig:
                                  "or 'both' (each a hypothesis)", choices=('gnc', 'quatro', 'both'))
     min_matches: int = setting(10, 'fewer mutual matches drop the hypothesis', minimum=3)
     min_inliers: int = setting(3, 'fewer solver inliers drop the hypothesis', minimum=3)
+    patch_pairs: int = setting(128, "coarse to fine: the last of `stages`' superpoint pairs matched best (dual "
+                                    "softmax), whose patches' points of the first of `stages` are matched mutually "
+                                    "within each pair and solved, one more hypothesis; 0: off", minimum=0)
+    patch_radius: float = setting(3.84, "a patch: the finer stage's points within this (m) of a superpoint",
+                                  minimum=0.0, exclusive=True)
 
 
 @dataclass(frozen=True)

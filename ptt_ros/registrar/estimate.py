@@ -12,7 +12,7 @@ from ptt_ros.model import PointTreeTransformer
 from ptt_ros.model.procrustes import apply_transform
 from ptt_ros.registrar.bev import bev_hypotheses, tightened
 from ptt_ros.registrar.config import DEFAULT_HYPOTHESES, LocalConfig, ScoringConfig
-from ptt_ros.registrar.local import local_hypothesis
+from ptt_ros.registrar.local import local_hypothesis, patch_hypothesis
 
 
 @dataclass
@@ -48,10 +48,11 @@ def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig,
     t0 = time.perf_counter()
     if solvable:
         for (src_points, src_feats), (tgt_points, tgt_feats) in zip(src_local, tgt_local):
-            for solve in local_hypothesis(src_points, src_feats, tgt_points, tgt_feats, local_cfg):
-                solves.append(solve)
-                if solve.transform is not None:
-                    named.append((solve.transform, score(source, target, solve.transform), 'local'))
+            solves += local_hypothesis(src_points, src_feats, tgt_points, tgt_feats, local_cfg)
+        if local_cfg.patch_pairs and len(src_local) > 1:   # the last stage's superpoints guide the first's matches
+            solves += patch_hypothesis((*src_local[-1], *tgt_local[-1]), (*src_local[0], *tgt_local[0]), local_cfg)
+        named += [(s.transform, score(source, target, s.transform), 'local') for s in solves
+                  if s.transform is not None]
     t1 = time.perf_counter()
     if 'bev' in hypotheses and bev is not None and max((a for _, a, _ in named), default=-1.0) < bev.below:
         # the 'bev' poses come tightened by ICP: the local solves' poses (raw within the noise bound) are tightened

@@ -7,6 +7,7 @@ with its reason; nothing here raises on data."""
 from dataclasses import dataclass
 
 import numpy as np
+from pykdtree.kdtree import KDTree
 
 from ptt_ros.registrar.config import LocalConfig
 
@@ -84,7 +85,6 @@ def local_hypothesis(src_points: np.ndarray, src_feats: np.ndarray, tgt_points: 
                      tgt_feats: np.ndarray, cfg: LocalConfig) -> list:
     """Points (M, 3), (N, 3) of the matched stage with their features (M, C), (N, C), each in its sensor's frame
     -> [LocalSolve] of each solver of cfg.solver, on the same matches."""
-    solvers = SOLVERS[cfg.solver]
     if cfg.min_range > 0:
         src_points, src_feats = beyond(src_points, src_feats, cfg.min_range)
         tgt_points, tgt_feats = beyond(tgt_points, tgt_feats, cfg.min_range)
@@ -93,12 +93,85 @@ def local_hypothesis(src_points: np.ndarray, src_feats: np.ndarray, tgt_points: 
     if not all(np.isfinite(a).all() for a in (src_points, src_feats, tgt_points, tgt_feats)):
         return [LocalSolve(None, 0, 0, 'non-finite points or features')]
     i, j = mutual_matches(src_feats, tgt_feats)
-    if len(i) < cfg.min_matches:
-        return [LocalSolve(None, len(i), 0, f'too few mutual matches ({len(i)}, needs {cfg.min_matches})')]
-    src, dst = src_points[i], tgt_points[j]
+    return solved_matches(src_points[i], tgt_points[j], cfg, 'mutual matches')
+
+
+def solved_matches(src: np.ndarray, dst: np.ndarray, cfg: LocalConfig, kind: str) -> list:
+    """Matches src[k] <-> dst[k] (K, 3) through each solver of cfg.solver -> [LocalSolve], or one dropped with its
+    reason (too few of this `kind` of matches, all on one line)."""
+    if len(src) < cfg.min_matches:
+        return [LocalSolve(None, len(src), 0, f'too few {kind} ({len(src)}, needs {cfg.min_matches})')]
     if collinear(src, cfg.noise_bound) or collinear(dst, cfg.noise_bound):
-        return [LocalSolve(None, len(i), 0, 'the matches lie on one line')]
-    return [solved(src, dst, cfg, quatro) for quatro in solvers]
+        return [LocalSolve(None, len(src), 0, 'the matches lie on one line')]
+    return [solved(src, dst, cfg, quatro) for quatro in SOLVERS[cfg.solver]]
+
+
+DUAL_TEMPERATURE = 0.1   # of the dual softmax that ranks superpoint pairs (GeoTransformer's coarse matching)
+PATCH_POINTS = 24        # at most this many finer-stage points a patch
+
+
+def dual_softmax_pairs(fx: np.ndarray, fy: np.ndarray, count: int):
+    """The `count` pairs (i (K,), j (K,)) of rows of fx (M, C) and fy (N, C) with the highest dual-softmax score
+    (the product of the softmaxes of the cosine similarity along each axis), best first."""
+    e = np.exp((cosine_similarity(fx, fy) - 1.0) / DUAL_TEMPERATURE)
+    score = (e / e.sum(axis=1, keepdims=True)) * (e / e.sum(axis=0, keepdims=True))
+    count = min(count, score.size)
+    best = np.argpartition(-score.ravel(), count - 1)[:count]
+    best = best[np.argsort(-score.ravel()[best], kind='stable')]
+    return np.unravel_index(best, score.shape)
+
+
+def patches(centres: np.ndarray, points: np.ndarray, radius: float) -> np.ndarray:
+    """(M, PATCH_POINTS) int64: the nearest points (N, 3) within `radius` of each centre (M, 3); padding N."""
+    k = min(PATCH_POINTS, len(points))
+    _, idx = KDTree(points).query(np.ascontiguousarray(centres, dtype=np.float32), k=k, distance_upper_bound=radius)
+    idx = idx.reshape(len(centres), k).astype(np.int64)
+    idx[idx >= len(points)] = len(points)
+    return idx
+
+
+def patch_matches(src_patches: np.ndarray, src_feats: np.ndarray, tgt_patches: np.ndarray, tgt_feats: np.ndarray):
+    """Mutual nearest neighbours by cosine similarity inside each pair of patches: src_patches, tgt_patches (K, P)
+    into the features (M, C), (N, C) (padding M, N) -> the distinct matches (i (L,), j (L,))."""
+    unit = lambda f: np.vstack([f / np.maximum(np.linalg.norm(f, axis=1, keepdims=True), 1e-12),  # noqa: E731
+                                np.zeros((1, f.shape[1]), f.dtype)])
+    fs, ft = unit(src_feats)[src_patches], unit(tgt_feats)[tgt_patches]        # (K, P, C)
+    sim = np.einsum('kpc,kqc->kpq', fs, ft)
+    sim[src_patches == len(src_feats)] = -np.inf
+    sim.transpose(0, 2, 1)[tgt_patches == len(tgt_feats)] = -np.inf
+    best_q, best_p = sim.argmax(axis=2), sim.argmax(axis=1)                     # (K, P), (K, Q)
+    k, p = np.nonzero(np.take_along_axis(best_p, best_q, axis=1) == np.arange(sim.shape[1])[None])
+    q = best_q[k, p]
+    i, j = src_patches[k, p], tgt_patches[k, q]
+    keep = (i < len(src_feats)) & (j < len(tgt_feats))
+    pairs = np.unique(np.stack([i[keep], j[keep]], axis=1), axis=0)
+    return pairs[:, 0], pairs[:, 1]
+
+
+def patch_correspondences(coarse: tuple, fine: tuple, cfg: LocalConfig):
+    """Coarse to fine: coarse and fine are (src points (M, 3), src features (M, C), tgt points (N, 3), tgt
+    features (N, C)) of two stages, each in its sensor's frame. The cfg.patch_pairs superpoint pairs of the coarse
+    stage that match best, then mutual matches of the fine stage inside each pair's patches (points within
+    cfg.patch_radius) -> (src (L, 3), dst (L, 3)) the matched fine points, or why there are none (str)."""
+    (cs, fcs, ct, fct), (ps, fps, pt, fpt) = coarse, fine
+    if cfg.min_range > 0:
+        (cs, fcs), (ct, fct) = beyond(cs, fcs, cfg.min_range), beyond(ct, fct, cfg.min_range)
+        (ps, fps), (pt, fpt) = beyond(ps, fps, cfg.min_range), beyond(pt, fpt, cfg.min_range)
+    if min(len(cs), len(ct), len(ps), len(pt)) < cfg.min_matches:
+        return 'too few points for patches'
+    if not all(np.isfinite(a).all() for a in (cs, fcs, ct, fct, ps, fps, pt, fpt)):
+        return 'non-finite points or features'
+    a, b = dual_softmax_pairs(fcs, fct, cfg.patch_pairs)
+    i, j = patch_matches(patches(cs, ps, cfg.patch_radius)[a], fps, patches(ct, pt, cfg.patch_radius)[b], fpt)
+    return ps[i], pt[j]
+
+
+def patch_hypothesis(coarse: tuple, fine: tuple, cfg: LocalConfig) -> list:
+    """patch_correspondences(coarse, fine, cfg) solved as local_hypothesis solves its matches -> [LocalSolve]."""
+    found = patch_correspondences(coarse, fine, cfg)
+    if isinstance(found, str):
+        return [LocalSolve(None, 0, 0, found)]
+    return solved_matches(*found, cfg, 'patch matches')
 
 
 def solved(src: np.ndarray, dst: np.ndarray, cfg: LocalConfig, quatro: bool) -> LocalSolve:

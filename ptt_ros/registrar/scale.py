@@ -20,6 +20,7 @@ REFERENCE_EXTENT = 8.0
 LEVELS = (1.0, 0.7071, 0.5, 0.3536, 0.25)   # down to rooms ~1.5 m across; an RGB-D fragment (0.8 m) stays out
 # (section, field) of each length (m) setting
 LENGTHS = (('preprocess', 'voxel_size'), ('network', 'grid_scale'), ('local', 'noise_bound'), ('local', 'min_range'),
+           ('local', 'patch_radius'),
            ('refine', 'resolution'), ('refine', 'prior_resolution'), ('refine', 'distances'),
            ('refine', 'prior_distances'), ('refine', 'reuse_m'), ('search', 'bev_cell'), ('scoring', 'align_radius'),
            ('scoring', 'inlier_radius'), ('landmarks', 'span'), ('landmarks', 'step'), ('landmarks', 'apart'),
