@@ -136,7 +136,7 @@ def patch_matches(src_patches: np.ndarray, src_feats: np.ndarray, tgt_patches: n
     unit = lambda f: np.vstack([f / np.maximum(np.linalg.norm(f, axis=1, keepdims=True), 1e-12),  # noqa: E731
                                 np.zeros((1, f.shape[1]), f.dtype)])
     fs, ft = unit(src_feats)[src_patches], unit(tgt_feats)[tgt_patches]        # (K, P, C)
-    sim = np.einsum('kpc,kqc->kpq', fs, ft)
+    sim = fs @ ft.transpose(0, 2, 1)                                            # (K, P, Q)
     sim[src_patches == len(src_feats)] = -np.inf
     sim.transpose(0, 2, 1)[tgt_patches == len(tgt_feats)] = -np.inf
     best_q, best_p = sim.argmax(axis=2), sim.argmax(axis=1)                     # (K, P), (K, Q)
@@ -144,8 +144,8 @@ def patch_matches(src_patches: np.ndarray, src_feats: np.ndarray, tgt_patches: n
     q = best_q[k, p]
     i, j = src_patches[k, p], tgt_patches[k, q]
     keep = (i < len(src_feats)) & (j < len(tgt_feats))
-    pairs = np.unique(np.stack([i[keep], j[keep]], axis=1), axis=0)
-    return pairs[:, 0], pairs[:, 1]
+    pairs = np.unique(i[keep] * (len(tgt_feats) + 1) + j[keep])   # a match found in two patch pairs counts once
+    return pairs // (len(tgt_feats) + 1), pairs % (len(tgt_feats) + 1)
 
 
 def patch_correspondences(coarse: tuple, fine: tuple, cfg: LocalConfig):
