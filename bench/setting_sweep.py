@@ -105,6 +105,8 @@ def main():
 
     def as_setting(value):
         """A --values item as the setting takes it: a tuple setting's comma-separated items, or one."""
+        if isinstance(default, bool) and str(value).lower() in ('true', 'false'):
+            return str(value).lower() == 'true'
         if isinstance(default, float) and isinstance(value, int):
             return float(value)
         if not isinstance(default, tuple):

@@ -136,6 +136,9 @@ register_node:
       patch_pairs: 128
       # a patch: the finer stage's points within this (m) of a superpoint
       patch_radius: 3.84
+      # with patch_pairs, the first of `stages` is matched inside the patches only, not over the whole scans
+      # as well
+      patches_only: false
     refine:
       # refinement after the network: 'gicp' (small_gicp) or 'none'
       method: "gicp"

@@ -120,6 +120,8 @@ class LocalConfig:
                                     "within each pair and solved, one more hypothesis; 0: off", minimum=0)
     patch_radius: float = setting(3.84, "a patch: the finer stage's points within this (m) of a superpoint",
                                   minimum=0.0, exclusive=True)
+    patches_only: bool = setting(False, "with patch_pairs, the first of `stages` is matched inside the patches only, "
+                                        "not over the whole scans as well")
 
 
 @dataclass(frozen=True)

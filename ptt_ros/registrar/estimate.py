@@ -47,9 +47,11 @@ def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig,
     solvable = src_local is not None and tgt_local is not None
     t0 = time.perf_counter()
     if solvable:
-        for (src_points, src_feats), (tgt_points, tgt_feats) in zip(src_local, tgt_local):
+        patches = local_cfg.patch_pairs and len(src_local) > 1
+        whole = 1 if patches and local_cfg.patches_only else 0
+        for (src_points, src_feats), (tgt_points, tgt_feats) in zip(src_local[whole:], tgt_local[whole:]):
             solves += local_hypothesis(src_points, src_feats, tgt_points, tgt_feats, local_cfg)
-        if local_cfg.patch_pairs and len(src_local) > 1:   # the last stage's superpoints guide the first's matches
+        if patches:   # the last stage's superpoints guide the first's matches
             solves += patch_hypothesis((*src_local[-1], *tgt_local[-1]), (*src_local[0], *tgt_local[0]), local_cfg)
         named += [(s.transform, score(source, target, s.transform), 'local') for s in solves
                   if s.transform is not None]

@@ -1,6 +1,8 @@
 """The local hypothesis: mutual nearest neighbours of one backbone stage's features (local geometry, which transfers
 from simulated to real scans where the encoder's global context does not), pruned by max clique and solved by GNC
-(KISS-Matcher's `prune_and_solve`, a solver that survives 90 % outliers).
+(KISS-Matcher's `prune_and_solve`, a solver that survives 90 % outliers). Coarse to fine (`patch_hypothesis`): the
+superpoint pairs that match best say where to look, and a finer stage is matched inside their patches only, which
+leaves far fewer wrong matches than matching it over the whole scans.
 
 Every way it can fail (too few matches, too few inliers, matches on one line, a solver error) drops the hypothesis
 with its reason; nothing here raises on data."""
