@@ -142,10 +142,11 @@ def test_the_local_hypothesis_registers_a_source_beyond_one_decoder_start(velody
 
 
 def test_a_real_pair_turned_half_way_round_registers_from_one_start_by_the_heading_retry():
-    """hdl32_campus scans 73 and 86 (validation part, 12 m apart), the source turned 180 degrees: without the 'bev'
-    hypothesis, from one start the pose is wrong and the gates reject it (bench/local_yaw.py --retries counts such
-    pairs), and the retry at the other headings finds the reference, confidently; with 'bev' (the default), whose
-    correlation covers every yaw, one start finds it."""
+    """hdl32_campus scans 73 and 86 (validation part, 12 m apart), the source turned 180 degrees: from one start the
+    defaults find the reference (the coarse-to-fine local solves); without the patches the 'bev' hypothesis,
+    whose correlation covers every yaw, finds it; without both, from one start the pose is wrong and the gates
+    reject it (bench/local_yaw.py --retries counts such pairs), and the retry at the other headings finds the
+    reference, confidently."""
     from ptt_ros.data.kitti import KittiSequence
     from ptt_ros.geometry import rotation
     seq = KittiSequence(shared_data('real/hdl32_campus'))
@@ -154,10 +155,12 @@ def test_a_real_pair_turned_half_way_round_registers_from_one_start_by_the_headi
     turned, tgt = seq.scan(86)[:, :3] @ M[:3, :3].T, seq.scan(73)
     T_expected = seq.relative_pose(73, 86) @ np.linalg.inv(M)
     default = Registrar.from_pretrained(device='cpu', refine='none')
-    one_start = default.configured(**{'search.retry_headings': 0}).register(turned, tgt)
-    assert one_start.success and one_start.hypothesis == 'bev'
-    assert rte_m(one_start.transform, T_expected) < 0.5 and rre_deg(one_start.transform, T_expected) < 1.5
-    registrar = default.configured(**{'search.hypotheses': ('local', 'attention')})
+    for registrar, winner in ((default, ('local', 'bev')),
+                              (default.configured(**{'local.patch_pairs': 0}), ('bev',))):
+        one_start = registrar.configured(**{'search.retry_headings': 0}).register(turned, tgt)
+        assert one_start.success and one_start.hypothesis in winner
+        assert rte_m(one_start.transform, T_expected) < 0.5 and rre_deg(one_start.transform, T_expected) < 1.5
+    registrar = default.configured(**{'search.hypotheses': ('local', 'attention'), 'local.patch_pairs': 0})
     plain = registrar.configured(**{'search.retry_headings': 0}).register(turned, tgt)
     assert not plain.success and plain.confidence < registrar.config.search.retry_confidence
     found = registrar.register(turned, tgt)
