@@ -125,7 +125,7 @@ register_node:
       min_range: 8.0
       # the robust solver after max-clique pruning: 'gnc' (GNC-TLS, any rotation), 'quatro' (yaw and
       # translation only: both scans level, as on a ground vehicle) or 'both' (each a hypothesis)
-      solver: "both"
+      solver: "gnc"
       # fewer mutual matches drop the hypothesis
       min_matches: 10
       # fewer solver inliers drop the hypothesis

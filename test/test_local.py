@@ -125,8 +125,8 @@ def test_the_attention_hypothesis_solves_the_encoders_features_as_the_local_ones
     order = np.random.default_rng(3).permutation(len(points))
     out = dict(src_xyz=torch.from_numpy(points), src_feats=torch.from_numpy(feats),
                tgt_xyz=torch.from_numpy(moved[order]), tgt_feats=torch.from_numpy(feats[order]))
-    solves = attention_hypothesis(out, LocalConfig())
-    assert len(solves) == 2 and all(s.reason == '' for s in solves)   # GNC and Quatro, the default 'both'
+    solves = attention_hypothesis(out, LocalConfig(solver='both'))
+    assert len(solves) == 2 and all(s.reason == '' for s in solves)   # GNC and Quatro
     np.testing.assert_allclose(solves[0].transform, T, atol=1e-3)
     out['tgt_feats'] = torch.from_numpy(np.random.default_rng(4).normal(size=feats.shape).astype(np.float32))
     assert all(s.transform is None or not np.allclose(s.transform, T, atol=0.1)
@@ -166,7 +166,7 @@ def _clusters(seed=6):
 def test_patches_match_the_finer_stage_where_the_superpoints_say():
     from ptt_ros.registrar.local import patch_hypothesis
     coarse, fine, T = _clusters()
-    cfg = LocalConfig(min_range=0.0, patch_pairs=30)
+    cfg = LocalConfig(min_range=0.0, patch_pairs=30, solver='both')
     moved = fine[0] @ T[:3, :3].T + T[:3, 3]
     i, j = mutual_matches(fine[1], fine[3])
     anywhere = float((np.linalg.norm(moved[i] - fine[2][j], axis=1) < 0.1).mean())

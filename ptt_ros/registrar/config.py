@@ -107,10 +107,10 @@ class LocalConfig:
                                     '(unless that leaves under half a scan\'s): the vehicle\'s own returns and '
                                     'the first ground rings lie alike in every scan and pull the solve to the '
                                     'identity', minimum=0.0)
-    # 'both': the validation parts' far pairs 27 of 32 right, 24 accepted, against 25 and 22 with 'gnc' alone
-    # ('quatro': 27 and 25, less precise on tilted pairs); their near and global pairs 75 of 75 at each
-    # (bench/setting_sweep.py)
-    solver: str = setting('both', "the robust solver after max-clique pruning: 'gnc' (GNC-TLS, any rotation), "
+    # 'gnc': with the patches the validation parts' far pairs 32 of 32 right and accepted, near and global 75 of 75,
+    # 20 negatives and the indoor validation drives as with 'both' (bench/setting_sweep.py, bench/indoor_sets.py);
+    # KISS-Matcher's Quatro answers the same matches differently after other solves in the process
+    solver: str = setting('gnc', "the robust solver after max-clique pruning: 'gnc' (GNC-TLS, any rotation), "
                                  "'quatro' (yaw and translation only: both scans level, as on a ground vehicle) "
                                  "or 'both' (each a hypothesis)", choices=('gnc', 'quatro', 'both'))
     min_matches: int = setting(10, 'fewer mutual matches drop the hypothesis', minimum=3)
