@@ -41,7 +41,7 @@ from ptt_ros.data.splits import real_splits
 from ptt_ros.evaluation.global_methods import FpfhRansac, KissMatcher
 from ptt_ros.evaluation.pairwise import pair_errors
 from ptt_ros.geometry import rotation, transform_points
-from ptt_ros.registrar.local import local_hypothesis, patch_correspondences, patch_hypothesis
+from ptt_ros.registrar.local import local_hypothesis, patch_correspondences, solved_matches, unit_rows
 from ptt_ros.training.validation import match_inlier_ratio
 
 RECORDINGS = ('hdl64_city', 'lidar128_drive', 'hdl32_campus')
@@ -109,7 +109,7 @@ def measure_patches(coarse, fine, T_ref, local_cfg):
     src, dst = (np.zeros((0, 3)), np.zeros((0, 3))) if isinstance(found, str) else found
     moved = src @ T_ref[:3, :3].T + T_ref[:3, 3]
     ratio = float((np.linalg.norm(moved - dst, axis=1) < local_cfg.noise_bound).mean()) if len(src) else 0.0
-    solves = patch_hypothesis(coarse, fine, local_cfg)
+    solves = [] if isinstance(found, str) else solved_matches(src, dst, local_cfg, 'patch matches')
     return dict(matches=len(src), inlier_ratio=ratio, right=any(right(s.transform, T_ref) for s in solves))
 
 
@@ -128,10 +128,9 @@ def feature_sets(registrar, S, G, stages):
         _, logit_s, _, logit_t = registrar.model.decoder(fx, fy, S.scan.xyz, G.scan.xyz)
     out['attention'] = (S.scan.xyz.cpu().numpy(), fx.float().cpu().numpy(), G.scan.xyz.cpu().numpy(),
                         fy.float().cpu().numpy())
-    unit = lambda f: f / np.maximum(np.linalg.norm(f, axis=1, keepdims=True), 1e-12)  # noqa: E731
     (xs, fin_s, xt, fin_t), (_, fout_s, _, fout_t) = out['encoder input'], out['attention']
-    out['encoder input+output'] = (xs, np.hstack([unit(fin_s), unit(fout_s)]), xt,
-                                   np.hstack([unit(fin_t), unit(fout_t)]))
+    out['encoder input+output'] = (xs, np.hstack([unit_rows(fin_s), unit_rows(fout_s)]), xt,
+                                   np.hstack([unit_rows(fin_t), unit_rows(fout_t)]))
     last = len(S.scan.pyramid.points) - 1
     if last in stages:   # the superpoints are the last stage's points, in the tree's order
         (_, f_s), (_, f_t) = S.local[stages.index(last)], G.local[stages.index(last)]
@@ -139,7 +138,7 @@ def feature_sets(registrar, S, G, stages):
         keep_s, keep_t = (top_share(logit.float().cpu().numpy(), OVERLAP_KEEP) for logit in (logit_s, logit_t))
         out[f'stage {last} in predicted overlap'] = (xs[keep_s], f_s[keep_s], xt[keep_t], f_t[keep_t])
         fine = (*S.local[0], *G.local[0])
-        both = (xs, np.hstack([unit(fout_s), unit(f_s)]), xt, np.hstack([unit(fout_t), unit(f_t)]))
+        both = (xs, np.hstack([unit_rows(fout_s), unit_rows(f_s)]), xt, np.hstack([unit_rows(fout_t), unit_rows(f_t)]))
         patches = {f'patches: stage {last}': ((*S.local[-1], *G.local[-1]), fine),
                    'patches: attention': (out['attention'], fine), 'patches: both': (both, fine)}
     return out, patches

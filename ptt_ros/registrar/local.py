@@ -24,11 +24,14 @@ class LocalSolve:
     reason: str = ''
 
 
+def unit_rows(f: np.ndarray) -> np.ndarray:
+    """f (M, C) with each row scaled to length 1 (a zero row stays zero)."""
+    return f / np.maximum(np.linalg.norm(f, axis=1, keepdims=True), 1e-12)
+
+
 def cosine_similarity(fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
     """fx (M, C), fy (N, C) -> (M, N) cosine similarities."""
-    fx = fx / np.maximum(np.linalg.norm(fx, axis=1, keepdims=True), 1e-12)
-    fy = fy / np.maximum(np.linalg.norm(fy, axis=1, keepdims=True), 1e-12)
-    return fx @ fy.T
+    return unit_rows(fx) @ unit_rows(fy).T
 
 
 def mutual_matches(fx: np.ndarray, fy: np.ndarray):
@@ -135,9 +138,8 @@ def patches(centres: np.ndarray, points: np.ndarray, radius: float) -> np.ndarra
 def patch_matches(src_patches: np.ndarray, src_feats: np.ndarray, tgt_patches: np.ndarray, tgt_feats: np.ndarray):
     """Mutual nearest neighbours by cosine similarity inside each pair of patches: src_patches, tgt_patches (K, P)
     into the features (M, C), (N, C) (padding M, N) -> the distinct matches (i (L,), j (L,))."""
-    unit = lambda f: np.vstack([f / np.maximum(np.linalg.norm(f, axis=1, keepdims=True), 1e-12),  # noqa: E731
-                                np.zeros((1, f.shape[1]), f.dtype)])
-    fs, ft = unit(src_feats)[src_patches], unit(tgt_feats)[tgt_patches]        # (K, P, C)
+    padded = lambda f: np.vstack([unit_rows(f), np.zeros((1, f.shape[1]), f.dtype)])  # noqa: E731
+    fs, ft = padded(src_feats)[src_patches], padded(tgt_feats)[tgt_patches]    # (K, P, C)
     sim = fs @ ft.transpose(0, 2, 1)                                            # (K, P, Q)
     sim[src_patches == len(src_feats)] = -np.inf
     sim.transpose(0, 2, 1)[tgt_patches == len(tgt_feats)] = -np.inf
