@@ -11,7 +11,8 @@ unit length: 'encoder input+output') and the last stage's features on the superp
 scores (the cross-attention's) rank in the top 70 % of each scan ('stage 3 in predicted overlap'), on the same
 pairs. Coarse to fine ('patches: X'): the stage-2 points matched inside the patches of the local.patch_pairs
 superpoint pairs that X matches best (registrar/local.py patch_correspondences), X the backbone's stage 3, the
-encoder's output or both side by side.
+encoder's output (with weights of model.attention_match 'stage': the stage plus the lifted output, what their attention
+hypothesis matches) or both side by side.
 Pairs: the labelled pairs (`ptt label --max-distance 50`, runs/labels/<recording>) with both scans in the chosen
 parts of config/splits.yaml, up to --per-band a band and recording (bands 0-10, 10-20, 20-35, 35-50 m); with
 --far also bench/confidence.py's far sets of those parts (20-50 m of path apart, runs/confidence_far). Per pair
@@ -126,6 +127,9 @@ def feature_sets(registrar, S, G, stages):
     with torch.inference_mode():
         fx, fy = registrar.model.encoder(S.feats, G.feats, S.scan.tree, G.scan.tree)
         _, logit_s, _, logit_t = registrar.model.decoder(fx, fy, S.scan.xyz, G.scan.xyz)
+        if registrar.model.cfg.attention_match == 'stage':   # what these weights' attention hypothesis matches
+            fx = registrar.model.match_features(S.feats, fx, registrar.model.last_stage(S.scan))
+            fy = registrar.model.match_features(G.feats, fy, registrar.model.last_stage(G.scan))
     out['attention'] = (S.scan.xyz.cpu().numpy(), fx.float().cpu().numpy(), G.scan.xyz.cpu().numpy(),
                         fy.float().cpu().numpy())
     (xs, fin_s, xt, fin_t), (_, fout_s, _, fout_t) = out['encoder input'], out['attention']

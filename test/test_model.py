@@ -343,14 +343,19 @@ def test_local_loss_rewards_features_that_tell_true_partners_apart():
     assert float(same) < 0.5 < 2.0 < float(shuffled)
 
 
-def test_the_residual_match_holds_the_encoders_input_and_output_and_trains_both_sides():
+def matched_pair(attention_match):
+    """(cfg, model, src ScanInput, tgt ScanInput, T, forward output) of a small pair under `attention_match`."""
     torch.manual_seed(0)
     cfg = PTTConfig.cpu()
-    cfg.attention_match, cfg.lambda_attention = 'residual', 1.0
+    cfg.attention_match, cfg.lambda_attention = attention_match, 1.0
     model = PointTreeTransformer(cfg)
     src, tgt, T = scan_pair(4000, seed=6)
     a, b = model.prepare(src), model.prepare(tgt)
-    out = model(a, b)
+    return cfg, model, a, b, T, model(a, b)
+
+
+def test_the_residual_match_holds_the_encoders_input_and_output_and_trains_both_sides():
+    cfg, model, a, b, T, out = matched_pair('residual')
     d = cfg.d_model
     assert out['src_match'].shape == (len(out['src_xyz']), 2 * d)
     assert torch.allclose(out['src_match'][:, :d].norm(dim=1), torch.ones(len(out['src_xyz'])), atol=1e-5)
@@ -362,3 +367,17 @@ def test_the_residual_match_holds_the_encoders_input_and_output_and_trains_both_
     cfg.attention_match = 'both'
     with pytest.raises(ValueError, match='attention_match'):
         PointTreeTransformer(cfg)
+
+
+def test_the_stage_match_starts_as_the_last_stage_and_learns_the_lift():
+    cfg, model, a, b, T, out = matched_pair('stage')
+    assert out['src_match'].shape == (len(out['src_xyz']), cfg.backbone.widths[-1])
+    torch.testing.assert_close(out['src_match'], model.last_stage(a))   # the lift starts at zero
+    with torch.no_grad():   # given the projected features, as the Registrar hands them, the same match
+        fa, fb = model.embed(a), model.embed(b)
+        again = model(a, b, fa, fb)
+    torch.testing.assert_close(again['tgt_match'], out['tgt_match'].detach())
+    loss = model.loss(out, a, b, T)
+    loss['loss'].backward()
+    assert float(loss['attention']) > 0
+    assert model.match_lift.weight.grad.abs().sum() > 0

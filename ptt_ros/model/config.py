@@ -58,7 +58,9 @@ class PTTConfig:
     #                                 features (what the attention hypothesis matches), weighted by overlap
     attention_match: str = 'output'   # what the attention hypothesis matches: the encoder's 'output', or
     #                                   'residual': its input and output side by side (each unit length), so
-    #                                   that training adds to what the backbone hands it instead of replacing it
+    #                                   that training adds to what the backbone hands it instead of replacing it;
+    #                                   'stage': the last backbone stage's features plus the output lifted to
+    #                                   their width by a zero-initialised map (untrained: the stage's own matches)
     local_stages: tuple = (2,)
     local_temperature: float = 0.1   # cosine similarity / this = the InfoNCE logits
 

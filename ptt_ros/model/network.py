@@ -119,13 +119,16 @@ class PointTreeTransformer(nn.Module):
         c = self.cfg
         if c.attention not in ('pta', 'full', 'standard'):
             raise ValueError(f'unknown attention {c.attention!r} (pta, full, standard)')
-        if c.attention_match not in ('output', 'residual'):
-            raise ValueError(f'unknown attention_match {c.attention_match!r} (output, residual)')
+        if c.attention_match not in ('output', 'residual', 'stage'):
+            raise ValueError(f'unknown attention_match {c.attention_match!r} (output, residual, stage)')
         self.backbone = KPConvBackbone(c.backbone, c.d_model)
         self.encoder = TreeEncoder(c.d_model, c.num_heads, c.num_layers, c.top_s, c.ffn_factor, c.attention,
                                    c.positional, unit=c.m)
         self.decoder = Decoder(c.d_model, c.coord_scale, c.decoder)
         self.feat_proj = nn.Parameter(torch.eye(c.d_model))   # W_f of the InfoNCE loss
+        if c.attention_match == 'stage':   # the encoder's output into the last stage's features
+            self.match_lift = nn.Linear(c.d_model, c.backbone.widths[-1], bias=False)
+            nn.init.zeros_(self.match_lift.weight)
         self.fine = (FineMatcher(c.backbone.widths[0], c.backbone.kernel_points, c.fine_dim, c.fine_neighbors,
                                  c.fine_search_radius, c.fine_max_points) if c.fine else None)
 
@@ -153,8 +156,15 @@ class PointTreeTransformer(nn.Module):
         feats = self.backbone.project(features[-1])[scan.tree.order]
         return feats, features[0], [features[s] for s in stages]
 
-    def forward(self, src: ScanInput, tgt: ScanInput, src_feats=None, tgt_feats=None) -> dict:
-        """Registers src to tgt. Returns a dict (M source superpoints, N target superpoints):
+    def last_stage(self, scan: ScanInput) -> torch.Tensor:
+        """The last backbone stage's features of the superpoints in tree order, before the projection: (M, C)."""
+        return self.backbone.stage_features(scan.pyramid)[-1][scan.tree.order]
+
+    def forward(self, src: ScanInput, tgt: ScanInput, src_feats=None, tgt_feats=None, src_last=None,
+                tgt_last=None) -> dict:
+        """Registers src to tgt. src_last, tgt_last, optional: last_stage() of each, for attention_match 'stage'
+        when src_feats, tgt_feats are given (else the backbone runs again for them). Returns a dict (M source
+        superpoints, N target superpoints):
         src_xyz (M, 3), tgt_xyz (N, 3); src_corr (M, 3): predicted correspondences in the target frame;
         tgt_corr (N, 3): in the source frame; src_overlap, tgt_overlap: logits (M,), (N,); src_feats (M, D),
         tgt_feats (N, D): conditioned features; src_match (M, D or 2D), tgt_match: what the attention hypothesis
@@ -163,25 +173,36 @@ class PointTreeTransformer(nn.Module):
         local_stages]."""
         local = {}
         stages = tuple(self.cfg.local_stages) if self.training and self.cfg.lambda_local > 0 else ()
+        last = self.cfg.backbone.num_stages - 1
+        on_stage = self.cfg.attention_match == 'stage'
         if src_feats is None:
-            src_feats, _, src_local = self.embed_stages(src, stages)
-            local['src_local'] = src_local if stages else None
+            src_feats, _, src_local = self.embed_stages(src, stages + (last,))
+            local['src_local'] = src_local[:-1] if stages else None
+            src_last = src_local[-1][src.tree.order]
         if tgt_feats is None:
-            tgt_feats, _, tgt_local = self.embed_stages(tgt, stages)
-            local['tgt_local'] = tgt_local if stages else None
+            tgt_feats, _, tgt_local = self.embed_stages(tgt, stages + (last,))
+            local['tgt_local'] = tgt_local[:-1] if stages else None
+            tgt_last = tgt_local[-1][tgt.tree.order]
+        if on_stage:
+            src_last = self.last_stage(src) if src_last is None else src_last
+            tgt_last = self.last_stage(tgt) if tgt_last is None else tgt_last
         fx, fy = self.encoder(src_feats, tgt_feats, src.tree, tgt.tree)
         corr_x, logit_x, corr_y, logit_y = self.decoder(fx, fy, src.xyz, tgt.xyz)
         out = dict(src_xyz=src.xyz, tgt_xyz=tgt.xyz, src_corr=corr_x, tgt_corr=corr_y,
                    src_overlap=logit_x, tgt_overlap=logit_y, src_feats=fx, tgt_feats=fy,
-                   src_match=self.match_features(src_feats, fx), tgt_match=self.match_features(tgt_feats, fy), **local)
+                   src_match=self.match_features(src_feats, fx, src_last),
+                   tgt_match=self.match_features(tgt_feats, fy, tgt_last), **local)
         out['transform'] = self.estimate_transform(out)
         return out
 
-    def match_features(self, feats: torch.Tensor, conditioned: torch.Tensor) -> torch.Tensor:
+    def match_features(self, feats: torch.Tensor, conditioned: torch.Tensor, last=None) -> torch.Tensor:
         """What the attention hypothesis matches of one cloud: the encoder's input (M, D) and output (M, D) ->
-        (M, D) the output, or (M, 2D) both, each unit length (PTTConfig.attention_match 'residual')."""
+        (M, D) the output, (M, 2D) both, each unit length ('residual'), or with last (M, C), the last stage's
+        features (last_stage()), those plus the output lifted to C ('stage'; PTTConfig.attention_match)."""
         if self.cfg.attention_match == 'output':
             return conditioned
+        if self.cfg.attention_match == 'stage':
+            return last + self.match_lift(conditioned)
         return torch.cat([nn.functional.normalize(feats, dim=-1), nn.functional.normalize(conditioned, dim=-1)], 1)
 
     @staticmethod

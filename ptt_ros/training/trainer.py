@@ -68,6 +68,8 @@ class Trainer:
             self.model.encoder.requires_grad_(True)
             self.model.decoder.requires_grad_(True)
             self.model.feat_proj.requires_grad_(True)
+            if hasattr(self.model, 'match_lift'):
+                self.model.match_lift.requires_grad_(True)
         else:
             self.model.requires_grad_(True)
         self.net = self.model
