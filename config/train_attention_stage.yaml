@@ -1,9 +1,9 @@
 # The attention's stage match: what the attention hypothesis matches is the last backbone stage's superpoint
 # features plus the encoder's output lifted to their width by a zero-initialised map (model.attention_match: stage),
 # so that untrained it matches as the backbone's stage 3 does (the coarse matcher of the patches) and the
-# overlap-weighted InfoNCE (model.lambda_attention) trains only what the cross-attention adds. The shipped weights'
-# encoder and backbone to start from, the backbone frozen (train_only: attention); the data and labels of
-# config/train_attention.yaml:
+# overlap-weighted InfoNCE (model.lambda_attention) trains only what the cross-attention adds, beside the overlap
+# loss alone (the decoder's other losses off, a low rate). The shipped weights' encoder and backbone to start from,
+# the backbone frozen (train_only: attention); the data and labels of config/train_attention.yaml:
 #   ptt train --config config/train_attention_stage.yaml [--resume]
 name: ptt_attention_stage
 out_dir: runs/ptt_attention_stage
@@ -12,9 +12,10 @@ model:
   decoder: matching
   positional: geometric
   attention_match: stage
-  lambda_match: 0.5
+  lambda_match: 0.0
   lambda_attention: 2.0
-  lambda_corr: 0.1
+  lambda_corr: 0.0
+  lambda_feat: 0.0
   local_stages: [2, 3]
   fine: true
 init_weights: weights/ptt_attention.pt
@@ -43,7 +44,7 @@ data:
   range_cut_m: [25.0, 80.0]
   val_pairs: 36
 steps: 200000
-lr: 0.0001
+lr: 0.00003
 weight_decay: 0.0001
 halve_every: 20000
 checkpoint_minutes: 4
