@@ -173,19 +173,8 @@ class PointTreeTransformer(nn.Module):
         local_stages]."""
         local = {}
         stages = tuple(self.cfg.local_stages) if self.training and self.cfg.lambda_local > 0 else ()
-        last = self.cfg.backbone.num_stages - 1
-        on_stage = self.cfg.attention_match == 'stage'
-        if src_feats is None:
-            src_feats, _, src_local = self.embed_stages(src, stages + (last,))
-            local['src_local'] = src_local[:-1] if stages else None
-            src_last = src_local[-1][src.tree.order]
-        if tgt_feats is None:
-            tgt_feats, _, tgt_local = self.embed_stages(tgt, stages + (last,))
-            local['tgt_local'] = tgt_local[:-1] if stages else None
-            tgt_last = tgt_local[-1][tgt.tree.order]
-        if on_stage:
-            src_last = self.last_stage(src) if src_last is None else src_last
-            tgt_last = self.last_stage(tgt) if tgt_last is None else tgt_last
+        src_feats, src_last = self._inputs(src, src_feats, src_last, stages, local, 'src_local')
+        tgt_feats, tgt_last = self._inputs(tgt, tgt_feats, tgt_last, stages, local, 'tgt_local')
         fx, fy = self.encoder(src_feats, tgt_feats, src.tree, tgt.tree)
         corr_x, logit_x, corr_y, logit_y = self.decoder(fx, fy, src.xyz, tgt.xyz)
         out = dict(src_xyz=src.xyz, tgt_xyz=tgt.xyz, src_corr=corr_x, tgt_corr=corr_y,
@@ -194,6 +183,21 @@ class PointTreeTransformer(nn.Module):
                    tgt_match=self.match_features(tgt_feats, fy, tgt_last), **local)
         out['transform'] = self.estimate_transform(out)
         return out
+
+    def _inputs(self, scan: ScanInput, feats, last, stages: tuple, local: dict, key: str):
+        """forward()'s input of one cloud: (embed() (M, D), last_stage() (M, C) for attention_match 'stage', else
+        `last`), from one backbone run where `feats` is None; that run's `stages` features go to local[key]
+        (None without stages)."""
+        on_stage = self.cfg.attention_match == 'stage'
+        if feats is None:
+            wanted = stages + ((self.cfg.backbone.num_stages - 1,) if on_stage else ())
+            feats, _, found = self.embed_stages(scan, wanted)
+            if on_stage:
+                last = found.pop()[scan.tree.order]
+            local[key] = found if stages else None
+        elif on_stage and last is None:
+            last = self.last_stage(scan)
+        return feats, last
 
     def match_features(self, feats: torch.Tensor, conditioned: torch.Tensor, last=None) -> torch.Tensor:
         """What the attention hypothesis matches of one cloud: the encoder's input (M, D) and output (M, D) ->
