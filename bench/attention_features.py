@@ -3,14 +3,18 @@ encoder's conditioned superpoint features (the attention hypothesis), per distan
 recorded and moved by a known turn and shift.
 
     .venv/bin/python bench/attention_features.py [--weights W ...] [--parts val|train] [--per-band 4] [--far] \
-        [--move 90,20 | --move any,20] [--registrar] [--global] [--json bench/results/attention_features.json]
+        [--move 90,20 | --move any,20] [--registrar] [--global] [--set SECTION.FIELD=VALUE] \
+        [--json bench/results/attention_features.json]
 
 Feature sets: backbone stage 2 and 3 (the local hypothesis), the last stage projected to the encoder's width
 (the encoder's input), the encoder's conditioned output (the attention hypothesis), both side by side (each
-unit length: 'encoder input+output') and the last stage's features on the superpoints that the decoder's overlap
-scores (the cross-attention's) rank in the top 70 % of each scan ('stage 3 in predicted overlap'), on the same
-pairs. Coarse to fine ('patches: X'): the stage-2 points matched inside the patches of the local.patch_pairs
-superpoint pairs that X matches best (registrar/local.py patch_correspondences), X the backbone's stage 3, the
+unit length: 'encoder input+output'), the last stage's features on the superpoints that the decoder's overlap
+scores (the cross-attention's) rank in the top local.overlap_share of each scan ('stage 3 in predicted overlap', what
+the 'overlap' hypothesis matches) and, as a ceiling, on those that do overlap under the reference ('stage 3 in true
+overlap': within 1 m of the other scan's preprocessed points), on the same pairs; 'overlap AUC' is how well the
+scores rank the true overlap (0.5: no better than chance). Coarse to fine ('patches: X'): the stage-2 points matched inside the patches of the local.patch_pairs
+superpoint pairs that X matches best (registrar/local.py patch_correspondences), X the backbone's stage 3 (on all
+superpoints, the predicted or the true overlap), the
 encoder's output (with weights of model.attention_match 'stage': the stage plus the lifted output, what their attention
 hypothesis matches) or both side by side.
 Pairs: the labelled pairs (`ptt label --max-distance 50`, runs/labels/<recording>) with both scans in the chosen
@@ -21,8 +25,9 @@ under the reference (inlier ratio), and whether one of the Registrar's solves (G
 RTE < 2 m). 'moved': the source turned by the yaw (`any`: a seeded uniform draw a pair) and shifted by the
 distance given, the reference moved with it: features that carry absolute positions change, invariant ones do
 not. 'both': either set right (an oracle). With --registrar, also the Registrar itself from one start (no
-heading retry, no GICP) with the hypotheses 'local', 'attention' and both competing under the Scorer: right and
-accepted by the weights' calibration; with --global, its global mode at 4 headings with 'local' and with both.
+heading retry, no GICP) with the hypotheses 'local', 'attention', 'overlap' and 'local' with each competing under
+the Scorer: right and accepted by the weights' calibration; with --global, its global mode at 4 headings with
+'local' and with 'local' beside each.
 With --baselines, KISS-Matcher and FPFH + RANSAC on the same pairs in the same run (right, accepted by their own
 gates), once beside the first weights.
 """
@@ -39,11 +44,14 @@ from ptt_ros import Registrar
 from ptt_ros.data.kitti import KittiSequence
 from ptt_ros.data.labelled_pairs import read_pairs
 from ptt_ros.data.splits import real_splits
+from ptt_ros.evaluation.confidence import roc_auc, true_overlap
 from ptt_ros.evaluation.global_methods import FpfhRansac, KissMatcher
 from ptt_ros.evaluation.pairwise import pair_errors
 from ptt_ros.geometry import rotation, transform_points
+from ptt_ros.registrar.estimate import predicted_overlap
 from ptt_ros.registrar.local import local_hypothesis, patch_correspondences, solved_matches, unit_rows
 from ptt_ros.training.validation import match_inlier_ratio
+from indoor_sets import parse_settings
 
 RECORDINGS = ('hdl64_city', 'lidar128_drive', 'hdl32_campus')
 BANDS = ((0.0, 10.0), (10.0, 20.0), (20.0, 35.0), (35.0, 50.0))
@@ -114,11 +122,22 @@ def measure_patches(coarse, fine, T_ref, local_cfg):
     return dict(matches=len(src), inlier_ratio=ratio, right=any(right(s.transform, T_ref) for s in solves))
 
 
-def feature_sets(registrar, S, G, stages):
+TRUE_OVERLAP_M = 1.0   # a superpoint overlaps where the other scan's preprocessed points come this near (m)
+
+
+def last_stage_overlap(S, G, T_ref):
+    """((M,) bool, (N,) bool): the last stage's points of source S and target G that overlap the other scan under
+    T_ref (4, 4)."""
+    return (true_overlap(S.local[-1][0], G.points, T_ref, TRUE_OVERLAP_M),
+            true_overlap(G.local[-1][0], S.points, np.linalg.inv(T_ref), TRUE_OVERLAP_M))
+
+
+def feature_sets(registrar, S, G, stages, T_ref):
     """({name: (src_xyz, src_feats, tgt_xyz, tgt_feats)}, {name: (coarse, fine)}): each backbone stage's, the last
     stage's projection into the encoder (its input), the encoder's output, both side by side, and the last stage's
     features on the superpoints the decoder's overlap scores rank highest (all but the first on the superpoints);
-    then the coarse-to-fine sets, the first stage's points guided by each superpoint features."""
+    then the coarse-to-fine sets, the first stage's points guided by each superpoint features; and the overlap
+    scores' AUC of each scan ((source, target)) against the true overlap under T_ref, or None."""
     out, patches = {}, {}
     for s, (src, tgt) in zip(stages, zip(S.local, G.local)):
         out[f'backbone stage {s}'] = (src[0], src[1], tgt[0], tgt[1])
@@ -136,29 +155,33 @@ def feature_sets(registrar, S, G, stages):
     out['encoder input+output'] = (xs, np.hstack([unit_rows(fin_s), unit_rows(fout_s)]), xt,
                                    np.hstack([unit_rows(fin_t), unit_rows(fout_t)]))
     last = len(S.scan.pyramid.points) - 1
-    if last in stages:   # the superpoints are the last stage's points, in the tree's order
-        (_, f_s), (_, f_t) = S.local[stages.index(last)], G.local[stages.index(last)]
+    aucs = None
+    if last in stages and stages.index(last) == len(stages) - 1:   # the superpoints are the last local stage
+        (_, f_s), (_, f_t) = S.local[-1], G.local[-1]
         f_s, f_t = f_s[S.scan.tree.order.cpu().numpy()], f_t[G.scan.tree.order.cpu().numpy()]
-        keep_s, keep_t = (top_share(logit.float().cpu().numpy(), OVERLAP_KEEP) for logit in (logit_s, logit_t))
-        out[f'stage {last} in predicted overlap'] = (xs[keep_s], f_s[keep_s], xt[keep_t], f_t[keep_t])
         fine = (*S.local[0], *G.local[0])
         both = (xs, np.hstack([unit_rows(fout_s), unit_rows(f_s)]), xt, np.hstack([unit_rows(fout_t), unit_rows(f_t)]))
+        share = registrar.config.local.overlap_share
+        (ps, fps), (pt, fpt) = S.local[-1], G.local[-1]   # the pyramid's order, as predicted_overlap's masks
+        predicted = predicted_overlap(S, logit_s, share), predicted_overlap(G, logit_t, share)
+        true = last_stage_overlap(S, G, T_ref)
         patches = {f'patches: stage {last}': ((*S.local[-1], *G.local[-1]), fine),
                    'patches: attention': (out['attention'], fine), 'patches: both': (both, fine)}
-    return out, patches
-
-
-OVERLAP_KEEP = 0.7   # of 0.5 / 0.7 / 1.0 the best inlier ratio on the validation parts' pairs 10-50 m apart
-
-
-def top_share(scores: np.ndarray, share: float) -> np.ndarray:
-    """(K,) bool: the `share` of scores (K,) ranked highest."""
-    return scores >= np.quantile(scores, 1.0 - share)
+        for name, (ks, kt) in (('predicted', predicted), ('true', true)):
+            out[f'stage {last} in {name} overlap'] = (ps[ks], fps[ks], pt[kt], fpt[kt])
+            patches[f'patches: stage {last} in {name} overlap'] = (out[f'stage {last} in {name} overlap'], fine)
+        inv_s, inv_t = np.argsort(S.scan.tree.order.cpu().numpy()), np.argsort(G.scan.tree.order.cpu().numpy())
+        aucs = [roc_auc(logit_s.float().cpu().numpy()[inv_s], true[0]),
+                roc_auc(logit_t.float().cpu().numpy()[inv_t], true[1])]
+        aucs = [a for a in aucs if a is not None] or None
+    return out, patches, aucs
 
 
 HYPOTHESES = {'registrar local': ('local',), 'registrar attention': ('attention',),
-              'registrar local+attention': ('local', 'attention')}
-GLOBAL = {'global local': ('local',), 'global local+attention': ('local', 'attention')}
+              'registrar local+attention': ('local', 'attention'), 'registrar overlap': ('overlap',),
+              'registrar local+overlap': ('local', 'overlap')}
+GLOBAL = {'global local': ('local',), 'global local+attention': ('local', 'attention'),
+          'global local+overlap': ('local', 'overlap')}
 BASELINE_NAMES = (KissMatcher.name, FpfhRansac.name)
 
 
@@ -175,10 +198,10 @@ def registrar_runs(registrar, S, G, T_ref, global_mode):
     return out
 
 
-def run(weights, pairs, move, data_dir, with_registrar=False, global_mode=False, seed=0, baselines=()):
+def run(weights, pairs, move, data_dir, with_registrar=False, global_mode=False, seed=0, baselines=(), settings=None):
     """Every pair as recorded and moved: the feature sets' measures, the Registrar's runs and the `baselines`
-    (classical registrations, each with .name and .register(source, target))."""
-    registrar = Registrar.from_pretrained(weights, **{'refine.method': 'none'})
+    (classical registrations, each with .name and .register(source, target)); settings: the Registrar's others."""
+    registrar = Registrar.from_pretrained(weights, **{**(settings or {}), 'refine.method': 'none'})
     cfg = registrar.config.local
     stages = tuple(s for s in cfg.stages)
     rng = np.random.default_rng(seed)
@@ -194,10 +217,13 @@ def run(weights, pairs, move, data_dir, with_registrar=False, global_mode=False,
         for condition, src_pts, T_ref in (('as recorded', source, pair.T),
                                           ('moved', transform_points(source, M), pair.T @ np.linalg.inv(M))):
             S = registrar.prepare(np.ascontiguousarray(src_pts, dtype=np.float32))
-            sets, patches = feature_sets(registrar, S, G, stages)
+            sets, patches, aucs = feature_sets(registrar, S, G, stages, T_ref)
             result = {k: measure(*v, T_ref, cfg) for k, v in sets.items()}
+            if aucs is not None:
+                result['overlap AUC'] = dict(right=False, auc=float(np.mean(aucs)))
             result.update({k: measure_patches(*v, T_ref, cfg) for k, v in patches.items()})
-            result['both'] = dict(right=any(r['right'] for r in result.values()))
+            # either found set right, the reference's overlap (a ceiling, not a method) left out
+            result['both'] = dict(right=any(r['right'] for k, r in result.items() if 'true overlap' not in k))
             if with_registrar:
                 result.update(registrar_runs(registrar, S, G, T_ref, global_mode))
             for method in baselines:
@@ -215,7 +241,7 @@ def summary(rows):
         for name, m in r['sets'].items():
             key = (r['condition'], r['band'], name)
             t = table.setdefault(key, dict(pairs=0, right=0, accepted=0, wrong_accepted=0, inlier_ratio=[],
-                                           matches=[]))
+                                           matches=[], auc=[]))
             t['pairs'] += 1
             t['right'] += int(m['right'])
             if 'accepted' in m:
@@ -224,12 +250,15 @@ def summary(rows):
             if 'inlier_ratio' in m:
                 t['inlier_ratio'].append(m['inlier_ratio'])
                 t['matches'].append(m['matches'])
+            if 'auc' in m:
+                t['auc'].append(m['auc'])
     out = []
     for (condition, band, name), t in sorted(table.items()):
         out.append(dict(condition=condition, band=band, features=name, pairs=t['pairs'], right=t['right'],
                         accepted=t['accepted'], wrong_accepted=t['wrong_accepted'],
                         inlier_ratio=float(np.mean(t['inlier_ratio'])) if t['inlier_ratio'] else None,
-                        matches=float(np.mean(t['matches'])) if t['matches'] else None))
+                        matches=float(np.mean(t['matches'])) if t['matches'] else None,
+                        **({'auc': float(np.nanmean(t['auc']))} if t['auc'] else {})))
     return out
 
 
@@ -251,8 +280,11 @@ def main(argv=None):
     ap.add_argument('--labels', default='runs/labels')
     ap.add_argument('--recordings', default=','.join(RECORDINGS),
                     help='which real recordings (hdl32_campus alone with --parts train: scans no weights trained on)')
+    ap.add_argument('--set', action='append', default=[], metavar='SECTION.FIELD=VALUE',
+                    help='another registrar setting (value as JSON), repeatable')
     ap.add_argument('--json', default='')
     args = ap.parse_args(argv)
+    settings = parse_settings(args.set)
     try:
         yaw, shift = args.move.split(',')
         move = (None if yaw.strip() == 'any' else float(yaw), float(shift))
@@ -270,7 +302,8 @@ def main(argv=None):
                   runs=[])
     for k, weights in enumerate(args.weights):
         baselines = (KissMatcher(), FpfhRansac()) if args.baselines and k == 0 else ()
-        rows = run(weights, pairs, move, data_dir, args.registrar, args.global_mode, baselines=baselines)
+        rows = run(weights, pairs, move, data_dir, args.registrar, args.global_mode, baselines=baselines,
+                   settings=settings)
         table = summary(rows)
         report['runs'].append(dict(weights=weights or 'shipped', summary=table, pairs=rows))
         print(f'\nweights: {weights or "shipped"} ({args.parts} parts)')
@@ -278,6 +311,7 @@ def main(argv=None):
               f'{"accepted":>9s} {"wrong acc.":>10s}')
         for t in table:
             ratio = '' if t['inlier_ratio'] is None else f'{t["inlier_ratio"]:.3f}'
+            ratio = f'AUC {t["auc"]:.3f}' if 'auc' in t else ratio
             matches = '' if t['matches'] is None else f'{t["matches"]:.0f}'
             accepted = f'{t["accepted"]:>9d} {t["wrong_accepted"]:>10d}' if t['features'].startswith(
                 ('registrar', 'global')) or t['features'] in BASELINE_NAMES else ''

@@ -80,8 +80,8 @@ register_node:
       # shipped weights); the scoring and overlap radii follow
       grid_scale: 0.8
     search:
-      # with 'attention' among the hypotheses: the encoder runs and its pose competes only where the best
-      # local solve or prior aligns less structure than this (1: in every estimate)
+      # with 'attention' or 'overlap' among the hypotheses: the encoder runs and their poses compete only
+      # where the best local solve or prior aligns less structure than this (1: in every estimate)
       attention_below: 0.6
       # with 'bev' among the hypotheses: its poses compete only where the best hypothesis needing no encoder
       # aligns less structure than this (1: in every estimate); never below scale 1 (a room)
@@ -136,6 +136,9 @@ register_node:
       patch_pairs: 128
       # a patch: the finer stage's points within this (m) of a superpoint
       patch_radius: 3.84
+      # the 'overlap' hypothesis: the share of each scan's last-stage superpoints, those the decoder's overlap
+      # scores rank highest, that it matches
+      overlap_share: 0.5
       # with patch_pairs, the first of `stages` is matched inside the patches only, not over the whole scans
       # as well
       patches_only: false

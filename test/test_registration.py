@@ -1,6 +1,7 @@
 """The Registrar on real scans with the shipped weights: accuracy with GICP, quality gates, input handling."""
 import numpy as np
 import pytest
+import torch
 from pykdtree.kdtree import KDTree
 
 from conftest import shared_data
@@ -380,3 +381,26 @@ def test_the_attention_hypothesis_runs_the_encoder_and_competes_with_the_local_o
                                       'search.attention_below': aligned / 2}).register(src, tgt)
     assert 'network' not in skipped.timings_ms and 'attention' not in skipped.timings_ms
     np.testing.assert_allclose(skipped.transform, both.transform, atol=1e-6)
+
+
+def test_the_overlap_hypothesis_matches_the_superpoints_the_decoder_ranks_highest(registrar, velodyne_pair):
+    """'overlap' runs the encoder and decoder and solves the last stage's superpoints in each scan's predicted
+    overlap (local.overlap_share of them): the share is kept in the pyramid's order, and the pose is right on a
+    real pair."""
+    from ptt_ros.registrar.estimate import predicted_overlap
+    src, tgt, T_ref = velodyne_pair
+    S = registrar.prepare(src)
+    with torch.inference_mode():
+        out = registrar.model(S.scan, S.scan, S.feats, S.feats)
+    keep = predicted_overlap(S, out['src_overlap'], 0.5)
+    assert keep.shape == (len(S.local[-1][0]),) and abs(keep.mean() - 0.5) < 0.01
+    # the kept superpoints are the highest-scoring ones, found in the pyramid's order
+    order = S.scan.tree.order.cpu().numpy()
+    scores = np.empty(len(order))
+    scores[order] = out['src_overlap'].float().cpu().numpy()
+    assert scores[keep].min() >= scores[~keep].max()
+    alone = registrar.configured(**{'search.hypotheses': ('overlap',), 'search.attention_below': 1.0,
+                                    'refine.method': 'none'})
+    result = alone.register(src, tgt, headings=1)
+    assert result.hypothesis == 'overlap' and 'overlap' in result.timings_ms and 'network' in result.timings_ms
+    assert rte_m(result.transform, T_ref) < 0.5 and rre_deg(result.transform, T_ref) < 2.0

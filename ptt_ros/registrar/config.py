@@ -17,8 +17,9 @@ def setting(default, help, choices=None, minimum=None, exclusive=False):
 # the hypotheses a registration can name; local and bev by default: beside them the attention changed no pair of
 # the real validation or training parts (far, near, any yaw from one start, negatives) and cost 1-2 s a far pair
 # (bench/setting_sweep.py, bench/local_yaw.py); the decoder's pose changed no pair
-HYPOTHESES = ('local', 'attention', 'decoder', 'bev')   # attention: the encoder's conditioned features, matched and
-#                                                         solved as the local ones; bev: registrar/bev.py
+HYPOTHESES = ('local', 'attention', 'overlap', 'decoder', 'bev')   # attention: the encoder's conditioned features,
+#                     matched and solved as the local ones; overlap: the local solves on the superpoints the decoder
+#                     predicts in the overlap; bev: registrar/bev.py
 DEFAULT_HYPOTHESES = ('local', 'bev')
 # headings of a global registration of two scans (any relative yaw): with the local hypothesis 4 registered all 30
 # such pairs of the real validation parts, 2 of them 28 (bench/registration_targets.py --sets real --ablate)
@@ -56,12 +57,14 @@ class SearchConfig:
     hypotheses: tuple = setting(DEFAULT_HYPOTHESES, "the network's pose hypotheses that compete (with the caller's "
                                                     "prior, when given): 'local' (backbone matches + robust "
                                                     "solver), 'attention' (the encoder's conditioned features, "
-                                                    "matched and solved alike), 'decoder' (the paper's weighted "
+                                                    "matched and solved alike), 'overlap' (the local solves of "
+                                                    "the last stage's superpoints the decoder's overlap scores "
+                                                    "rank highest), 'decoder' (the paper's weighted "
                                                     "Procrustes), 'bev' (the scans' structure from above, "
                                                     "correlated at every yaw); the decoder's pose stands in when "
                                                     "none gives one")
-    attention_below: float = setting(0.6, "with 'attention' among the hypotheses: the encoder runs and its pose "
-                                          'competes only where the best local solve or prior aligns less '
+    attention_below: float = setting(0.6, "with 'attention' or 'overlap' among the hypotheses: the encoder runs and "
+                                          'their poses compete only where the best local solve or prior aligns less '
                                           'structure than this (1: in every estimate)', minimum=0.0)
     bev_below: float = setting(0.6, "with 'bev' among the hypotheses: its poses compete only where the best "
                                     'hypothesis needing no encoder aligns less structure than this (1: in every '
@@ -120,6 +123,9 @@ class LocalConfig:
                                     "within each pair and solved, one more hypothesis; 0: off", minimum=0)
     patch_radius: float = setting(3.84, "a patch: the finer stage's points within this (m) of a superpoint",
                                   minimum=0.0, exclusive=True)
+    overlap_share: float = setting(0.5, "the 'overlap' hypothesis: the share of each scan's last-stage superpoints, "
+                                        "those the decoder's overlap scores rank highest, that it matches",
+                                   minimum=0.0, exclusive=True)
     patches_only: bool = setting(False, "with patch_pairs, the first of `stages` is matched inside the patches only, "
                                         "not over the whole scans as well")
 

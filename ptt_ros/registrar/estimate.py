@@ -12,7 +12,7 @@ from ptt_ros.model import PointTreeTransformer
 from ptt_ros.model.procrustes import apply_transform
 from ptt_ros.registrar.bev import bev_hypotheses, tightened
 from ptt_ros.registrar.config import DEFAULT_HYPOTHESES, LocalConfig, ScoringConfig
-from ptt_ros.registrar.local import local_hypothesis, patch_hypothesis
+from ptt_ros.registrar.local import LocalSolve, local_hypothesis, patch_hypothesis
 
 
 @dataclass
@@ -21,7 +21,7 @@ class Estimate:
     out: dict                 # the network's output (model.PointTreeTransformer.forward); None where it did not run
     transform: np.ndarray     # (4, 4) T_target_source
     confidence: float         # its structure alignment (scoring.Scorer)
-    hypothesis: str           # 'local', 'attention', 'decoder', 'bev' or 'prior'
+    hypothesis: str           # 'local', 'attention', 'overlap', 'decoder', 'bev' or 'prior'
     inlier_ratio: float       # overlap-weighted share of decoder correspondences within the inlier radius (None
     #                           without the network)
     inliers: int              # those correspondences, or without the network the chosen local solve's inliers
@@ -94,6 +94,35 @@ def attention_hypothesis(out: dict, local_cfg: LocalConfig) -> list:
     return local_hypothesis(*attention_sets(out), local_cfg)
 
 
+def predicted_overlap(scan, logits: torch.Tensor, share: float) -> np.ndarray:
+    """(M,) bool in the pyramid's order of the last stage: the `share` of a scan's superpoints whose overlap logits
+    (M,) (in the tree's order, as the network gives them) rank highest."""
+    scores = logits.float().cpu().numpy()
+    ranked = scores >= np.quantile(scores, 1.0 - min(share, 1.0))
+    keep = np.empty_like(ranked)
+    keep[scan.scan.tree.order.cpu().numpy()] = ranked
+    return keep
+
+
+def overlap_hypothesis(source, target, out: dict, local_cfg: LocalConfig) -> list:
+    """The local solves of the last stage's superpoints in each scan's predicted overlap (predicted_overlap of the
+    decoder's scores in `out`, local_cfg.overlap_share of them): matched whole and, with patches, as the guide of
+    the first local stage's matches. [local.LocalSolve]; one dropped solve where the last local stage is not the
+    superpoints'."""
+    src_local, tgt_local = source.local, target.local
+    if src_local is None or tgt_local is None or len(src_local[-1][0]) != len(out['src_xyz']) \
+            or len(tgt_local[-1][0]) != len(out['tgt_xyz']):
+        return [LocalSolve(None, 0, 0, 'the last local stage is not the superpoints')]
+    keep_s = predicted_overlap(source, out['src_overlap'], local_cfg.overlap_share)
+    keep_t = predicted_overlap(target, out['tgt_overlap'], local_cfg.overlap_share)
+    (ps, fs), (pt, ft) = src_local[-1], tgt_local[-1]
+    coarse = (ps[keep_s], fs[keep_s], pt[keep_t], ft[keep_t])
+    solves = local_hypothesis(*coarse, local_cfg)
+    if local_cfg.patch_pairs and len(src_local) > 1:
+        solves += patch_hypothesis(coarse, (*src_local[0], *tgt_local[0]), local_cfg)
+    return solves
+
+
 @torch.no_grad()
 def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cfg: LocalConfig,
              hypotheses=DEFAULT_HYPOTHESES, network=True, geometric=None, attention_below=1.0, bev=None) -> Estimate:
@@ -101,7 +130,7 @@ def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cf
     score(source, target, T) -> structure alignment. The encoder and decoder run when `network` is set, when
     'attention' or 'decoder' is named, or when no other hypothesis gives a pose (the decoder's pose then stands in).
     geometric, optional: geometric_hypotheses' answer for the same arguments, which is then not computed again.
-    attention_below: 'attention' runs only where the best local solve or prior aligns less than this.
+    attention_below: 'attention' and 'overlap' run only where the best local solve or prior aligns less than this.
     bev: geometric_hypotheses' BevSearch."""
     if geometric is None:
         geometric = geometric_hypotheses(source, target, initial, score, local_cfg, hypotheses, bev)
@@ -117,9 +146,9 @@ def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cf
         timings['bev'] = bev_ms
     out = None
     # judged on the matched hypotheses alone: a 'bev' pose shifted along a straight road aligns much of it too
-    attention = 'attention' in hypotheses and max((a for _, a, name in named if name != 'bev'),
-                                                  default=-1.0) < attention_below
-    if network or attention or 'decoder' in hypotheses or not named:
+    weak = max((a for _, a, name in named if name != 'bev'), default=-1.0) < attention_below
+    attention, overlap = 'attention' in hypotheses and weak, 'overlap' in hypotheses and weak
+    if network or attention or overlap or 'decoder' in hypotheses or not named:
         out = model(source.scan, target.scan, source.feats, target.feats)
         T_dec = out['transform'].double().cpu().numpy()
         timings['network'] = (time.perf_counter() - t1) * 1e3
@@ -130,6 +159,13 @@ def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cf
                 if solve.transform is not None:
                     named.append((solve.transform, score(source, target, solve.transform), 'attention'))
             timings['attention'] = (time.perf_counter() - t) * 1e3
+        if overlap:
+            t = time.perf_counter()
+            # like 'attention', not among `solves`: local_inliers counts the solves on the whole scans
+            for solve in overlap_hypothesis(source, target, out, local_cfg):
+                if solve.transform is not None:
+                    named.append((solve.transform, score(source, target, solve.transform), 'overlap'))
+            timings['overlap'] = (time.perf_counter() - t) * 1e3
         if 'decoder' in hypotheses or not named:   # the decoder's pose stands in when nothing else gives one
             named.insert(0, (T_dec, score(source, target, T_dec), 'decoder'))
     t2 = time.perf_counter()

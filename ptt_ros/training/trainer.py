@@ -265,6 +265,8 @@ class Trainer:
 
         if self.fine_only:
             score = -metrics.get('fine_after_RTE_mean', 0.0)
+        elif self.attention_only and self.model_cfg.lambda_attention == 0:   # the overlap scores alone trained
+            score = metrics.get('val_overlap_auc', 0.0)
         elif self.attention_only:   # what the attention hypothesis registers, its inlier ratio breaking ties
             score = rr('val_attention_local_') + metrics.get('val_attention_inlier_ratio', 0.0)
         elif self.model_cfg.lambda_local > 0:   # the runtime's core hypothesis chooses the checkpoint

@@ -4,6 +4,7 @@ or the fine matcher, on fixed validation pairs."""
 import numpy as np
 import torch
 
+from ptt_ros.evaluation.confidence import roc_auc
 from ptt_ros.evaluation.pairwise import pair_errors, summarize_pairs
 from ptt_ros.model import prepare_first_stage, prepare_scan
 from ptt_ros.registrar.estimate import attention_sets
@@ -83,7 +84,9 @@ def validate(model, model_cfg, data_cfg, val_sources, real_train, device, mode='
     """The validation figures: the network's pose RR and errors (odom_* plain pairs, global_* moved ones); with
     model_cfg.lambda_local the local hypothesis' RR (val_local_*, and train_local_* on the real training sources
     `real_train`, where memorisation shows as a gap); with mode 'attention' or model_cfg.lambda_attention the attention
-    hypothesis' RR and its mutual matches' inlier ratio (val_attention_*); mode 'fine': validate_fine()."""
+    hypothesis' RR and its mutual matches' inlier ratio (val_attention_*) and how well the decoder's overlap scores
+    rank the superpoints that overlap (val_overlap_auc, the ROC AUC against model.overlap_labels > 0.5); mode
+    'fine': validate_fine()."""
     if not val_sources:
         return {}
     if mode == 'fine':
@@ -92,7 +95,7 @@ def validate(model, model_cfg, data_cfg, val_sources, real_train, device, mode='
     pairs = validation_pairs(val_sources, data_cfg)
     local = model_cfg.lambda_local > 0 and mode != 'attention'
     attention = mode == 'attention' or model_cfg.lambda_attention > 0
-    est, local_est, gt, kinds, attention_est, attention_ratio = [], [], [], [], [], []
+    est, local_est, gt, kinds, attention_est, attention_ratio, overlap_auc = [], [], [], [], [], [], []
     for src, tgt, T, is_global in pairs:
         a = prepare_scan(src, model_cfg).to(device)
         b = prepare_scan(tgt, model_cfg).to(device)
@@ -106,6 +109,11 @@ def validate(model, model_cfg, data_cfg, val_sources, real_train, device, mode='
             sets = attention_sets(out)
             attention_est.append(best_solve(*sets))
             attention_ratio.append(match_inlier_ratio(*sets, T)[0])
+            labels = model.overlap_labels(a, b, torch.as_tensor(T, dtype=a.xyz.dtype, device=a.xyz.device))
+            for logits, label in zip((out['src_overlap'], out['tgt_overlap']), labels):
+                found = roc_auc(logits.float().cpu().numpy(), label.cpu().numpy() > 0.5)
+                if found is not None:
+                    overlap_auc.append(found)
         est.append(out['transform'].double().cpu().numpy())
         gt.append(T)
         kinds.append(is_global)
@@ -120,6 +128,7 @@ def validate(model, model_cfg, data_cfg, val_sources, real_train, device, mode='
     if attention:
         result.update(_local_rr(attention_est, gt, kinds, 'val_attention'))
         result['val_attention_inlier_ratio'] = float(np.mean(attention_ratio)) if attention_ratio else 0.0
+        result['val_overlap_auc'] = float(np.mean(overlap_auc)) if overlap_auc else 0.0
     if local:
         result.update(_local_rr(local_est, gt, kinds, 'val'))
         if real_train:
