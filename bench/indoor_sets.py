@@ -6,7 +6,9 @@ Simulated sets (`ptt sim --scene office|warehouse`, seeds no training uses; `--s
 for reporting): per drive, pairs 1 to 20 frames apart (a seeded draw), the source turned about its sensor by a
 random yaw (any). Real sets: balm_realworld's consecutive scans (2 Hz, up to 48 deg a step) turned the same way;
 3dmatch_pair as recorded. A pose is right at RRE < 5 deg and RTE < 0.3 m (a room's tolerance, not a street's 2 m).
-Columns: RR, `wrong` (a wrong pose reported as a success), `flagged` (the method reported a failure), and for the
+Columns: RR, `wrong` (a wrong pose reported as a success), `flagged` (the method reported a failure), `overlap`
+(right / pairs among those whose source has at least OVERLAP_MIN of its points within OVERLAP_M of the target under
+the reference: a narrow view that turned away from what the other scan saw leaves nothing to register) and for the
 Registrar its rejection reasons.
 
     .venv/bin/python bench/indoor_sets.py [--split val|test] [--pairs 10] [--frames 80]
@@ -24,6 +26,7 @@ import numpy as np
 from ptt_ros import Registrar
 from ptt_ros.data.clouds import read_balm_poses, read_cloud
 from ptt_ros.data.sim import Simulator
+from ptt_ros.evaluation.confidence import true_overlap
 from ptt_ros.evaluation.global_methods import FpfhRansac, KissMatcher
 from ptt_ros.evaluation.pairwise import Thresholds
 from ptt_ros.paths import shared_data_dir
@@ -36,6 +39,12 @@ DRIVES = (('office', 'mid70'), ('warehouse', 'mid70'), ('office', 'os0-128'), ('
           ('office', 'vlp16'), ('warehouse', 'os0-128'))
 SPLIT_SEEDS = {'val': 9100, 'test': 9000}
 RIGHT = Thresholds(rre_max_deg=5.0, rte_max_m=0.3)
+OVERLAP_M, OVERLAP_MIN = 0.2, 0.3   # a source point overlaps within this (m) of the target; a pair, with this share
+
+
+def overlap_shares(pairs) -> np.ndarray:
+    """(P,) the share of each pair's source points within OVERLAP_M of its target under the reference."""
+    return np.array([true_overlap(src[:, :3], tgt[:, :3], T, OVERLAP_M).mean() for src, tgt, T in pairs])
 
 
 def turned(rng, src, T):
@@ -120,18 +129,24 @@ def main(argv=None):
     settings = parse_settings(args.set)
     runners = methods(args.methods.split(','), settings)
     rows = {}
-    print(f'{"set":28s} {"method":13s} {"RR":>6s} {"right":>5s} {"wrong":>5s} {"flagged":>7s} {"s/pair":>7s}  reasons')
+    print(f'{"set":28s} {"method":13s} {"RR":>6s} {"right":>5s} {"wrong":>5s} {"flagged":>7s} {"overlap":>7s} '
+          f'{"s/pair":>7s}  reasons')
     for name, pairs in todo:
         rows[name] = {}
+        overlapping = overlap_shares(pairs) >= OVERLAP_MIN
         for method, pair_method in runners.items():
             r = rows[name][method] = score(pair_method, pairs, RIGHT, per_pair=True)
+            ok = np.array([p['rre_deg'] < RIGHT.rre_max_deg and p['rte_m'] < RIGHT.rte_max_m for p in r['per_pair']])
+            r.update(overlapping=int(overlapping.sum()), right_overlapping=int((ok & overlapping).sum()))
+            overlap = f'{r["right_overlapping"]}/{r["overlapping"]}'
             print(f'{name:28s} {method:13s} {r["RR"]:6.3f} {r["right"]:5d} {r["wrong"]:5d} {r["flagged"]:7d} '
-                  f'{r["seconds_per_pair"]:7.2f}  {r["reasons"]}', flush=True)
+                  f'{overlap:>7s} {r["seconds_per_pair"]:7.2f}  {r["reasons"]}', flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(dict(settings={k: list(v) if isinstance(v, tuple) else v
                                                              for k, v in settings.items()},
                                                    split=args.split, pairs=args.pairs, frames=args.frames,
                                                    right=dict(rre_deg=RIGHT.rre_max_deg, rte_m=RIGHT.rte_max_m),
+                                                   overlap=dict(radius_m=OVERLAP_M, min_share=OVERLAP_MIN),
                                                    rows=rows), indent=1))
     return 0
 
