@@ -167,6 +167,10 @@ register_node:
       # the fine matcher's correction is kept unless it aligns this much less (a sharper pose moves points
       # across the radius either way)
       fine_tolerance: 0.03
+      # the pose shifted this far (m) both ways along the target's weakest horizontal direction counts among
+      # its rivals (the margin evidence): a pose that aligns as well a few metres along a road is not pinned
+      # along it; 0: off
+      weak_probe: 2.5
     landmarks:
       # a degenerate target's shift is settled when this many landmark points agree
       min_points: 6

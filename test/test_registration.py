@@ -404,3 +404,20 @@ def test_the_overlap_hypothesis_matches_the_superpoints_the_decoder_ranks_highes
     result = alone.register(src, tgt, headings=1)
     assert result.hypothesis == 'overlap' and 'overlap' in result.timings_ms and 'network' in result.timings_ms
     assert rte_m(result.transform, T_ref) < 0.5 and rre_deg(result.transform, T_ref) < 2.0
+
+
+def test_the_weak_probes_join_the_rivals_without_moving_the_pose(registrar, velodyne_pair):
+    """scoring.weak_probe: the pose shifted both ways along the target's weak direction counts among its rivals,
+    so the margin can only shrink (to at most the structure the pose aligns above the probes'), and the pose stays."""
+    src, tgt, _ = velodyne_pair
+    off = registrar.configured(**{'scoring.weak_probe': 0.0}).register(src, tgt, headings=1)
+    probed = registrar.configured(**{'scoring.weak_probe': 2.5}).register(src, tgt, headings=1)
+    np.testing.assert_allclose(probed.transform, off.transform, atol=1e-9)
+    assert probed.evidence['margin'] <= off.evidence['margin'] + 1e-12
+    weak = probed.weak_direction
+    shifted = [np.array(probed.transform) for _ in range(2)]
+    for P, d in zip(shifted, (2.5, -2.5)):
+        P[:3, 3] += d * registrar.scale * np.asarray(weak)
+    G, S = registrar.prepare(tgt), registrar.prepare(src)
+    best_probe = max(registrar.score(S, G, P) for P in shifted)
+    assert probed.evidence['margin'] <= probed.evidence['structure'] - best_probe + 1e-6

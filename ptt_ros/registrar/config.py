@@ -158,6 +158,13 @@ class ScoringConfig:
                                         'superpoint voxel', minimum=0.0)
     fine_tolerance: float = setting(0.03, "the fine matcher's correction is kept unless it aligns this much less "
                                           "(a sharper pose moves points across the radius either way)", minimum=0.0)
+    # 2.5: the real training parts' far pairs' one wrong pose accepted (37 m along a straight road, a 2 m shift
+    # aligned as much) flagged; every other pair of both parts, their negatives and the indoor validation drives
+    # unchanged (bench/setting_sweep.py, bench/indoor_sets.py)
+    weak_probe: float = setting(2.5, "the pose shifted this far (m) both ways along the target's weakest horizontal "
+                                     "direction counts among its rivals (the margin evidence): a pose that aligns "
+                                     "as well a few metres along a road is not pinned along it; 0: off",
+                                minimum=0.0)
 
 
 @dataclass(frozen=True)

@@ -36,8 +36,9 @@ def finish(registrar, source, target, est, prior: bool, refined_initial=None) ->
     first, radius = source.first_points, registrar.overlap_radius
     t1 = time.perf_counter()
     distances = evidence.pose_distances(first, target.first_tree(), T, radius)
+    rivals = list(est.rivals or []) + _weak_probes(registrar, source, target, T, weak)
     found = evidence.gather(alignment, distances <= radius, ov_x, est.inlier_ratio,
-                            evidence.margin(T, alignment, est.rivals or [], registrar.scale), gicp_ratio, T,
+                            evidence.margin(T, alignment, rivals, registrar.scale), gicp_ratio, T,
                             est.transform, est.local, registrar.scale)
     confidence = registrar.calibration.probability(found)
     rejection, reason = judge(registrar.config.gates, confidence, registrar.calibration.threshold, est.inlier_ratio,
@@ -56,6 +57,18 @@ def finish(registrar, source, target, est, prior: bool, refined_initial=None) ->
         reused_refinement=reused, fine=est.fine, reason=reason, rejection=rejection, timings_ms=timings,
         observability=observability, weak_direction=weak, degenerate=degenerate, landmarks=landmarks,
         scale=registrar.scale)
+
+
+def _weak_probes(registrar, source, target, T, weak) -> list:
+    """[(T shifted scoring.weak_probe m (at the Registrar's scale) each way along the target's weak direction
+    (3,), its structure alignment)], none where the setting is 0."""
+    shift = registrar.config.scoring.weak_probe * registrar.scale
+    probes = []
+    for d in ((shift, -shift) if shift > 0 else ()):
+        P = np.array(T, dtype=np.float64)
+        P[:3, 3] += d * np.asarray(weak, dtype=np.float64)
+        probes.append((P, registrar.score(source, target, P)))
+    return probes
 
 
 def _refine(registrar, source, target, est, refined_initial, held_direction):
