@@ -16,7 +16,7 @@ def setting(default, help, choices=None, minimum=None, exclusive=False):
 
 # the hypotheses a registration can name; local and bev by default: beside them the attention changed no pair of
 # the real validation or training parts (far, near, any yaw from one start, negatives) and cost 1-2 s a far pair
-# (bench/setting_sweep.py, bench/local_yaw.py); the decoder's pose changed no pair
+# (bench/setting_sweep.py, bench/local_yaw.py), the overlap none at 1 s a far pair; the decoder's pose changed no pair
 HYPOTHESES = ('local', 'attention', 'overlap', 'decoder', 'bev')   # attention: the encoder's conditioned features,
 #                     matched and solved as the local ones; overlap: the local solves on the superpoints the decoder
 #                     predicts in the overlap; bev: registrar/bev.py

@@ -161,8 +161,10 @@ def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cf
             timings['attention'] = (time.perf_counter() - t) * 1e3
         if overlap:
             t = time.perf_counter()
-            # like 'attention', not among `solves`: local_inliers counts the solves on the whole scans
-            for solve in overlap_hypothesis(source, target, out, local_cfg):
+            # solves of the backbone's features as the local ones, on fewer superpoints: local_inliers counts them
+            found = overlap_hypothesis(source, target, out, local_cfg)
+            solves = solves + found
+            for solve in found:
                 if solve.transform is not None:
                     named.append((solve.transform, score(source, target, solve.transform), 'overlap'))
             timings['overlap'] = (time.perf_counter() - t) * 1e3

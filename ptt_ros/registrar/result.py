@@ -21,7 +21,8 @@ class RegistrationResult:
     alignment: the share of the source's above-ground structure that lands on target structure under the pose.
     inliers: decoder correspondences within the inlier radius of the chosen hypothesis, or the chosen local
     solve's solver inliers where the decoder did not run (GICP inliers after refinement). hypothesis: 'local' (backbone matches through the robust solver), 'decoder' (the paper's
-    weighted Procrustes) or 'prior' (the caller's initial guess), whichever aligns the most structure.
+    weighted Procrustes), 'attention', 'overlap', 'bev' (search.hypotheses) or 'prior' (the caller's initial guess),
+    whichever aligns the most structure.
     network_transform: the chosen hypothesis before refinement (after the fine matcher, when it ran).
     timings_ms: per stage; `source_*` / `target_*` were paid when each scan was prepared (once per scan in
     odometry, where the target is cached); `total` is the cost of the pair from raw points, both preparations
