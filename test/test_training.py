@@ -274,6 +274,7 @@ def test_attention_training_leaves_the_backbone_as_it_was_and_validates_the_atte
     metrics = trainer.validate()
     assert 0.0 <= metrics['val_attention_local_odom_RR'] <= 1.0
     assert 0.0 <= metrics['val_attention_inlier_ratio'] <= 1.0
+    assert 0.0 <= metrics['val_overlap_auc'] <= 1.0   # how the decoder's overlap scores rank the true overlap
 
 
 def test_joint_training_trains_the_backbone_and_validates_both_hypotheses(tmp_path):
