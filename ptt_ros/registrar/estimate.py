@@ -128,7 +128,7 @@ def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cf
              hypotheses=DEFAULT_HYPOTHESES, network=True, geometric=None, attention_below=1.0, bev=None) -> Estimate:
     """The named `hypotheses` on PreparedScans source and target, `initial` (4, 4) or None as the 'prior' too;
     score(source, target, T) -> structure alignment. The encoder and decoder run when `network` is set, when
-    'attention' or 'decoder' is named, or when no other hypothesis gives a pose (the decoder's pose then stands in).
+    'attention', 'overlap' or 'decoder' is named, or when no other hypothesis gives a pose (the decoder's pose then stands in).
     geometric, optional: geometric_hypotheses' answer for the same arguments, which is then not computed again.
     attention_below: 'attention' and 'overlap' run only where the best local solve or prior aligns less than this.
     bev: geometric_hypotheses' BevSearch."""

@@ -60,9 +60,9 @@ def finish(registrar, source, target, est, prior: bool, refined_initial=None) ->
 
 
 def _weak_probes(registrar, source, target, T, weak) -> list:
-    """[(T shifted scoring.weak_probe m (at the Registrar's scale) each way along the target's weak direction
-    (3,), its structure alignment)], none where the setting is 0."""
-    shift = registrar.config.scoring.weak_probe * registrar.scale
+    """[(T shifted scoring.weak_probe m each way along the target's weak direction (3,), its structure
+    alignment)], none where the setting is 0."""
+    shift = registrar.config.scoring.weak_probe
     probes = []
     for d in ((shift, -shift) if shift > 0 else ()):
         P = np.array(T, dtype=np.float64)

@@ -23,8 +23,8 @@ LENGTHS = (('preprocess', 'voxel_size'), ('network', 'grid_scale'), ('local', 'n
            ('local', 'patch_radius'),
            ('refine', 'resolution'), ('refine', 'prior_resolution'), ('refine', 'distances'),
            ('refine', 'prior_distances'), ('refine', 'reuse_m'), ('search', 'bev_cell'), ('scoring', 'align_radius'),
-           ('scoring', 'inlier_radius'), ('landmarks', 'span'), ('landmarks', 'step'), ('landmarks', 'apart'),
-           ('landmarks', 'tolerance'), ('landmarks', 'reaches'))
+           ('scoring', 'inlier_radius'), ('scoring', 'weak_probe'), ('landmarks', 'span'), ('landmarks', 'step'),
+           ('landmarks', 'apart'), ('landmarks', 'tolerance'), ('landmarks', 'reaches'))
 
 
 def level(extent: float) -> float:
