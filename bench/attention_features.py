@@ -48,7 +48,7 @@ from ptt_ros.evaluation.confidence import roc_auc, true_overlap
 from ptt_ros.evaluation.global_methods import FpfhRansac, KissMatcher
 from ptt_ros.evaluation.pairwise import pair_errors
 from ptt_ros.geometry import rotation, transform_points
-from ptt_ros.registrar.estimate import predicted_overlap
+from ptt_ros.registrar.estimate import in_pyramid_order, predicted_overlap
 from ptt_ros.registrar.local import local_hypothesis, patch_correspondences, solved_matches, unit_rows
 from ptt_ros.training.validation import match_inlier_ratio
 from indoor_sets import parse_settings
@@ -156,13 +156,12 @@ def feature_sets(registrar, S, G, stages, T_ref):
                                    np.hstack([unit_rows(fin_t), unit_rows(fout_t)]))
     last = len(S.scan.pyramid.points) - 1
     aucs = None
-    if last in stages and stages.index(last) == len(stages) - 1:   # the superpoints are the last local stage
-        (_, f_s), (_, f_t) = S.local[-1], G.local[-1]
-        f_s, f_t = f_s[S.scan.tree.order.cpu().numpy()], f_t[G.scan.tree.order.cpu().numpy()]
+    if stages and stages[-1] == last:   # the superpoints are the last local stage
+        (ps, fps), (pt, fpt) = S.local[-1], G.local[-1]   # the pyramid's order, as predicted_overlap's masks
+        f_s, f_t = fps[S.scan.tree.order.cpu().numpy()], fpt[G.scan.tree.order.cpu().numpy()]   # the tree's
         fine = (*S.local[0], *G.local[0])
         both = (xs, np.hstack([unit_rows(fout_s), unit_rows(f_s)]), xt, np.hstack([unit_rows(fout_t), unit_rows(f_t)]))
         share = registrar.config.local.overlap_share
-        (ps, fps), (pt, fpt) = S.local[-1], G.local[-1]   # the pyramid's order, as predicted_overlap's masks
         predicted = predicted_overlap(S, logit_s, share), predicted_overlap(G, logit_t, share)
         true = last_stage_overlap(S, G, T_ref)
         patches = {f'patches: stage {last}': ((*S.local[-1], *G.local[-1]), fine),
@@ -170,9 +169,7 @@ def feature_sets(registrar, S, G, stages, T_ref):
         for name, (ks, kt) in (('predicted', predicted), ('true', true)):
             out[f'stage {last} in {name} overlap'] = (ps[ks], fps[ks], pt[kt], fpt[kt])
             patches[f'patches: stage {last} in {name} overlap'] = (out[f'stage {last} in {name} overlap'], fine)
-        inv_s, inv_t = np.argsort(S.scan.tree.order.cpu().numpy()), np.argsort(G.scan.tree.order.cpu().numpy())
-        aucs = [roc_auc(logit_s.float().cpu().numpy()[inv_s], true[0]),
-                roc_auc(logit_t.float().cpu().numpy()[inv_t], true[1])]
+        aucs = [roc_auc(in_pyramid_order(S, logit_s), true[0]), roc_auc(in_pyramid_order(G, logit_t), true[1])]
         aucs = [a for a in aucs if a is not None] or None
     return out, patches, aucs
 
@@ -258,7 +255,7 @@ def summary(rows):
                         accepted=t['accepted'], wrong_accepted=t['wrong_accepted'],
                         inlier_ratio=float(np.mean(t['inlier_ratio'])) if t['inlier_ratio'] else None,
                         matches=float(np.mean(t['matches'])) if t['matches'] else None,
-                        **({'auc': float(np.nanmean(t['auc']))} if t['auc'] else {})))
+                        **({'auc': float(np.mean(t['auc']))} if t['auc'] else {})))
     return out
 
 

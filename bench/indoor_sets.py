@@ -136,7 +136,7 @@ def main(argv=None):
         overlapping = overlap_shares(pairs) >= OVERLAP_MIN
         for method, pair_method in runners.items():
             r = rows[name][method] = score(pair_method, pairs, RIGHT, per_pair=True)
-            ok = np.array([p['rre_deg'] < RIGHT.rre_max_deg and p['rte_m'] < RIGHT.rte_max_m for p in r['per_pair']])
+            ok = np.array([p['right'] for p in r['per_pair']], dtype=bool)
             r.update(overlapping=int(overlapping.sum()), right_overlapping=int((ok & overlapping).sum()))
             overlap = f'{r["right_overlapping"]}/{r["overlapping"]}'
             print(f'{name:28s} {method:13s} {r["RR"]:6.3f} {r["right"]:5d} {r["wrong"]:5d} {r["flagged"]:7d} '

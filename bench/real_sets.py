@@ -92,7 +92,7 @@ class Classical:
 
 def score(method, pairs, thresholds=Thresholds(), per_pair=False):
     """Every pair through `method`: the summary with right / flagged / wrong counts, the reasons of the flagged
-    ones and seconds a pair; per_pair: also each pair's RRE, RTE, acceptance and the method's details."""
+    ones and seconds a pair; per_pair: also each pair's RRE, RTE, rightness, acceptance and the method's details."""
     est, gt, accepted, details, reasons = [], [], [], [], collections.Counter()
     t0 = time.perf_counter()
     for src, tgt, T in pairs:
@@ -113,8 +113,8 @@ def score(method, pairs, thresholds=Thresholds(), per_pair=False):
                wrong=int((accepted & ~ok).sum()), accepted_right=int((accepted & ok).sum()), reasons=dict(reasons),
                seconds_per_pair=(time.perf_counter() - t0) / max(len(pairs), 1))
     if per_pair:
-        out['per_pair'] = [dict(rre_deg=float(a), rte_m=float(b), accepted=bool(c), **d)
-                           for a, b, c, d in zip(rre, rte, accepted, details)]
+        out['per_pair'] = [dict(rre_deg=float(a), rte_m=float(b), right=bool(k), accepted=bool(c), **d)
+                           for a, b, k, c, d in zip(rre, rte, ok, accepted, details)]
     return out
 
 

@@ -94,14 +94,20 @@ def attention_hypothesis(out: dict, local_cfg: LocalConfig) -> list:
     return local_hypothesis(*attention_sets(out), local_cfg)
 
 
+def in_pyramid_order(scan, values: torch.Tensor) -> np.ndarray:
+    """(M,) numpy: a PreparedScan's per-superpoint `values` (M,), in the tree's order as the network gives them,
+    in the pyramid's order of the last stage (as PreparedScan.local has its points)."""
+    found = values.float().cpu().numpy()
+    out = np.empty_like(found)
+    out[scan.scan.tree.order.cpu().numpy()] = found
+    return out
+
+
 def predicted_overlap(scan, logits: torch.Tensor, share: float) -> np.ndarray:
     """(M,) bool in the pyramid's order of the last stage: the `share` of a scan's superpoints whose overlap logits
     (M,) (in the tree's order, as the network gives them) rank highest."""
-    scores = logits.float().cpu().numpy()
-    ranked = scores >= np.quantile(scores, 1.0 - min(share, 1.0))
-    keep = np.empty_like(ranked)
-    keep[scan.scan.tree.order.cpu().numpy()] = ranked
-    return keep
+    scores = in_pyramid_order(scan, logits)
+    return scores >= np.quantile(scores, 1.0 - min(share, 1.0))
 
 
 def overlap_hypothesis(source, target, out: dict, local_cfg: LocalConfig) -> list:
@@ -146,8 +152,9 @@ def estimate(model, source, target, initial, score, cfg: ScoringConfig, local_cf
         timings['bev'] = bev_ms
     out = None
     # judged on the matched hypotheses alone: a 'bev' pose shifted along a straight road aligns much of it too
-    weak = max((a for _, a, name in named if name != 'bev'), default=-1.0) < attention_below
-    attention, overlap = 'attention' in hypotheses and weak, 'overlap' in hypotheses and weak
+    poorly_aligned = max((a for _, a, name in named if name != 'bev'), default=-1.0) < attention_below
+    attention = 'attention' in hypotheses and poorly_aligned
+    overlap = 'overlap' in hypotheses and poorly_aligned
     if network or attention or overlap or 'decoder' in hypotheses or not named:
         out = model(source.scan, target.scan, source.feats, target.feats)
         T_dec = out['transform'].double().cpu().numpy()

@@ -71,7 +71,9 @@ class Registrar:
         stages = self.model.cfg.backbone.num_stages
         # the stages these weights have (a smaller network has fewer); none of them is a user error
         self.local_stages = tuple(s for s in config.local.stages if 0 <= s < stages)
-        if {'local', 'overlap'} & set(config.search.hypotheses) and not self.local_stages:
+        # the hypotheses that solve the local stages' features: their scans keep them
+        self.keeps_local = bool({'local', 'overlap'} & set(config.search.hypotheses))
+        if self.keeps_local and not self.local_stages:
             raise UserError(f'local.stages {list(config.local.stages)}: these weights have stages 0-{stages - 1}')
         self.score = Scorer(config.scoring.align_radius or 2 * self.model.cfg.backbone.first_voxel)
         self.overlap_radius = 2 * self.model.cfg.backbone.first_voxel   # a point overlaps within this (m)
@@ -180,7 +182,7 @@ class Registrar:
     def embed(self, xyz: np.ndarray, scan, timings: dict) -> PreparedScan:
         """The backbone on network_input()'s ScanInput -> PreparedScan."""
         t0 = time.perf_counter()
-        stages = self.local_stages if {'local', 'overlap'} & set(self.config.search.hypotheses) else ()
+        stages = self.local_stages if self.keeps_local else ()
         feats, first, stage_feats = self.model.embed_stages(scan, stages)
         local = tuple((scan.pyramid.points[s].cpu().numpy(), f.float().cpu().numpy())
                       for s, f in zip(stages, stage_feats)) or None
