@@ -107,6 +107,19 @@ def test_heading_search_registers_a_pair_turned_half_way_round(registrar, velody
     np.testing.assert_allclose(result.points_source.mean(0), given.mean(0), atol=0.5)
 
 
+def test_global_mode_starts_from_the_source_as_prepared(registrar, velodyne_pair):
+    """register_global takes the prepared source as its start at heading 0, its network input built there beside
+    the target's, rather than gridding its points again; with both built, a second run gives the same pose."""
+    src, tgt, T_ref = velodyne_pair
+    source, target = registrar.prepare(src), registrar.prepare(tgt)
+    assert not source.has_network_input and not target.has_network_input
+    result = registrar.register_global(source, target, 4)
+    assert source.has_network_input and target.has_network_input
+    assert result.success and rte_m(result.transform, T_ref) < 0.1 and rre_deg(result.transform, T_ref) < 0.5
+    again = registrar.register_global(source, target, 4)
+    np.testing.assert_allclose(again.transform, result.transform, atol=1e-9)
+
+
 def test_heading_search_retries_runner_up_headings_only_when_little_aligns(velodyne_pair):
     from ptt_ros.geometry import rotation
     src, tgt, _ = velodyne_pair

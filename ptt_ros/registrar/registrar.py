@@ -353,24 +353,46 @@ class Registrar:
         return fine_correction(self.model, source, target, est, self.score, self.fine_iterations,
                                self.config.scoring.fine_tolerance, self.device)
 
+    def _beside_network_of(self, target: PreparedScan, prepare_moved, first_start):
+        """prepare_moved (start (4, 4) -> PreparedScan) whose call for `first_start` builds the moved source's
+        network input on this thread while another builds the target's deferred one, as prepare_pair does."""
+        def prepare(start):
+            if start is not first_start:
+                return prepare_moved(start)
+            with ThreadPoolExecutor(1) as pool:
+                built = pool.submit(lambda: target.local)
+                scan = prepare_moved(start)
+                scan.local   # noqa: B018  (builds a deferred scan's network input here, on this thread)
+                built.result()
+            return scan
+        return prepare
+
     def register_global(self, source: PreparedScan, target: PreparedScan, headings: int) -> RegistrationResult:
-        """Global registration of prepared scans at `headings` relative headings, no prior. The source's
-        preprocessed points are turned and gridded again."""
+        """Global registration of prepared scans at `headings` relative headings, no prior. The source is the
+        start at heading 0 as it is (its network input too, when built); for the other headings its preprocessed
+        points are turned and gridded again."""
         if target.scale != self.scale:
             return self.at_scale(target.scale).register_global(source, target, headings)
         t0 = time.perf_counter()
-        result = self._register_headings(source.points, target, None, max(int(headings), 2))
+        result = self._register_headings(source.points, target, None, max(int(headings), 2),
+                                         as_is=source if source.scale == self.scale else None)
         result.timings_ms['total'] = (time.perf_counter() - t0) * 1e3
         return result
 
     @torch.no_grad()
-    def _register_headings(self, points, target_scan, initial, headings, skip_first=False):
+    def _register_headings(self, points, target_scan, initial, headings, skip_first=False, as_is=None):
         """points (N, >=3) turned to each heading, then prepared; target_scan: a PreparedScan. skip_first: the
-        source as it is (heading 0) was solved already."""
+        source as it is (heading 0) was solved already. as_is, optional: the PreparedScan of `points` unturned,
+        the start at heading 0."""
         turns = search.heading_starts(headings)[1 if skip_first else 0:]
+        unturned = None if skip_first else as_is
         # the raw cloud turned, then preprocessed: turning the already gridded cloud costs accuracy
         def prepare_turned(M):
+            if unturned is not None and M is turns[0]:
+                return unturned
             return self.prepare(transform_points(points[:, :3], M), scale=self.scale)
+        if not target_scan.has_network_input:
+            prepare_turned = self._beside_network_of(target_scan, prepare_turned, turns[0])
         scan, est, turn, network_ms = search.multi_start(
             self, prepare_turned, target_scan, turns,
             [None if initial is None else initial @ turn.T for turn in turns], self.config.search.retry_below,
