@@ -288,8 +288,9 @@ class Registrar:
                 # a room is often alike under a half turn: one start accepted such flips confidently, the search
                 # at every heading finds them as rivals; with 4 a pose midway between two starts was missed and
                 # its flip accepted (bench/indoor_sets.py --split val)
-                result = self.at_scale(scale)._register_headings(np.asarray(source), target_scan, None,
-                                                                 search_cfg.room_headings)
+                result = self.at_scale(scale)._register_headings(
+                    np.asarray(source), target_scan, None, search_cfg.room_headings,
+                    as_is=source_scan if source_scan.scale == scale else None)
                 result.timings_ms['total'] = (time.perf_counter() - t0) * 1e3
                 return result
             if source_scan.scale != scale:   # after the room search, which grids the raw source itself
