@@ -7,6 +7,7 @@ import argparse
 import atexit
 import gc
 import importlib
+import os
 import sys
 
 from ptt_ros.errors import UserError
@@ -45,7 +46,8 @@ def build_parser(selected=None):
 
 
 def main(argv=None):
-    if argv is None:
+    ends_process = argv is None
+    if ends_process:
         # the process ends after main: the interpreter's last garbage collections over torch's objects would
         # only add about 0.5 s to every command
         atexit.register(gc.freeze)
@@ -59,13 +61,19 @@ def main(argv=None):
         parser.print_help()
         return 0 if args.command is None else 2
     try:
-        return int(args._module.run(args) or 0)
+        code = int(args._module.run(args) or 0)
     except UserError as err:
         print(f'ptt {args.command}: error: {err}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f'ptt {args.command}: interrupted', file=sys.stderr)
         return 130
+    if ends_process and getattr(args._module, 'EXITS_AT_ONCE', False):
+        # its outputs are written and closed: the interpreter's teardown of torch's modules would add about 0.4 s
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
 
 
 if __name__ == '__main__':

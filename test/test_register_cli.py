@@ -331,6 +331,21 @@ def test_the_installed_command_exits_2_without_a_traceback(tmp_path):
     assert result.stderr.strip() == f'ptt register: error: {tmp_path / "missing.pcd"}: no such file'
 
 
+def test_the_installed_command_writes_everything_before_it_ends(tmp_path):
+    """The installed `ptt register` ends its process at once after a registration: its printout through a pipe
+    and its --json and --out files are whole, and the exit code is 0."""
+    src, tgt = tmp_path / 's.npy', tmp_path / 't.npy'
+    np.save(src, city_scan(CLOSE, reach=40.0))
+    np.save(tgt, city_scan(CLOSE_TARGET, reach=40.0))
+    result = subprocess.run([str(PTT), 'register', str(src), str(tgt), *REGISTER, '--json', str(tmp_path / 'r.json'),
+                             '--out', str(tmp_path / 'moved.npy')], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith('T_target_source:') and 'timings (ms):' in result.stdout.splitlines()[-1]
+    report = json.loads((tmp_path / 'r.json').read_text())
+    assert report['success'] is True
+    assert np.load(tmp_path / 'moved.npy').shape[1] >= 3
+
+
 # ---- launch file ----------------------------------------------------------------------------------------------------
 LAUNCH = ROOT / 'launch' / 'register_node.launch.py'
 

@@ -9,6 +9,8 @@ import numpy as np
 
 from ptt_ros.errors import UserError
 
+# one registration, its outputs closed when run() returns: `ptt` ends the process at once (ptt_ros/cli.py)
+EXITS_AT_ONCE = True
 # --global, and a map tile without a guess: 4 headings (registrar.config.GLOBAL_HEADINGS) suffice for two scans,
 # not for a map (a 178 m hdl64_city tile registered at 8 and 24 headings, not at 4)
 SEARCH_HEADINGS = 24
