@@ -9,7 +9,8 @@ headings (`Registrar.register_global`).
 
 Pairs: scan k and k + --gap of each recording, spread over the whole recording (a cost figure, not an accuracy
 one). The node's step: --steps consecutive scans through ScanOdometry (the default runtime, the node's settings),
-and KISS-ICP's odometry on the same scans in the same run.
+and KISS-ICP's odometry on the same scans in the same run. Global mode: from the raw scans of --global-pairs
+pairs, and KISS-Matcher on the same pairs in the same run.
 Stages are the RegistrationResult's timings_ms (source_* / target_* the scans' preparation, on two threads at
 once in a pair, so that the shares can add up past 100 %; 'hypotheses' the scoring beside the local solves;
 'prior_first' its evidence beside its GICP); 'other' is the total less the named stages, 0 where they overlap. Pause anything else running on the machine first.
@@ -96,13 +97,30 @@ def run_kiss_icp(seq, steps):
 
 
 def run_global(registrar, seq, pairs, gap, headings=4):
+    """Global mode from the raw scans, as KISS-Matcher's: 'prepare()' is both scans' (deferred) preparation before
+    register_global, and part of the total."""
     idx = np.linspace(0, len(seq) - gap - 1, pairs).astype(int)
     rows = []
     for k in idx:
-        target = registrar.prepare(seq.scan(k))
-        source = registrar.prepare(seq.scan(k + gap))
-        r = registrar.register_global(source, target, headings)
-        rows.append(stages_of(r.timings_ms))
+        raw_target, raw_source = seq.scan(k), seq.scan(k + gap)
+        t0 = time.perf_counter()
+        target, source = registrar.prepare(raw_target), registrar.prepare(raw_source)
+        prepared = (time.perf_counter() - t0) * 1e3
+        row = stages_of(registrar.register_global(source, target, headings).timings_ms)
+        row['prepare()'], row['total'] = prepared, row['total'] + prepared
+        rows.append(row)
+    return rows
+
+
+def run_kiss_matcher(seq, pairs, gap):
+    """KISS-Matcher on global mode's raw pairs, the same run: [{'total': ms}]."""
+    from ptt_ros.evaluation.global_methods import KissMatcher
+    method = KissMatcher()
+    idx = np.linspace(0, len(seq) - gap - 1, pairs).astype(int)
+    rows = []
+    for k in idx:
+        found = method.register(seq.scan(k + gap), seq.scan(k))
+        rows.append({'kiss-matcher estimate': found.ms, 'total': found.ms})
     return rows
 
 
@@ -137,6 +155,7 @@ def main(argv=None):
             runs['KISS-ICP on the same scans'] = run_kiss_icp(seq, args.steps)
         if args.global_pairs:
             runs['global, 4 headings'] = run_global(registrar, seq, args.global_pairs, args.gap)
+            runs['KISS-Matcher on the same pairs'] = run_kiss_matcher(seq, args.global_pairs, args.gap)
         report['results'][name] = {}
         for kind, rows in runs.items():
             t = table(rows)
