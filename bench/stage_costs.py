@@ -13,7 +13,9 @@ and KISS-ICP's odometry on the same scans in the same run. Global mode: from the
 pairs, and KISS-Matcher on the same pairs in the same run.
 Stages are the RegistrationResult's timings_ms (source_* / target_* the scans' preparation, on two threads at
 once in a pair, so that the shares can add up past 100 %; 'hypotheses' the scoring beside the local solves;
-'prior_first' its evidence beside its GICP); 'other' is the total less the named stages, 0 where they overlap. Pause anything else running on the machine first.
+'prior_first' its evidence beside its GICP; in global mode the target's pyramid and backbone run inside the heading
+search, beside its first start, and 'prepare()' holds both scans' preprocessing); 'other' is the total less the named
+stages, 0 where they overlap. Pause anything else running on the machine first.
 """
 import argparse
 import json

@@ -69,9 +69,12 @@ def main(argv=None):
         print(f'ptt {args.command}: interrupted', file=sys.stderr)
         return 130
     if ends_process and getattr(args._module, 'EXITS_AT_ONCE', False):
-        # its outputs are written and closed: the interpreter's teardown of torch's modules would add about 0.4 s
-        sys.stdout.flush()
-        sys.stderr.flush()
+        # its outputs are written and closed: the interpreter's teardown of torch's modules would add half a second
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (BrokenPipeError, OSError):   # a reader that stopped early (`| head`): nothing left to say
+                pass
         os._exit(code)
     return code
 

@@ -354,7 +354,7 @@ class Registrar:
         return fine_correction(self.model, source, target, est, self.score, self.fine_iterations,
                                self.config.scoring.fine_tolerance, self.device)
 
-    def _beside_network_of(self, target: PreparedScan, prepare_moved, first_start):
+    def _target_built_during_first_start(self, target: PreparedScan, prepare_moved, first_start):
         """prepare_moved (start (4, 4) -> PreparedScan) whose call for `first_start` builds the moved source's
         network input on this thread while another builds the target's deferred one, as prepare_pair does."""
         def prepare(start):
@@ -386,14 +386,14 @@ class Registrar:
         source as it is (heading 0) was solved already. as_is, optional: the PreparedScan of `points` unturned,
         the start at heading 0."""
         turns = search.heading_starts(headings)[1 if skip_first else 0:]
-        unturned = None if skip_first else as_is
-        # the raw cloud turned, then preprocessed: turning the already gridded cloud costs accuracy
+        as_is = None if skip_first else as_is
+        # turned, then gridded: from the raw cloud where the caller has it (turning a gridded cloud costs accuracy)
         def prepare_turned(M):
-            if unturned is not None and M is turns[0]:
-                return unturned
+            if as_is is not None and M is turns[0]:
+                return as_is
             return self.prepare(transform_points(points[:, :3], M), scale=self.scale)
-        if not target_scan.has_network_input:
-            prepare_turned = self._beside_network_of(target_scan, prepare_turned, turns[0])
+        if not target_scan.has_network_input and as_is is not target_scan:
+            prepare_turned = self._target_built_during_first_start(target_scan, prepare_turned, turns[0])
         scan, est, turn, network_ms = search.multi_start(
             self, prepare_turned, target_scan, turns,
             [None if initial is None else initial @ turn.T for turn in turns], self.config.search.retry_below,
