@@ -120,6 +120,21 @@ def test_global_mode_starts_from_the_source_as_prepared(registrar, velodyne_pair
     np.testing.assert_allclose(again.transform, result.transform, atol=1e-9)
 
 
+def test_deferred_scans_build_together_as_each_alone(registrar, velodyne_pair):
+    """build_together builds the deferred network inputs of two scans at once, a scan named twice once, and gives
+    the features that building a scan alone gives."""
+    from ptt_ros.registrar.scan import build_together
+    src, tgt, _ = velodyne_pair
+    source, target = registrar.prepare(src), registrar.prepare(tgt)
+    build_together(source, target, source)
+    assert source.has_network_input and target.has_network_input
+    alone = registrar.prepare(tgt)
+    build_together(alone)
+    torch.testing.assert_close(target.feats, alone.feats, rtol=0, atol=0)
+    for (p, f), (q, g) in zip(target.local, alone.local):
+        np.testing.assert_array_equal(f, g)
+
+
 def test_heading_search_retries_runner_up_headings_only_when_little_aligns(velodyne_pair):
     from ptt_ros.geometry import rotation
     src, tgt, _ = velodyne_pair

@@ -13,6 +13,7 @@ from ptt_ros.model.procrustes import apply_transform
 from ptt_ros.registrar.bev import bev_hypotheses, tightened
 from ptt_ros.registrar.config import DEFAULT_HYPOTHESES, LocalConfig, ScoringConfig
 from ptt_ros.registrar.local import LocalSolve, local_hypothesis, patch_hypothesis
+from ptt_ros.registrar.scan import build_together
 
 
 @dataclass
@@ -42,7 +43,9 @@ def geometric_hypotheses(source, target, initial, score, local_cfg: LocalConfig,
         T = np.asarray(initial, dtype=np.float64)
         named.append((T, score(source, target, T), 'prior'))
     local = 'local' in hypotheses
-    # read before the clock starts: a deferred scan builds its pyramid and backbone here, timed as its own
+    # read before the clock starts: deferred scans build their pyramids and backbones here, timed as their own
+    if local:
+        build_together(source, target)
     src_local, tgt_local = (source.local, target.local) if local else (None, None)
     solvable = src_local is not None and tgt_local is not None
     t0 = time.perf_counter()

@@ -354,20 +354,6 @@ class Registrar:
         return fine_correction(self.model, source, target, est, self.score, self.fine_iterations,
                                self.config.scoring.fine_tolerance, self.device)
 
-    def _target_built_during_first_start(self, target: PreparedScan, prepare_moved, first_start):
-        """prepare_moved (start (4, 4) -> PreparedScan) whose call for `first_start` builds the moved source's
-        network input on this thread while another builds the target's deferred one, as prepare_pair does."""
-        def prepare(start):
-            if start is not first_start:
-                return prepare_moved(start)
-            with ThreadPoolExecutor(1) as pool:
-                built = pool.submit(lambda: target.local)
-                scan = prepare_moved(start)
-                scan.local   # noqa: B018  (builds a deferred scan's network input here, on this thread)
-                built.result()
-            return scan
-        return prepare
-
     def register_global(self, source: PreparedScan, target: PreparedScan, headings: int) -> RegistrationResult:
         """Global registration of prepared scans at `headings` relative headings, no prior. The source is the
         start at heading 0 as it is (its network input too, when built); for the other headings its preprocessed
@@ -392,8 +378,6 @@ class Registrar:
             if as_is is not None and M is turns[0]:
                 return as_is
             return self.prepare(transform_points(points[:, :3], M), scale=self.scale)
-        if not target_scan.has_network_input and as_is is not target_scan:
-            prepare_turned = self._target_built_during_first_start(target_scan, prepare_turned, turns[0])
         scan, est, turn, network_ms = search.multi_start(
             self, prepare_turned, target_scan, turns,
             [None if initial is None else initial @ turn.T for turn in turns], self.config.search.retry_below,

@@ -4,6 +4,7 @@ use and cached, because in odometry each scan is the source once and the target 
 A scan can defer its network input (pyramid, tree, backbone features) until a stage asks for it
 (`PreparedScan.deferred`): in odometry GICP from the prior settles most scans without the network (prior first), and
 the backbone is most of a scan's preparation."""
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -165,3 +166,21 @@ class PreparedScan:
             self._gicp[resolution] = cloud
             return True
         return False
+
+
+def build_together(*scans):
+    """Builds the deferred network inputs of PreparedScans at once, one scan a thread (a pyramid and a backbone
+    gain little from a second thread of their own); scans built already, or named twice, build nothing."""
+    pending = []
+    for scan in scans:
+        if not scan.has_network_input and all(scan is not other for other in pending):
+            pending.append(scan)
+    if len(pending) < 2:
+        for scan in pending:
+            scan.local   # noqa: B018  (builds it)
+        return
+    with ThreadPoolExecutor(len(pending) - 1) as pool:
+        others = [pool.submit(lambda scan=scan: scan.local) for scan in pending[1:]]
+        pending[0].local   # noqa: B018  (builds it, on this thread)
+        for built in others:
+            built.result()
