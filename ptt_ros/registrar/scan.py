@@ -170,7 +170,7 @@ class PreparedScan:
 
 def build_together(*scans):
     """Builds the deferred network inputs of PreparedScans at once, one scan a thread (a pyramid and a backbone
-    gain little from a second thread of their own); scans built already, or named twice, build nothing."""
+    gain little from a second thread of their own); a scan built already builds nothing, one named twice once."""
     pending = []
     for scan in scans:
         if not scan.has_network_input and all(scan is not other for other in pending):
