@@ -62,10 +62,15 @@ def table(rows: list) -> list:
     return [(k, v, v / total if total else 0.0, n) for k, v, n in out] + [('total', total, 1.0, len(rows))]
 
 
+def pair_starts(seq, pairs, gap):
+    """The target scans k of `pairs` pairs (k, k + gap) spread over the whole recording: the same pairs for every
+    method of a run."""
+    return np.linspace(0, len(seq) - gap - 1, pairs).astype(int)
+
+
 def run_pairs(registrar, seq, pairs, gap):
-    idx = np.linspace(0, len(seq) - gap - 1, pairs).astype(int)
     rows = []
-    for k in idx:
+    for k in pair_starts(seq, pairs, gap):
         r = registrar.register(seq.scan(k + gap), seq.scan(k))
         rows.append(stages_of(r.timings_ms))
     return rows
@@ -101,9 +106,8 @@ def run_kiss_icp(seq, steps):
 def run_global(registrar, seq, pairs, gap, headings=4):
     """Global mode from the raw scans, as KISS-Matcher's: 'prepare()' is both scans' (deferred) preparation before
     register_global, and part of the total."""
-    idx = np.linspace(0, len(seq) - gap - 1, pairs).astype(int)
     rows = []
-    for k in idx:
+    for k in pair_starts(seq, pairs, gap):
         raw_target, raw_source = seq.scan(k), seq.scan(k + gap)
         t0 = time.perf_counter()
         target, source = registrar.prepare(raw_target), registrar.prepare(raw_source)
@@ -118,9 +122,8 @@ def run_kiss_matcher(seq, pairs, gap):
     """KISS-Matcher on global mode's raw pairs, the same run: [{'total': ms}]."""
     from ptt_ros.evaluation.global_methods import KissMatcher
     method = KissMatcher()
-    idx = np.linspace(0, len(seq) - gap - 1, pairs).astype(int)
     rows = []
-    for k in idx:
+    for k in pair_starts(seq, pairs, gap):
         found = method.register(seq.scan(k + gap), seq.scan(k))
         rows.append({'kiss-matcher estimate': found.ms, 'total': found.ms})
     return rows

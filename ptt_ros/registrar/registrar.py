@@ -289,8 +289,7 @@ class Registrar:
                 # at every heading finds them as rivals; with 4 a pose midway between two starts was missed and
                 # its flip accepted (bench/indoor_sets.py --split val)
                 result = self.at_scale(scale)._register_headings(
-                    np.asarray(source), target_scan, None, search_cfg.room_headings,
-                    as_is=source_scan if source_scan.scale == scale else None)
+                    np.asarray(source), target_scan, None, search_cfg.room_headings, as_is=source_scan)
                 result.timings_ms['total'] = (time.perf_counter() - t0) * 1e3
                 return result
             if source_scan.scale != scale:   # after the room search, which grids the raw source itself
@@ -361,8 +360,7 @@ class Registrar:
         if target.scale != self.scale:
             return self.at_scale(target.scale).register_global(source, target, headings)
         t0 = time.perf_counter()
-        result = self._register_headings(source.points, target, None, max(int(headings), 2),
-                                         as_is=source if source.scale == self.scale else None)
+        result = self._register_headings(source.points, target, None, max(int(headings), 2), as_is=source)
         result.timings_ms['total'] = (time.perf_counter() - t0) * 1e3
         return result
 
@@ -370,9 +368,10 @@ class Registrar:
     def _register_headings(self, points, target_scan, initial, headings, skip_first=False, as_is=None):
         """points (N, >=3) turned to each heading, then prepared; target_scan: a PreparedScan. skip_first: the
         source as it is (heading 0) was solved already. as_is, optional: the PreparedScan of `points` unturned,
-        the start at heading 0."""
+        the start at heading 0 when it was prepared at this Registrar's scale."""
         turns = search.heading_starts(headings)[1 if skip_first else 0:]
-        as_is = None if skip_first else as_is
+        if skip_first or (as_is is not None and as_is.scale != self.scale):
+            as_is = None
         # turned, then gridded: from the raw cloud where the caller has it (turning a gridded cloud costs accuracy)
         def prepare_turned(M):
             if as_is is not None and M is turns[0]:
