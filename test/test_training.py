@@ -332,3 +332,25 @@ def test_a_recipe_refuses_a_stage_it_cannot_run(tmp_path):
         path.write_text(yaml.safe_dump(dict(stages=stages)))
         with pytest.raises(UserError, match=message):
             load_recipe(path)
+
+
+def test_a_stop_signal_to_the_whole_process_group_ends_with_a_checkpoint_and_no_traceback(tmp_path):
+    """`pkill -f 'ptt train'` or Ctrl-C signals the trainer and its data-loader worker at once."""
+    import signal
+    import time
+    config = write_config(tmp_path, 'stopped', steps=100000, workers=1)
+    ptt = Path(sys.executable).with_name('ptt')
+    proc = subprocess.Popen([str(ptt), 'train', '--config', str(config)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    log = tmp_path / 'stopped' / 'log.csv'
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and (not log.is_file() or len(log.read_text().splitlines()) < 3):
+        time.sleep(0.2)
+    assert proc.poll() is None, proc.communicate()
+    os.killpg(proc.pid, signal.SIGTERM)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert 'Traceback' not in err and 'killed by signal' not in err, err
+    assert 'stopped at step' in out
+    step = torch.load(tmp_path / 'stopped' / 'checkpoint.pt', weights_only=True)['step']
+    assert step >= 2

@@ -167,7 +167,8 @@ class Trainer:
         dataset = TrainPairs(self.train_sources, cfg.data, self.model_cfg, seed=cfg.seed)
         indices = range(self.step * self.world + self.rank, end * self.world, self.world)
         loader = torch.utils.data.DataLoader(dataset, batch_size=None, sampler=indices, num_workers=cfg.workers,
-                                             persistent_workers=False, prefetch_factor=2 if cfg.workers else None)
+                                             persistent_workers=False, prefetch_factor=2 if cfg.workers else None,
+                                             worker_init_fn=_ignore_stop_signals)
         old_handlers = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         log_path = self.out / 'log.csv'
         new_log = not log_path.is_file() or log_path.stat().st_size == 0
@@ -282,3 +283,10 @@ class Trainer:
         if self.best is None or score >= self.best:
             self.best = score
             save_weights(self.model, self.out / 'best.pt', extra=card)
+
+
+def _ignore_stop_signals(_worker_id):
+    """A data-loader worker's start: SIGINT and SIGTERM sent to the whole process group (Ctrl-C, `pkill -f`) are the
+    trainer's to handle; it saves a checkpoint and then ends its workers itself."""
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_IGN)
