@@ -354,3 +354,24 @@ def test_a_stop_signal_to_the_whole_process_group_ends_with_a_checkpoint_and_no_
     assert 'stopped at step' in out
     step = torch.load(tmp_path / 'stopped' / 'checkpoint.pt', weights_only=True)['step']
     assert step >= 2
+
+
+def test_a_pair_at_scale_is_shown_in_the_units_the_registrar_registers_it_in():
+    import numpy as np
+    from ptt_ros import Registrar
+    from ptt_ros.data.kitti import KittiSequence
+    from ptt_ros.data.sim import Simulator
+    from ptt_ros.training.data import registered_units
+    registrar = Registrar.from_pretrained()
+    sim = Simulator(seed=8000, sensor='os0-128', frames=3, scene='office')
+    src, tgt, T = sim.scan(1), sim.scan(0), sim.relative_pose(0, 1)
+    scale = min(registrar.prepare(src).scale, registrar.prepare(tgt).scale)
+    assert scale < 1.0
+    shown_src, shown_tgt, shown_T = registered_units(src, tgt, T)
+    np.testing.assert_allclose(shown_src[:, :3] * scale, src[:, :3], rtol=1e-6, atol=1e-5)
+    np.testing.assert_allclose(shown_tgt[:, :3] * scale, tgt[:, :3], rtol=1e-6, atol=1e-5)
+    np.testing.assert_allclose(shown_T[:3, 3] * scale, T[:3, 3], atol=1e-9)
+    np.testing.assert_array_equal(shown_T[:3, :3], T[:3, :3])
+    street = KittiSequence(shared_data('kitti07_first4'))
+    a, b = street.scan(1), street.scan(0)
+    assert registered_units(a, b, np.eye(4))[0] is a    # a street pair is at scale 1: as it is

@@ -26,6 +26,7 @@ class Source:
     last: int
     pairs: list = None
     weight: float = None
+    at_scale: bool = False   # each pair shown in the units of the scale the Registrar registers it at
 
     @property
     def name(self):
@@ -38,17 +39,20 @@ class Source:
 def resolve_sources(sources: list, cache_dir) -> list:
     """[{'kitti': PATH, 'scans': [first, last], 'weight': W} | {'sim': {sensor, seeds, frames, scene}, 'weight': W}]
     -> [Source], simulating missing drives. A KITTI folder with a pairs.csv (`ptt label`) gives its labelled pairs
-    (those with both scans in `scans`); `labels: false` samples it by frame offsets instead."""
+    (those with both scans in `scans`); `labels: false` samples it by frame offsets instead. `at_scale: true`: each
+    pair in the units of the scale the Registrar takes for it (a room at 0.25 is shown four times its size, as
+    the Registrar's grids see it: registrar/scale.py)."""
     out = []
     for source in sources:
         weight = source.get('weight')
         if weight is not None and not float(weight) > 0:
             raise UserError(f'data source {source!r}: weight must be positive')
-        unknown = set(source) - {'kitti', 'sim', 'scans', 'weight', 'labels'}
+        unknown = set(source) - {'kitti', 'sim', 'scans', 'weight', 'labels', 'at_scale'}
         if unknown:
             raise UserError(f'data source {source!r}: unknown keys {sorted(unknown)}')
         if 'kitti' in source:
             out.append(_kitti_source(source, weight))
+            out[-1].at_scale = bool(source.get('at_scale', False))
         elif 'sim' in source:
             spec = dict(source['sim'])
             sensor, frames = spec.get('sensor', 'hdl64'), int(spec.get('frames', 100))
@@ -60,7 +64,8 @@ def resolve_sources(sources: list, cache_dir) -> list:
                     from ptt_ros.data.sim import simulate_sequence
                     simulate_sequence(folder, sensor=sensor, frames=frames, seed=int(seed), force=True, scene=scene)
                 seq = KittiSequence(folder)
-                out.append(Source(seq, 0, len(seq) - 1, weight=None if weight is None else weight / len(seeds)))
+                out.append(Source(seq, 0, len(seq) - 1, weight=None if weight is None else weight / len(seeds),
+                                  at_scale=bool(source.get('at_scale', False))))
         else:
             raise UserError(f'data source {source!r}: expected a "kitti" or "sim" key')
     return out
@@ -104,6 +109,25 @@ def pick_pair(source: Source, rng, d: DataConfig):
     if rng.random() < 0.5:
         i, j = j, i                                   # target later than source half of the time
     return i, j, source.sequence.relative_pose(i, j)
+
+
+def registered_units(src, tgt, T):
+    """A pair (points (N, >=3), (M, >=3), T_target_source (4, 4)) in the units of the scale the Registrar takes for
+    it at its defaults (the finer of the two scans' scale.level): the points and T's translation divided by it."""
+    from ptt_ros.registrar.config import PreprocessConfig
+    from ptt_ros.registrar.domain import scan_extent
+    from ptt_ros.registrar.preprocess import preprocess
+    from ptt_ros.registrar.scale import level
+    grid = PreprocessConfig()
+    scale = min(level(scan_extent(preprocess(p, grid))) for p in (src, tgt))
+    if scale == 1.0:
+        return src, tgt, T
+    src, tgt = (np.array(p, dtype=np.float32, copy=True) for p in (src, tgt))
+    src[:, :3] /= scale
+    tgt[:, :3] /= scale
+    T = np.array(T, dtype=np.float64, copy=True)
+    T[:3, 3] /= scale
+    return src, tgt, T
 
 
 def random_motion(rng, yaw_deg, tilt_deg, translation_m) -> np.ndarray:
@@ -157,6 +181,8 @@ class TrainPairs(torch.utils.data.Dataset):
         seq = source.sequence
         i, j, T = pick_pair(source, rng, d)               # T maps the source (scan j) into the target (scan i)
         tgt, src = seq.scan(i), seq.scan(j)
+        if source.at_scale:
+            src, tgt, T = registered_units(src, tgt, T)
         is_global = False
         if self.augment:
             src = degrade(src, rng, d.jitter_m, d.dropout, d.range_cut_prob, d.range_cut_m)
