@@ -41,6 +41,7 @@ import numpy as np
 import torch
 
 from ptt_ros import Registrar
+from ptt_ros.errors import UserError
 from ptt_ros.data.kitti import KittiSequence
 from ptt_ros.data.labelled_pairs import read_pairs
 from ptt_ros.data.splits import real_splits
@@ -320,4 +321,7 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    main()
+    try:
+        main()
+    except UserError as error:   # a bad --set or path: one line, no traceback
+        sys.exit(f'error: {error}')

@@ -37,6 +37,7 @@ import numpy as np
 import torch
 
 from ptt_ros import Registrar
+from ptt_ros.errors import UserError
 from ptt_ros.data.kitti import KittiSequence
 from ptt_ros.data.splits import real_splits
 from ptt_ros.evaluation.confidence import accept_counts, overlap_scores, reliability, roc_auc, true_overlap
@@ -376,4 +377,7 @@ def main():
 
 
 if __name__ == '__main__':
-    main()
+    try:
+        main()
+    except UserError as error:   # a bad --set or path: one line, no traceback
+        sys.exit(f'error: {error}')

@@ -24,6 +24,7 @@ import ptt_ros  # noqa: F401  (first: it sets OMP_WAIT_POLICY=PASSIVE, which onl
 import numpy as np
 
 from ptt_ros import Registrar
+from ptt_ros.errors import UserError
 from ptt_ros.data.clouds import read_balm_poses, read_cloud
 from ptt_ros.data.sim import Simulator
 from ptt_ros.evaluation.confidence import true_overlap
@@ -152,4 +153,7 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except UserError as error:   # a bad --set or path: one line, no traceback
+        sys.exit(f'error: {error}')

@@ -26,7 +26,8 @@ import ptt_ros  # noqa: F401  (first: it sets OMP_WAIT_POLICY=PASSIVE, which onl
 import numpy as np
 import torch
 
-from ptt_ros import Registrar
+from ptt_ros import Registrar, RegistrarConfig
+from ptt_ros.errors import UserError
 from ptt_ros.evaluation.pairwise import pair_errors
 from ptt_ros.geometry import rotation
 from ptt_ros.paths import shared_data_dir
@@ -72,6 +73,7 @@ def main():
                         help='which part of config/splits.yaml real:')
     parser.add_argument('--json', default=None)
     args = parser.parse_args()
+    RegistrarConfig().with_values(parse_settings(args.set))   # a bad --set fails now, not after the first table
     unknown = [v for v in args.retries or () if v not in RETRIES]
     if unknown:
         sys.exit(f'--retries: unknown variant {unknown[0]!r} (known: {", ".join(RETRIES)})')
@@ -149,4 +151,7 @@ def retry_rows(weights, pairs, names, yaws, variants, settings):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except UserError as error:   # a bad --set or path: one line, no traceback
+        sys.exit(f'error: {error}')

@@ -28,6 +28,7 @@ import ptt_ros  # noqa: F401  (first: it sets OMP_WAIT_POLICY=PASSIVE, which onl
 import numpy as np
 
 from ptt_ros import Registrar
+from ptt_ros.errors import UserError
 from ptt_ros.data.kitti import KittiSequence
 from ptt_ros.odometry import ScanOdometry
 from ptt_ros.paths import shared_data_dir
@@ -176,4 +177,7 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    main()
+    try:
+        main()
+    except UserError as error:   # a bad --set or path: one line, no traceback
+        sys.exit(f'error: {error}')

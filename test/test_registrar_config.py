@@ -43,6 +43,14 @@ def test_the_grid_scale_moves_the_backbone_grids_and_keeps_the_parameters():
     assert finer.configured(headings=1).model is finer.model
 
 
+def test_a_list_setting_takes_a_list_a_comma_separated_text_or_one_value():
+    config = RegistrarConfig().with_values({'search.hypotheses': 'local, bev', 'refine.distances': '3,0.5',
+                                            'refine.prior_distances': 1, 'local.stages': [2, 3.0]})
+    assert config.search.hypotheses == ('local', 'bev')
+    assert config.refine.distances == (3.0, 0.5) and config.refine.prior_distances == (1.0,)
+    assert config.local.stages == (2, 3) and all(type(s) is int for s in config.local.stages)
+
+
 @pytest.mark.parametrize('values, words', [
     ({'refine.method': 'icp'}, "refine.method: 'icp' is not one of gicp, none"),
     ({'search.retry_starts': 0}, 'search.retry_starts: 0 must be >= 1'),
@@ -50,6 +58,9 @@ def test_the_grid_scale_moves_the_backbone_grids_and_keeps_the_parameters():
     ({'gates.nonsense': 1.0}, "unknown registrar setting 'gates.nonsense'"),
     ({'refine.distances': []}, 'need at least one positive distance'),
     ({'refine.prior_distances': [0.0]}, 'refine.prior_distances: need at least one positive distance'),
+    ({'local.stages': '2.5'}, 'local.stages: expected a list of integers'),
+    ({'refine.distances': 'wide,fine'}, 'refine.distances: expected a list of numbers'),
+    ({'search.hypotheses': 'local,nonsense'}, "search.hypotheses: 'nonsense' is not one of"),
 ])
 def test_bad_settings_are_one_line_errors(values, words):
     with pytest.raises(UserError) as error:

@@ -277,10 +277,24 @@ class RegistrarConfig:
 
 
 def _converted(section_cls, name, value):
-    """`value` for field `name`: lists become tuples, ints become floats where the default is a float."""
+    """`value` for field `name`: lists, a comma-separated string ('local,bev') or a single value become tuples
+    (of numbers where the default's are), ints become floats where the default is a float."""
     default = next(f for f in fields(section_cls) if f.name == name).default
     if isinstance(default, tuple):
-        return tuple(value)
+        items = [v.strip() for v in value.split(',') if v.strip()] if isinstance(value, str) else \
+            list(value) if isinstance(value, (list, tuple)) else [value]
+        kind = type(default[0]) if default and type(default[0]) in (int, float) else None
+        if kind is not None:
+            try:
+                numbers = [float(v) for v in items]
+            except (TypeError, ValueError):
+                numbers = None
+            if numbers is None or kind is int and not all(v.is_integer() for v in numbers):
+                section = next(k for k, v in SECTIONS.items() if v is section_cls)
+                raise UserError(f'{section}.{name}: expected a list of {"integers" if kind is int else "numbers"}, '
+                                f'got {value!r}')
+            items = [kind(v) for v in numbers]
+        return tuple(items)
     if isinstance(default, float) and type(value) is int:
         return float(value)
     return value
