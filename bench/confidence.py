@@ -356,6 +356,7 @@ def main():
     parser.add_argument('--json', default=None, help='write the report here')
     parser.add_argument('--png', default='bench/results/confidence_reliability.png')
     args = parser.parse_args()
+    parse_settings(args.set)   # a bad --set fails now, not after the first sets
     torch.set_num_threads(2)
     Path(args.work).mkdir(parents=True, exist_ok=True)
     shared = shared_data_dir()

@@ -23,7 +23,7 @@ from pathlib import Path
 import ptt_ros  # noqa: F401  (first: it sets OMP_WAIT_POLICY=PASSIVE, which only works before torch loads)
 import numpy as np
 
-from ptt_ros import Registrar
+from ptt_ros import Registrar, RegistrarConfig
 from ptt_ros.errors import UserError
 from ptt_ros.data.clouds import read_balm_poses, read_cloud
 from ptt_ros.data.sim import Simulator
@@ -94,6 +94,8 @@ def methods(names, settings):
 
 
 def parse_settings(items):
+    """--set SECTION.FIELD=VALUE items (VALUE as JSON, else text) -> {name: value}, checked: UserError in one line
+    for a setting that does not exist or a value it cannot take."""
     out = {}
     for item in items:
         key, _, value = item.partition('=')
@@ -103,6 +105,7 @@ def parse_settings(items):
             out[key] = value
         if isinstance(out[key], list):
             out[key] = tuple(out[key])
+    RegistrarConfig().with_values(out)
     return out
 
 

@@ -26,7 +26,7 @@ import ptt_ros  # noqa: F401  (first: it sets OMP_WAIT_POLICY=PASSIVE, which onl
 import numpy as np
 import torch
 
-from ptt_ros import Registrar, RegistrarConfig
+from ptt_ros import Registrar
 from ptt_ros.errors import UserError
 from ptt_ros.evaluation.pairwise import pair_errors
 from ptt_ros.geometry import rotation
@@ -73,7 +73,7 @@ def main():
                         help='which part of config/splits.yaml real:')
     parser.add_argument('--json', default=None)
     args = parser.parse_args()
-    RegistrarConfig().with_values(parse_settings(args.set))   # a bad --set fails now, not after the first table
+    parse_settings(args.set)   # a bad --set fails now, not after the first table
     unknown = [v for v in args.retries or () if v not in RETRIES]
     if unknown:
         sys.exit(f'--retries: unknown variant {unknown[0]!r} (known: {", ".join(RETRIES)})')

@@ -85,6 +85,7 @@ def main():
     parser.add_argument('--negatives', type=int, default=0, help='negative pairs a part (0: none)')
     parser.add_argument('--json', default='', help='write the table here')
     args = parser.parse_args()
+    parse_settings(args.set)   # a bad --set fails now, not after the sets are read
     torch.set_num_threads(2)
     shared = shared_data_dir()
     Path(args.far_pairs).mkdir(parents=True, exist_ok=True)
@@ -145,4 +146,7 @@ def main():
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except UserError as error:   # a bad --set or path: one line, no traceback
+        sys.exit(f'error: {error}')
