@@ -356,7 +356,7 @@ def test_a_stop_signal_to_the_whole_process_group_ends_with_a_checkpoint_and_no_
     assert step >= 2
 
 
-def test_a_pair_at_scale_is_shown_in_the_units_the_registrar_registers_it_in():
+def test_a_pair_at_scale_is_shown_in_the_units_the_registrar_registers_it_in(tmp_path):
     import numpy as np
     from ptt_ros import Registrar
     from ptt_ros.data.kitti import KittiSequence
@@ -375,3 +375,16 @@ def test_a_pair_at_scale_is_shown_in_the_units_the_registrar_registers_it_in():
     street = KittiSequence(shared_data('kitti07_first4'))
     a, b = street.scan(1), street.scan(0)
     assert registered_units(a, b, np.eye(4))[0] is a    # a street pair is at scale 1: as it is
+    # through a training config's source: the sampled pair is the drive's, in those units
+    from ptt_ros.training.config import DataConfig
+    from ptt_ros.training.data import TrainPairs, resolve_sources
+    spec = {'sim': {'sensor': 'os0-128', 'scene': 'office', 'seeds': [8000], 'frames': 3}, 'at_scale': True}
+    sources = resolve_sources([spec], tmp_path)
+    pair_src, pair_tgt, pair_T, info = TrainPairs(sources, DataConfig(max_offset=1), None, seed=0,
+                                                  augment=False).sample(0)
+    drive = sources[0].sequence
+    raw_src, raw_tgt = drive.scan(info['j']), drive.scan(info['i'])
+    expected = registered_units(raw_src, raw_tgt, drive.relative_pose(info['i'], info['j']))
+    np.testing.assert_allclose(pair_src, expected[0])
+    np.testing.assert_allclose(pair_T, expected[2])
+    assert np.abs(pair_tgt[:, :3]).max() > np.abs(raw_tgt[:, :3]).max() * 1.3   # shown larger than it is

@@ -12,7 +12,8 @@ from ptt_ros.model import PROFILES, PTTConfig
 class DataConfig:
     """train/val: lists of sources, each {"kitti": PATH} (a KITTI folder; with `ptt label`'s pairs.csv its labelled
     pairs) or {"sim": {"sensor": .., "seeds": [..], "frames": .., "scene": ..}}, with optional "weight" (share of
-    the sampling) and, for KITTI folders, "scans": [first, last] (the part of the sequence to use)."""
+    the sampling), "at_scale" (pairs in the units of the Registrar's scale for them) and, for KITTI folders,
+    "scans": [first, last] (the part of the sequence to use)."""
     train: list = field(default_factory=list)
     val: list = field(default_factory=list)
     cache_dir: str = 'runs/data'          # where simulated sequences are generated (once)

@@ -52,7 +52,6 @@ def resolve_sources(sources: list, cache_dir) -> list:
             raise UserError(f'data source {source!r}: unknown keys {sorted(unknown)}')
         if 'kitti' in source:
             out.append(_kitti_source(source, weight))
-            out[-1].at_scale = bool(source.get('at_scale', False))
         elif 'sim' in source:
             spec = dict(source['sim'])
             sensor, frames = spec.get('sensor', 'hdl64'), int(spec.get('frames', 100))
@@ -82,7 +81,7 @@ def _kitti_source(source: dict, weight):
         pairs = [p for p in read_pairs(source['kitti']) if first <= min(p.i, p.j) and max(p.i, p.j) <= last]
         if not pairs:
             raise UserError(f"data source {source['kitti']}: no labelled pair within scans {[first, last]}")
-    return Source(seq, int(first), int(last), pairs, weight)
+    return Source(seq, int(first), int(last), pairs, weight, at_scale=bool(source.get('at_scale', False)))
 
 
 def source_weights(sources, min_offset) -> np.ndarray:
