@@ -155,11 +155,10 @@ def collect_set(name, pairs, methods, out):
                   flush=True)
 
 
-def collect(args, part, shared):
+def collect(args, part, shared, settings):
     out = Path(args.work) / f'{part}.jsonl'
     done = Counter((r['set'], r['method']) for r in read_rows(args.work, part))
     weights = args.weights
-    settings = parse_settings(args.set)
     net = Registrar.from_pretrained(weights, refine='none', **settings)
     gicp = Registrar.from_pretrained(weights, refine='gicp', **settings)
     baselines = {}
@@ -356,12 +355,12 @@ def main():
     parser.add_argument('--json', default=None, help='write the report here')
     parser.add_argument('--png', default='bench/results/confidence_reliability.png')
     args = parser.parse_args()
-    parse_settings(args.set)   # a bad --set fails now, not after the first sets
+    settings = parse_settings(args.set)   # a bad --set fails now, not after the first sets
     torch.set_num_threads(2)
     Path(args.work).mkdir(parents=True, exist_ok=True)
     shared = shared_data_dir()
     for part in filter(None, args.parts.split(',')):    # --parts '': report on what was collected
-        collect(args, part, shared)
+        collect(args, part, shared, settings)
     if args.fit:
         rows = read_rows(args.work, 'train') + [r for work in args.fit_also for r in read_rows(work, 'train')]
         calibrations = fit_calibrations(rows, args.fit, [args.work, *args.fit_also], args.floor)

@@ -73,7 +73,7 @@ def main():
                         help='which part of config/splits.yaml real:')
     parser.add_argument('--json', default=None)
     args = parser.parse_args()
-    parse_settings(args.set)   # a bad --set fails now, not after the first table
+    settings = parse_settings(args.set)   # a bad --set fails now, not after the first table
     unknown = [v for v in args.retries or () if v not in RETRIES]
     if unknown:
         sys.exit(f'--retries: unknown variant {unknown[0]!r} (known: {", ".join(RETRIES)})')
@@ -106,8 +106,7 @@ def main():
                   + '  '.join(f'{y} deg {100 * r:5.1f} %' for y, r in rr.items()), flush=True)
     retries = None
     if args.retries is not None:
-        retries = retry_rows(args.weights[0], pairs, names, args.yaws, args.retries or list(RETRIES),
-                             parse_settings(args.set))
+        retries = retry_rows(args.weights[0], pairs, names, args.yaws, args.retries or list(RETRIES), settings)
     if args.json:
         Path(args.json).write_text(json.dumps(dict(pairs=len(pairs), part=args.part, rows=rows,
                                                       by_recording=by_recording, retries=retries), indent=1) + '\n')

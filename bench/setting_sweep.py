@@ -85,7 +85,7 @@ def main():
     parser.add_argument('--negatives', type=int, default=0, help='negative pairs a part (0: none)')
     parser.add_argument('--json', default='', help='write the table here')
     args = parser.parse_args()
-    parse_settings(args.set)   # a bad --set fails now, not after the sets are read
+    settings = parse_settings(args.set)   # a bad --set fails now, not after the sets are read
     torch.set_num_threads(2)
     shared = shared_data_dir()
     Path(args.far_pairs).mkdir(parents=True, exist_ok=True)
@@ -96,30 +96,18 @@ def main():
             sets += list(real_sets(shared, args.labels, args.per_band, part=part))
         if args.negatives:
             sets.append((f'real_{part}_negatives', negative_pairs(shared, args.labels, part, args.negatives, seed=11)))
-    try:
-        base = Registrar.from_pretrained(args.weights, refine=args.refine, **parse_settings(args.set))
-    except UserError as error:
-        sys.exit(f'error: {error}')
+    base = Registrar.from_pretrained(args.weights, refine=args.refine, **settings)
     table = {}
     section, _, name = args.setting.partition('.')
     default = getattr(getattr(base.config, section, None), name, None)
 
     def as_setting(value):
-        """A --values item as the setting takes it: a tuple setting's comma-separated items, or one."""
+        """A --values item as the setting takes it (the config reads a list setting's comma-separated items)."""
         if isinstance(default, bool) and str(value).lower() in ('true', 'false'):
             return str(value).lower() == 'true'
-        if isinstance(default, float) and isinstance(value, int):
-            return float(value)
-        if not isinstance(default, tuple):
-            return value
-        items = tuple(number_or_word(w) for w in value.split(',')) if isinstance(value, str) else (value,)
-        floats = bool(default) and isinstance(default[0], float)
-        return tuple(float(v) if floats and isinstance(v, int) else v for v in items)
+        return value
 
-    try:
-        registrars = {value: base.configured(**{args.setting: as_setting(value)}) for value in args.values}
-    except UserError as error:
-        sys.exit(f'error: {error}')
+    registrars = {value: base.configured(**{args.setting: as_setting(value)}) for value in args.values}
     print(f"{'set':<28} {args.setting:>20} {'right':>9} {'acc R/W':>8} {'RRE / RTE':>14} {'s':>5}")
     for name, pairs in sets:
         headings = args.headings if name.endswith(('_far', '_global')) else 0

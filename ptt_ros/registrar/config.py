@@ -253,7 +253,7 @@ class RegistrarConfig:
             section, name = FLAT_NAMES.get(key) or (key.split('.', 1) + [''])[:2]
             if section not in SECTIONS or name not in {f.name for f in fields(SECTIONS[section])}:
                 raise UserError(f'unknown registrar setting {key!r}')
-            changes.setdefault(section, {})[name] = _converted(SECTIONS[section], name, value)
+            changes.setdefault(section, {})[name] = _converted(section, name, value)
         return replace(self, **{s: replace(getattr(self, s), **c) for s, c in changes.items()})
 
     def to_yaml(self, path):
@@ -276,10 +276,10 @@ class RegistrarConfig:
         return cls.from_dict(values)
 
 
-def _converted(section_cls, name, value):
-    """`value` for field `name`: lists, a comma-separated string ('local,bev') or a single value become tuples
-    (of numbers where the default's are), ints become floats where the default is a float."""
-    default = next(f for f in fields(section_cls) if f.name == name).default
+def _converted(section, name, value):
+    """`value` for setting `section`.`name`: lists, a comma-separated string ('local,bev') or a single value become
+    tuples (of numbers where the default's are), ints become floats where the default is a float."""
+    default = next(f for f in fields(SECTIONS[section]) if f.name == name).default
     if isinstance(default, tuple):
         items = [v.strip() for v in value.split(',') if v.strip()] if isinstance(value, str) else \
             list(value) if isinstance(value, (list, tuple)) else [value]
@@ -290,7 +290,6 @@ def _converted(section_cls, name, value):
             except (TypeError, ValueError):
                 numbers = None
             if numbers is None or kind is int and not all(v.is_integer() for v in numbers):
-                section = next(k for k, v in SECTIONS.items() if v is section_cls)
                 raise UserError(f'{section}.{name}: expected a list of {"integers" if kind is int else "numbers"}, '
                                 f'got {value!r}')
             items = [kind(v) for v in numbers]
@@ -308,7 +307,7 @@ def _section(name, values: dict):
     unknown = sorted(set(values) - known)
     if unknown:
         raise UserError(f'unknown registrar setting {name}.{unknown[0]}')
-    return cls(**{k: _converted(cls, k, v) for k, v in values.items()})
+    return cls(**{k: _converted(name, k, v) for k, v in values.items()})
 
 
 def check_value(name, value, default, meta):

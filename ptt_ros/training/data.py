@@ -50,8 +50,9 @@ def resolve_sources(sources: list, cache_dir) -> list:
         unknown = set(source) - {'kitti', 'sim', 'scans', 'weight', 'labels', 'at_scale'}
         if unknown:
             raise UserError(f'data source {source!r}: unknown keys {sorted(unknown)}')
+        at_scale = bool(source.get('at_scale', False))
         if 'kitti' in source:
-            out.append(_kitti_source(source, weight))
+            out.append(_kitti_source(source, weight, at_scale))
         elif 'sim' in source:
             spec = dict(source['sim'])
             sensor, frames = spec.get('sensor', 'hdl64'), int(spec.get('frames', 100))
@@ -64,13 +65,13 @@ def resolve_sources(sources: list, cache_dir) -> list:
                     simulate_sequence(folder, sensor=sensor, frames=frames, seed=int(seed), force=True, scene=scene)
                 seq = KittiSequence(folder)
                 out.append(Source(seq, 0, len(seq) - 1, weight=None if weight is None else weight / len(seeds),
-                                  at_scale=bool(source.get('at_scale', False))))
+                                  at_scale=at_scale))
         else:
             raise UserError(f'data source {source!r}: expected a "kitti" or "sim" key')
     return out
 
 
-def _kitti_source(source: dict, weight):
+def _kitti_source(source: dict, weight, at_scale: bool):
     from ptt_ros.data.labelled_pairs import PAIRS_FILE, read_pairs
     seq = KittiSequence(source['kitti'])
     first, last = source.get('scans', [0, len(seq) - 1])
@@ -81,7 +82,7 @@ def _kitti_source(source: dict, weight):
         pairs = [p for p in read_pairs(source['kitti']) if first <= min(p.i, p.j) and max(p.i, p.j) <= last]
         if not pairs:
             raise UserError(f"data source {source['kitti']}: no labelled pair within scans {[first, last]}")
-    return Source(seq, int(first), int(last), pairs, weight, at_scale=bool(source.get('at_scale', False)))
+    return Source(seq, int(first), int(last), pairs, weight, at_scale)
 
 
 def source_weights(sources, min_offset) -> np.ndarray:
