@@ -69,7 +69,7 @@ def tighten(source: np.ndarray, target_tree, target: np.ndarray, T: np.ndarray, 
 
 def tightened(source, target, T: np.ndarray, scale: float = 1.0) -> np.ndarray:
     """tighten() of PreparedScan source's structure onto target's from T (4, 4); T itself without structure."""
-    src, _ = source.structure()
+    src = source.structure_points()
     tgt, tree = target.structure()
     return T if tree is None or len(src) < 3 else tighten(src, tree, tgt, T, scale)
 
@@ -78,7 +78,7 @@ def bev_hypotheses(source, target, score, cell: float, span_deg: float = 360.0, 
                    scale: float = 1.0) -> list:
     """[(T (4, 4), structure alignment)] of the best correlation peaks between PreparedScans source and target,
     each tightened by ICP on their structure; score(source, target, T) -> structure alignment."""
-    src, _ = source.structure()
+    src = source.structure_points()
     tgt, tree = target.structure()
     if tree is None or len(src) < 3:
         return []

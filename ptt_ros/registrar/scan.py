@@ -28,7 +28,8 @@ class PreparedScan:
     _network: Callable = None     # while deferred: () -> the PreparedScan with the network input
     _first_points: np.ndarray = None   # (N_0, 3) float32 first-stage points, known before the network input
     _gicp: dict = field(default_factory=dict)   # grid (m) -> (small_gicp.PointCloud, small_gicp.KdTree)
-    _structure: tuple = None      # (above-ground first-stage points, their KDTree)
+    _structure: np.ndarray = None  # above-ground first-stage points
+    _structure_tree: object = None  # their KDTree (None: not built yet, or no structure)
     _first_stage: object = None   # model.FirstStage
     _observability: tuple = None  # horizontal_observability of the structure
     _dense_structure: tuple = None  # (above-ground preprocessed points, their KDTree)
@@ -96,12 +97,18 @@ class PreparedScan:
             self.first_feats = model.backbone.first_stage(self._first_stage.conv_nbr, self._first_stage.conv_w)
         return self._first_stage, self.first_feats
 
-    def structure(self):
-        """(above-ground first-stage points (S, 3), their KDTree or None)."""
+    def structure_points(self) -> np.ndarray:
+        """(S, 3) above-ground first-stage points: what a source aligns (no tree needed)."""
         if self._structure is None:
-            pts = structure_points(self.first_points)
-            self._structure = (pts, KDTree(pts) if len(pts) else None)
+            self._structure = structure_points(self.first_points)
         return self._structure
+
+    def structure(self):
+        """(above-ground first-stage points (S, 3), their KDTree or None): what a target is aligned to."""
+        pts = self.structure_points()
+        if self._structure_tree is None and len(pts):
+            self._structure_tree = KDTree(pts)
+        return pts, self._structure_tree
 
     def extent(self) -> float:
         """domain.scan_extent of the preprocessed points (m): each gate of the domain reads it again."""

@@ -31,7 +31,7 @@ class Scorer:
         self.radius = radius
 
     def __call__(self, source, target, T) -> float:
-        src_struct, _ = source.structure()
+        src_struct = source.structure_points()
         _, tgt_tree = target.structure()
         if tgt_tree is None:
             return 0.0
