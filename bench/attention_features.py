@@ -41,7 +41,6 @@ import numpy as np
 import torch
 
 from ptt_ros import Registrar
-from ptt_ros.errors import UserError
 from ptt_ros.data.kitti import KittiSequence
 from ptt_ros.data.labelled_pairs import read_pairs
 from ptt_ros.data.splits import real_splits
@@ -52,7 +51,7 @@ from ptt_ros.geometry import rotation, transform_points
 from ptt_ros.registrar.estimate import in_pyramid_order, predicted_overlap
 from ptt_ros.registrar.local import local_hypothesis, patch_correspondences, solved_matches, unit_rows
 from ptt_ros.training.validation import match_inlier_ratio
-from indoor_sets import parse_settings
+from bench_args import parse_settings, run_bench
 
 RECORDINGS = ('hdl64_city', 'lidar128_drive', 'hdl32_campus')
 BANDS = ((0.0, 10.0), (10.0, 20.0), (20.0, 35.0), (35.0, 50.0))
@@ -321,7 +320,4 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    try:
-        main()
-    except UserError as error:   # a bad --set or path: one line, no traceback
-        sys.exit(f'error: {error}')
+    run_bench(main)

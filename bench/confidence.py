@@ -37,7 +37,6 @@ import numpy as np
 import torch
 
 from ptt_ros import Registrar
-from ptt_ros.errors import UserError
 from ptt_ros.data.kitti import KittiSequence
 from ptt_ros.data.splits import real_splits
 from ptt_ros.evaluation.confidence import accept_counts, overlap_scores, reliability, roc_auc, true_overlap
@@ -47,7 +46,7 @@ from ptt_ros.paths import shared_data_dir
 from ptt_ros.registrar.calibration import calibration_path, choose_threshold, fit, save_calibrations
 from ptt_ros.registrar.evidence import FEATURES
 from ptt_ros.weights import default_weights_path
-from indoor_sets import parse_settings
+from bench_args import parse_settings, run_bench
 from long_range import pairs as far_candidates, reference as far_reference
 from real_sets import labelled, real_sets
 
@@ -377,7 +376,4 @@ def main():
 
 
 if __name__ == '__main__':
-    try:
-        main()
-    except UserError as error:   # a bad --set or path: one line, no traceback
-        sys.exit(f'error: {error}')
+    run_bench(main)

@@ -17,14 +17,12 @@ Registrar its rejection reasons.
 """
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import ptt_ros  # noqa: F401  (first: it sets OMP_WAIT_POLICY=PASSIVE, which only works before torch loads)
 import numpy as np
 
-from ptt_ros import Registrar, RegistrarConfig
-from ptt_ros.errors import UserError
+from ptt_ros import Registrar
 from ptt_ros.data.clouds import read_balm_poses, read_cloud
 from ptt_ros.data.sim import Simulator
 from ptt_ros.evaluation.confidence import true_overlap
@@ -32,7 +30,8 @@ from ptt_ros.evaluation.global_methods import FpfhRansac, KissMatcher
 from ptt_ros.evaluation.pairwise import Thresholds
 from ptt_ros.paths import shared_data_dir
 from ptt_ros.training.data import moved, random_motion
-from real_sets import Classical, PttMethod, score   # bench/ is on sys.path as a script
+from bench_args import parse_settings, run_bench   # bench/ is on sys.path as a script
+from real_sets import Classical, PttMethod, score
 
 # (scene, sensor): the solid-state rosette and short-range spinning sensors in both indoor kinds; a drive's seed
 # is its split's first seed plus its index
@@ -93,22 +92,6 @@ def methods(names, settings):
     return {name: table[name]() for name in names}
 
 
-def parse_settings(items):
-    """--set SECTION.FIELD=VALUE items (VALUE as JSON, else text) -> {name: value}, checked: UserError in one line
-    for a setting that does not exist or a value it cannot take."""
-    out = {}
-    for item in items:
-        key, _, value = item.partition('=')
-        try:
-            out[key] = json.loads(value)
-        except json.JSONDecodeError:
-            out[key] = value
-        if isinstance(out[key], list):
-            out[key] = tuple(out[key])
-    RegistrarConfig().with_values(out)
-    return out
-
-
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--split', default='val', choices=tuple(SPLIT_SEEDS),
@@ -156,7 +139,4 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    try:
-        sys.exit(main())
-    except UserError as error:   # a bad --set or path: one line, no traceback
-        sys.exit(f'error: {error}')
+    run_bench(main)

@@ -27,12 +27,11 @@ import numpy as np
 import torch
 
 from ptt_ros import Registrar
-from ptt_ros.errors import UserError
 from ptt_ros.evaluation.pairwise import pair_errors
 from ptt_ros.geometry import rotation
 from ptt_ros.paths import shared_data_dir
 from ptt_ros.registrar.estimate import geometric_hypotheses
-from indoor_sets import parse_settings
+from bench_args import parse_settings, run_bench
 from real_sets import recording_bands
 
 
@@ -150,7 +149,4 @@ def retry_rows(weights, pairs, names, yaws, variants, settings):
 
 
 if __name__ == '__main__':
-    try:
-        sys.exit(main())
-    except UserError as error:   # a bad --set or path: one line, no traceback
-        sys.exit(f'error: {error}')
+    run_bench(main)

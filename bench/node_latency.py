@@ -46,10 +46,10 @@ from rclpy.node import Node  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
 
 from ptt_ros.data.sim import Simulator  # noqa: E402
-from ptt_ros.errors import UserError  # noqa: E402
 from ptt_ros.ros.params import NodeSettings  # noqa: E402
 from ptt_ros.ros.pointcloud import to_pointcloud2  # noqa: E402
 from ptt_ros.ros.qos import input_qos, output_qos  # noqa: E402
+from bench_args import run_bench
 
 TARGET_MEDIAN_MS, TARGET_RSS_MB = 100.0, 2048.0
 
@@ -335,7 +335,4 @@ def main():
 
 
 if __name__ == '__main__':
-    try:
-        main()
-    except UserError as error:
-        sys.exit(f'error: {error}')
+    run_bench(main)

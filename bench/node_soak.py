@@ -9,7 +9,6 @@ last.
 """
 import argparse
 import json
-import sys
 import threading
 import time
 from pathlib import Path
@@ -17,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from node_latency import run_node, to_messages   # sets the DDS environment before rclpy starts
-from ptt_ros.errors import UserError
+from bench_args import run_bench
 from recording_replay import load_recording
 
 
@@ -111,7 +110,4 @@ def main():
 
 
 if __name__ == '__main__':
-    try:
-        main()
-    except UserError as error:
-        sys.exit(f'error: {error}')
+    run_bench(main)

@@ -14,7 +14,6 @@ share the CPU with nothing else only when nothing else runs.
 """
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -23,11 +22,10 @@ import numpy as np
 import torch
 
 from ptt_ros import Registrar
-from ptt_ros.errors import UserError
 from ptt_ros.evaluation.pairwise import pair_errors
 from ptt_ros.paths import shared_data_dir
 from confidence import far_sets, negative_pairs
-from indoor_sets import parse_settings
+from bench_args import parse_settings, run_bench
 from real_sets import real_sets
 
 
@@ -134,7 +132,4 @@ def main():
 
 
 if __name__ == '__main__':
-    try:
-        sys.exit(main())
-    except UserError as error:   # a bad --set or path: one line, no traceback
-        sys.exit(f'error: {error}')
+    run_bench(main)

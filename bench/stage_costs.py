@@ -28,11 +28,10 @@ import ptt_ros  # noqa: F401  (first: it sets OMP_WAIT_POLICY=PASSIVE, which onl
 import numpy as np
 
 from ptt_ros import Registrar
-from ptt_ros.errors import UserError
 from ptt_ros.data.kitti import KittiSequence
 from ptt_ros.odometry import ScanOdometry
 from ptt_ros.paths import shared_data_dir
-from indoor_sets import parse_settings
+from bench_args import parse_settings, run_bench
 
 RECORDINGS = ('hdl64_city', 'lidar128_drive', 'hdl32_campus')
 SKIP = ('total', 'headings', 'all_headings')   # totals and counts, not stages
@@ -177,7 +176,4 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    try:
-        main()
-    except UserError as error:   # a bad --set or path: one line, no traceback
-        sys.exit(f'error: {error}')
+    run_bench(main)
