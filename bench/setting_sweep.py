@@ -8,7 +8,9 @@ Sets per part of config/splits.yaml `real:`: the far sets of bench/confidence.py
 within the part, the global mode at --headings headings; the pairs kept in --far-pairs, as that bench keeps them)
 and the near sets of bench/registration_targets.py (distance bands from one start, the global sets at --headings);
 with --negatives, that many of bench/confidence.py's negatives a part (scans of two different recordings, from one
-start as there: every accepted pose is wrong; 'near' totals count them).
+start as there: every accepted pose is wrong; 'near' totals count them). With --crop DEG every source keeps only
+its points within a sector of DEG degrees around a seeded random heading (less overlap: harder pairs than the
+recordings give).
 Right: RRE < 5 deg and RTE < 2 m; accepted: under the shipped calibration (fitted at the defaults). The seconds
 share the CPU with nothing else only when nothing else runs.
 """
@@ -38,6 +40,13 @@ def number_or_word(text):
         except ValueError:
             pass
     return text
+
+
+def cropped(points, degrees, rng):
+    """The points (N, >=3) whose azimuth lies within degrees / 2 of a random heading."""
+    heading = rng.uniform(-np.pi, np.pi)
+    off = np.angle(np.exp(1j * (np.arctan2(points[:, 1], points[:, 0]) - heading)))
+    return points[np.abs(off) <= np.radians(degrees) / 2]
 
 
 def run_set(registrar, pairs, headings):
@@ -81,9 +90,13 @@ def main():
     parser.add_argument('--per-band', type=int, default=5, help='near pairs a distance band and recording (0: none)')
     parser.add_argument('--headings', type=int, default=4, help='headings of the far and global sets')
     parser.add_argument('--negatives', type=int, default=0, help='negative pairs a part (0: none)')
+    parser.add_argument('--crop', type=float, default=0.0,
+                        help='keep each source only within a sector of this many degrees (0: whole)')
     parser.add_argument('--json', default='', help='write the table here')
     args = parser.parse_args()
     settings = parse_settings(args.set)   # a bad --set fails now, not after the sets are read
+    if not 0.0 <= args.crop <= 360.0:
+        parser.error(f'--crop must be 0-360 degrees, got {args.crop:g}')
     torch.set_num_threads(2)
     shared = shared_data_dir()
     Path(args.far_pairs).mkdir(parents=True, exist_ok=True)
@@ -94,6 +107,10 @@ def main():
             sets += list(real_sets(shared, args.labels, args.per_band, part=part))
         if args.negatives:
             sets.append((f'real_{part}_negatives', negative_pairs(shared, args.labels, part, args.negatives, seed=11)))
+    if args.crop:
+        rng = np.random.default_rng(17)
+        sets = [(name, [(cropped(s, args.crop, rng), t, T) for s, t, T in pairs])
+                for name, pairs in sets]
     base = Registrar.from_pretrained(args.weights, refine=args.refine, **settings)
     table = {}
     section, _, name = args.setting.partition('.')
@@ -128,7 +145,7 @@ def main():
     if args.json:
         Path(args.json).write_text(json.dumps(dict(setting=args.setting, sets=table, totals=totals,
                                                    headings=args.headings, weights=args.weights,
-                                                   refine=args.refine), indent=1) + '\n')
+                                                   refine=args.refine, crop=args.crop), indent=1) + '\n')
 
 
 if __name__ == '__main__':

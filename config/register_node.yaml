@@ -199,3 +199,9 @@ register_node:
       # horizon is under the smallest of the calibration's scans divided by this is rejected (out_of_domain);
       # 0: never
       domain_margin: 3.0
+      # a pair where a scan sees less of the horizon than this (domain.scan_coverage: 0.98-1.0 on most street
+      # scans, 0.76-0.99 on the 128-beam drive's) is a partial view
+      partial_view: 0.9
+      # the least confidence a partial view's pose is accepted at (above the calibration's threshold: a wrong
+      # pose of a partial view keeps more of its evidence than a whole view's); 0: the calibration's threshold
+      partial_confidence: 0.85

@@ -449,3 +449,25 @@ def test_the_weak_probes_join_the_rivals_without_moving_the_pose(registrar, velo
     G, S = registrar.prepare(tgt), registrar.prepare(src)
     best_probe = max(registrar.score(S, G, P) for P in shifted)
     assert probed.evidence['margin'] <= probed.evidence['structure'] - best_probe + 1e-6
+
+
+def test_a_partial_view_needs_the_partial_confidence(registrar, velodyne_pair):
+    src, tgt, T_ref = velodyne_pair
+    half = src[src[:, 0] >= 0]   # the source seen over 180 degrees only
+    calibration = registrar.calibration
+    whole_scans = registrar.prepare(src), registrar.prepare(tgt)
+    assert min(s.coverage() for s in whole_scans) >= registrar.config.gates.partial_view
+    assert registrar.threshold(calibration, *whole_scans) == calibration.threshold
+    partial = registrar.prepare(half), whole_scans[1]
+    assert partial[0].coverage() < registrar.config.gates.partial_view
+    assert registrar.threshold(calibration, *partial) == max(calibration.threshold,
+                                                             registrar.config.gates.partial_confidence) > 0.8
+    found = registrar.register(half, tgt)
+    assert found.confidence > calibration.threshold and rte_m(found.transform, T_ref) < 0.3
+    # the same pose and confidence either way: only the threshold it must reach differs
+    assert found.confidence < 1.0
+    rejected = registrar.configured(**{'gates.partial_confidence': 1.0}).register(half, tgt)
+    assert not rejected.success and rejected.rejection == 'low_confidence' and 'needs 1.00' in rejected.reason
+    assert np.isclose(rejected.confidence, found.confidence)
+    off = registrar.configured(**{'gates.partial_confidence': 0.0}).register(half, tgt)
+    assert off.success and np.isclose(off.confidence, found.confidence)

@@ -199,6 +199,17 @@ class GatesConfig:
                                         "units) or share of the horizon is under the smallest of the "
                                         "calibration's scans divided by this is rejected (out_of_domain); 0: never",
                                    minimum=0.0)
+    partial_view: float = setting(0.9, "a pair where a scan sees less of the horizon than this (domain.scan_coverage:"
+                                       " 0.98-1.0 on most street scans, 0.76-0.99 on the 128-beam drive's) is a "
+                                       "partial view",
+                                  minimum=0.0)
+    # 0.85: on the real validation parts' pairs with the source cut to 270 / 180 / 120 deg of view the calibration
+    # accepted wrong poses at 0.76-0.83 (1-2 of 87 a cut) and at 0.85 none, 2-5 right poses fewer; whole views as
+    # before (bench/setting_sweep.py --crop)
+    partial_confidence: float = setting(0.85, "the least confidence a partial view's pose is accepted "
+                                        "at (above the calibration's threshold: a wrong pose of a partial view "
+                                        "keeps more of its evidence than a whole view's); 0: the calibration's "
+                                        "threshold", minimum=0.0)
 
 
 SECTIONS = dict(preprocess=PreprocessConfig, network=NetworkConfig, search=SearchConfig, local=LocalConfig,

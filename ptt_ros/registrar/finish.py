@@ -41,7 +41,8 @@ def finish(registrar, source, target, est, prior: bool, refined_initial=None) ->
                             evidence.margin(T, alignment, rivals, registrar.scale), gicp_ratio, T,
                             est.transform, est.local, registrar.scale)
     confidence = registrar.calibration.probability(found)
-    rejection, reason = judge(registrar.config.gates, confidence, registrar.calibration.threshold, est.inlier_ratio,
+    threshold = registrar.threshold(registrar.calibration, source, target)
+    rejection, reason = judge(registrar.config.gates, confidence, threshold, est.inlier_ratio,
                               gicp_ratio, degenerate and not prior, observability, weak,
                               registrar.out_of_domain(source, target))
     overlap = (ov_x, ov_y)

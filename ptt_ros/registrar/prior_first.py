@@ -34,7 +34,8 @@ def try_prior(registrar, source, target, initial, refined_initial):
     found = dict(structure=alignment, overlap_share=evidence.share(distances <= registrar.overlap_radius),
                  gicp_ratio=float(ratio))
     confidence = calibration.probability(found)
-    if confidence < max(calibration.threshold, registrar.config.gates.min_confidence) and not outside:
+    if confidence < max(registrar.threshold(calibration, source, target), registrar.config.gates.min_confidence) \
+            and not outside:
         return None, refined_initial
     # outside the calibration's domain the network would be rejected alike: GICP's pose, rejected with the reason
     timings = {f'source_{k}': v for k, v in source.timings_ms.items()}

@@ -231,6 +231,16 @@ class Registrar:
         return (self.domain.outside(source.extent() / source.scale, margin, 'source', source.coverage())
                 or self.domain.outside(target.extent() / target.scale, margin, 'target', target.coverage()))
 
+    def threshold(self, calibration, source: PreparedScan, target: PreparedScan) -> float:
+        """The confidence `calibration` accepts the pair's pose at: its threshold, or gates.partial_confidence
+        when higher and either scan sees less of the horizon than gates.partial_view (a fitted calibration's
+        probability; an uncalibrated structure alignment keeps its own threshold)."""
+        gates = self.config.gates
+        partial = min(source.coverage(), target.coverage()) < gates.partial_view
+        if not partial or isinstance(calibration, Uncalibrated):
+            return calibration.threshold
+        return max(calibration.threshold, gates.partial_confidence)
+
     def gicp_resolution(self, prior: bool = False) -> float:
         """GICP's grid (m), at least the voxel grid's: refine.resolution, or with `prior` the source's from the
         caller's prior, refine.prior_resolution (0: refine.resolution). A target is always on refine.resolution's."""
