@@ -10,7 +10,7 @@ and the near sets of bench/registration_targets.py (distance bands from one star
 with --negatives, that many of bench/confidence.py's negatives a part (scans of two different recordings, from one
 start as there: every accepted pose is wrong; 'near' totals count them). With --crop DEG every source keeps only
 its points within a sector of DEG degrees around a seeded random heading (less overlap: harder pairs than the
-recordings give).
+recordings give); with --thin K only every K-th ring (rows of ROW_DEG elevation): a sparser sensor.
 Right: RRE < 5 deg and RTE < 2 m; accepted: under the shipped calibration (fitted at the defaults). The seconds
 share the CPU with nothing else only when nothing else runs.
 """
@@ -47,6 +47,15 @@ def cropped(points, degrees, rng):
     heading = rng.uniform(-np.pi, np.pi)
     off = np.angle(np.exp(1j * (np.arctan2(points[:, 1], points[:, 0]) - heading)))
     return points[np.abs(off) <= np.radians(degrees) / 2]
+
+
+ROW_DEG = 0.42   # an HDL-64E's rings lie about this far apart in elevation
+
+
+def thinned(points, keep_every):
+    """The points (N, >=3) of every keep_every-th ROW_DEG row of elevation."""
+    elevation = np.degrees(np.arctan2(points[:, 2], np.hypot(points[:, 0], points[:, 1])))
+    return points[np.floor(elevation / ROW_DEG).astype(int) % keep_every == 0]
 
 
 def run_set(registrar, pairs, headings):
@@ -92,11 +101,14 @@ def main():
     parser.add_argument('--negatives', type=int, default=0, help='negative pairs a part (0: none)')
     parser.add_argument('--crop', type=float, default=0.0,
                         help='keep each source only within a sector of this many degrees (0: whole)')
+    parser.add_argument('--thin', type=int, default=1, help='keep every K-th ring of each source (1: all)')
     parser.add_argument('--json', default='', help='write the table here')
     args = parser.parse_args()
     settings = parse_settings(args.set)   # a bad --set fails now, not after the sets are read
     if not 0.0 <= args.crop <= 360.0:
         parser.error(f'--crop must be 0-360 degrees, got {args.crop:g}')
+    if args.thin < 1:
+        parser.error(f'--thin must be 1 or more, got {args.thin}')
     torch.set_num_threads(2)
     shared = shared_data_dir()
     Path(args.far_pairs).mkdir(parents=True, exist_ok=True)
@@ -111,6 +123,8 @@ def main():
         rng = np.random.default_rng(17)
         sets = [(name, [(cropped(s, args.crop, rng), t, T) for s, t, T in pairs])
                 for name, pairs in sets]
+    if args.thin > 1:
+        sets = [(name, [(thinned(s, args.thin), t, T) for s, t, T in pairs]) for name, pairs in sets]
     base = Registrar.from_pretrained(args.weights, refine=args.refine, **settings)
     table = {}
     section, _, name = args.setting.partition('.')
@@ -145,7 +159,7 @@ def main():
     if args.json:
         Path(args.json).write_text(json.dumps(dict(setting=args.setting, sets=table, totals=totals,
                                                    headings=args.headings, weights=args.weights,
-                                                   refine=args.refine, crop=args.crop), indent=1) + '\n')
+                                                   refine=args.refine, crop=args.crop, thin=args.thin), indent=1) + '\n')
 
 
 if __name__ == '__main__':
