@@ -10,7 +10,8 @@ and the near sets of bench/registration_targets.py (distance bands from one star
 with --negatives, that many of bench/confidence.py's negatives a part (scans of two different recordings, from one
 start as there: every accepted pose is wrong; 'near' totals count them). With --crop DEG every source keeps only
 its points within a sector of DEG degrees around a seeded random heading (less overlap: harder pairs than the
-recordings give); with --thin K only every K-th ring (rows of ROW_DEG elevation): a sparser sensor.
+recordings give); with --thin K only every K-th ring (rows of ROW_DEG elevation): a sparser sensor; with --reach M
+only its points within M m horizontally: a shorter-range sensor.
 Right: RRE < 5 deg and RTE < 2 m; accepted: under the shipped calibration (fitted at the defaults). The seconds
 share the CPU with nothing else only when nothing else runs.
 """
@@ -102,6 +103,8 @@ def main():
     parser.add_argument('--crop', type=float, default=0.0,
                         help='keep each source only within a sector of this many degrees (0: whole)')
     parser.add_argument('--thin', type=int, default=1, help='keep every K-th ring of each source (1: all)')
+    parser.add_argument('--reach', type=float, default=0.0,
+                        help='keep each source only within this many metres horizontally (0: all)')
     parser.add_argument('--json', default='', help='write the table here')
     args = parser.parse_args()
     settings = parse_settings(args.set)   # a bad --set fails now, not after the sets are read
@@ -109,6 +112,8 @@ def main():
         parser.error(f'--crop must be 0-360 degrees, got {args.crop:g}')
     if args.thin < 1:
         parser.error(f'--thin must be 1 or more, got {args.thin}')
+    if args.reach < 0:
+        parser.error(f'--reach must be 0 or more, got {args.reach:g}')
     torch.set_num_threads(2)
     shared = shared_data_dir()
     Path(args.far_pairs).mkdir(parents=True, exist_ok=True)
@@ -125,6 +130,9 @@ def main():
                 for name, pairs in sets]
     if args.thin > 1:
         sets = [(name, [(thinned(s, args.thin), t, T) for s, t, T in pairs]) for name, pairs in sets]
+    if args.reach:
+        sets = [(name, [(s[np.hypot(s[:, 0], s[:, 1]) <= args.reach], t, T) for s, t, T in pairs])
+                for name, pairs in sets]
     base = Registrar.from_pretrained(args.weights, refine=args.refine, **settings)
     table = {}
     section, _, name = args.setting.partition('.')
@@ -159,7 +167,7 @@ def main():
     if args.json:
         Path(args.json).write_text(json.dumps(dict(setting=args.setting, sets=table, totals=totals,
                                                    headings=args.headings, weights=args.weights,
-                                                   refine=args.refine, crop=args.crop, thin=args.thin), indent=1) + '\n')
+                                                   refine=args.refine, crop=args.crop, thin=args.thin, reach=args.reach), indent=1) + '\n')
 
 
 if __name__ == '__main__':

@@ -199,6 +199,10 @@ register_node:
       # horizon is under the smallest of the calibration's scans divided by this is rejected (out_of_domain);
       # 0: never
       domain_margin: 3.0
+      # a pose that aligns less than this more structure than its best rival (a hypothesis or weak probe at
+      # least 2 m / 5 deg away: the 'margin' evidence) is ambiguous and rejected (at scale 1, street scans,
+      # and not in a corridor, which the degenerate gate handles); 0: off
+      min_margin: 0.075
       # a pair where a scan sees less of the horizon than this (domain.scan_coverage: 0.98-1.0 on most street
       # scans, 0.76-0.99 on the 128-beam drive's) is a partial view
       partial_view: 0.9

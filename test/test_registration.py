@@ -471,3 +471,14 @@ def test_a_partial_view_needs_the_partial_confidence(registrar, velodyne_pair):
     assert np.isclose(rejected.confidence, found.confidence)
     off = registrar.configured(**{'gates.partial_confidence': 0.0}).register(half, tgt)
     assert off.success and np.isclose(off.confidence, found.confidence)
+
+
+def test_a_pose_that_a_rival_aligns_as_well_is_ambiguous(registrar, velodyne_pair):
+    src, tgt, T_ref = velodyne_pair
+    found = registrar.register(src, tgt)
+    margin = found.evidence['margin']
+    assert found.success and margin >= registrar.config.gates.min_margin > 0
+    stricter = registrar.configured(**{'gates.min_margin': margin + 0.01}).register(src, tgt)
+    assert not stricter.success and stricter.rejection == 'ambiguous'
+    assert f'margin {margin:.3f}' in stricter.reason and np.isclose(stricter.confidence, found.confidence)
+    assert rte_m(stricter.transform, T_ref) < 0.05   # the same pose, only flagged

@@ -42,9 +42,14 @@ def finish(registrar, source, target, est, prior: bool, refined_initial=None) ->
                             est.transform, est.local, registrar.scale)
     confidence = registrar.calibration.probability(found)
     threshold = registrar.threshold(registrar.calibration, source, target)
+    # below scale 1 (a room) the search counts every heading's poses among the rivals: a right pose in a room that
+    # looks alike under a turn keeps a small margin (bench/indoor_sets.py --split val: 10 of 40 flagged by it); a
+    # corridor's weak probes align as well by nature, and the degenerate handling (landmarks, a held step) has it
+    ambiguous_gate = registrar.scale >= 1.0 and observability >= registrar.config.gates.min_observability
+    margin = found['margin'] if ambiguous_gate else None
     rejection, reason = judge(registrar.config.gates, confidence, threshold, est.inlier_ratio,
                               gicp_ratio, degenerate and not prior, observability, weak,
-                              registrar.out_of_domain(source, target))
+                              registrar.out_of_domain(source, target), margin)
     overlap = (ov_x, ov_y)
     if not rejection or out is None:   # an accepted pose tells each point's overlap better than the network
         overlap = (evidence.overlap_score(distances, radius), evidence.overlap_score(evidence.pose_distances(
