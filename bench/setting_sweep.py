@@ -59,6 +59,17 @@ def thinned(points, keep_every):
     return points[np.floor(elevation / ROW_DEG).astype(int) % keep_every == 0]
 
 
+def cut(points, crop, thin, reach, rng):
+    """A source (N, >=3) as --crop, --thin and --reach leave it (each off at 0, 1, 0)."""
+    if crop:
+        points = cropped(points, crop, rng)
+    if thin > 1:
+        points = thinned(points, thin)
+    if reach:
+        points = points[np.hypot(points[:, 0], points[:, 1]) <= reach]
+    return points
+
+
 def run_set(registrar, pairs, headings):
     """dict(pairs, right, accepted_right, accepted_wrong, rre / rte (means of the right ones), s_median) of
     (source, target, T) pairs."""
@@ -124,15 +135,9 @@ def main():
             sets += list(real_sets(shared, args.labels, args.per_band, part=part))
         if args.negatives:
             sets.append((f'real_{part}_negatives', negative_pairs(shared, args.labels, part, args.negatives, seed=11)))
-    if args.crop:
-        rng = np.random.default_rng(17)
-        sets = [(name, [(cropped(s, args.crop, rng), t, T) for s, t, T in pairs])
-                for name, pairs in sets]
-    if args.thin > 1:
-        sets = [(name, [(thinned(s, args.thin), t, T) for s, t, T in pairs]) for name, pairs in sets]
-    if args.reach:
-        sets = [(name, [(s[np.hypot(s[:, 0], s[:, 1]) <= args.reach], t, T) for s, t, T in pairs])
-                for name, pairs in sets]
+    rng = np.random.default_rng(17)   # --crop's headings, one a source in the order of the sets
+    sets = [(name, [(cut(s, args.crop, args.thin, args.reach, rng), t, T) for s, t, T in pairs])
+            for name, pairs in sets]
     base = Registrar.from_pretrained(args.weights, refine=args.refine, **settings)
     table = {}
     section, _, name = args.setting.partition('.')
@@ -167,7 +172,8 @@ def main():
     if args.json:
         Path(args.json).write_text(json.dumps(dict(setting=args.setting, sets=table, totals=totals,
                                                    headings=args.headings, weights=args.weights,
-                                                   refine=args.refine, crop=args.crop, thin=args.thin, reach=args.reach), indent=1) + '\n')
+                                                   refine=args.refine, crop=args.crop, thin=args.thin,
+                                                   reach=args.reach), indent=1) + '\n')
 
 
 if __name__ == '__main__':

@@ -199,17 +199,16 @@ class GatesConfig:
                                         "units) or share of the horizon is under the smallest of the "
                                         "calibration's scans divided by this is rejected (out_of_domain); 0: never",
                                    minimum=0.0)
-    # 0.075: on the real validation parts' far pairs with the sources cut to 20 / 30 m of range every wrong pose the
-    # calibration accepted (19 / 8, at up to 0.98) had a margin of 0.063 or less, every right one 0.089 or more, as
-    # on whole views (bench/setting_sweep.py --reach)
+    # 0.075: on the real validation parts with the sources cut to 20 / 30 m of range the calibration accepted 11 / 6
+    # wrong poses (at up to 0.99), each with a margin of 0.063 or less, and every right pose, whole or cut, had 0.089
+    # or more (bench/setting_sweep.py --reach)
     min_margin: float = setting(0.075, "a pose that aligns less than this more structure than its best rival (a "
                                        "hypothesis or weak probe at least 2 m / 5 deg away: the 'margin' evidence) "
-                                       "is ambiguous and rejected (at scale 1, street scans, and not in a corridor, which the degenerate "
-                                       "gate handles); 0: off", minimum=0.0)
+                                       "is ambiguous and rejected (at scale 1, street scans, and not in a corridor, "
+                                       "which the degenerate gate handles); 0: off", minimum=0.0)
     partial_view: float = setting(0.9, "a pair where a scan sees less of the horizon than this (domain.scan_coverage:"
                                        " 0.98-1.0 on most street scans, 0.76-0.99 on the 128-beam drive's) is a "
-                                       "partial view",
-                                  minimum=0.0)
+                                       "partial view", minimum=0.0)
     # 0.85: on the real validation parts' pairs with the source cut to 270 / 180 / 120 deg of view the calibration
     # accepted wrong poses at 0.76-0.83 (1-2 of 87 a cut) and at 0.85 none, 2-5 right poses fewer; whole views as
     # before (bench/setting_sweep.py --crop)
