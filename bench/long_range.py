@@ -29,27 +29,13 @@ from ptt_ros import Registrar
 from ptt_ros.data.kitti import KittiSequence
 from ptt_ros.evaluation.global_methods import FpfhRansac, KissMatcher
 from ptt_ros.evaluation.odometry import path_distances
-from ptt_ros.evaluation.pairwise import pair_errors, rre_deg, rte_m
+from ptt_ros.evaluation.pairwise import pair_errors
 from ptt_ros.paths import shared_data_dir
 from ptt_ros.registrar.config import GLOBAL_HEADINGS
-from ptt_ros.registrar.refine import align, gicp_cloud
+from recording_replay import refined_reference as reference
 
 RECORDINGS = ('hdl64_city', 'lidar128_drive', 'hdl32_campus')
 LOW_M, HIGH_M = 20.0, 50.0
-REFERENCE_DISTANCES = (3.0, 1.0)   # m: GICP rounds from the chain, 6-10 % shorter on lidar128_drive than far pairs
-REFERENCE_RESOLUTION = 0.25        # m, as `ptt label` refines
-AGREE_M, AGREE_DEG, MIN_RATIO = 0.3, 1.0, 0.4   # a reference good to a sixth of the 2 m RTE bound
-
-
-def reference(target, source, chained):
-    """T_target_source refined both ways from the chained pose, or None when the two directions disagree."""
-    t, s = gicp_cloud(target, REFERENCE_RESOLUTION, 2), gicp_cloud(source, REFERENCE_RESOLUTION, 2)
-    forward, ratio_f, _ = align(s, t, chained, 2, REFERENCE_DISTANCES, 50)
-    backward, ratio_b, _ = align(t, s, np.linalg.inv(chained), 2, REFERENCE_DISTANCES, 50)
-    back = np.linalg.inv(backward)
-    if rte_m(forward, back) > AGREE_M or rre_deg(forward, back) > AGREE_DEG or min(ratio_f, ratio_b) < MIN_RATIO:
-        return None
-    return forward
 
 
 def pairs(folder, rng):

@@ -12,7 +12,9 @@ Real recordings (--input: a KITTI folder or a bag from `ptt bag from-kitti`; the
   --keep-every K    every K-th scan only (a driver dropping frames, keyframe-only recordings)
   --drop-bursts     random bursts of 1-20 consecutive scans lost
   --jump N          N seeded runs: 10 scans, then 10 from a point 20-50 m further along (a relocation, a stall);
-                    reports after how many scans the pose is right again (relative to the last scan before)
+                    reports after how many scans the pose is right again (relative to the last scan before),
+                    against the reference across the jump refined by GICP where forward and backward agree
+                    (a chain drifts over tens of metres: lidar128_drive's is about 8 % short)
 Without --input: a simulated drive (--sensor, --frames, --seed) against the simulator's poses.
 Targets on 2 CPU threads: PTT + GICP median <= 100 ms, p95 <= 150 ms, >= 99 % of scans answered, RSS <= 2 GB.
 
@@ -223,8 +225,13 @@ def recording_rows(args, common, log_dir):
     for name, indices, at in selections(args, stamps, reference):
         picked, ref = [scans[i] for i in indices], reference[indices]
         offsets = (stamps[indices] - stamps[indices[0]]) / args.speed
+        jump_reference = None
         if at is not None:                # a jump: the recording goes on right away, as after a relocation
             offsets[at:] -= offsets[at] - offsets[at - 1] - (offsets[1] - offsets[0])
+            ref, jump_reference = rr.refined_jump(picked, ref, at)
+            print(f'{name}: the reference across the jump ' + (
+                f'refined by GICP, {jump_reference["chain_rte_m"]:.2f} m from the chain' if jump_reference['refined']
+                else 'chained: its GICP refinement disagreed with itself'), flush=True)
         runs = [run_node(label, {**common, 'refine.method': refine}, to_messages(picked, stamps[indices]), offsets,
                          log_dir) for label, refine in args.methods]
         runs.append(run_kiss_icp(picked, max_range))
@@ -233,6 +240,7 @@ def recording_rows(args, common, log_dir):
             row.update(case=name, steps=rr.step_scores(poses, ref, status), trajectory=rr.trajectory_scores(poses, ref))
             if at is not None:
                 row['jump'] = rr.jump_recovery(poses, ref, status, at)
+                row['jump_reference'] = jump_reference
             cases.append(row)
             print_row(row)
     return cases

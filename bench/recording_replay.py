@@ -4,10 +4,18 @@ reference: per step, over the trajectory, and around a jump."""
 import numpy as np
 
 from ptt_ros.evaluation.geometry import rebase
+from ptt_ros.evaluation.pairwise import rre_deg, rte_m
 from ptt_ros.evaluation.odometry import ate_rmse, kitti_metrics, path_distances
 from ptt_ros.evaluation.pairwise import pair_errors
 from ptt_ros.evaluation.sources import open_source
+from ptt_ros.geometry import invert
 from ptt_ros.ros.messages import CHAIN_KEPT_TEXT
+
+# GICP rounds from the chain, wide first: over 20-50 m lidar128_drive's chain is 6-10 % short (1 m alone stayed at
+# the chain on 4 of its 10 node jumps)
+REFERENCE_DISTANCES = (3.0, 1.0)   # m
+REFERENCE_RESOLUTION = 0.25        # m, as `ptt label` refines
+AGREE_M, AGREE_DEG, MIN_RATIO = 0.3, 1.0, 0.4   # a reference good to a sixth of the 2 m RTE bound
 
 
 def load_recording(path, reference=None):
@@ -112,6 +120,36 @@ def trajectory_scores(poses, reference):
     return dict(path_m=path, ate_m=ate_rmse(ref, est) if len(ref) >= 3 else None,
                 end_drift_pct=100.0 * float(np.linalg.norm(est[-1, :3, 3] - ref[-1, :3, 3])) / max(path, 1e-9),
                 t_rel_pct=t_rel, r_rel_deg_per_100m=r_rel)
+
+
+def refined_reference(target, source, chained):
+    """T_target_source (4, 4) refined by GICP both ways from the chained pose (REFERENCE_DISTANCES), or None when
+    the two directions disagree (AGREE_M, AGREE_DEG) or align under MIN_RATIO of their points. target, source:
+    (N, >=3) raw points."""
+    from ptt_ros.registrar.refine import align, gicp_cloud
+    t, s = gicp_cloud(target, REFERENCE_RESOLUTION, 2), gicp_cloud(source, REFERENCE_RESOLUTION, 2)
+    forward, ratio_f, _ = align(s, t, chained, 2, REFERENCE_DISTANCES, 50)
+    backward, ratio_b, _ = align(t, s, invert(chained), 2, REFERENCE_DISTANCES, 50)
+    back = invert(backward)
+    if rte_m(forward, back) > AGREE_M or rre_deg(forward, back) > AGREE_DEG or min(ratio_f, ratio_b) < MIN_RATIO:
+        return None
+    return forward
+
+
+def refined_jump(scans, reference, at):
+    """The reference across a jump into position `at`: where refined_reference() of scans at-1 and at holds, the
+    scans from `at` on move together so that it replaces their chained relation (each step on either side keeps
+    its own). scans: [(N, >=3)] of the replayed positions; reference (F, 4, 4). Returns (reference (F, 4, 4),
+    dict: refined (whether it held), chain_rte_m and chain_rre_deg (the chain against it; None where it did not
+    hold))."""
+    chained = invert(reference[at - 1]) @ reference[at]
+    refined = refined_reference(scans[at - 1], scans[at], chained)
+    if refined is None:
+        return reference, dict(refined=False, chain_rte_m=None, chain_rre_deg=None)
+    out = np.array(reference, dtype=np.float64)
+    out[at:] = (reference[at - 1] @ refined @ invert(reference[at])) @ out[at:]
+    return out, dict(refined=True, chain_rte_m=float(rte_m(refined, chained)),
+                     chain_rre_deg=float(rre_deg(refined, chained)))
 
 
 def jump_recovery(poses, reference, status, at, within=3):

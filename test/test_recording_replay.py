@@ -1,12 +1,16 @@
-"""The node benches' step scores: a step is measured from the last scan the node did not flag."""
+"""The node benches' step scores (a step is measured from the last scan the node did not flag) and their reference
+across a jump."""
 import sys
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'bench'))
-from recording_replay import jump_recovery, step_scores  # noqa: E402
+from conftest import shared_data  # noqa: E402
+from recording_replay import jump_recovery, load_recording, refined_jump, step_scores  # noqa: E402
 
+from ptt_ros.evaluation.pairwise import rte_m  # noqa: E402
+from ptt_ros.geometry import invert  # noqa: E402
 from ptt_ros.ros.messages import CHAIN_KEPT_TEXT  # noqa: E402
 
 REFERENCE = np.tile(np.eye(4), (5, 1, 1))
@@ -59,3 +63,16 @@ def test_a_wrong_step_is_silent_unless_flagged_and_a_fallback_hides_no_error():
     poses[1] = None                                  # an unanswered scan: the step into scan 2 starts at scan 0
     steps = step_scores(poses, REFERENCE, [''] * 5)
     assert (steps['steps'], steps['registered'], steps['wrong_steps']) == (3, 2, [3])
+
+
+def test_the_reference_across_a_jump_is_refined_where_the_chain_falls_short():
+    scans, _, reference = load_recording(str(shared_data('real/lidar128_drive')))
+    picked = [scans[i] for i in (47, 48, 75, 76)]      # a jump of 25 m after scan 48, where the chain is 8 % short
+    chained = reference[[47, 48, 75, 76]]
+    refined, check = refined_jump(picked, chained, at=2)
+    assert check['refined'] and check['chain_rte_m'] > 1.0
+    assert rte_m(invert(refined[1]) @ refined[2], invert(chained[1]) @ chained[2]) > 1.0
+    for a, b in ((0, 1), (2, 3)):                       # the steps on either side keep their chained relations
+        assert np.allclose(invert(refined[a]) @ refined[b], invert(chained[a]) @ chained[b], atol=1e-9)
+    same, check = refined_jump([scans[i] for i in (47, 48, 49)], reference[[47, 48, 49]], at=2)
+    assert check['refined'] and check['chain_rte_m'] < 0.2   # one step: the chain holds
