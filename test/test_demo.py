@@ -15,7 +15,7 @@ def _demo(tmp_path, capsys, *args):
 
 
 def test_demo_with_ptt(tmp_path, capsys):
-    """ptt+gicp against kiss-icp, here with an untrained network (wiring, not accuracy)."""
+    """ptt+gicp and ptt-odometry against kiss-icp, here with an untrained network (wiring, not accuracy)."""
     import torch
 
     from ptt_ros.model import PointTreeTransformer, PTTConfig
@@ -24,10 +24,10 @@ def test_demo_with_ptt(tmp_path, capsys):
     weights = tmp_path / 'untrained.pt'
     save_weights(PointTreeTransformer(PTTConfig.cpu()), weights)
     out, printed = _demo(tmp_path, capsys, '--weights', weights, '--device', 'cpu')
-    assert '| metric | ptt+gicp | kiss-icp |' in printed
+    assert '| metric | ptt+gicp | ptt-odometry | kiss-icp |' in printed
     assert str(out / 'eval' / 'report.md') in printed and str(out / 'eval' / 'trajectories.png') in printed
     metrics = json.loads((out / 'eval' / 'metrics.json').read_text())
-    assert set(metrics['methods']) == {'ptt+gicp', 'kiss-icp'} and metrics['frames'] == 3
+    assert set(metrics['methods']) == {'ptt+gicp', 'ptt-odometry', 'kiss-icp'} and metrics['frames'] == 3
     with BagReader(out / 'drive') as bag:
         assert bag.topics['/velodyne_points'].count == 3 and bag.topics['/ground_truth'].count == 3
     assert (out / 'drive' / 'drive.mcap').is_file()

@@ -236,3 +236,30 @@ def test_eval_negatives_scores_scans_far_apart_and_needs_them(tmp_path, capsys):
                  '--out', str(tmp_path / 'e')]) == 2
     err = capsys.readouterr().err.strip()
     assert 'no two evaluated scans lie more than 100 m apart' in err and '\n' not in err
+
+
+def test_ptt_odometry_tracks_a_real_drive_as_the_node_does(tmp_path):
+    """ptt-odometry (ScanOdometry at the node's defaults, the shipped weights) on real city scans: every step
+    registered and none flagged; a scan too sparse to register is flagged and the next step goes on from the last
+    good frame."""
+    from ptt_ros.evaluation.methods import PttOdometryMethod
+    from ptt_ros.data.kitti import KittiSequence
+    folder = shared_data('real/hdl64_city')
+    sub = tmp_path / 'city'
+    (sub / 'velodyne').mkdir(parents=True)
+    seq = KittiSequence(folder)
+    for k in range(6):   # a 2.4 m stretch; every scan of it
+        seq.scan(k).astype(np.float32).tofile(sub / 'velodyne' / f'{k:06d}.bin')
+    np.savetxt(sub / 'poses.txt', np.stack([p[:3].reshape(-1) for p in seq.poses[:6]]))
+    metrics, out = _eval(tmp_path, sub, '--method', 'ptt-odometry')
+    entry = metrics['methods']['ptt-odometry']
+    assert entry['pairs'] == 5 and entry['RR'] == 1.0 and entry['failures_flagged'] == 0
+    assert entry['RTE_m'] < 0.1 and len(np.loadtxt(out / 'ptt-odometry_kitti.txt')) == 6
+    method = PttOdometryMethod()
+    first, second = seq.scan(0), seq.scan(2)
+    assert not method.step(first, 0.0).flagged
+    sparse = method.step(first[:20], 0.1)
+    assert sparse.flagged and np.array_equal(sparse.relative, np.eye(4))
+    step = method.step(second, 0.2)       # from scan 0, where the sparse frame stayed: about 0.8 m ahead
+    reference = np.linalg.inv(seq.poses[0]) @ seq.poses[2]
+    assert not step.flagged and np.linalg.norm(step.relative[:3, 3] - reference[:3, 3]) < 0.2

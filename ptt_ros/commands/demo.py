@@ -1,4 +1,5 @@
-"""`ptt demo`: simulate a short HDL-64E drive, record it as MCAP, evaluate ptt+gicp against kiss-icp, print the table.
+"""`ptt demo`: simulate a short HDL-64E drive, record it as MCAP, evaluate ptt+gicp and ptt-odometry against kiss-icp,
+print the table.
 
 Needs no network and no data. Without shipped weights (or without the Registrar) it evaluates gicp against
 kiss-icp instead and says so.
@@ -8,7 +9,7 @@ import time
 from pathlib import Path
 
 DEFAULT_OUT = 'demo_out'
-DEFAULT_METHODS = 'ptt+gicp,kiss-icp'
+DEFAULT_METHODS = 'ptt+gicp,ptt-odometry,kiss-icp'
 FALLBACK_METHODS = 'gicp,kiss-icp'
 
 
@@ -45,7 +46,7 @@ def run(args):
     if args.frames < 2:
         raise UserError(f'--frames must be at least 2, got {args.frames}')
     methods = args.method
-    if 'ptt' in [m.split('+')[0] for m in methods.split(',')]:
+    if any(m.strip().startswith('ptt') for m in methods.split(',')):
         reason = ptt_unavailable(args.weights)
         if reason:
             print(f'ptt demo: {reason}; evaluating {FALLBACK_METHODS} instead of {methods}')

@@ -11,6 +11,9 @@ method itself reported a failure, and `latency_ms` is the wall time of the step 
 - ptt / ptt+gicp: the Point Tree Transformer through the Registrar, without / with GICP refinement; no initial
   guess; each scan prepared once (backbone features cached); flagged when the Registrar's gates reject the result
   or the scan has too few points.
+- ptt-odometry: what register_node runs on a scan stream (ScanOdometry at the node's defaults: each scan to the
+  last keyframe, GICP from the constant-velocity guess first, the network where the guess is not trusted, the
+  recovery after a failure); flagged when the node would flag the step (a fallback, or chained from one).
 """
 import time
 from dataclasses import dataclass
@@ -19,10 +22,12 @@ import numpy as np
 
 from ptt_ros.errors import UserError
 
-METHODS = ('ptt', 'ptt+gicp', 'gicp', 'kiss-icp', 'fpfh', 'kiss-matcher')
+METHODS = ('ptt', 'ptt+gicp', 'ptt-odometry', 'gicp', 'kiss-icp', 'fpfh', 'kiss-matcher')
 DESCRIPTIONS = {
     'ptt': 'Point Tree Transformer (Registrar, no refinement), scan to previous scan, no initial guess',
     'ptt+gicp': 'Point Tree Transformer + small_gicp GICP refinement (Registrar), scan to previous scan',
+    'ptt-odometry': "register_node's odometry (ScanOdometry: scan to keyframe, GICP from the constant-velocity "
+                    'guess first, the network where it is not trusted)',
     'gicp': 'small_gicp GICP scan to previous scan, initial guess = previous relative motion',
     'kiss-icp': 'KISS-ICP pipeline (scan to local map, adaptive threshold, no deskew); never flags failures',
     'fpfh': 'Open3D FPFH + RANSAC + point-to-plane ICP, scan to previous scan, no initial guess',
@@ -147,6 +152,36 @@ class PttMethod:
                     (time.perf_counter() - start) * 1e3)
 
 
+class PttOdometryMethod:
+    """register_node's sequence mode offline (`ptt-odometry`): ScanOdometry at the node's defaults."""
+
+    name = 'ptt-odometry'
+
+    def __init__(self, weights=None, device=None, config=None):
+        """weights, device: None keeps the config's (RegistrarConfig, None: the defaults)."""
+        from ptt_ros.odometry import ScanOdometry
+        from ptt_ros.registrar.registrar import Registrar
+        options = dict(weights=None if weights is None else str(weights), device=device)
+        registrar = Registrar.from_config(config, **{k: v for k, v in options.items() if v is not None})
+        self.odometry = ScanOdometry(registrar)
+        self._previous_pose = np.eye(4)
+
+    def reset(self):
+        self.odometry.reset()
+        self._previous_pose = np.eye(4)
+
+    def step(self, points, stamp_s=None):
+        start = time.perf_counter()
+        try:
+            step = self.odometry.add(points, stamp_s)
+        except ValueError:  # too few points: flagged, the odometry unchanged (the frame keeps the last pose)
+            return Step(np.eye(4), True, (time.perf_counter() - start) * 1e3)
+        # from the last evaluated frame, not the odometry's last scan: they differ only after a skipped frame
+        relative = np.linalg.inv(self._previous_pose) @ step.pose
+        self._previous_pose = step.pose
+        return Step(relative, bool(step.fallback or not step.anchored), (time.perf_counter() - start) * 1e3)
+
+
 def parse_methods(text):
     """'ptt+gicp,kiss-icp' -> ['ptt+gicp', 'kiss-icp'] (known names, no repeats)."""
     names = [n.strip() for n in str(text).split(',') if n.strip()]
@@ -168,5 +203,7 @@ def make_method(name, weights=None, device=None, config=None):
     if name in ('fpfh', 'kiss-matcher'):
         from ptt_ros.evaluation.global_methods import FpfhRansac, KissMatcher
         return GlobalMethod(FpfhRansac() if name == 'fpfh' else KissMatcher())
+    if name == 'ptt-odometry':
+        return PttOdometryMethod(weights=weights, device=device, config=config)
     return PttMethod(refine='gicp' if name == 'ptt+gicp' else 'none', weights=weights, device=device,
                      config=config)
