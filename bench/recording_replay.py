@@ -9,6 +9,7 @@ from ptt_ros.evaluation.odometry import ate_rmse, kitti_metrics, path_distances
 from ptt_ros.evaluation.pairwise import pair_errors
 from ptt_ros.evaluation.sources import open_source
 from ptt_ros.geometry import invert
+from ptt_ros.registrar.refine import align, gicp_cloud
 from ptt_ros.ros.messages import CHAIN_KEPT_TEXT
 
 # GICP rounds from the chain, wide first: over 20-50 m lidar128_drive's chain is 6-10 % short (1 m alone stayed at
@@ -126,7 +127,6 @@ def refined_reference(target, source, chained):
     """T_target_source (4, 4) refined by GICP both ways from the chained pose (REFERENCE_DISTANCES), or None when
     the two directions disagree (AGREE_M, AGREE_DEG) or align under MIN_RATIO of their points. target, source:
     (N, >=3) raw points."""
-    from ptt_ros.registrar.refine import align, gicp_cloud
     t, s = gicp_cloud(target, REFERENCE_RESOLUTION, 2), gicp_cloud(source, REFERENCE_RESOLUTION, 2)
     forward, ratio_f, _ = align(s, t, chained, 2, REFERENCE_DISTANCES, 50)
     backward, ratio_b, _ = align(t, s, invert(chained), 2, REFERENCE_DISTANCES, 50)

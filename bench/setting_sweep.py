@@ -116,6 +116,7 @@ def main():
     parser.add_argument('--thin', type=int, default=1, help='keep every K-th ring of each source (1: all)')
     parser.add_argument('--reach', type=float, default=0.0,
                         help='keep each source only within this many metres horizontally (0: all)')
+    parser.add_argument('--seed', type=int, default=17, help="--crop's headings (default %(default)s)")
     parser.add_argument('--json', default='', help='write the table here')
     args = parser.parse_args()
     settings = parse_settings(args.set)   # a bad --set fails now, not after the sets are read
@@ -135,7 +136,7 @@ def main():
             sets += list(real_sets(shared, args.labels, args.per_band, part=part))
         if args.negatives:
             sets.append((f'real_{part}_negatives', negative_pairs(shared, args.labels, part, args.negatives, seed=11)))
-    rng = np.random.default_rng(17)   # --crop's headings, one a source in the order of the sets
+    rng = np.random.default_rng(args.seed)   # --crop's headings, one a source in the order of the sets
     sets = [(name, [(cut(s, args.crop, args.thin, args.reach, rng), t, T) for s, t, T in pairs])
             for name, pairs in sets]
     base = Registrar.from_pretrained(args.weights, refine=args.refine, **settings)
@@ -172,8 +173,8 @@ def main():
     if args.json:
         Path(args.json).write_text(json.dumps(dict(setting=args.setting, sets=table, totals=totals,
                                                    headings=args.headings, weights=args.weights,
-                                                   refine=args.refine, crop=args.crop, thin=args.thin,
-                                                   reach=args.reach), indent=1) + '\n')
+                                                   refine=args.refine, crop=args.crop, seed=args.seed,
+                                                   thin=args.thin, reach=args.reach), indent=1) + '\n')
 
 
 if __name__ == '__main__':
