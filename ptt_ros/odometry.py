@@ -3,7 +3,9 @@
 Poses are `world <- current` (4, 4) float64, the first scan being the world frame. A registration the quality
 gates reject is replaced by a constant-velocity prediction refined by GICP, and the step is flagged `fallback`.
 In a degenerate scene (a corridor) the translation along the unobservable direction keeps the constant-velocity
-prediction (`hold_degenerate`), and the step is flagged `held`.
+prediction (`hold_degenerate`), and the step is flagged `held`. A scan outside the calibration's domain (a
+solid-state sensor's narrow view) is such a fallback every time; its GICP aligns it to the last such scans merged
+(a local map), not to one keyframe.
 """
 import math
 from collections import deque
@@ -11,7 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ptt_ros.geometry import motion_size, scale_motion, shift_along_from
+from ptt_ros.geometry import motion_size, scale_motion, shift_along_from, transform_points
+from ptt_ros.registrar import refine
 from ptt_ros.registrar.config import GLOBAL_HEADINGS
 from ptt_ros.registrar.scan import PreparedScan
 from ptt_ros.uncertainty import chain_covariance, step_covariance
@@ -53,6 +56,10 @@ KEYFRAME_ANGLE = math.radians(10.0)  # rad
 RECOVERY_KEYFRAMES = 4               # older keyframes held for a step that does not register to the last one
 RECOVERY_HEADINGS = GLOBAL_HEADINGS  # headings of the global registration tried before falling back (0: off)
 LOST_SCANS = 3                       # after a fallback, this many scans try to re-anchor on the keyframes before it
+# Scans outside the calibration's domain in a row that a fallback's GICP aligns to: on the simulated Mid-70 validation
+# walks (bench/indoor_odometry.py --split val) 10 left 8 and 8 steps over 0.2 m off against 15 and 16 with the
+# keyframe alone, 5 and 20 more
+LOCAL_MAP_SCANS = 10
 
 
 class ScanOdometry:
@@ -100,6 +107,8 @@ class ScanOdometry:
         self._relocalize = False       # relocalize(): the next scan registers globally against the keyframes
         self._lost = 0                 # scans left to re-anchor on the trusted keyframes after a fallback
         self._trusted = True           # the keyframe's pose did not come from a fallback
+        self._outside = deque(maxlen=LOCAL_MAP_SCANS)   # (points (N, 3), world pose) of the last scans in a row
+        #                                                  outside the calibration's domain
         self._version += 1
 
     def relocalize(self):
@@ -184,7 +193,10 @@ class ScanOdometry:
         self._version += 1
         self._relocalize = self._relocalize and outside   # a relocalisation waits for a scan it can run on
         fallback = not result.success
-        if fallback:
+        if fallback and outside and self._outside:
+            key = current
+            key_current = self._to_local_map(scan, key[1], initial)
+        elif fallback:
             key = current
             key_current = (refined[0] if refined is not None
                            else self.registrar.refine_gicp(scan, key[0], initial, prior=True)[0])
@@ -199,10 +211,27 @@ class ScanOdometry:
         self._observed = self._observed or (result.success and not result.degenerate)
         result.fallback = fallback
         step = self._advance(scan, stamp, key, key_current, result, fallback, held, recovered)
+        if outside:
+            self._outside.append((scan.points, step.pose))
+        else:
+            self._outside.clear()
         # a recovery once the lost scans ran out lands on the chain since the fallback: no re-anchor either
         step.anchored = not fallback and (reanchored or not lost)
         step.chain_kept = lost and not reanchored and not self._lost
         return step
+
+    def _to_local_map(self, scan, keyframe_pose, initial):
+        """GICP of `scan` from `initial` (keyframe <- scan (4, 4)) onto the last scans outside the domain, merged in
+        the keyframe's frame (world <- keyframe: keyframe_pose): keyframe <- scan (4, 4). A narrow view shares more
+        with the few metres of scene those scans saw than with one of them."""
+        registrar = self.registrar.at_scale(scan.scale)
+        to_key = np.linalg.inv(keyframe_pose)
+        merged = np.concatenate([transform_points(points, to_key @ pose) for points, pose in self._outside])
+        cfg = registrar.config.refine
+        target = refine.gicp_cloud(merged, registrar.gicp_resolution(), cfg.threads)
+        T, _, _ = refine.align(registrar.gicp_cloud(scan.points, prior=True), target, initial, cfg.threads,
+                               cfg.prior_distances, cfg.max_iterations)
+        return T
 
     def _recover(self, scan, predicted, prior, failed=None):
         """A step that did not register to the last keyframe, a scan while lost, or after relocalize(): the

@@ -331,3 +331,22 @@ def test_a_keyframe_readied_between_scans_gives_the_same_poses_and_the_prior_gri
     truth = np.array(sim.poses)
     for name in ('plain', 'same'):
         assert np.linalg.norm(poses[name][:, :3, 3] - truth[:, :3, 3], axis=1).max() < 0.2, name
+
+
+def test_a_narrow_views_fallback_aligns_to_the_last_such_scans_merged():
+    """A simulated Mid-70 (70 deg rosette) walking a warehouse aisle: every step outside the calibration's domain
+    falls back to GICP from the prediction, onto the last such scans merged, and each step stays within 0.1 m and
+    1 deg of the truth."""
+    from ptt_ros.evaluation.pairwise import pair_errors
+    frames = 30
+    sim = Simulator(seed=1, sensor='mid70', frames=frames, scene='warehouse')
+    odometry = ScanOdometry(Registrar.from_pretrained())
+    poses = []
+    for k, (scan, _) in enumerate(sim.scans()):
+        step = odometry.add(scan, stamp=0.1 * k)
+        assert k == 0 or (step.fallback and step.result.rejection == 'out_of_domain')
+        poses.append(step.pose)
+    estimated = np.stack([np.linalg.inv(a) @ b for a, b in zip(poses, poses[1:])])
+    truth = np.stack([sim.relative_pose(k - 1, k) for k in range(1, frames)])
+    rre, rte, _ = pair_errors(estimated, truth)
+    assert rte.max() < 0.1 and rre.max() < 1.0
