@@ -8,8 +8,9 @@ import argparse
 import time
 from pathlib import Path
 
+from ptt_ros.commands.evaluate import DEFAULT_METHODS
+
 DEFAULT_OUT = 'demo_out'
-DEFAULT_METHODS = 'ptt+gicp,ptt-odometry,kiss-icp'
 FALLBACK_METHODS = 'gicp,kiss-icp'
 
 

@@ -3,7 +3,7 @@ import json
 
 from ptt_ros.evaluation.methods import METHODS
 
-DEFAULT_METHODS = 'ptt+gicp,kiss-icp'
+DEFAULT_METHODS = 'ptt+gicp,ptt-odometry,kiss-icp'   # pair registration, the node's odometry, the baseline
 
 
 def add_arguments(parser):
