@@ -56,9 +56,9 @@ KEYFRAME_ANGLE = math.radians(10.0)  # rad
 RECOVERY_KEYFRAMES = 4               # older keyframes held for a step that does not register to the last one
 RECOVERY_HEADINGS = GLOBAL_HEADINGS  # headings of the global registration tried before falling back (0: off)
 LOST_SCANS = 3                       # after a fallback, this many scans try to re-anchor on the keyframes before it
-# Scans outside the calibration's domain in a row that a fallback's GICP aligns to: on the simulated Mid-70 validation
-# walks (bench/indoor_odometry.py --split val) 10 left 8 and 8 steps over 0.2 m off against 15 and 16 with the
-# keyframe alone, 5 and 20 more
+# A fallback outside the calibration's domain aligns to the last this many such scans merged: on the simulated
+# Mid-70 validation walks (bench/indoor_odometry.py --split val) 8 and 8 steps over 0.2 m off against 15 and 16 with
+# the keyframe alone; 5 and 20 scans left the warehouse walk's ATE at 2.7 and 0.44 m against 0.084
 LOCAL_MAP_SCANS = 10
 
 

@@ -127,11 +127,8 @@ class PttMethod:
 
     def __init__(self, refine='gicp', weights=None, device=None, config=None):
         """weights, device: None keeps the config's (RegistrarConfig, None: the defaults)."""
-        from ptt_ros.registrar.registrar import Registrar
         self.name = 'ptt+gicp' if refine == 'gicp' else 'ptt'
-        options = dict(weights=None if weights is None else str(weights), device=device)
-        self.registrar = Registrar.from_config(config, refine=refine,
-                                               **{k: v for k, v in options.items() if v is not None})
+        self.registrar = _registrar(config, weights, device, refine=refine)
         self.reset()
 
     def reset(self):
@@ -160,26 +157,27 @@ class PttOdometryMethod:
     def __init__(self, weights=None, device=None, config=None):
         """weights, device: None keeps the config's (RegistrarConfig, None: the defaults)."""
         from ptt_ros.odometry import ScanOdometry
-        from ptt_ros.registrar.registrar import Registrar
-        options = dict(weights=None if weights is None else str(weights), device=device)
-        registrar = Registrar.from_config(config, **{k: v for k, v in options.items() if v is not None})
-        self.odometry = ScanOdometry(registrar)
-        self._previous_pose = np.eye(4)
+        self.odometry = ScanOdometry(_registrar(config, weights, device))
 
     def reset(self):
         self.odometry.reset()
-        self._previous_pose = np.eye(4)
 
     def step(self, points, stamp_s=None):
         start = time.perf_counter()
         try:
             step = self.odometry.add(points, stamp_s)
-        except ValueError:  # too few points: flagged, the odometry unchanged (the frame keeps the last pose)
+        except ValueError:  # too few points: flagged; identity keeps the frame at the odometry's last pose, which
+            # the next step starts from
             return Step(np.eye(4), True, (time.perf_counter() - start) * 1e3)
-        # from the last evaluated frame, not the odometry's last scan: they differ only after a skipped frame
-        relative = np.linalg.inv(self._previous_pose) @ step.pose
-        self._previous_pose = step.pose
-        return Step(relative, bool(step.fallback or not step.anchored), (time.perf_counter() - start) * 1e3)
+        return Step(step.relative, bool(step.fallback or not step.anchored), (time.perf_counter() - start) * 1e3)
+
+
+def _registrar(config, weights, device, **options):
+    """The PTT methods' Registrar: `config` (a RegistrarConfig, None: the defaults) with weights and device where
+    given."""
+    from ptt_ros.registrar.registrar import Registrar
+    given = dict(weights=None if weights is None else str(weights), device=device)
+    return Registrar.from_config(config, **options, **{k: v for k, v in given.items() if v is not None})
 
 
 def parse_methods(text):
