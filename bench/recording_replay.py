@@ -4,9 +4,8 @@ reference: per step, over the trajectory, and around a jump."""
 import numpy as np
 
 from ptt_ros.evaluation.geometry import rebase
-from ptt_ros.evaluation.pairwise import rre_deg, rte_m
 from ptt_ros.evaluation.odometry import ate_rmse, kitti_metrics, path_distances
-from ptt_ros.evaluation.pairwise import pair_errors
+from ptt_ros.evaluation.pairwise import pair_errors, rre_deg, rte_m
 from ptt_ros.evaluation.sources import open_source
 from ptt_ros.geometry import invert
 from ptt_ros.registrar.refine import align, gicp_cloud

@@ -229,8 +229,9 @@ class ScanOdometry:
         merged = np.concatenate([transform_points(points, to_key @ pose) for points, pose in self._outside])
         cfg = registrar.config.refine
         target = refine.gicp_cloud(merged, registrar.gicp_resolution(), cfg.threads)
-        T, _, _ = refine.align(registrar.gicp_cloud(scan.points, prior=True), target, initial, cfg.threads,
-                               cfg.prior_distances, cfg.max_iterations)
+        # the scan's cloud on the prior grid, as prior first built it for the keyframe's GICP (kept on the scan)
+        source = scan.gicp_cloud(registrar.gicp_resolution(prior=True), cfg.threads)
+        T, _, _ = refine.align(source, target, initial, cfg.threads, cfg.prior_distances, cfg.max_iterations)
         return T
 
     def _recover(self, scan, predicted, prior, failed=None):
